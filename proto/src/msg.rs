@@ -1,0 +1,273 @@
+//! Message types. Field names carry their units and frames (`pos_map_m`, `dwell_s`).
+//!
+//! Postcard is not self-describing, so no field uses `skip_serializing_if`: optional
+//! fields are `Option`s that JSON writes as `null` and, thanks to `#[serde(default)]`,
+//! may also be left out by a JSON producer.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+/// What kind of process produced a detection frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SourceKind {
+    Camera,
+    Robot,
+}
+
+impl SourceKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SourceKind::Camera => "camera",
+            SourceKind::Robot => "robot",
+        }
+    }
+}
+
+/// A detection source: `{"kind":"camera","id":"cam-1"}`.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct Source {
+    pub kind: SourceKind,
+    pub id: String,
+}
+
+/// A planar pose in the site map frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Pose2 {
+    pub pos_map_m: [f32; 2],
+    /// Heading, radians counter-clockwise from the map's +x axis.
+    pub yaw_rad: f32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Posture {
+    Standing,
+    Sitting,
+    Walking,
+    Lying,
+    Other,
+    #[default]
+    Unknown,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MaskState {
+    Masked,
+    Unmasked,
+    #[default]
+    Unknown,
+}
+
+/// One person seen in one frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Person {
+    /// Source-local, ephemeral track id (it rotates; never an identity).
+    pub track: u64,
+    pub pos_map_m: [f32; 2],
+    /// Where the person faces, radians counter-clockwise from the map's +x axis.
+    #[serde(default)]
+    pub facing_rad: f32,
+    /// 0 means the facing is unknown.
+    #[serde(default)]
+    pub facing_conf: f32,
+    #[serde(default)]
+    pub height_m: Option<f32>,
+    #[serde(default)]
+    pub shoulder_m: Option<f32>,
+    #[serde(default)]
+    pub hip_m: Option<f32>,
+    #[serde(default)]
+    pub posture: Posture,
+    #[serde(default)]
+    pub mask: MaskState,
+    pub conf: f32,
+}
+
+/// Everything one source saw at one instant. Published on `keys::detections`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DetectionFrame {
+    pub version: u16,
+    pub source: Source,
+    /// Per-source sequence number, +1 per frame.
+    pub seq: u64,
+    /// Unix time of the observation, nanoseconds.
+    pub stamp_ns: u64,
+    /// A robot's own pose in the map frame when the frame was taken.
+    #[serde(default)]
+    pub robot_pose: Option<Pose2>,
+    pub people: Vec<Person>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AlertState {
+    Raised,
+    Cleared,
+}
+
+/// An alert event on `keys::alerts`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Alert {
+    pub version: u16,
+    /// Unique per raiser; the `cleared` event repeats the id of its `raised` event.
+    pub id: u64,
+    pub stamp_ns: u64,
+    /// Process that raised it (`fusion-hub`, `robot-agent-robot-1`, ...).
+    pub raised_by: String,
+    pub state: AlertState,
+    pub zone: Option<String>,
+    pub pos_map_m: [f32; 2],
+    pub level: f32,
+    pub threshold: f32,
+    pub window: String,
+    pub message: String,
+}
+
+/// A map-frame grid snapshot, answered on `keys::heatmap`.
+///
+/// Row-major with x fastest: cell (i, j) is `cells[j * width + i]`, centred at
+/// `origin_m + ((i + 0.5) * resolution_m, (j + 0.5) * resolution_m)`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Heatmap {
+    pub version: u16,
+    pub window: String,
+    pub stamp_ns: u64,
+    pub origin_m: [f64; 2],
+    pub resolution_m: f64,
+    pub width: u32,
+    pub height: u32,
+    pub cells: Vec<f32>,
+}
+
+/// Per-zone figures inside `Stats`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ZoneStats {
+    pub zone: String,
+    pub people_now: u32,
+    pub heat: f32,
+}
+
+/// Statistics over one window, answered on `keys::stats`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Stats {
+    pub version: u16,
+    pub window: String,
+    pub stamp_ns: u64,
+    pub people_now: u32,
+    pub people_mean: f32,
+    pub people_peak: u32,
+    pub frames: u64,
+    pub sources: u32,
+    pub masked: u32,
+    pub unmasked: u32,
+    pub mask_unknown: u32,
+    pub postures: BTreeMap<String, u32>,
+    pub zones: Vec<ZoneStats>,
+}
+
+/// One fused or per-source track, listed on `keys::tracks`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Track {
+    pub id: u64,
+    pub pos_map_m: [f32; 2],
+    pub facing_rad: f32,
+    pub facing_conf: f32,
+    pub posture: Posture,
+    pub mask: MaskState,
+    pub sources: Vec<Source>,
+    pub last_seen_ns: u64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Tracks {
+    pub version: u16,
+    pub stamp_ns: u64,
+    pub tracks: Vec<Track>,
+}
+
+/// Sent by a cleaner as the payload of its `get` on `keys::plan`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanRequest {
+    pub version: u16,
+    pub cleaner: String,
+    pub pos_map_m: Option<[f32; 2]>,
+}
+
+/// One cell of a cleaning plan, in execution order.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanStep {
+    /// Grid cell (i, j) in the heatmap geometry.
+    pub cell: [u32; 2],
+    pub pos_map_m: [f32; 2],
+    /// Seconds to stay (spraying) at this cell.
+    pub dwell_s: f32,
+    /// Speed to pass through this cell at.
+    pub speed_mps: f32,
+}
+
+/// A cleaner's plan: a lease on its cells until `lease_until_ns`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CleaningPlan {
+    pub version: u16,
+    pub plan_id: u64,
+    pub cleaner: String,
+    pub stamp_ns: u64,
+    pub lease_until_ns: u64,
+    pub resolution_m: f64,
+    pub steps: Vec<PlanStep>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CleanerState {
+    Idle,
+    Cleaning,
+    Done,
+}
+
+/// Cleaner progress on `keys::progress`. `cells_done_new` lists the cells finished
+/// since the previous progress message: the hub resets their soiling from them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Progress {
+    pub version: u16,
+    pub cleaner: String,
+    pub plan_id: u64,
+    pub seq: u64,
+    pub stamp_ns: u64,
+    pub state: CleanerState,
+    pub pos_map_m: [f32; 2],
+    pub cells_done: u32,
+    pub cells_total: u32,
+    pub litres_used: f32,
+    pub elapsed_s: f32,
+    pub cells_done_new: Vec<[u32; 2]>,
+}
+
+/// A robot's pose on `keys::robot_pose`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RobotPose {
+    pub version: u16,
+    pub robot: String,
+    pub stamp_ns: u64,
+    pub pose: Pose2,
+    pub speed_mps: f32,
+}
+
+/// Process health, answered on `keys::health`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Health {
+    pub version: u16,
+    pub process: String,
+    pub stamp_ns: u64,
+    pub uptime_s: f64,
+    pub frames_in: u64,
+    pub frames_out: u64,
+    pub drops: u64,
+    /// Rejected inputs, by reason.
+    pub rejected: BTreeMap<String, u64>,
+    /// Process-specific counters.
+    pub counters: BTreeMap<String, u64>,
+}

@@ -1,0 +1,226 @@
+//! Range checks that run after every decode, so that no process sees a NaN, a negative
+//! size or a confidence outside 0..1.
+
+use crate::codec::{DecodeError, Limits};
+use crate::msg::*;
+use crate::VERSION;
+
+/// A decoded message checks its own values against `Limits`.
+pub trait Validate {
+    fn validate(&self, limits: &Limits) -> Result<(), DecodeError>;
+}
+
+fn version(v: u16) -> Result<(), DecodeError> {
+    if v == VERSION {
+        Ok(())
+    } else {
+        Err(DecodeError::Version(v))
+    }
+}
+
+fn finite(field: &'static str, v: f64) -> Result<f64, DecodeError> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(DecodeError::NonFinite(field))
+    }
+}
+
+fn range(field: &'static str, v: f64, lo: f64, hi: f64) -> Result<(), DecodeError> {
+    let v = finite(field, v)?;
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(DecodeError::OutOfRange { field, value: v })
+    }
+}
+
+fn position(field: &'static str, p: [f32; 2], limits: &Limits) -> Result<(), DecodeError> {
+    let m = f64::from(limits.max_abs_pos_m);
+    range(field, f64::from(p[0]), -m, m)?;
+    range(field, f64::from(p[1]), -m, m)
+}
+
+fn count(field: &'static str, len: usize, max: usize) -> Result<(), DecodeError> {
+    if len <= max {
+        Ok(())
+    } else {
+        Err(DecodeError::TooMany { field, len, max })
+    }
+}
+
+/// An id is one key-expression chunk: 1..=64 of `[A-Za-z0-9_.-]`, so that it can never
+/// widen or escape the key it is put into.
+pub fn valid_id(id: &str) -> bool {
+    !id.is_empty()
+        && id.len() <= 64
+        && id
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'_' | b'-' | b'.'))
+}
+
+fn id(field: &'static str, s: &str) -> Result<(), DecodeError> {
+    if valid_id(s) {
+        Ok(())
+    } else {
+        Err(DecodeError::BadId(field))
+    }
+}
+
+fn text(field: &'static str, s: &str, max: usize) -> Result<(), DecodeError> {
+    count(field, s.len(), max)
+}
+
+fn pose(p: &Pose2, limits: &Limits) -> Result<(), DecodeError> {
+    position("pose.pos_map_m", p.pos_map_m, limits)?;
+    range("pose.yaw_rad", f64::from(p.yaw_rad), -10.0, 10.0)
+}
+
+fn size(field: &'static str, v: Option<f32>, hi: f64) -> Result<(), DecodeError> {
+    match v {
+        Some(v) => range(field, f64::from(v), 0.0, hi),
+        None => Ok(()),
+    }
+}
+
+impl Validate for Person {
+    fn validate(&self, limits: &Limits) -> Result<(), DecodeError> {
+        position("people.pos_map_m", self.pos_map_m, limits)?;
+        range("people.facing_rad", f64::from(self.facing_rad), -10.0, 10.0)?;
+        range("people.facing_conf", f64::from(self.facing_conf), 0.0, 1.0)?;
+        size("people.height_m", self.height_m, 3.0)?;
+        size("people.shoulder_m", self.shoulder_m, 1.5)?;
+        size("people.hip_m", self.hip_m, 1.5)?;
+        range("people.conf", f64::from(self.conf), 0.0, 1.0)
+    }
+}
+
+impl Validate for DetectionFrame {
+    fn validate(&self, limits: &Limits) -> Result<(), DecodeError> {
+        version(self.version)?;
+        id("source.id", &self.source.id)?;
+        if let Some(p) = &self.robot_pose {
+            pose(p, limits)?;
+        }
+        count("people", self.people.len(), limits.max_people)?;
+        self.people.iter().try_for_each(|p| p.validate(limits))
+    }
+}
+
+impl Validate for Alert {
+    fn validate(&self, limits: &Limits) -> Result<(), DecodeError> {
+        version(self.version)?;
+        text("raised_by", &self.raised_by, 128)?;
+        if let Some(z) = &self.zone {
+            text("zone", z, 128)?;
+        }
+        position("pos_map_m", self.pos_map_m, limits)?;
+        finite("level", f64::from(self.level))?;
+        finite("threshold", f64::from(self.threshold))?;
+        text("window", &self.window, 32)?;
+        text("message", &self.message, 4096)
+    }
+}
+
+impl Validate for Heatmap {
+    fn validate(&self, limits: &Limits) -> Result<(), DecodeError> {
+        version(self.version)?;
+        finite("origin_m", self.origin_m[0])?;
+        finite("origin_m", self.origin_m[1])?;
+        range("resolution_m", self.resolution_m, 1e-3, 100.0)?;
+        let n = self.width as usize * self.height as usize;
+        count("cells", n, limits.max_cells)?;
+        if self.cells.len() != n {
+            return Err(DecodeError::Inconsistent(
+                "cells",
+                format!("{} cells for a {}x{} grid", self.cells.len(), self.width, self.height),
+            ));
+        }
+        self.cells
+            .iter()
+            .try_for_each(|c| finite("cells", f64::from(*c)).map(|_| ()))
+    }
+}
+
+impl Validate for Stats {
+    fn validate(&self, _limits: &Limits) -> Result<(), DecodeError> {
+        version(self.version)?;
+        finite("people_mean", f64::from(self.people_mean))?;
+        self.zones
+            .iter()
+            .try_for_each(|z| finite("zones.heat", f64::from(z.heat)).map(|_| ()))
+    }
+}
+
+impl Validate for Tracks {
+    fn validate(&self, limits: &Limits) -> Result<(), DecodeError> {
+        version(self.version)?;
+        count("tracks", self.tracks.len(), limits.max_cells)?;
+        self.tracks.iter().try_for_each(|t| {
+            position("tracks.pos_map_m", t.pos_map_m, limits)?;
+            range("tracks.facing_conf", f64::from(t.facing_conf), 0.0, 1.0)?;
+            t.sources.iter().try_for_each(|s| id("tracks.sources", &s.id))
+        })
+    }
+}
+
+impl Validate for PlanRequest {
+    fn validate(&self, limits: &Limits) -> Result<(), DecodeError> {
+        version(self.version)?;
+        id("cleaner", &self.cleaner)?;
+        match self.pos_map_m {
+            Some(p) => position("pos_map_m", p, limits),
+            None => Ok(()),
+        }
+    }
+}
+
+impl Validate for CleaningPlan {
+    fn validate(&self, limits: &Limits) -> Result<(), DecodeError> {
+        version(self.version)?;
+        id("cleaner", &self.cleaner)?;
+        range("resolution_m", self.resolution_m, 1e-3, 100.0)?;
+        count("steps", self.steps.len(), limits.max_cells)?;
+        self.steps.iter().try_for_each(|s| {
+            position("steps.pos_map_m", s.pos_map_m, limits)?;
+            range("steps.dwell_s", f64::from(s.dwell_s), 0.0, 3600.0)?;
+            range("steps.speed_mps", f64::from(s.speed_mps), 0.0, 10.0)
+        })
+    }
+}
+
+impl Validate for Progress {
+    fn validate(&self, limits: &Limits) -> Result<(), DecodeError> {
+        version(self.version)?;
+        id("cleaner", &self.cleaner)?;
+        position("pos_map_m", self.pos_map_m, limits)?;
+        range("litres_used", f64::from(self.litres_used), 0.0, 1e6)?;
+        range("elapsed_s", f64::from(self.elapsed_s), 0.0, 1e9)?;
+        count("cells_done_new", self.cells_done_new.len(), limits.max_cells)?;
+        if self.cells_done > self.cells_total {
+            return Err(DecodeError::Inconsistent(
+                "cells_done",
+                format!("{} done of {}", self.cells_done, self.cells_total),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Validate for RobotPose {
+    fn validate(&self, limits: &Limits) -> Result<(), DecodeError> {
+        version(self.version)?;
+        id("robot", &self.robot)?;
+        pose(&self.pose, limits)?;
+        range("speed_mps", f64::from(self.speed_mps), -10.0, 10.0)
+    }
+}
+
+impl Validate for Health {
+    fn validate(&self, _limits: &Limits) -> Result<(), DecodeError> {
+        version(self.version)?;
+        text("process", &self.process, 128)?;
+        finite("uptime_s", self.uptime_s)?;
+        Ok(())
+    }
+}

@@ -1,0 +1,269 @@
+//! The `site.toml` schema: the site's topology. Run-time behaviour stays on the command line.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::SiteError;
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SiteConfig {
+    /// The `<site>` chunk of every key.
+    pub id: String,
+    /// The ROS map_server YAML, relative to the site directory.
+    pub map: PathBuf,
+    #[serde(default)]
+    pub grid: GridConfig,
+    #[serde(default)]
+    pub hub: HubConfig,
+    #[serde(default)]
+    pub cleaning: CleaningConfig,
+    #[serde(default)]
+    pub cameras: Vec<CameraConfig>,
+    #[serde(default)]
+    pub robots: Vec<RobotConfig>,
+    #[serde(default)]
+    pub cleaners: Vec<CleanerConfig>,
+    #[serde(default)]
+    pub zones: Vec<ZoneConfig>,
+    #[serde(default)]
+    pub sim: SimConfig,
+}
+
+impl SiteConfig {
+    /// Parses `text` (the contents of `file`); a syntax or schema error names the line.
+    pub fn parse(text: &str, file: &Path) -> Result<SiteConfig, SiteError> {
+        toml::from_str::<SiteConfig>(text).map_err(|e| match e.span() {
+            Some(span) => SiteError::At {
+                file: file.to_path_buf(),
+                line: crate::line_at(text, span.start),
+                message: e.message().to_string(),
+            },
+            None => SiteError::Whole {
+                file: file.to_path_buf(),
+                message: e.message().to_string(),
+            },
+        })
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GridConfig {
+    pub resolution_m: f64,
+}
+
+impl Default for GridConfig {
+    fn default() -> Self {
+        GridConfig { resolution_m: 0.1 }
+    }
+}
+
+/// How the hub accumulates heat.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HubConfig {
+    /// Finite windows besides `all`, in seconds, named `<n>s`.
+    pub windows_s: Vec<u32>,
+    /// Standard deviation of the plain Gaussian each person adds.
+    pub kernel_sigma_m: f64,
+    /// Weight of a source's first frame, seconds (later frames weigh the time since the
+    /// previous one, capped by `max_frame_dt_s`), so heat is person-seconds.
+    pub first_frame_dt_s: f64,
+    pub max_frame_dt_s: f64,
+    /// Accept frames from sources not named in this file.
+    pub accept_unknown_sources: bool,
+}
+
+impl Default for HubConfig {
+    fn default() -> Self {
+        HubConfig {
+            windows_s: vec![1, 5, 10],
+            kernel_sigma_m: 0.3,
+            first_frame_dt_s: 0.1,
+            max_frame_dt_s: 1.0,
+            accept_unknown_sources: true,
+        }
+    }
+}
+
+/// The dose model of cleaning.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CleaningConfig {
+    /// Uniform per-cell spray time: the hottest cell gets this (robot paper: ~0.12 s).
+    pub uniform_cell_s: f64,
+    /// Spray rate, litres per second of spraying.
+    pub spray_l_per_s: f64,
+    /// Cells whose heat is below this fraction of the hottest are passed without spraying.
+    pub min_heat_fraction: f64,
+    /// A plan is a lease for this long.
+    pub lease_s: f64,
+}
+
+impl Default for CleaningConfig {
+    fn default() -> Self {
+        CleaningConfig {
+            uniform_cell_s: 0.12,
+            spray_l_per_s: 0.00066,
+            min_heat_fraction: 0.01,
+            lease_s: 600.0,
+        }
+    }
+}
+
+/// A fixed CCTV camera: pinhole intrinsics and its pose in the map.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    pub id: String,
+    /// Optical centre, map frame, metres (z above the floor).
+    pub pos_map_m: [f64; 3],
+    /// Direction the optical axis points, radians CCW from map +x.
+    pub yaw_rad: f64,
+    /// Downward tilt of the optical axis, radians.
+    pub pitch_rad: f64,
+    pub width: u32,
+    pub height: u32,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    #[serde(default = "default_fps")]
+    pub fps: f64,
+    /// `sim`, a video file, an image folder or an `rtsp://` URL.
+    #[serde(default = "default_source")]
+    pub source: String,
+    /// The part of the floor this camera is meant to cover (map polygon).
+    #[serde(default)]
+    pub sees: Vec<[f64; 2]>,
+}
+
+/// A patrol robot with an RGB-D head camera.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    pub id: String,
+    /// Start pose: x, y, yaw.
+    pub start: [f64; 3],
+    #[serde(default = "default_robot_speed")]
+    pub max_speed_mps: f64,
+    #[serde(default = "default_accel")]
+    pub accel_mps2: f64,
+    /// Head camera height above the floor.
+    #[serde(default = "default_head_height")]
+    pub camera_height_m: f64,
+    #[serde(default = "default_hfov")]
+    pub hfov_rad: f64,
+    /// Depth camera's useful range; sets the patrol's lane spacing.
+    #[serde(default = "default_range")]
+    pub range_m: f64,
+    #[serde(default = "default_fps")]
+    pub fps: f64,
+}
+
+/// A cleaning robot.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CleanerConfig {
+    pub id: String,
+    pub start: [f64; 2],
+    #[serde(default = "default_cleaner_speed")]
+    pub max_speed_mps: f64,
+    #[serde(default = "default_accel")]
+    pub accel_mps2: f64,
+}
+
+/// A floor area an operator cares about.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZoneConfig {
+    pub id: String,
+    pub polygon: Vec<[f64; 2]>,
+}
+
+/// A seat: where a person sits and the way they face.
+#[derive(Debug, Clone, Copy, Deserialize)]
+pub struct Seat(pub f64, pub f64, pub f64);
+
+/// What the crowd simulator needs to know about the site.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    pub seed: u64,
+    /// People arriving per minute.
+    pub arrivals_per_min: f64,
+    /// Where people enter and leave.
+    pub entrances: Vec<[f64; 2]>,
+    /// Service points in front of stall counters; queues grow away from the counter.
+    pub stalls: Vec<[f64; 2]>,
+    /// Unit vector pointing from each stall's service point down its queue.
+    pub queue_dir: [f64; 2],
+    pub seats: Vec<Seat>,
+    /// Mean minutes a seated person stays.
+    pub sit_min: f64,
+    /// Share of people wearing a mask.
+    pub mask_share: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            seed: 1,
+            arrivals_per_min: 12.0,
+            entrances: Vec::new(),
+            stalls: Vec::new(),
+            queue_dir: [0.0, -1.0],
+            seats: Vec::new(),
+            sit_min: 4.0,
+            mask_share: 0.5,
+        }
+    }
+}
+
+fn default_fps() -> f64 {
+    10.0
+}
+fn default_source() -> String {
+    "sim".to_string()
+}
+fn default_robot_speed() -> f64 {
+    0.4
+}
+fn default_cleaner_speed() -> f64 {
+    0.5
+}
+fn default_accel() -> f64 {
+    0.5
+}
+fn default_head_height() -> f64 {
+    1.0
+}
+fn default_hfov() -> f64 {
+    1.01
+}
+fn default_range() -> f64 {
+    4.0
+}
+
+impl ZoneConfig {
+    /// Even-odd point-in-polygon test.
+    pub fn contains(&self, x: f64, y: f64) -> bool {
+        point_in_polygon(&self.polygon, x, y)
+    }
+}
+
+/// Even-odd point-in-polygon test over map-frame corners.
+pub fn point_in_polygon(poly: &[[f64; 2]], x: f64, y: f64) -> bool {
+    let mut inside = false;
+    let n = poly.len();
+    for k in 0..n {
+        let [xi, yi] = poly[k];
+        let [xj, yj] = poly[(k + n - 1) % n];
+        if (yi > y) != (yj > y) && x < (xj - xi) * (y - yi) / (yj - yi) + xi {
+            inside = !inside;
+        }
+    }
+    inside
+}

@@ -1,0 +1,174 @@
+//! A Proxemap site: its `site.toml` topology, its ROS map, and the geometry everyone shares.
+//!
+//! `Site::load(dir)` reads `dir/site.toml` and the map it names. Every error names the
+//! file and, where the file has lines, the line.
+
+mod camera;
+mod config;
+mod grid;
+mod map;
+
+pub use camera::CameraModel;
+pub use config::*;
+pub use grid::GridGeometry;
+pub use map::OccupancyMap;
+
+use std::path::{Path, PathBuf};
+
+/// A refused site file, naming the file and the line.
+#[derive(Debug, thiserror::Error)]
+pub enum SiteError {
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        file: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{file}:{line}: {message}")]
+    At {
+        file: PathBuf,
+        line: usize,
+        message: String,
+    },
+    #[error("{file}: {message}")]
+    Whole { file: PathBuf, message: String },
+}
+
+/// A loaded, checked site.
+#[derive(Debug, Clone)]
+pub struct Site {
+    pub dir: PathBuf,
+    pub config: SiteConfig,
+    pub map: OccupancyMap,
+    /// The 0.1 m (by default) heat grid laid over the map.
+    pub grid: GridGeometry,
+}
+
+impl Site {
+    /// Reads `dir/site.toml` and its map.
+    pub fn load(dir: impl AsRef<Path>) -> Result<Site, SiteError> {
+        let dir = dir.as_ref().to_path_buf();
+        let file = dir.join("site.toml");
+        let text = std::fs::read_to_string(&file).map_err(|source| SiteError::Io {
+            file: file.clone(),
+            source,
+        })?;
+        let config = SiteConfig::parse(&text, &file)?;
+        let map = OccupancyMap::load(&dir.join(&config.map))?;
+        let grid = GridGeometry::over_map(&map, config.grid.resolution_m);
+        let site = Site {
+            dir,
+            config,
+            map,
+            grid,
+        };
+        site.check(&text, &file)?;
+        Ok(site)
+    }
+
+    pub fn id(&self) -> &str {
+        &self.config.id
+    }
+
+    /// Semantic checks that TOML syntax cannot express.
+    fn check(&self, text: &str, file: &Path) -> Result<(), SiteError> {
+        let at = |needle: &str, message: String| SiteError::At {
+            file: file.to_path_buf(),
+            line: line_of(text, needle),
+            message,
+        };
+        let inside = |p: [f64; 2]| self.map.contains(p[0], p[1]);
+        let mut ids = std::collections::HashSet::new();
+        for c in &self.config.cameras {
+            if !ids.insert(c.id.clone()) {
+                return Err(at(&c.id, format!("duplicate id `{}`", c.id)));
+            }
+            if !proto::valid_id(&c.id) {
+                return Err(at(&c.id, format!("bad id `{}`", c.id)));
+            }
+            if !inside([c.pos_map_m[0], c.pos_map_m[1]]) {
+                return Err(at(&c.id, format!("camera `{}` stands outside the map", c.id)));
+            }
+        }
+        for r in &self.config.robots {
+            if !ids.insert(r.id.clone()) || !proto::valid_id(&r.id) {
+                return Err(at(&r.id, format!("bad or duplicate id `{}`", r.id)));
+            }
+            if !self.map.is_free(r.start[0], r.start[1]) {
+                return Err(at(&r.id, format!("robot `{}` starts on an obstacle", r.id)));
+            }
+        }
+        for c in &self.config.cleaners {
+            if !ids.insert(c.id.clone()) || !proto::valid_id(&c.id) {
+                return Err(at(&c.id, format!("bad or duplicate id `{}`", c.id)));
+            }
+        }
+        for z in &self.config.zones {
+            if z.polygon.len() < 3 {
+                return Err(at(&z.id, format!("zone `{}` needs at least 3 corners", z.id)));
+            }
+        }
+        let sim = &self.config.sim;
+        for p in sim.entrances.iter().chain(&sim.stalls) {
+            if !self.map.is_free(p[0], p[1]) {
+                return Err(at(
+                    "[sim]",
+                    format!("sim point ({}, {}) is not free floor", p[0], p[1]),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The 1-based line of the first occurrence of `needle` (quoted first), or 1.
+fn line_of(text: &str, needle: &str) -> usize {
+    let quoted = format!("\"{needle}\"");
+    let pos = text.find(&quoted).or_else(|| text.find(needle));
+    pos.map(|p| text[..p].matches('\n').count() + 1).unwrap_or(1)
+}
+
+/// Converts a byte offset into a 1-based line number.
+pub(crate) fn line_at(text: &str, offset: usize) -> usize {
+    text[..offset.min(text.len())].matches('\n').count() + 1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn foodcourt() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt")
+    }
+
+    #[test]
+    fn the_demo_site_loads() {
+        let site = Site::load(foodcourt()).expect("demo site loads");
+        assert_eq!(site.id(), "foodcourt");
+        assert_eq!((site.grid.width, site.grid.height), (160, 125));
+        let area = site.map.width_m() * site.map.height_m();
+        assert!((190.0..=210.0).contains(&area), "{area}");
+        let free = site.grid.free_cells(&site.map).iter().filter(|f| **f).count();
+        assert!(free > 10_000 && free < 20_000, "{free}");
+        assert_eq!(site.config.sim.seats.len(), 48);
+    }
+
+    #[test]
+    fn a_bad_site_file_names_file_and_line() {
+        let dir = std::env::temp_dir().join(format!("proxemap-site-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("tmp dir");
+        for f in ["map.yaml", "map.pgm"] {
+            std::fs::copy(foodcourt().join(f), dir.join(f)).expect("copy map");
+        }
+        let cases = [
+            ("id = \"x\"\nmap = \"map.yaml\"\n[grid]\nresolution_m = \"big\"\n", 4),
+            ("id = \"x\"\nmap = \"map.yaml\"\nbogus = 1\n", 3),
+            ("id = \"x\"\nmap = \"map.yaml\"\n[[robots]]\nid = \"r1\"\nstart = [0.05, 0.05, 0.0]\n", 4),
+        ];
+        for (text, line) in cases {
+            std::fs::write(dir.join("site.toml"), text).expect("write");
+            let err = Site::load(&dir).expect_err("refused").to_string();
+            assert!(err.contains(&format!("site.toml:{line}:")), "{err}");
+        }
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
