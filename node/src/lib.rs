@@ -1,1 +1,22 @@
-//! placeholder
+//! What every Proxemap process shares: the Zenoh flags and session, health counters and
+//! their queryable, the codec glue between `proto` and Zenoh samples, time and shutdown.
+
+mod args;
+mod health;
+mod time;
+mod wire;
+
+pub use args::{Role, ZenohArgs};
+pub use health::{serve_health, Health};
+pub use time::{now_ns, shutdown_signal, Clock, WallClock};
+pub use wire::{decode_bytes, format_of, publish, query_format, reply};
+
+/// Sets up `tracing` from `RUST_LOG` (default `info`), logging to stderr.
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
+}

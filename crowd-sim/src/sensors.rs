@@ -1,0 +1,277 @@
+//! Virtual sensors: what a fixed camera or a robot's RGB-D head would detect as 2D / 3D
+//! keypoints, with noise, field of view, dropout and person-person occlusion.
+
+use nalgebra::{Isometry3, Point3};
+use rand_chacha::ChaCha8Rng;
+use site::CameraModel;
+
+use rand::SeedableRng;
+
+use crate::person::SimPerson;
+use crate::random;
+use crate::skeleton::skeleton;
+use crate::world::World;
+
+/// People farther than this from a sensor are never reported.
+pub const MAX_RANGE_M: f64 = 25.0;
+/// Probability that a visible joint is missed anyway.
+pub const DEFAULT_DROPOUT: f64 = 0.05;
+/// Pixel noise of the RGB-D sensor's keypoint detector unless set otherwise.
+pub const DEFAULT_RGBD_NOISE_PX: f64 = 1.0;
+/// A person with fewer visible joints than this is not reported.
+pub const MIN_JOINTS: usize = 5;
+/// Scores of visible joints are drawn from this range.
+const SCORE: (f64, f64) = (0.6, 0.95);
+/// An occluder's image box is shrunk by this fraction of its size on every side, because
+/// a box around a skeleton covers more than the body does.
+const BOX_SHRINK: f64 = 0.1;
+
+/// One person as a 2D keypoint detector reports them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observed2d {
+    pub truth_id: u64,
+    /// (u, v, score) per COCO joint, pixels; all zero for a joint not seen.
+    pub keypoints: [[f32; 3]; 17],
+}
+
+/// One person as an RGB-D keypoint detector reports them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observed3d {
+    pub truth_id: u64,
+    /// (u, v, score, depth_m along the optical axis) per COCO joint; all zero if not seen.
+    pub keypoints: [[f32; 4]; 17],
+}
+
+/// A fixed camera watching the world.
+pub struct VirtualCamera {
+    model: CameraModel,
+    noise_px: f64,
+    dropout: f64,
+    rng: ChaCha8Rng,
+}
+
+impl VirtualCamera {
+    pub fn new(model: CameraModel, noise_px: f64, seed: u64) -> VirtualCamera {
+        VirtualCamera {
+            model,
+            noise_px,
+            dropout: DEFAULT_DROPOUT,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+        }
+    }
+
+    /// Sets the random per-joint miss probability (default `DEFAULT_DROPOUT`).
+    pub fn with_dropout(mut self, dropout: f64) -> VirtualCamera {
+        self.dropout = dropout;
+        self
+    }
+
+    pub fn model(&self) -> &CameraModel {
+        &self.model
+    }
+
+    /// The people this camera detects now, in id order.
+    pub fn observe(&mut self, world: &World) -> Vec<Observed2d> {
+        let lens = Lens {
+            model: &self.model,
+            noise_px: self.noise_px,
+            dropout: self.dropout,
+            range_m: f64::INFINITY,
+            noise_depth_m: 0.0,
+        };
+        lens.look(world.people(), &mut self.rng)
+            .into_iter()
+            .map(|(truth_id, joints)| Observed2d {
+                truth_id,
+                keypoints: joints.map(|j| [j[0], j[1], j[2]]),
+            })
+            .collect()
+    }
+}
+
+/// A moving RGB-D camera (a robot's head); its pose is given per observation.
+pub struct VirtualRgbd {
+    width: u32,
+    height: u32,
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+    noise_depth_m: f64,
+    range_m: f64,
+    noise_px: f64,
+    dropout: f64,
+    rng: ChaCha8Rng,
+}
+
+impl VirtualRgbd {
+    /// Pinhole intrinsics, depth noise (standard deviation) and the depth range.
+    #[allow(clippy::too_many_arguments)] // The intrinsics are the sensor; a struct would only rename them.
+    pub fn new(
+        width: u32,
+        height: u32,
+        fx: f64,
+        fy: f64,
+        cx: f64,
+        cy: f64,
+        noise_depth_m: f64,
+        range_m: f64,
+        seed: u64,
+    ) -> VirtualRgbd {
+        VirtualRgbd {
+            width,
+            height,
+            fx,
+            fy,
+            cx,
+            cy,
+            noise_depth_m,
+            range_m,
+            noise_px: DEFAULT_RGBD_NOISE_PX,
+            dropout: DEFAULT_DROPOUT,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+        }
+    }
+
+    /// Sets the keypoint pixel noise (default `DEFAULT_RGBD_NOISE_PX`).
+    pub fn with_noise_px(mut self, noise_px: f64) -> VirtualRgbd {
+        self.noise_px = noise_px;
+        self
+    }
+
+    /// Sets the random per-joint miss probability (default `DEFAULT_DROPOUT`).
+    pub fn with_dropout(mut self, dropout: f64) -> VirtualRgbd {
+        self.dropout = dropout;
+        self
+    }
+
+    /// The camera model at pose `map_from_camera` (OpenCV axes, as `site::camera_pose`).
+    pub fn model_at(&self, map_from_camera: &Isometry3<f64>) -> CameraModel {
+        CameraModel {
+            width: self.width,
+            height: self.height,
+            fx: self.fx,
+            fy: self.fy,
+            cx: self.cx,
+            cy: self.cy,
+            map_from_camera: *map_from_camera,
+        }
+    }
+
+    /// The people seen from `map_from_camera` now, in id order. Map obstacles do not
+    /// occlude (the food court's furniture is below head height and its walls enclose it).
+    pub fn observe(
+        &mut self,
+        world: &World,
+        map_from_camera: &Isometry3<f64>,
+    ) -> Vec<Observed3d> {
+        let model = self.model_at(map_from_camera);
+        let lens = Lens {
+            model: &model,
+            noise_px: self.noise_px,
+            dropout: self.dropout,
+            range_m: self.range_m,
+            noise_depth_m: self.noise_depth_m,
+        };
+        lens.look(world.people(), &mut self.rng)
+            .into_iter()
+            .map(|(truth_id, keypoints)| Observed3d {
+                truth_id,
+                keypoints,
+            })
+            .collect()
+    }
+}
+
+/// What both sensors share: projection and the visibility rules.
+struct Lens<'a> {
+    model: &'a CameraModel,
+    noise_px: f64,
+    dropout: f64,
+    range_m: f64,
+    noise_depth_m: f64,
+}
+
+/// A person's projected joints: (u, v, depth) for the joints in front of the camera.
+struct Projected {
+    id: u64,
+    joints: [Option<(f64, f64, f64)>; 17],
+    depth_m: f64,
+    /// (u0, v0, u1, v1), already shrunk.
+    occluding_box: Option<[f64; 4]>,
+}
+
+impl Lens<'_> {
+    /// (truth id, [u, v, score, depth] per joint) for everyone reported.
+    fn look(&self, people: &[SimPerson], rng: &mut ChaCha8Rng) -> Vec<(u64, [[f32; 4]; 17])> {
+        let eye = self.model.map_from_camera.translation.vector;
+        let near: Vec<Projected> = people
+            .iter()
+            .filter(|p| (p.pos_m[0] - eye.x).hypot(p.pos_m[1] - eye.y) <= MAX_RANGE_M)
+            .map(|p| self.project(p))
+            .collect();
+        let mut out = Vec::new();
+        for (a, pa) in near.iter().enumerate() {
+            let mut joints = [[0.0f32; 4]; 17];
+            let mut seen = 0;
+            for (j, proj) in pa.joints.iter().enumerate() {
+                let Some((u, v, z)) = *proj else { continue };
+                if !self.model.in_image(u, v) || z > self.range_m {
+                    continue;
+                }
+                let hidden = near.iter().enumerate().any(|(b, pb)| {
+                    b != a
+                        && pb.depth_m < pa.depth_m
+                        && pb
+                            .occluding_box
+                            .is_some_and(|r| u >= r[0] && u <= r[2] && v >= r[1] && v <= r[3])
+                });
+                if hidden || random::chance(rng, self.dropout) {
+                    continue;
+                }
+                let un = u + self.noise_px * random::normal(rng);
+                let vn = v + self.noise_px * random::normal(rng);
+                let zn = z + self.noise_depth_m * random::normal(rng);
+                let score = random::uniform(rng, SCORE.0, SCORE.1);
+                if !self.model.in_image(un, vn) {
+                    continue;
+                }
+                let depth = if zn > 0.0 { zn as f32 } else { 0.0 };
+                joints[j] = [un as f32, vn as f32, score as f32, depth];
+                seen += 1;
+            }
+            if seen >= MIN_JOINTS {
+                out.push((pa.id, joints));
+            }
+        }
+        out
+    }
+
+    fn project(&self, p: &SimPerson) -> Projected {
+        let joints = skeleton(p).map(|k: Point3<f64>| self.model.project(&k));
+        let front: Vec<(f64, f64, f64)> = joints.iter().flatten().copied().collect();
+        let depth_m = if front.is_empty() {
+            f64::INFINITY
+        } else {
+            front.iter().map(|j| j.2).sum::<f64>() / front.len() as f64
+        };
+        // A person with joints behind the camera has no sensible image box.
+        let occluding_box = (front.len() == 17).then(|| {
+            let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+            for &(u, v, _) in &front {
+                u0 = u0.min(u);
+                v0 = v0.min(v);
+                u1 = u1.max(u);
+                v1 = v1.max(v);
+            }
+            let (du, dv) = ((u1 - u0) * BOX_SHRINK, (v1 - v0) * BOX_SHRINK);
+            [u0 + du, v0 + dv, u1 - du, v1 - dv]
+        });
+        Projected {
+            id: p.id,
+            joints,
+            depth_m,
+            occluding_box,
+        }
+    }
+}

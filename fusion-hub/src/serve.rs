@@ -1,0 +1,321 @@
+//! The hub's Zenoh side: subscribers feeding `HubState`, queryables reading it.
+
+use std::future::Future;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
+
+use anyhow::Context;
+use node::{Health, Role};
+use proto::{keys, DetectionFrame, Format, Limits, PlanRequest, Progress, Source};
+use site::Site;
+use zenoh::bytes::Encoding;
+use zenoh::key_expr::KeyExpr;
+use zenoh::query::Query;
+
+use crate::plan::Planner;
+use crate::state::HubState;
+use crate::{ClockMode, Config};
+
+struct Hub {
+    state: HubState,
+    planner: Planner,
+}
+
+type Shared = Arc<Mutex<Hub>>;
+
+fn lock(h: &Shared) -> MutexGuard<'_, Hub> {
+    h.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Runs the hub until `shutdown` resolves, then writes its outputs.
+pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
+    let site = Site::load(&config.site_dir)?;
+    let site_id = site.id().to_string();
+    let session = config.zenoh.open(Role::Hub).await?;
+    let health = Health::new(keys::HUB_PROCESS);
+    let _token = node::serve_health(&session, &site_id, health.clone()).await?;
+    let hub: Shared = Arc::new(Mutex::new(Hub {
+        state: HubState::new(&site),
+        planner: Planner::new(site.config.cleaning.clone()),
+    }));
+    let limits = Limits::default();
+    let clock = config.clock;
+    if clock == ClockMode::Wall {
+        lock(&hub).state.tick(node::now_ns());
+    }
+
+    let detections = session
+        .declare_subscriber(keys::detections_any(&site_id))
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    {
+        let (hub, health, site_id) = (hub.clone(), health.clone(), site_id.clone());
+        tokio::spawn(async move {
+            while let Ok(sample) = detections.recv_async().await {
+                health.frame_in();
+                let key = sample.key_expr().as_str();
+                let Some((kind, id)) = keys::parse_detections(&site_id, key) else {
+                    health.reject("bad_key");
+                    continue;
+                };
+                let frame: DetectionFrame = match node::decode_bytes(sample.payload(), sample.encoding(), &limits) {
+                    Ok(f) => f,
+                    Err(error) => {
+                        tracing::warn!(%key, %error, "Rejected detection frame");
+                        health.reject(error.reason());
+                        continue;
+                    }
+                };
+                let mut h = lock(&hub);
+                let now = match clock {
+                    ClockMode::Wall => node::now_ns(),
+                    ClockMode::Source => frame.stamp_ns,
+                };
+                h.state.tick(now);
+                if let Err(error) = h.state.ingest(&frame, &Source { kind, id }) {
+                    tracing::warn!(%key, %error, "Rejected detection frame");
+                    health.reject(error.reason());
+                }
+            }
+        });
+    }
+
+    let progress = session
+        .declare_subscriber(keys::progress_any(&site_id))
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    {
+        let (hub, health, site_id) = (hub.clone(), health.clone(), site_id.clone());
+        tokio::spawn(async move {
+            while let Ok(sample) = progress.recv_async().await {
+                let key = sample.key_expr().as_str();
+                let p: Progress = match node::decode_bytes(sample.payload(), sample.encoding(), &limits) {
+                    Ok(p) => p,
+                    Err(error) => {
+                        tracing::warn!(%key, %error, "Rejected progress");
+                        health.reject(error.reason());
+                        continue;
+                    }
+                };
+                if keys::parse_progress(&site_id, key).as_deref() != Some(p.cleaner.as_str()) {
+                    health.reject("source_mismatch");
+                    continue;
+                }
+                let mut h = lock(&hub);
+                let Hub { state, planner } = &mut *h;
+                planner.progress(state, &p);
+                health.add("progress_in", 1);
+            }
+        });
+    }
+
+    let map_q = declare(&session, &format!("proxemap/{site_id}/heatmap/*")).await?;
+    spawn_queries(map_q, {
+        let (hub, site) = (hub.clone(), site.clone());
+        move |query: Query| {
+            let (hub, site) = (hub.clone(), site.clone());
+            async move {
+                let names: Vec<String> = lock(&hub).state.windows.specs().iter().map(|s| s.name.clone()).collect();
+                for name in names {
+                    let key = keys::heatmap(site.id(), &name);
+                    if !intersects(&query, &key) {
+                        continue;
+                    }
+                    let map = lock(&hub).state.heatmap(&name);
+                    let Some(map) = map else { continue };
+                    if query.parameters().get("format") == Some("png") {
+                        let geom = site.grid;
+                        let png = crate::render::render_png(&site.map, &geom, &map.cells);
+                        let sent = query.reply(&key, png).encoding(Encoding::IMAGE_PNG).await;
+                        if let Err(error) = sent {
+                            tracing::debug!(%key, %error, "Reply not sent");
+                        }
+                    } else {
+                        node::reply(&query, &key, &map).await;
+                    }
+                }
+            }
+        }
+    });
+
+    let stats_q = declare(&session, &format!("proxemap/{site_id}/stats/*")).await?;
+    spawn_queries(stats_q, {
+        let (hub, site_id) = (hub.clone(), site_id.clone());
+        move |query: Query| {
+            let (hub, site_id) = (hub.clone(), site_id.clone());
+            async move {
+                let names: Vec<String> = lock(&hub).state.windows.specs().iter().map(|s| s.name.clone()).collect();
+                for name in names {
+                    let key = keys::stats(&site_id, &name);
+                    if intersects(&query, &key) {
+                        let stats = lock(&hub).state.stats(&name);
+                        if let Some(stats) = stats {
+                            node::reply(&query, &key, &stats).await;
+                        }
+                    }
+                }
+            }
+        }
+    });
+
+    let tracks_q = declare(&session, &keys::tracks(&site_id)).await?;
+    spawn_queries(tracks_q, {
+        let (hub, site_id) = (hub.clone(), site_id.clone());
+        move |query: Query| {
+            let (hub, site_id) = (hub.clone(), site_id.clone());
+            async move {
+                let tracks = lock(&hub).state.tracks();
+                node::reply(&query, &keys::tracks(&site_id), &tracks).await;
+            }
+        }
+    });
+
+    let plan_q = declare(&session, &keys::plan(&site_id, "*")).await?;
+    spawn_queries(plan_q, {
+        let (hub, site, health, session) = (hub.clone(), site.clone(), health.clone(), session.clone());
+        move |query: Query| {
+            let (hub, site, health, session) = (hub.clone(), site.clone(), health.clone(), session.clone());
+            async move { answer_plan(&query, &hub, &site, &health, &session, &limits).await }
+        }
+    });
+
+    // The wall clock moves windows even when no frame arrives; a status line every 5 s.
+    let ticker = {
+        let (hub, health) = (hub.clone(), health.clone());
+        tokio::spawn(async move {
+            let mut n = 0u64;
+            loop {
+                tokio::time::sleep(Duration::from_millis(200)).await;
+                let h = {
+                    let mut h = lock(&hub);
+                    if clock == ClockMode::Wall {
+                        h.state.tick(node::now_ns());
+                    }
+                    (h.state.frames, h.state.people_now(), h.planner.totals())
+                };
+                n += 1;
+                if n % 25 == 0 {
+                    tracing::info!(
+                        frames = h.0,
+                        people_now = h.1,
+                        rejected = health.rejected_total(),
+                        cells_cleaned = h.2.cells_cleaned,
+                        "status"
+                    );
+                }
+            }
+        })
+    };
+
+    shutdown.await;
+    ticker.abort();
+    if let Some(out) = &config.out {
+        write_outputs(out, &site, &lock(&hub), &health).with_context(|| format!("writing outputs to {}", out.display()))?;
+    }
+    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
+
+async fn declare(session: &zenoh::Session, key: &str) -> anyhow::Result<zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>> {
+    session
+        .declare_queryable(key)
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring queryable {key}: {e}"))
+}
+
+/// Serves each query of `q` with `f`, one task per query.
+fn spawn_queries<F, Fut>(q: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>, f: F)
+where
+    F: Fn(Query) -> Fut + Send + 'static,
+    Fut: Future<Output = ()> + Send + 'static,
+{
+    tokio::spawn(async move {
+        while let Ok(query) = q.recv_async().await {
+            tokio::spawn(f(query));
+        }
+    });
+}
+
+fn intersects(query: &Query, key: &str) -> bool {
+    KeyExpr::try_from(key).map(|k| query.key_expr().intersects(&k)).unwrap_or(false)
+}
+
+async fn answer_plan(query: &Query, hub: &Shared, site: &Site, health: &Health, session: &zenoh::Session, limits: &Limits) {
+    let site_id = site.id();
+    let cleaner = keys::last_chunk(query.key_expr().as_str()).to_string();
+    if !proto::valid_id(&cleaner) {
+        health.reject("bad_key");
+        return;
+    }
+    let req: PlanRequest = match (query.payload(), query.encoding()) {
+        (Some(payload), Some(enc)) if !payload.is_empty() => match node::decode_bytes(payload, enc, limits) {
+            Ok(r) => r,
+            Err(error) => {
+                tracing::warn!(%cleaner, %error, "Rejected plan request");
+                health.reject(error.reason());
+                return;
+            }
+        },
+        _ => PlanRequest { version: proto::VERSION, cleaner: cleaner.clone(), pos_map_m: None },
+    };
+    if req.cleaner != cleaner {
+        health.reject("source_mismatch");
+        return;
+    }
+    let mut live = Vec::new();
+    if let Ok(replies) = session.liveliness().get(keys::cleaners_alive(site_id)).timeout(Duration::from_millis(300)).await {
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                if let Some(id) = keys::parse_cleaner_alive(site_id, sample.key_expr().as_str()) {
+                    live.push(id);
+                }
+            }
+        }
+    }
+    let speed = site.config.cleaners.iter().find(|c| c.id == cleaner).map(|c| c.max_speed_mps).unwrap_or(0.5);
+    let plan = {
+        let mut h = lock(hub);
+        let Hub { state, planner } = &mut *h;
+        planner.plan(state, &req, &live, speed)
+    };
+    health.add("plans_out", 1);
+    tracing::info!(%cleaner, plan = plan.plan_id, cells = plan.steps.len(), live = live.len(), "Plan handed out");
+    node::reply(query, &keys::plan(site_id, &cleaner), &plan).await;
+}
+
+fn write_outputs(out: &std::path::Path, site: &Site, hub: &Hub, health: &Health) -> anyhow::Result<()> {
+    std::fs::create_dir_all(out)?;
+    let map = hub.state.heatmap("all").context("no `all` window")?;
+    std::fs::write(out.join("heatmap_all.png"), crate::render::render_png(&site.map, &site.grid, &map.cells))?;
+    std::fs::write(out.join("heatmap_all.json"), proto::encode(&map, Format::Json))?;
+    let all = hub.state.stats("all").context("no `all` stats")?;
+    let totals = hub.planner.totals();
+    let h = health.snapshot();
+    let report = serde_json::json!({
+        "site": site.id(),
+        "frames_in": h.frames_in,
+        "frames_accepted": hub.state.frames,
+        "rejected": h.rejected,
+        "people_seen": {
+            "tracks": hub.state.tracks_seen,
+            "peak_concurrent": all.people_peak,
+            "mean_concurrent": all.people_mean,
+        },
+        "heat_total_person_s": map.cells.iter().map(|c| f64::from(*c)).sum::<f64>() / gaussian_mass(site),
+        "cells_cleaned": totals.cells_cleaned,
+        "cleaning_time_s": totals.cleaning_time_s,
+        "liquid_l": totals.liquid_l,
+        "plans": totals.plans,
+    });
+    std::fs::write(out.join("report.json"), serde_json::to_vec_pretty(&report)?)?;
+    Ok(())
+}
+
+/// Sum of one unit splat over the grid, to turn summed heat back into person-seconds.
+fn gaussian_mass(site: &Site) -> f64 {
+    let mut s = Vec::new();
+    let g = site.grid;
+    let c = g.centre(g.width / 2, g.height / 2);
+    crate::grid::gaussian_splat(&g, c, site.config.hub.kernel_sigma_m, &mut s);
+    s.iter().map(|e| f64::from(e.1)).sum::<f64>().max(1e-9)
+}

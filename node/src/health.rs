@@ -1,0 +1,113 @@
+//! Health counters every process keeps, served on `proxemap/<site>/health/<process>`
+//! together with a liveliness token on the same key.
+
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use proto::keys;
+
+/// Shared, cheap-to-update counters of one process.
+#[derive(Debug)]
+pub struct Health {
+    process: String,
+    started: Instant,
+    frames_in: AtomicU64,
+    frames_out: AtomicU64,
+    drops: AtomicU64,
+    rejected: Mutex<BTreeMap<String, u64>>,
+    counters: Mutex<BTreeMap<String, u64>>,
+}
+
+impl Health {
+    pub fn new(process: impl Into<String>) -> Arc<Health> {
+        Arc::new(Health {
+            process: process.into(),
+            started: Instant::now(),
+            frames_in: AtomicU64::new(0),
+            frames_out: AtomicU64::new(0),
+            drops: AtomicU64::new(0),
+            rejected: Mutex::new(BTreeMap::new()),
+            counters: Mutex::new(BTreeMap::new()),
+        })
+    }
+
+    pub fn process(&self) -> &str {
+        &self.process
+    }
+
+    pub fn frame_in(&self) {
+        self.frames_in.fetch_add(1, Ordering::Relaxed);
+    }
+
+    pub fn frame_out(&self) {
+        self.frames_out.fetch_add(1, Ordering::Relaxed);
+    }
+
+    pub fn dropped(&self, n: u64) {
+        self.drops.fetch_add(n, Ordering::Relaxed);
+    }
+
+    /// Counts one rejected input under `reason`.
+    pub fn reject(&self, reason: &str) {
+        let mut m = self.rejected.lock().unwrap_or_else(|p| p.into_inner());
+        *m.entry(reason.to_string()).or_default() += 1;
+    }
+
+    /// Adds `n` to the process-specific counter `name`.
+    pub fn add(&self, name: &str, n: u64) {
+        let mut m = self.counters.lock().unwrap_or_else(|p| p.into_inner());
+        *m.entry(name.to_string()).or_default() += n;
+    }
+
+    /// Sets the process-specific gauge `name`.
+    pub fn set(&self, name: &str, v: u64) {
+        let mut m = self.counters.lock().unwrap_or_else(|p| p.into_inner());
+        m.insert(name.to_string(), v);
+    }
+
+    pub fn rejected_total(&self) -> u64 {
+        let m = self.rejected.lock().unwrap_or_else(|p| p.into_inner());
+        m.values().sum()
+    }
+
+    pub fn snapshot(&self) -> proto::Health {
+        proto::Health {
+            version: proto::VERSION,
+            process: self.process.clone(),
+            stamp_ns: crate::now_ns(),
+            uptime_s: self.started.elapsed().as_secs_f64(),
+            frames_in: self.frames_in.load(Ordering::Relaxed),
+            frames_out: self.frames_out.load(Ordering::Relaxed),
+            drops: self.drops.load(Ordering::Relaxed),
+            rejected: self.rejected.lock().unwrap_or_else(|p| p.into_inner()).clone(),
+            counters: self.counters.lock().unwrap_or_else(|p| p.into_inner()).clone(),
+        }
+    }
+}
+
+/// Declares the health queryable and the liveliness token of `health`'s process and
+/// answers queries until the session closes. Keep the returned token alive.
+pub async fn serve_health(
+    session: &zenoh::Session,
+    site: &str,
+    health: Arc<Health>,
+) -> anyhow::Result<zenoh::liveliness::LivelinessToken> {
+    let key = keys::health(site, health.process());
+    let token = session
+        .liveliness()
+        .declare_token(&key)
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring liveliness token {key}: {e}"))?;
+    let queryable = session
+        .declare_queryable(&key)
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring queryable {key}: {e}"))?;
+    tokio::spawn(async move {
+        while let Ok(query) = queryable.recv_async().await {
+            crate::reply(&query, &key, &health.snapshot()).await;
+        }
+    });
+    Ok(token)
+}
