@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use proto::{MaskState, Posture};
 use site::Site;
 
-use crate::{Scenario, SimPerson, Walker, World, DT_S, MAX_PEOPLE, TRUTH_SIGMA_M};
+use crate::{Scenario, SimPerson, Walker, World, MAX_PEOPLE, TRUTH_SIGMA_M};
 
 pub(crate) fn foodcourt_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt")
@@ -236,5 +236,4 @@ fn the_truth_heat_integrates_to_person_seconds() {
     let expected = 30.0 * (-d2(site.grid.centre(i, j)) / (2.0 * 0.09)).exp();
     assert!((at - expected).abs() < 1e-3, "{at} {expected}");
     assert_eq!(w.truth_density().len(), site.grid.len());
-    let _ = DT_S;
 }

@@ -1,0 +1,31 @@
+//! The `cleaner-agent` binary: parses flags, sets up tracing, calls `cleaner_agent::run`.
+
+use std::path::PathBuf;
+
+use clap::Parser;
+
+#[derive(Debug, Parser)]
+#[command(version, about = "Proxemap cleaner: pulls its dwell-time plan and carries it out")]
+struct Args {
+    /// This cleaner's id, as in site.toml.
+    #[arg(long)]
+    id: String,
+    #[arg(long, default_value = "deploy/sites/foodcourt")]
+    site: PathBuf,
+    /// Simulated seconds per wall second.
+    #[arg(long, default_value_t = 1.0)]
+    time_scale: f64,
+    /// Wall seconds between plan requests while idle.
+    #[arg(long, default_value_t = 2.0)]
+    poll_s: f64,
+    #[command(flatten)]
+    zenoh: node::ZenohArgs,
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    node::init_tracing();
+    let a = Args::parse();
+    let config = cleaner_agent::Config { site_dir: a.site, id: a.id, zenoh: a.zenoh, time_scale: a.time_scale, poll_s: a.poll_s };
+    cleaner_agent::run(config, node::shutdown_signal()).await
+}

@@ -1,0 +1,71 @@
+//! Body geometry from joints already placed in the map frame.
+
+use proto::Posture;
+
+/// Nose height over stature for an adult (anthropometric tables put it near 0.93).
+pub const NOSE_OVER_STATURE: f64 = 0.93;
+
+/// Facing from the map-frame shoulders: the body's forward axis is the shoulder line
+/// (left minus right) turned 90 degrees clockwise, so a person facing +x has the left
+/// shoulder at larger y. Returns (facing_rad, confidence); confidence falls when the
+/// shoulders appear much narrower than `expected_width_m` (seen edge-on).
+pub fn facing_from_shoulders(left: [f64; 2], right: [f64; 2], expected_width_m: f64) -> (f64, f64) {
+    let (dx, dy) = (left[0] - right[0], left[1] - right[1]);
+    let width = (dx * dx + dy * dy).sqrt();
+    if width < 1e-6 {
+        return (0.0, 0.0);
+    }
+    let facing = dy.atan2(dx) - std::f64::consts::FRAC_PI_2;
+    let facing = (facing + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    let conf = (width / expected_width_m.max(1e-3)).clamp(0.0, 1.0);
+    (facing, conf)
+}
+
+/// Posture from how high the nose is against the stature, and how fast the person moves.
+pub fn posture(nose_height_m: Option<f64>, stature_m: f64, speed_mps: f64) -> Posture {
+    match nose_height_m {
+        Some(h) if h < 0.45 * stature_m => Posture::Lying,
+        Some(h) if h < 0.78 * stature_m * NOSE_OVER_STATURE => Posture::Sitting,
+        Some(_) if speed_mps > 0.3 => Posture::Walking,
+        Some(_) => Posture::Standing,
+        None if speed_mps > 0.3 => Posture::Walking,
+        None => Posture::Unknown,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn facing_follows_the_left_shoulder_rule() {
+        // (left, right, expected facing)
+        let cases = [
+            ([0.0, 0.2], [0.0, -0.2], 0.0),
+            ([-0.2, 0.0], [0.2, 0.0], std::f64::consts::FRAC_PI_2),
+            ([0.0, -0.2], [0.0, 0.2], std::f64::consts::PI),
+            ([0.2, 0.0], [-0.2, 0.0], -std::f64::consts::FRAC_PI_2),
+        ];
+        for (l, r, want) in cases {
+            let (f, c) = facing_from_shoulders(l, r, 0.4);
+            let d = (f - want + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+            assert!(d.abs() < 1e-9, "{l:?} {r:?}: {f} != {want}");
+            assert!((c - 1.0).abs() < 1e-9);
+        }
+        assert_eq!(facing_from_shoulders([0.0, 0.0], [0.0, 0.0], 0.4).1, 0.0);
+    }
+
+    #[test]
+    fn posture_from_nose_height_and_speed() {
+        let cases = [
+            (Some(1.6), 1.72, 0.0, Posture::Standing),
+            (Some(1.6), 1.72, 1.1, Posture::Walking),
+            (Some(1.15), 1.72, 0.0, Posture::Sitting),
+            (Some(0.3), 1.72, 0.0, Posture::Lying),
+            (None, 1.72, 0.0, Posture::Unknown),
+        ];
+        for (h, s, v, want) in cases {
+            assert_eq!(posture(h, s, v), want, "{h:?} {s} {v}");
+        }
+    }
+}

@@ -1,0 +1,17 @@
+//! Perception shared by `edge-camera` and `robot-agent`: COCO-17 keypoint conventions,
+//! body geometry (facing from the shoulder line, posture), and a map-frame tracker.
+
+pub mod body;
+pub mod track;
+
+/// COCO-17 keypoint indices.
+pub mod coco {
+    pub const NOSE: usize = 0;
+    pub const L_SHOULDER: usize = 5;
+    pub const R_SHOULDER: usize = 6;
+    pub const L_HIP: usize = 11;
+    pub const R_HIP: usize = 12;
+    pub const L_ANKLE: usize = 15;
+    pub const R_ANKLE: usize = 16;
+    pub const COUNT: usize = 17;
+}
