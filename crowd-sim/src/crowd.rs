@@ -30,6 +30,13 @@ const NO_SEAT_S: (f64, f64) = (30.0, 120.0);
 const WAYPOINT_M: f64 = 0.1;
 /// A person who has hardly moved for this long plans again from where they are.
 const REPLAN_AFTER_S: f64 = 1.5;
+/// A person stuck this long squeezes past others for `GHOST_FOR_S`, so nobody waits forever.
+const GHOST_AFTER_S: f64 = 4.0;
+const GHOST_FOR_S: f64 = 2.0;
+/// A served person first steps this far sideways out of the queue line.
+const STEP_ASIDE_M: f64 = 0.6;
+/// Stands in for a seated person's position in the list of people on their feet.
+const FAR: [f64; 2] = [1e9, 1e9];
 /// A queueing person this close to their slot stands on it.
 const AT_SLOT_M: f64 = 0.03;
 
@@ -78,7 +85,11 @@ struct SeatSpot {
 struct Agent {
     pref_speed: f64,
     entrance: usize,
+    /// How long the person has hardly moved while meaning to.
     stuck_s: f64,
+    replanned: bool,
+    /// Remaining time the person may ignore others' personal space.
+    ghost_s: f64,
     activity: Activity,
 }
 
@@ -221,13 +232,9 @@ impl Crowd {
             }
             self.next_arrival_s += random::exponential(rng, self.mean_gap_s);
         }
-        // Everyone reacts to where the others stood at the start of the step, so the
-        // result does not depend on the order people are updated in.
-        let on_feet: Vec<[f64; 2]> = people
-            .iter()
-            .filter(|p| p.posture != Posture::Sitting)
-            .map(|p| p.pos_m)
-            .collect();
+        // Positions are updated in place, person by person in id order, so that two
+        // people can never step into the same gap at once.
+        let mut on_feet: Vec<[f64; 2]> = people.iter().map(feet).collect();
         let mut agents = std::mem::take(&mut self.agents);
         let mut leaving = Vec::new();
         for (k, (p, a)) in people.iter_mut().zip(agents.iter_mut()).enumerate() {
@@ -242,6 +249,7 @@ impl Crowd {
                 Fate::Stays(next) => a.activity = next,
                 Fate::Leaves => leaving.push(k),
             }
+            on_feet[k] = feet(p);
         }
         for &k in leaving.iter().rev() {
             people.remove(k);
@@ -299,6 +307,8 @@ impl Crowd {
             pref_speed,
             entrance,
             stuck_s: 0.0,
+            replanned: false,
+            ghost_s: 0.0,
             activity: Activity::Walk {
                 path,
                 next: 0,
@@ -326,13 +336,7 @@ impl Crowd {
                     return self.reach(p, a, goal, now_s, rng);
                 };
                 let last = next + 1 == path.len();
-                let max_step = a.pref_speed * DT_S;
-                let moved = self.walk(p, target, max_step, on_feet, Manners::Dodge);
-                a.stuck_s = if moved < 0.05 * max_step {
-                    a.stuck_s + DT_S
-                } else {
-                    0.0
-                };
+                self.walk(p, a, target, on_feet, Manners::Dodge);
                 let d = dist(p.pos_m, target);
                 if (last && d < 1e-6) || (!last && d < WAYPOINT_M) {
                     next += 1;
@@ -340,8 +344,8 @@ impl Crowd {
                 if next == path.len() {
                     return self.reach(p, a, goal, now_s, rng);
                 }
-                if a.stuck_s > REPLAN_AFTER_S {
-                    a.stuck_s = 0.0;
+                if a.stuck_s > REPLAN_AFTER_S && !a.replanned {
+                    a.replanned = true;
                     if let Some(end) = path.last().copied() {
                         if let Some(fresh) = self.nav.plan(p.pos_m, end) {
                             path = fresh;
@@ -362,7 +366,7 @@ impl Crowd {
                     .unwrap_or(0);
                 let slot = self.slot(stall, rank);
                 if dist(p.pos_m, slot) > AT_SLOT_M {
-                    self.walk(p, slot, a.pref_speed * DT_S, on_feet, Manners::Follow);
+                    self.walk(p, a, slot, on_feet, Manners::Follow);
                     p.facing_rad = self.counter_facing;
                     return Fate::Stays(Activity::Queue {
                         stall,
@@ -385,7 +389,7 @@ impl Crowd {
                     }),
                     Some(_) => {
                         self.stalls[stall].queue.retain(|&id| id != p.id);
-                        self.to_seat(p, a, rng)
+                        self.to_seat(p, a, stall, rng)
                     }
                 }
             }
@@ -406,17 +410,31 @@ impl Crowd {
         }
     }
 
-    /// One step towards `target`; returns the distance moved and sets posture and facing.
+    /// One step towards `target`, setting posture and facing, and keeping count of how
+    /// long the person has been stuck.
     fn walk(
         &self,
         p: &mut SimPerson,
+        a: &mut Agent,
         target: [f64; 2],
-        max_step_m: f64,
         on_feet: &[[f64; 2]],
         manners: Manners,
-    ) -> f64 {
-        let new = step_towards(&self.nav, p.pos_m, target, max_step_m, on_feet, manners);
+    ) {
+        let max_step = a.pref_speed * DT_S;
+        let ghost = a.ghost_s > 0.0;
+        let new = step_towards(&self.nav, p.pos_m, target, max_step, on_feet, manners, ghost);
         let moved = dist(new, p.pos_m);
+        a.ghost_s = (a.ghost_s - DT_S).max(0.0);
+        if moved < 0.05 * max_step.min(dist(p.pos_m, target)) {
+            a.stuck_s += DT_S;
+            if a.stuck_s > GHOST_AFTER_S {
+                a.ghost_s = GHOST_FOR_S;
+                a.stuck_s = 0.0;
+            }
+        } else {
+            a.stuck_s = 0.0;
+            a.replanned = false;
+        }
         if moved > 1e-6 {
             p.facing_rad = (new[1] - p.pos_m[1]).atan2(new[0] - p.pos_m[0]);
             p.posture = Posture::Walking;
@@ -425,7 +443,6 @@ impl Crowd {
         }
         p.pos_m = new;
         p.speed_mps = moved / DT_S;
-        moved
     }
 
     /// The end of a walk.
@@ -463,14 +480,20 @@ impl Crowd {
         }
     }
 
-    /// Served: off to a free seat, or, with none, eating standing where they are.
-    fn to_seat(&mut self, p: &mut SimPerson, a: &mut Agent, rng: &mut ChaCha8Rng) -> Fate {
+    /// Served: off to a free seat, or, with none, to eat standing somewhere.
+    fn to_seat(
+        &mut self,
+        p: &mut SimPerson,
+        a: &mut Agent,
+        stall: usize,
+        rng: &mut ChaCha8Rng,
+    ) -> Fate {
         let free: Vec<usize> = (0..self.seats.len())
             .filter(|&k| self.seats[k].taken.is_none())
             .collect();
         if !free.is_empty() {
             let seat = free[random::index(rng, free.len())];
-            if let Some(path) = self.nav.plan(p.pos_m, self.seats[seat].approach) {
+            if let Some(path) = self.leave_queue(p.pos_m, stall, self.seats[seat].approach) {
                 self.seats[seat].taken = Some(p.id);
                 return Fate::Stays(Activity::Walk {
                     path,
@@ -480,7 +503,11 @@ impl Crowd {
             }
         }
         let wait_s = random::uniform(rng, NO_SEAT_S.0, NO_SEAT_S.1);
-        match self.nav.random_floor(rng).and_then(|to| self.nav.plan(p.pos_m, to)) {
+        let path = self
+            .nav
+            .random_floor(rng)
+            .and_then(|to| self.leave_queue(p.pos_m, stall, to));
+        match path {
             Some(path) => Fate::Stays(Activity::Walk {
                 path,
                 next: 0,
@@ -488,6 +515,31 @@ impl Crowd {
             }),
             None => self.leave(p, a, false, rng),
         }
+    }
+
+    /// A path from the service point to `to` that first steps sideways out of the line
+    /// (on the side `to` lies), rather than walking back through the people queueing.
+    fn leave_queue(&self, from: [f64; 2], stall: usize, to: [f64; 2]) -> Option<Vec<[f64; 2]>> {
+        let q = self.queue_dir;
+        let side = [-q[1], q[0]];
+        let towards = (to[0] - from[0]) * side[0] + (to[1] - from[1]) * side[1];
+        let first = if towards >= 0.0 { 1.0 } else { -1.0 };
+        let service = self.stalls[stall].service;
+        for s in [first, -first] {
+            let aside = [
+                service[0] + side[0] * s * STEP_ASIDE_M,
+                service[1] + side[1] * s * STEP_ASIDE_M,
+            ];
+            if !self.nav.can_stand(aside) {
+                continue;
+            }
+            if let Some(rest) = self.nav.plan(aside, to) {
+                let mut path = vec![aside];
+                path.extend(rest);
+                return Some(path);
+            }
+        }
+        self.nav.plan(from, to)
     }
 
     /// Heads for an entrance (another one than they came by, if `through` and possible).
@@ -522,6 +574,15 @@ impl Crowd {
 fn slot_at(service: [f64; 2], dir: [f64; 2], rank: usize) -> [f64; 2] {
     let r = QUEUE_GAP_M * rank as f64;
     [service[0] + dir[0] * r, service[1] + dir[1] * r]
+}
+
+/// Where a person counts as being on their feet, for others keeping their distance.
+fn feet(p: &SimPerson) -> [f64; 2] {
+    if p.posture == Posture::Sitting {
+        FAR
+    } else {
+        p.pos_m
+    }
 }
 
 fn stand(p: &mut SimPerson, at: [f64; 2], facing: f64) {

@@ -11,8 +11,8 @@ pub(crate) struct Density {
     geom: GridGeometry,
     cells: Vec<f32>,
     /// Per-axis Gaussian factors, reused between deposits to avoid allocating.
-    gx: Vec<f64>,
-    gy: Vec<f64>,
+    gx: Vec<(f64, f64)>,
+    gy: Vec<(f64, f64)>,
 }
 
 impl Density {
@@ -34,7 +34,8 @@ impl Density {
     }
 
     /// Adds `weight` times exp(-r²/2σ²) at every cell centre within 3σ of `p`. The
-    /// Gaussian is separable, so the exponentials are computed per row and per column.
+    /// Gaussian is separable, so the exponentials are computed once per row and column;
+    /// the squared offsets are kept beside them for the round cut-off.
     pub fn deposit(&mut self, p: [f64; 2], weight: f64) {
         let g = self.geom;
         let res = g.resolution_m;
@@ -48,23 +49,22 @@ impl Density {
             return;
         }
         let (i0, i1, j0, j1) = (i0 as u32, i1 as u32, j0 as u32, j1 as u32);
-        let axis = |out: &mut Vec<f64>, from: u32, to: u32, o: f64, v: f64| {
+        let axis = |out: &mut Vec<(f64, f64)>, from: u32, to: u32, o: f64, v: f64| {
             out.clear();
             out.extend((from..=to).map(|k| {
                 let d = o + (f64::from(k) + 0.5) * res - v;
-                d * d
+                (d * d, (-d * d * inv).exp())
             }));
         };
         axis(&mut self.gx, i0, i1, g.origin_m[0], p[0]);
         axis(&mut self.gy, j0, j1, g.origin_m[1], p[1]);
         let cut2 = cutoff * cutoff;
-        for (b, &dy2) in self.gy.iter().enumerate() {
-            let row = g.index(0, j0 + b as u32);
-            let ey = (-dy2 * inv).exp();
-            for (a, &dx2) in self.gx.iter().enumerate() {
+        for (b, &(dy2, ey)) in self.gy.iter().enumerate() {
+            let row = g.index(i0, j0 + b as u32);
+            let wy = weight * ey;
+            for (a, &(dx2, ex)) in self.gx.iter().enumerate() {
                 if dx2 + dy2 <= cut2 {
-                    let v = weight * ey * (-dx2 * inv).exp();
-                    self.cells[row + (i0 as usize + a)] += v as f32;
+                    self.cells[row + a] += (wy * ex) as f32;
                 }
             }
         }

@@ -31,3 +31,4 @@ pub use world::{World, DT_S};
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)] mod diag_tmp;

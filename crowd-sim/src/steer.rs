@@ -1,4 +1,4 @@
-//! Local motion: slowing for and side-stepping around people ahead, never into furniture.
+//! Local motion: slowing for and stepping around people nearby, never into furniture.
 
 use crate::nav::{dist, NavGrid};
 
@@ -10,19 +10,27 @@ const CONTACT_M: f64 = 0.25;
 const MIN_SLOW: f64 = 0.2;
 /// Side-step strength relative to the walking direction.
 const SIDESTEP: f64 = 0.6;
+/// A step may not bring two people on their feet closer than this (centre to centre).
+pub(crate) const MIN_SEPARATION_M: f64 = 0.35;
+/// Turns tried, in order, when the way ahead is taken (radians, towards the dodge side).
+const TURNS: [f64; 4] = [0.6, 1.2, 1.8, 2.4];
+/// Stepping around someone is at least this fraction of the full step.
+const TURN_STEP: f64 = 0.5;
 
 /// How a walker moves around others.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Manners {
-    /// Slow down and side-step (free walking).
+    /// Slow down, side-step, and turn to walk around people (free walking).
     Dodge,
     /// Only slow down, keeping to the line (moving up in a queue).
     Follow,
 }
 
-/// One step of at most `max_step_m` from `pos` towards `target`, given the positions of
-/// everyone else who is on their feet. Returns the new position; it is always a place
-/// `nav` lets a body stand, or `pos` itself.
+/// One step of at most `max_step_m` from `pos` towards `target`, given where the others on
+/// their feet are (`pos` itself may be among them and is ignored). The new position is
+/// always a place `nav` lets a body stand, or `pos` itself. Unless `ghost`, a step never
+/// brings anyone closer than `MIN_SEPARATION_M`; ghosting lets a walker who has been
+/// stuck for a long time squeeze through, so no crowd can deadlock.
 pub(crate) fn step_towards(
     nav: &NavGrid,
     pos: [f64; 2],
@@ -30,6 +38,7 @@ pub(crate) fn step_towards(
     max_step_m: f64,
     others: &[[f64; 2]],
     manners: Manners,
+    ghost: bool,
 ) -> [f64; 2] {
     let d = dist(pos, target);
     if d < 1e-9 {
@@ -46,11 +55,8 @@ pub(crate) fn step_towards(
             continue;
         }
         let ahead = (r[0] * dir[0] + r[1] * dir[1]) / rd;
-        if ahead <= 0.3 {
-            continue;
-        }
-        // Someone beyond the target does not block it.
-        if rd * ahead > d + CONTACT_M {
+        // Someone beside, behind or beyond the target does not block the way.
+        if ahead <= 0.3 || rd * ahead > d + CONTACT_M {
             continue;
         }
         let f = ((rd - CONTACT_M) / (SLOW_RANGE_M - CONTACT_M)).clamp(MIN_SLOW, 1.0);
@@ -60,21 +66,51 @@ pub(crate) fn step_towards(
         let away = if their_side > 0.0 { -1.0 } else { 1.0 };
         side += away * SIDESTEP * (1.0 - rd / SLOW_RANGE_M);
     }
+    let ok = |c: [f64; 2]| nav.can_stand(c) && (ghost || keeps_apart(pos, c, others));
     let step = (max_step_m * slow).min(d);
-    let straight = [pos[0] + dir[0] * step, pos[1] + dir[1] * step];
+    if d <= step && ok(target) {
+        return target;
+    }
+    let along = |v: [f64; 2], len: f64| {
+        let n = v[0].hypot(v[1]);
+        [pos[0] + v[0] / n * len, pos[1] + v[1] / n * len]
+    };
     if manners == Manners::Dodge && side != 0.0 {
-        let m = [dir[0] + right[0] * side, dir[1] + right[1] * side];
-        let n = m[0].hypot(m[1]);
-        let dodged = [pos[0] + m[0] / n * step, pos[1] + m[1] / n * step];
-        if nav.can_stand(dodged) {
+        let dodged = along([dir[0] + right[0] * side, dir[1] + right[1] * side], step);
+        if ok(dodged) {
             return dodged;
         }
     }
-    if nav.can_stand(straight) {
-        straight
-    } else {
-        pos
+    let straight = along(dir, step);
+    if ok(straight) {
+        return straight;
     }
+    if manners == Manners::Dodge {
+        // Turn towards the dodge side first (clockwise is to the right).
+        let sign = if side < 0.0 { 1.0 } else { -1.0 };
+        let turn_step = (max_step_m * slow.max(TURN_STEP)).min(d);
+        for a in TURNS {
+            for s in [sign, -sign] {
+                let (sn, cs) = (s * a).sin_cos();
+                let v = [dir[0] * cs - dir[1] * sn, dir[0] * sn + dir[1] * cs];
+                let c = along(v, turn_step);
+                if ok(c) {
+                    return c;
+                }
+            }
+        }
+    }
+    pos
+}
+
+/// Whether moving from `from` to `to` keeps everyone at least `MIN_SEPARATION_M` away, or
+/// at least brings nobody closer (people who already overlap may move apart).
+fn keeps_apart(from: [f64; 2], to: [f64; 2], others: &[[f64; 2]]) -> bool {
+    others.iter().all(|&q| {
+        let before = dist(from, q);
+        let after = dist(to, q);
+        before < 1e-9 || after >= MIN_SEPARATION_M || after >= before
+    })
 }
 
 #[cfg(test)]
@@ -85,19 +121,27 @@ mod tests {
     fn walkers_slow_and_sidestep_for_someone_ahead_but_not_behind() {
         let site = crate::tests::foodcourt();
         let nav = NavGrid::new(&site.map);
-        let pos = [7.5, 1.0];
-        let target = [7.5, 5.0];
-        let free = step_towards(&nav, pos, target, 0.12, &[], Manners::Dodge);
+        let go = |others: &[[f64; 2]], manners, ghost| {
+            step_towards(&nav, [7.5, 1.0], [7.5, 5.0], 0.12, others, manners, ghost)
+        };
+        let free = go(&[], Manners::Dodge, false);
         assert!((free[1] - 1.12).abs() < 1e-9 && free[0] == 7.5, "{free:?}");
-        let behind = step_towards(&nav, pos, target, 0.12, &[[7.5, 0.7]], Manners::Dodge);
-        assert_eq!(behind, free);
-        let blocked = step_towards(&nav, pos, target, 0.12, &[[7.5, 1.3]], Manners::Dodge);
-        assert!(blocked[1] - 1.0 < 0.05, "{blocked:?}");
-        assert!(blocked[0] > 7.5, "keeps right when dead ahead: {blocked:?}");
-        let queued = step_towards(&nav, pos, target, 0.12, &[[7.5, 1.3]], Manners::Follow);
-        assert!(queued[0] == 7.5 && queued[1] > 1.0 && queued[1] < 1.05, "{queued:?}");
+        assert_eq!(go(&[[7.5, 0.7]], Manners::Dodge, false), free, "behind");
+        assert_eq!(go(&[[7.1, 1.0]], Manners::Dodge, false), free, "beside");
+        // Someone 0.5 m dead ahead: slower, and to the right.
+        let dodged = go(&[[7.5, 1.5]], Manners::Dodge, false);
+        assert!(dodged[1] > 1.0 && dodged[1] < 1.1 && dodged[0] > 7.5, "{dodged:?}");
+        // Someone at the separation limit ahead: no step brings the walker closer.
+        let ahead = [7.5, 1.0 + MIN_SEPARATION_M];
+        let around = go(&[ahead], Manners::Dodge, false);
+        assert!(dist(around, ahead) >= MIN_SEPARATION_M - 1e-9, "{around:?}");
+        assert!(dist(around, [7.5, 1.0]) > 0.05, "turns to walk around: {around:?}");
+        // In a queue nobody turns away; they wait, unless ghosting.
+        assert_eq!(go(&[ahead], Manners::Follow, false), [7.5, 1.0]);
+        let ghost = go(&[ahead], Manners::Follow, true);
+        assert!(ghost[0] == 7.5 && ghost[1] > 1.0, "{ghost:?}");
         // Never into the chair south of the table at (6.4, 2.6): the walker stays put.
-        let table = step_towards(&nav, [6.4, 1.3], [6.4, 2.6], 0.3, &[], Manners::Dodge);
+        let table = step_towards(&nav, [6.4, 1.3], [6.4, 2.6], 0.3, &[], Manners::Dodge, true);
         assert_eq!(table, [6.4, 1.3]);
     }
 }

@@ -160,8 +160,8 @@ impl Planner {
     pub fn totals(&self) -> CleaningTotals {
         CleaningTotals {
             cells_cleaned: self.cells_cleaned,
-            cleaning_time_s: self.reported.values().map(|r| r.1).sum(),
-            liquid_l: self.reported.values().map(|r| r.0).sum(),
+            cleaning_time_s: self.reported.values().map(|r| r.1).sum::<f64>() + 0.0,
+            liquid_l: self.reported.values().map(|r| r.0).sum::<f64>() + 0.0,
             plans: self.reported.len() as u64,
         }
     }

@@ -126,3 +126,30 @@ mod tests {
         assert!(bad.to_config(Role::Node).is_err());
     }
 }
+
+/// Flags of a process fed by the crowd simulator.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SimArgs {
+    /// Unix ns at which simulated time 0 was; processes given the same value see the
+    /// same crowd at the same moment. Default: now.
+    #[arg(long)]
+    pub sim_epoch_ns: Option<u64>,
+    /// Simulated seconds per wall second.
+    #[arg(long, default_value_t = 1.0)]
+    pub time_scale: f64,
+    /// `crowd`, or `walk:x0,y0;x1,y1;...[@speed]` for one scripted walker.
+    #[arg(long, default_value = "crowd")]
+    pub scenario: String,
+    /// Overrides the site's simulator seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+impl SimArgs {
+    pub fn clock(&self) -> crate::SimClock {
+        crate::SimClock {
+            epoch_ns: self.sim_epoch_ns.unwrap_or_else(crate::now_ns),
+            time_scale: self.time_scale.max(1e-3),
+        }
+    }
+}

@@ -6,9 +6,9 @@ mod health;
 mod time;
 mod wire;
 
-pub use args::{Role, ZenohArgs};
+pub use args::{Role, SimArgs, ZenohArgs};
 pub use health::{serve_health, Health};
-pub use time::{now_ns, shutdown_signal, Clock, WallClock};
+pub use time::{now_ns, shutdown_signal, Clock, SimClock, WallClock};
 pub use wire::{decode_bytes, format_of, publish, query_format, reply};
 
 /// Sets up `tracing` from `RUST_LOG` (default `info`), logging to stderr.

@@ -48,3 +48,32 @@ pub async fn shutdown_signal() {
         let _ = ctrl_c.await;
     }
 }
+
+/// The shared clock of simulated processes: simulated time `t_s` runs `time_scale` times
+/// faster than the wall clock from `epoch_ns`, and a frame taken at `t_s` is stamped
+/// `epoch_ns + t_s`. Processes given the same epoch and scale agree on the simulation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimClock {
+    pub epoch_ns: u64,
+    pub time_scale: f64,
+}
+
+impl SimClock {
+    /// Simulated seconds since the epoch, now.
+    pub fn sim_now_s(&self) -> f64 {
+        now_ns().saturating_sub(self.epoch_ns) as f64 / 1e9 * self.time_scale
+    }
+
+    /// The Unix stamp of simulated time `t_s`.
+    pub fn stamp_ns(&self, t_s: f64) -> u64 {
+        self.epoch_ns + (t_s.max(0.0) * 1e9) as u64
+    }
+
+    /// Sleeps until simulated time `t_s` (returns at once if it has passed).
+    pub async fn sleep_until(&self, t_s: f64) {
+        let ahead_s = (t_s - self.sim_now_s()) / self.time_scale.max(1e-9);
+        if ahead_s > 0.0 {
+            tokio::time::sleep(std::time::Duration::from_secs_f64(ahead_s)).await;
+        }
+    }
+}

@@ -4,6 +4,15 @@ use proto::Posture;
 
 /// Nose height over stature for an adult (anthropometric tables put it near 0.93).
 pub const NOSE_OVER_STATURE: f64 = 0.93;
+/// Height of the ankle joint above the floor.
+pub const ANKLE_HEIGHT_M: f64 = 0.08;
+/// Stature assumed when classifying posture from nose height alone.
+pub const REFERENCE_STATURE_M: f64 = 1.70;
+/// Nose-to-shoulder-line drop, and shoulder-line-to-hip drop over stature.
+pub const NOSE_TO_SHOULDER_M: f64 = 0.22;
+pub const HIP_OVER_STATURE: f64 = 0.53;
+/// Hip height of a seated person.
+pub const SEATED_HIP_M: f64 = 0.45;
 
 /// Facing from the map-frame shoulders: the body's forward axis is the shoulder line
 /// (left minus right) turned 90 degrees clockwise, so a person facing +x has the left
