@@ -7,7 +7,7 @@ use site::SimConfig;
 use crate::nav::{dist, NavGrid};
 use crate::person::{Body, SimPerson};
 use crate::random;
-use crate::steer::{step_towards, Manners};
+use crate::steer::{step_towards, Manners, MIN_SEPARATION_M};
 use crate::world::DT_S;
 
 /// No arrivals are let in while this many people are present.
@@ -35,6 +35,10 @@ const GHOST_AFTER_S: f64 = 4.0;
 const GHOST_FOR_S: f64 = 2.0;
 /// A served person first steps this far sideways out of the queue line.
 const STEP_ASIDE_M: f64 = 0.6;
+/// People leaving are gone once this close to the entrance.
+const OUT_OF_DOOR_M: f64 = 0.4;
+/// Random destinations keep this far from queue lines, seats' approach points and doors.
+const KEEP_CLEAR_M: f64 = 0.6;
 /// Stands in for a seated person's position in the list of people on their feet.
 const FAR: [f64; 2] = [1e9, 1e9];
 /// A queueing person this close to their slot stands on it.
@@ -130,7 +134,7 @@ enum Fate {
 
 impl Crowd {
     pub fn new(map: &site::OccupancyMap, cfg: &SimConfig, rng: &mut ChaCha8Rng) -> Crowd {
-        let nav = NavGrid::new(map);
+        let mut nav = NavGrid::new(map);
         let qn = cfg.queue_dir[0].hypot(cfg.queue_dir[1]);
         let queue_dir = if qn > 1e-9 {
             [cfg.queue_dir[0] / qn, cfg.queue_dir[1] / qn]
@@ -177,6 +181,13 @@ impl Crowd {
                     })
             })
             .collect();
+        // People standing around should not stand in a queue, a doorway or a seat's way.
+        let mut keep_clear: Vec<[f64; 2]> = entrances.clone();
+        for s in &stalls {
+            keep_clear.extend((0..s.slots).map(|k| slot_at(s.service, queue_dir, k)));
+        }
+        keep_clear.extend(seats.iter().map(|s: &SeatSpot| s.approach));
+        nav.restrict_floor(|p| keep_clear.iter().all(|&q| dist(p, q) >= KEEP_CLEAR_M));
         let mean_gap_s = if cfg.arrivals_per_min > 0.0 && !entrances.is_empty() {
             60.0 / cfg.arrivals_per_min
         } else {
@@ -227,8 +238,9 @@ impl Crowd {
     /// Advances everyone to time `now_s` (the end of this step).
     pub fn step(&mut self, people: &mut Vec<SimPerson>, now_s: f64, rng: &mut ChaCha8Rng) {
         while self.next_arrival_s <= now_s {
-            if people.len() < MAX_PEOPLE {
-                self.arrive(people, rng);
+            // Someone in every doorway holds the arrival back to the next step.
+            if people.len() < MAX_PEOPLE && !self.arrive(people, rng) {
+                break;
             }
             self.next_arrival_s += random::exponential(rng, self.mean_gap_s);
         }
@@ -258,8 +270,19 @@ impl Crowd {
         self.agents = agents;
     }
 
-    fn arrive(&mut self, people: &mut Vec<SimPerson>, rng: &mut ChaCha8Rng) {
-        let entrance = random::index(rng, self.entrances.len());
+    /// Lets one person in; `false` if every entrance has someone standing in it.
+    fn arrive(&mut self, people: &mut Vec<SimPerson>, rng: &mut ChaCha8Rng) -> bool {
+        let n = self.entrances.len();
+        let first = random::index(rng, n);
+        let free = |e: &usize| {
+            let at = self.entrances[*e];
+            people
+                .iter()
+                .all(|p| p.posture == Posture::Sitting || dist(p.pos_m, at) >= MIN_SEPARATION_M)
+        };
+        let Some(entrance) = (0..n).map(|k| (first + k) % n).find(free) else {
+            return false;
+        };
         let start = self.entrances[entrance];
         let body = Body::draw(rng, self.mask_share);
         let pref_speed = random::uniform(rng, SPEED_MPS.0, SPEED_MPS.1);
@@ -294,7 +317,7 @@ impl Crowd {
                 .map(|path| (path, Goal::Linger { wait_s }));
         }
         let Some((path, goal)) = plan else {
-            return;
+            return true;
         };
         self.next_id += 1;
         let facing = path
@@ -315,6 +338,7 @@ impl Crowd {
                 goal,
             },
         });
+        true
     }
 
     fn update(
@@ -338,7 +362,12 @@ impl Crowd {
                 let last = next + 1 == path.len();
                 self.walk(p, a, target, on_feet, Manners::Dodge);
                 let d = dist(p.pos_m, target);
-                if (last && d < 1e-6) || (!last && d < WAYPOINT_M) {
+                let arrived = match goal {
+                    _ if !last => d < WAYPOINT_M,
+                    Goal::Leave => d < OUT_OF_DOOR_M,
+                    _ => d < 1e-6,
+                };
+                if arrived {
                     next += 1;
                 }
                 if next == path.len() {

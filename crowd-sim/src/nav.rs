@@ -58,6 +58,11 @@ impl NavGrid {
         nav
     }
 
+    /// Keeps only the random destinations for which `keep` holds.
+    pub fn restrict_floor(&mut self, keep: impl Fn([f64; 2]) -> bool) {
+        self.floor.retain(|&p| keep(p));
+    }
+
     /// Whether a body centre may be at `p`.
     pub fn can_stand(&self, p: [f64; 2]) -> bool {
         self.cell(p).is_some_and(|k| self.hard[k])

@@ -275,3 +275,168 @@ impl Lens<'_> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::skeleton::ANKLE_Z_M;
+    use crate::tests::{foodcourt, scripted};
+    use nalgebra::Vector3;
+    use site::camera_pose;
+
+    const L_ANKLE: usize = 15;
+    const R_ANKLE: usize = 16;
+
+    /// The demo site's first camera, in the south-west corner looking north-east.
+    fn cam1(site: &site::Site) -> CameraModel {
+        CameraModel::from_config(&site.config.cameras[0])
+    }
+
+    /// A point `d` metres from cam-1 along its heading.
+    fn ahead_of_cam1(d: f64) -> [f64; 2] {
+        let yaw: f64 = 0.6541;
+        [0.5 + d * yaw.cos(), 0.5 + d * yaw.sin()]
+    }
+
+    fn visible(o: &Observed2d) -> usize {
+        o.keypoints.iter().filter(|k| k[2] > 0.0).count()
+    }
+
+    #[test]
+    fn noiseless_keypoints_reproject_onto_the_truth() {
+        let site = foodcourt();
+        let spots = [[5.0, 4.0], [9.0, 7.0], [3.0, 8.0]];
+        let paths: Vec<&[[f64; 2]]> = spots.iter().map(std::slice::from_ref).collect();
+        let world = scripted(&site, &paths, 1.0, false);
+        let mut cam = VirtualCamera::new(cam1(&site), 0.0, 3).with_dropout(0.0);
+        let seen = cam.observe(&world);
+        assert_eq!(seen.iter().map(|o| o.truth_id).collect::<Vec<_>>(), [1, 2, 3]);
+        for (o, p) in seen.iter().zip(world.people()) {
+            let truth = skeleton(p);
+            for j in [L_ANKLE, R_ANKLE] {
+                let [u, v, score] = o.keypoints[j];
+                assert!((0.6..=0.95).contains(&score), "{score}");
+                let back = cam
+                    .model()
+                    .pixel_to_plane(f64::from(u), f64::from(v), ANKLE_Z_M)
+                    .expect("hits the ankle plane");
+                assert!((back - truth[j]).norm() < 0.01, "{back} {}", truth[j]);
+            }
+            // The feet pixel (between the ankles) lands on the person's floor position.
+            let u = f64::from(o.keypoints[L_ANKLE][0] + o.keypoints[R_ANKLE][0]) / 2.0;
+            let v = f64::from(o.keypoints[L_ANKLE][1] + o.keypoints[R_ANKLE][1]) / 2.0;
+            let feet = cam.model().pixel_to_plane(u, v, ANKLE_Z_M).expect("floor");
+            let err = (feet.x - p.pos_m[0]).hypot(feet.y - p.pos_m[1]);
+            assert!(err < 0.05, "{err} for {p:?}");
+        }
+    }
+
+    #[test]
+    fn noise_moves_keypoints_by_about_noise_px() {
+        let site = foodcourt();
+        let world = scripted(&site, &[&[[6.0, 5.0]]], 1.0, false);
+        let mut exact = VirtualCamera::new(cam1(&site), 0.0, 1).with_dropout(0.0);
+        let mut noisy = VirtualCamera::new(cam1(&site), 2.0, 1).with_dropout(0.0);
+        let truth = exact.observe(&world).remove(0);
+        let mut sq = 0.0;
+        let mut n = 0;
+        for _ in 0..200 {
+            let o = noisy.observe(&world).remove(0);
+            for (a, b) in o.keypoints.iter().zip(&truth.keypoints) {
+                sq += f64::from((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2));
+                n += 2;
+            }
+        }
+        let rms = (sq / f64::from(n)).sqrt();
+        assert!((rms - 2.0).abs() < 0.2, "{rms}");
+    }
+
+    #[test]
+    fn the_nearer_person_hides_the_farther_ones_lower_body() {
+        let site = foodcourt();
+        let (near, far) = (ahead_of_cam1(3.0), ahead_of_cam1(6.0));
+        let alone = scripted(&site, &[&[far]], 1.0, false);
+        let both = scripted(&site, &[&[far], &[near]], 1.0, false);
+        let mut cam = VirtualCamera::new(cam1(&site), 0.0, 5).with_dropout(0.0);
+        let seen_alone = cam.observe(&alone);
+        assert_eq!(seen_alone.len(), 1);
+        assert_eq!(visible(&seen_alone[0]), 17);
+        let seen = cam.observe(&both);
+        let near_obs = seen.iter().find(|o| o.truth_id == 2).expect("near person seen");
+        assert_eq!(visible(near_obs), 17, "nobody hides the near person");
+        // Seen from above, the far person's head rises above the near one's; the legs do not.
+        if let Some(far_obs) = seen.iter().find(|o| o.truth_id == 1) {
+            assert!(visible(far_obs) < 17, "{far_obs:?}");
+            assert_eq!(far_obs.keypoints[L_ANKLE], [0.0; 3]);
+            assert_eq!(far_obs.keypoints[R_ANKLE], [0.0; 3]);
+        }
+    }
+
+    #[test]
+    fn people_out_of_view_or_range_are_not_reported() {
+        let site = foodcourt();
+        // Behind the camera, far off to the side, and 30 m away along the axis.
+        let spots = [[0.2, 0.2], [15.5, 0.3], ahead_of_cam1(30.0), ahead_of_cam1(5.0)];
+        let paths: Vec<&[[f64; 2]]> = spots.iter().map(std::slice::from_ref).collect();
+        let world = scripted(&site, &paths, 1.0, false);
+        let mut cam = VirtualCamera::new(cam1(&site), 0.0, 5).with_dropout(0.0);
+        let ids: Vec<u64> = cam.observe(&world).iter().map(|o| o.truth_id).collect();
+        assert_eq!(ids, [4]);
+    }
+
+    #[test]
+    fn dropout_misses_about_its_share_and_the_same_seed_repeats() {
+        let site = foodcourt();
+        let world = scripted(&site, &[&[[6.0, 5.0]]], 1.0, false);
+        let mut a = VirtualCamera::new(cam1(&site), 1.5, 77);
+        let mut b = VirtualCamera::new(cam1(&site), 1.5, 77);
+        let mut missed = 0;
+        for _ in 0..400 {
+            let oa = a.observe(&world);
+            assert_eq!(oa, b.observe(&world));
+            missed += 17 - oa.first().map_or(0, visible);
+        }
+        let share = f64::from(missed) / (400.0 * 17.0);
+        assert!((share - DEFAULT_DROPOUT).abs() < 0.015, "{share}");
+    }
+
+    #[test]
+    fn rgbd_depth_is_along_the_optical_axis_and_range_limited() {
+        let site = foodcourt();
+        // The robot's head at 1.0 m looks north, level.
+        let pose = camera_pose(Vector3::new(7.5, 1.2, 1.0), std::f64::consts::FRAC_PI_2, 0.0);
+        let world = scripted(&site, &[&[[7.5, 4.0]], &[[7.5, 7.0]]], 1.0, false);
+        let mut rgbd = VirtualRgbd::new(640, 480, 525.0, 525.0, 320.0, 240.0, 0.0, 4.0, 9)
+            .with_noise_px(0.0)
+            .with_dropout(0.0);
+        let seen = rgbd.observe(&world, &pose);
+        assert_eq!(seen.len(), 1, "the person 5.8 m away is beyond range");
+        let o = &seen[0];
+        assert_eq!(o.truth_id, 1);
+        let model = rgbd.model_at(&pose);
+        let truth = skeleton(&world.people()[0]);
+        let mut seen_joints = 0;
+        for (k, t) in o.keypoints.iter().zip(&truth) {
+            if k[2] == 0.0 {
+                assert_eq!(*k, [0.0; 4]);
+                continue;
+            }
+            seen_joints += 1;
+            // Looking along +y, depth is the y distance.
+            assert!((f64::from(k[3]) - (t.y - 1.2)).abs() < 1e-4, "{k:?} {t}");
+            let cam_pt = model.backproject(f64::from(k[0]), f64::from(k[1]), f64::from(k[3]));
+            assert!((pose * cam_pt - t).norm() < 1e-3);
+        }
+        // From 1 m high at 2.8 m, a 58 degree field of view sees about 1.8 m: feet and
+        // head are at the edges, so most but perhaps not all joints are in the image.
+        assert!(seen_joints >= 12, "{seen_joints}");
+        let mut noisy = VirtualRgbd::new(640, 480, 525.0, 525.0, 320.0, 240.0, 0.05, 4.0, 9);
+        let depths: Vec<f64> = (0..100)
+            .flat_map(|_| noisy.observe(&world, &pose))
+            .filter(|o| o.keypoints[11][2] > 0.0)
+            .map(|o| f64::from(o.keypoints[11][3]) - (truth[11].y - 1.2))
+            .collect();
+        let rms = (depths.iter().map(|d| d * d).sum::<f64>() / depths.len() as f64).sqrt();
+        assert!((rms - 0.05).abs() < 0.015, "{rms}");
+    }
+}

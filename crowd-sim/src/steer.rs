@@ -140,8 +140,11 @@ mod tests {
         assert_eq!(go(&[ahead], Manners::Follow, false), [7.5, 1.0]);
         let ghost = go(&[ahead], Manners::Follow, true);
         assert!(ghost[0] == 7.5 && ghost[1] > 1.0, "{ghost:?}");
-        // Never into the chair south of the table at (6.4, 2.6): the walker stays put.
-        let table = step_towards(&nav, [6.4, 1.3], [6.4, 2.6], 0.3, &[], Manners::Dodge, true);
-        assert_eq!(table, [6.4, 1.3]);
+        // Never into the chair south of the table at (6.4, 2.6): in line the walker stays
+        // put, free they turn aside.
+        let chair = |m| step_towards(&nav, [6.4, 1.3], [6.4, 2.6], 0.3, &[], m, true);
+        assert_eq!(chair(Manners::Follow), [6.4, 1.3]);
+        let aside = chair(Manners::Dodge);
+        assert!(nav.can_stand(aside) && aside[0] != 6.4, "{aside:?}");
     }
 }
