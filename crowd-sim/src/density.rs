@@ -42,19 +42,31 @@ impl Density {
         let cutoff = CUTOFF_SIGMAS * TRUTH_SIGMA_M;
         let inv = 1.0 / (2.0 * TRUTH_SIGMA_M * TRUTH_SIGMA_M);
         let lo = |v: f64, o: f64| ((v - cutoff - o) / res - 0.5).ceil().max(0.0);
-        let hi = |v: f64, o: f64, n: u32| ((v + cutoff - o) / res - 0.5).floor().min(f64::from(n) - 1.0);
+        let hi = |v: f64, o: f64, n: u32| {
+            ((v + cutoff - o) / res - 0.5)
+                .floor()
+                .min(f64::from(n) - 1.0)
+        };
         let (i0, i1) = (lo(p[0], g.origin_m[0]), hi(p[0], g.origin_m[0], g.width));
         let (j0, j1) = (lo(p[1], g.origin_m[1]), hi(p[1], g.origin_m[1], g.height));
         if i0 > i1 || j0 > j1 {
             return;
         }
         let (i0, i1, j0, j1) = (i0 as u32, i1 as u32, j0 as u32, j1 as u32);
+        // exp(-a d²) along evenly spaced d by recurrence: the ratio of neighbours is
+        // itself geometric, so each axis costs three exponentials instead of nineteen.
+        let step_ratio = (-2.0 * inv * res * res).exp();
         let axis = |out: &mut Vec<(f64, f64)>, from: u32, to: u32, o: f64, v: f64| {
             out.clear();
-            out.extend((from..=to).map(|k| {
-                let d = o + (f64::from(k) + 0.5) * res - v;
-                (d * d, (-d * d * inv).exp())
-            }));
+            let d0 = o + (f64::from(from) + 0.5) * res - v;
+            let mut e = (-d0 * d0 * inv).exp();
+            let mut q = (-inv * (2.0 * d0 * res + res * res)).exp();
+            for k in 0..=(to - from) {
+                let d = d0 + f64::from(k) * res;
+                out.push((d * d, e));
+                e *= q;
+                q *= step_ratio;
+            }
         };
         axis(&mut self.gx, i0, i1, g.origin_m[0], p[0]);
         axis(&mut self.gy, j0, j1, g.origin_m[1], p[1]);
@@ -89,7 +101,10 @@ mod tests {
         assert!((peak - 0.5).abs() < 1e-6, "{peak}");
         let volume: f64 = d.cells().iter().map(|&c| f64::from(c)).sum::<f64>() * 0.01;
         let expected = 0.5 * std::f64::consts::TAU * 0.09 * (1.0 - (-4.5f64).exp());
-        assert!((volume / expected - 1.0).abs() < 0.01, "{volume} {expected}");
+        assert!(
+            (volume / expected - 1.0).abs() < 0.01,
+            "{volume} {expected}"
+        );
         // Nothing beyond 3 sigma.
         assert_eq!(d.cells()[geom.index(20 + 10, 19)], 0.0);
         assert!(d.cells()[geom.index(20 + 8, 19)] > 0.0);

@@ -7,8 +7,8 @@
 
 mod crowd;
 mod density;
-mod nav;
 mod person;
+mod places;
 mod random;
 mod run;
 mod scenario;
@@ -17,9 +17,10 @@ mod skeleton;
 mod steer;
 mod world;
 
-pub use crowd::{Census, MAX_PEOPLE, QUEUE_GAP_M};
+pub use crowd::{Census, MAX_PEOPLE};
 pub use density::TRUTH_SIGMA_M;
 pub use person::SimPerson;
+pub use places::QUEUE_GAP_M;
 pub use run::{run, RunConfig, RunError, Summary};
 pub use scenario::{Scenario, ScenarioError, Walker, DEFAULT_WALK_SPEED_MPS};
 pub use sensors::{
@@ -31,4 +32,3 @@ pub use world::{World, DT_S};
 
 #[cfg(test)]
 mod tests;
-#[cfg(test)] mod diag_tmp;

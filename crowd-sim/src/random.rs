@@ -44,8 +44,23 @@ mod tests {
         let xs: Vec<f64> = (0..n).map(|_| normal(&mut rng)).collect();
         let mean = xs.iter().sum::<f64>() / n as f64;
         let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
-        assert!(mean.abs() < 0.03 && (var - 1.0).abs() < 0.05, "{mean} {var}");
+        assert!(
+            mean.abs() < 0.03 && (var - 1.0).abs() < 0.05,
+            "{mean} {var}"
+        );
         let e = (0..n).map(|_| exponential(&mut rng, 4.0)).sum::<f64>() / n as f64;
         assert!((e - 4.0).abs() < 0.15, "{e}");
+    }
+}
+
+/// A uniformly drawn floor point of a navigation grid's main area.
+pub(crate) trait RandomFloor {
+    fn random_floor_with(&self, rng: &mut ChaCha8Rng) -> Option<[f64; 2]>;
+}
+
+impl RandomFloor for nav::NavGrid {
+    fn random_floor_with(&self, rng: &mut ChaCha8Rng) -> Option<[f64; 2]> {
+        let floor = self.floor();
+        (!floor.is_empty()).then(|| floor[index(rng, floor.len())])
     }
 }

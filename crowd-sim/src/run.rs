@@ -153,7 +153,11 @@ mod tests {
         let mut report = Vec::new();
         let summary = run(&config, &mut report).expect("runs");
         let text = String::from_utf8(report).expect("utf-8");
-        assert_eq!(text.lines().filter(|l| l.starts_with("minute")).count(), 2, "{text}");
+        assert_eq!(
+            text.lines().filter(|l| l.starts_with("minute")).count(),
+            2,
+            "{text}"
+        );
         let json: serde_json::Value =
             serde_json::from_slice(&std::fs::read(out.join("truth.json")).expect("written"))
                 .expect("json");
@@ -169,6 +173,9 @@ mod tests {
             minutes: -1.0,
             ..config
         };
-        assert!(matches!(run(&bad, &mut Vec::new()), Err(RunError::Minutes(_))));
+        assert!(matches!(
+            run(&bad, &mut Vec::new()),
+            Err(RunError::Minutes(_))
+        ));
     }
 }

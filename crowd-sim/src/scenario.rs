@@ -114,7 +114,10 @@ mod tests {
             ("crowd", Ok(Scenario::Crowd)),
             (" crowd ", Ok(Scenario::Crowd)),
             ("walk:1,2;3,4", Ok(walk(&[[1.0, 2.0], [3.0, 4.0]], 1.2))),
-            ("walk:1.5,2;3,4.25;@0.8", Ok(walk(&[[1.5, 2.0], [3.0, 4.25]], 0.8))),
+            (
+                "walk:1.5,2;3,4.25;@0.8",
+                Ok(walk(&[[1.5, 2.0], [3.0, 4.25]], 0.8)),
+            ),
             ("walk:1,2", Ok(walk(&[[1.0, 2.0]], 1.2))),
             ("walk:1;3,4", Err(ScenarioError::Waypoint("1".into()))),
             ("walk:1,2@-1", Err(ScenarioError::Speed("-1".into()))),

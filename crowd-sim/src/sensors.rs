@@ -160,11 +160,7 @@ impl VirtualRgbd {
 
     /// The people seen from `map_from_camera` now, in id order. Map obstacles do not
     /// occlude (the food court's furniture is below head height and its walls enclose it).
-    pub fn observe(
-        &mut self,
-        world: &World,
-        map_from_camera: &Isometry3<f64>,
-    ) -> Vec<Observed3d> {
+    pub fn observe(&mut self, world: &World, map_from_camera: &Isometry3<f64>) -> Vec<Observed3d> {
         let model = self.model_at(map_from_camera);
         let lens = Lens {
             model: &model,
@@ -281,8 +277,7 @@ mod tests {
     use super::*;
     use crate::skeleton::ANKLE_Z_M;
     use crate::tests::{foodcourt, scripted};
-    use nalgebra::Vector3;
-    use site::camera_pose;
+    use site::CameraConfig;
 
     const L_ANKLE: usize = 15;
     const R_ANKLE: usize = 16;
@@ -305,17 +300,21 @@ mod tests {
     #[test]
     fn noiseless_keypoints_reproject_onto_the_truth() {
         let site = foodcourt();
-        let spots = [[5.0, 4.0], [9.0, 7.0], [3.0, 8.0]];
+        // Apart in the image, so nobody hides anybody.
+        let spots = [[5.0, 4.0], [9.0, 3.0], [4.0, 7.0]];
         let paths: Vec<&[[f64; 2]]> = spots.iter().map(std::slice::from_ref).collect();
         let world = scripted(&site, &paths, 1.0, false);
         let mut cam = VirtualCamera::new(cam1(&site), 0.0, 3).with_dropout(0.0);
         let seen = cam.observe(&world);
-        assert_eq!(seen.iter().map(|o| o.truth_id).collect::<Vec<_>>(), [1, 2, 3]);
+        assert_eq!(
+            seen.iter().map(|o| o.truth_id).collect::<Vec<_>>(),
+            [1, 2, 3]
+        );
         for (o, p) in seen.iter().zip(world.people()) {
             let truth = skeleton(p);
             for j in [L_ANKLE, R_ANKLE] {
                 let [u, v, score] = o.keypoints[j];
-                assert!((0.6..=0.95).contains(&score), "{score}");
+                assert!((0.6..=0.95).contains(&score), "{score} {j} {o:?}");
                 let back = cam
                     .model()
                     .pixel_to_plane(f64::from(u), f64::from(v), ANKLE_Z_M)
@@ -354,7 +353,8 @@ mod tests {
     #[test]
     fn the_nearer_person_hides_the_farther_ones_lower_body() {
         let site = foodcourt();
-        let (near, far) = (ahead_of_cam1(3.0), ahead_of_cam1(6.0));
+        // Nearer than about 3.4 m, cam-1 cannot see feet.
+        let (near, far) = (ahead_of_cam1(4.5), ahead_of_cam1(8.0));
         let alone = scripted(&site, &[&[far]], 1.0, false);
         let both = scripted(&site, &[&[far], &[near]], 1.0, false);
         let mut cam = VirtualCamera::new(cam1(&site), 0.0, 5).with_dropout(0.0);
@@ -362,7 +362,10 @@ mod tests {
         assert_eq!(seen_alone.len(), 1);
         assert_eq!(visible(&seen_alone[0]), 17);
         let seen = cam.observe(&both);
-        let near_obs = seen.iter().find(|o| o.truth_id == 2).expect("near person seen");
+        let near_obs = seen
+            .iter()
+            .find(|o| o.truth_id == 2)
+            .expect("near person seen");
         assert_eq!(visible(near_obs), 17, "nobody hides the near person");
         // Seen from above, the far person's head rises above the near one's; the legs do not.
         if let Some(far_obs) = seen.iter().find(|o| o.truth_id == 1) {
@@ -375,8 +378,11 @@ mod tests {
     #[test]
     fn people_out_of_view_or_range_are_not_reported() {
         let site = foodcourt();
-        // Behind the camera, far off to the side, and 30 m away along the axis.
-        let spots = [[0.2, 0.2], [15.5, 0.3], ahead_of_cam1(30.0), ahead_of_cam1(5.0)];
+        // Behind the camera, 45 degrees left of its heading (the half field of view is 38),
+        // and 30 m away along the axis.
+        let side = 0.6541 + std::f64::consts::FRAC_PI_4;
+        let left = [0.5 + 5.0 * side.cos(), 0.5 + 5.0 * side.sin()];
+        let spots = [[0.2, 0.2], left, ahead_of_cam1(30.0), ahead_of_cam1(5.0)];
         let paths: Vec<&[[f64; 2]]> = spots.iter().map(std::slice::from_ref).collect();
         let world = scripted(&site, &paths, 1.0, false);
         let mut cam = VirtualCamera::new(cam1(&site), 0.0, 5).with_dropout(0.0);
@@ -396,15 +402,31 @@ mod tests {
             assert_eq!(oa, b.observe(&world));
             missed += 17 - oa.first().map_or(0, visible);
         }
-        let share = f64::from(missed) / (400.0 * 17.0);
+        let share = missed as f64 / (400.0 * 17.0);
         assert!((share - DEFAULT_DROPOUT).abs() < 0.015, "{share}");
     }
 
     #[test]
     fn rgbd_depth_is_along_the_optical_axis_and_range_limited() {
         let site = foodcourt();
-        // The robot's head at 1.0 m looks north, level.
-        let pose = camera_pose(Vector3::new(7.5, 1.2, 1.0), std::f64::consts::FRAC_PI_2, 0.0);
+        // The robot's head at 1.0 m looks north, level (`site` builds the pose from a
+        // camera config, as `site::camera_pose` is not exported).
+        let head = CameraConfig {
+            id: "head".into(),
+            pos_map_m: [7.5, 1.2, 1.0],
+            yaw_rad: std::f64::consts::FRAC_PI_2,
+            pitch_rad: 0.0,
+            width: 640,
+            height: 480,
+            fx: 525.0,
+            fy: 525.0,
+            cx: 320.0,
+            cy: 240.0,
+            fps: 5.0,
+            source: "sim".into(),
+            sees: Vec::new(),
+        };
+        let pose = CameraModel::from_config(&head).map_from_camera;
         let world = scripted(&site, &[&[[7.5, 4.0]], &[[7.5, 7.0]]], 1.0, false);
         let mut rgbd = VirtualRgbd::new(640, 480, 525.0, 525.0, 320.0, 240.0, 0.0, 4.0, 9)
             .with_noise_px(0.0)

@@ -67,7 +67,11 @@ pub fn skeleton(p: &SimPerson) -> [Point3<f64>; 17] {
     let hh = p.hip_m / 2.0;
     let sitting = p.posture == Posture::Sitting;
     // Seated, the upper body drops with the hips.
-    let drop = if sitting { HIP_Z * h - SEATED_HIP_Z_M } else { 0.0 };
+    let drop = if sitting {
+        HIP_Z * h - SEATED_HIP_Z_M
+    } else {
+        0.0
+    };
     let head = [
         at(NOSE_FWD_M, 0.0, NOSE_Z * h - drop),
         at(EYE_FWD_M, EYE_HALF_M, EYE_Z * h - drop),
@@ -142,7 +146,10 @@ mod tests {
     }
 
     fn idx(name: &str) -> usize {
-        COCO_NAMES.iter().position(|n| *n == name).expect("a COCO name")
+        COCO_NAMES
+            .iter()
+            .position(|n| *n == name)
+            .expect("a COCO name")
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! Local motion: slowing for and stepping around people nearby, never into furniture.
 
-use crate::nav::{dist, NavGrid};
+use nav::{dist, NavGrid};
 
 /// Someone nearer than this ahead makes a walker slow down.
 const SLOW_RANGE_M: f64 = 0.6;
@@ -46,12 +46,19 @@ pub(crate) fn step_towards(
     }
     let dir = [(target[0] - pos[0]) / d, (target[1] - pos[1]) / d];
     let right = [dir[1], -dir[0]];
+    // Only people within reach of this step matter for slowing and spacing.
+    let reach = SLOW_RANGE_M + max_step_m;
+    let near: Vec<[f64; 2]> = others
+        .iter()
+        .copied()
+        .filter(|q| (q[0] - pos[0]).abs() < reach && (q[1] - pos[1]).abs() < reach)
+        .collect();
     let mut slow: f64 = 1.0;
     let mut side = 0.0;
-    for &q in others {
+    for &q in &near {
         let r = [q[0] - pos[0], q[1] - pos[1]];
         let rd = r[0].hypot(r[1]);
-        if rd < 1e-9 || rd >= SLOW_RANGE_M {
+        if !(1e-9..SLOW_RANGE_M).contains(&rd) {
             continue;
         }
         let ahead = (r[0] * dir[0] + r[1] * dir[1]) / rd;
@@ -66,7 +73,7 @@ pub(crate) fn step_towards(
         let away = if their_side > 0.0 { -1.0 } else { 1.0 };
         side += away * SIDESTEP * (1.0 - rd / SLOW_RANGE_M);
     }
-    let ok = |c: [f64; 2]| nav.can_stand(c) && (ghost || keeps_apart(pos, c, others));
+    let ok = |c: [f64; 2]| nav.can_stand(c) && (ghost || keeps_apart(pos, c, &near));
     let step = (max_step_m * slow).min(d);
     if d <= step && ok(target) {
         return target;
@@ -85,7 +92,8 @@ pub(crate) fn step_towards(
     if ok(straight) {
         return straight;
     }
-    if manners == Manners::Dodge {
+    // Furniture in the way makes even a queueing person turn; other people do not.
+    if manners == Manners::Dodge || !nav.can_stand(straight) {
         // Turn towards the dodge side first (clockwise is to the right).
         let sign = if side < 0.0 { 1.0 } else { -1.0 };
         let turn_step = (max_step_m * slow.max(TURN_STEP)).min(d);
@@ -120,7 +128,7 @@ mod tests {
     #[test]
     fn walkers_slow_and_sidestep_for_someone_ahead_but_not_behind() {
         let site = crate::tests::foodcourt();
-        let nav = NavGrid::new(&site.map);
+        let nav = NavGrid::new(&site.map, nav::PERSON_PLAN_CLEARANCE_M, nav::PERSON_STEP_CLEARANCE_M);
         let go = |others: &[[f64; 2]], manners, ghost| {
             step_towards(&nav, [7.5, 1.0], [7.5, 5.0], 0.12, others, manners, ghost)
         };
@@ -130,21 +138,26 @@ mod tests {
         assert_eq!(go(&[[7.1, 1.0]], Manners::Dodge, false), free, "beside");
         // Someone 0.5 m dead ahead: slower, and to the right.
         let dodged = go(&[[7.5, 1.5]], Manners::Dodge, false);
-        assert!(dodged[1] > 1.0 && dodged[1] < 1.1 && dodged[0] > 7.5, "{dodged:?}");
+        assert!(
+            dodged[1] > 1.0 && dodged[1] < 1.1 && dodged[0] > 7.5,
+            "{dodged:?}"
+        );
         // Someone at the separation limit ahead: no step brings the walker closer.
         let ahead = [7.5, 1.0 + MIN_SEPARATION_M];
         let around = go(&[ahead], Manners::Dodge, false);
         assert!(dist(around, ahead) >= MIN_SEPARATION_M - 1e-9, "{around:?}");
-        assert!(dist(around, [7.5, 1.0]) > 0.05, "turns to walk around: {around:?}");
+        assert!(
+            dist(around, [7.5, 1.0]) > 0.05,
+            "turns to walk around: {around:?}"
+        );
         // In a queue nobody turns away; they wait, unless ghosting.
         assert_eq!(go(&[ahead], Manners::Follow, false), [7.5, 1.0]);
         let ghost = go(&[ahead], Manners::Follow, true);
         assert!(ghost[0] == 7.5 && ghost[1] > 1.0, "{ghost:?}");
-        // Never into the chair south of the table at (6.4, 2.6): in line the walker stays
-        // put, free they turn aside.
-        let chair = |m| step_towards(&nav, [6.4, 1.3], [6.4, 2.6], 0.3, &[], m, true);
-        assert_eq!(chair(Manners::Follow), [6.4, 1.3]);
-        let aside = chair(Manners::Dodge);
-        assert!(nav.can_stand(aside) && aside[0] != 6.4, "{aside:?}");
+        // Never into the chair south of the table at (6.4, 2.6): walkers turn aside.
+        for m in [Manners::Dodge, Manners::Follow] {
+            let aside = step_towards(&nav, [6.4, 1.3], [6.4, 2.6], 0.3, &[], m, true);
+            assert!(nav.can_stand(aside) && aside[0] != 6.4, "{aside:?}");
+        }
     }
 }

@@ -154,14 +154,14 @@ impl NavGrid {
         })
     }
 
-    /// String pulling: from each kept point, jump to the farthest point still in sight.
+    /// String pulling: from each kept point, keep going while the next point is in sight.
     fn pull(&self, pts: &[[f64; 2]], from: [f64; 2], to: [f64; 2]) -> Vec<[f64; 2]> {
         let mut out = Vec::new();
         let mut a = 0;
         while a + 1 < pts.len() {
-            let mut b = pts.len() - 1;
-            while b > a + 1 && !self.clear(pts[a], pts[b], (from, to)) {
-                b -= 1;
+            let mut b = a + 1;
+            while b + 1 < pts.len() && self.clear(pts[a], pts[b + 1], (from, to)) {
+                b += 1;
             }
             out.push(pts[b]);
             a = b;

@@ -63,7 +63,9 @@ impl Base {
         self.yaw += turn;
         let remaining: f64 = d + path.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum::<f64>();
         let v_cap = if err.abs() > 0.5 { 0.0 } else { self.max_speed };
-        let v_stop = (2.0 * self.accel * remaining).sqrt();
+        // Brake to arrive within the 5 cm tolerance at no more than one step's worth of
+        // speed, so stopping never exceeds the acceleration limit.
+        let v_stop = (2.0 * self.accel * (remaining - 0.05).max(0.0)).sqrt().max(self.accel * dt);
         let target_v = v_cap.min(v_stop);
         self.speed = if self.speed < target_v {
             (self.speed + self.accel * dt).min(target_v)

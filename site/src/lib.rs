@@ -8,7 +8,7 @@ mod config;
 mod grid;
 mod map;
 
-pub use camera::CameraModel;
+pub use camera::{camera_pose, CameraModel};
 pub use config::*;
 pub use grid::GridGeometry;
 pub use map::OccupancyMap;
