@@ -53,11 +53,15 @@ impl Base {
         };
         let (dx, dy) = (target[0] - self.pos[0], target[1] - self.pos[1]);
         let d = dx.hypot(dy);
-        if d < 0.05 {
+        // Corners are passed within 5 cm; the last point only once slow enough to stop.
+        if d < 0.05 && (path.len() > 1 || self.speed <= self.accel * dt + 1e-9) {
             path.remove(0);
+            if path.is_empty() {
+                self.speed = 0.0;
+            }
             return 0.0;
         }
-        let want = dy.atan2(dx);
+        let want = if d < 1e-6 { self.yaw } else { dy.atan2(dx) };
         let err = (want - self.yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
         let turn = err.clamp(-self.yaw_rate * dt, self.yaw_rate * dt);
         self.yaw += turn;
@@ -90,7 +94,7 @@ mod tests {
         for _ in 0..400 {
             b.step(&mut path, 0.1);
             assert!(b.speed <= 0.4 + 1e-9);
-            assert!((b.speed - prev).abs() <= 0.05 + 1e-9, "accel limit");
+            assert!((b.speed - prev).abs() <= 0.05 + 1e-9, "accel limit: {prev} -> {} at {:?} {path:?}", b.speed, b.pos);
             prev = b.speed;
         }
         assert!(path.is_empty(), "{path:?}");
