@@ -30,13 +30,16 @@ mod tests {
 
     #[test]
     fn trapezoid_and_triangle_profiles() {
-        let b = BaseLimits { max_speed_mps: 0.5, accel_mps2: 0.5 };
+        let b = BaseLimits {
+            max_speed_mps: 0.5,
+            accel_mps2: 0.5,
+        };
         // (distance, requested speed, expected seconds)
         let cases = [
             (0.0, 0.5, 0.0),
-            (2.0, 0.5, 2.0 / 0.5 + 1.0),  // cruise 4 s plus 1 s lost to ramps
-            (2.0, 9.0, 5.0),              // capped at the base's limit
-            (0.125, 0.5, 2.0 * 0.5),      // triangle: 2 * sqrt(0.125 / 0.5)
+            (2.0, 0.5, 2.0 / 0.5 + 1.0), // cruise 4 s plus 1 s lost to ramps
+            (2.0, 9.0, 5.0),             // capped at the base's limit
+            (0.125, 0.5, 2.0 * 0.5),     // triangle: 2 * sqrt(0.125 / 0.5)
             (1.0, 0.25, 1.0 / 0.25 + 0.5),
         ];
         for (d, v, want) in cases {

@@ -5,7 +5,10 @@ use std::path::PathBuf;
 use clap::Parser;
 
 #[derive(Debug, Parser)]
-#[command(version, about = "Proxemap cleaner: pulls its dwell-time plan and carries it out")]
+#[command(
+    version,
+    about = "Proxemap cleaner: pulls its dwell-time plan and carries it out"
+)]
 struct Args {
     /// This cleaner's id, as in site.toml.
     #[arg(long)]
@@ -26,6 +29,12 @@ struct Args {
 async fn main() -> anyhow::Result<()> {
     node::init_tracing();
     let a = Args::parse();
-    let config = cleaner_agent::Config { site_dir: a.site, id: a.id, zenoh: a.zenoh, time_scale: a.time_scale, poll_s: a.poll_s };
+    let config = cleaner_agent::Config {
+        site_dir: a.site,
+        id: a.id,
+        zenoh: a.zenoh,
+        time_scale: a.time_scale,
+        poll_s: a.poll_s,
+    };
     cleaner_agent::run(config, node::shutdown_signal()).await
 }

@@ -5,12 +5,12 @@ use proto::Posture;
 use rand_chacha::ChaCha8Rng;
 use site::SimConfig;
 
-use nav::{dist, NavGrid};
 use crate::person::{Body, SimPerson};
 use crate::places::Places;
 use crate::random;
 use crate::steer::{step_towards, Manners, MIN_SEPARATION_M};
 use crate::world::DT_S;
+use nav::{dist, NavGrid};
 
 /// No arrivals are let in while this many people are present.
 pub const MAX_PEOPLE: usize = 80;
@@ -127,7 +127,11 @@ fn walk_to(path: Vec<[f64; 2]>, goal: Goal) -> Fate {
 
 impl Crowd {
     pub fn new(map: &site::OccupancyMap, cfg: &SimConfig, rng: &mut ChaCha8Rng) -> Crowd {
-        let mut nav = NavGrid::new(map, nav::PERSON_PLAN_CLEARANCE_M, nav::PERSON_STEP_CLEARANCE_M);
+        let mut nav = NavGrid::new(
+            map,
+            nav::PERSON_PLAN_CLEARANCE_M,
+            nav::PERSON_STEP_CLEARANCE_M,
+        );
         let places = Places::new(cfg, &mut nav);
         let mean_gap_s = if cfg.arrivals_per_min > 0.0 && !places.entrances.is_empty() {
             60.0 / cfg.arrivals_per_min

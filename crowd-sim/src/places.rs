@@ -183,7 +183,11 @@ mod tests {
     #[test]
     fn the_food_courts_places_are_all_usable() {
         let site = crate::tests::foodcourt();
-        let mut nav = NavGrid::new(&site.map, nav::PERSON_PLAN_CLEARANCE_M, nav::PERSON_STEP_CLEARANCE_M);
+        let mut nav = NavGrid::new(
+            &site.map,
+            nav::PERSON_PLAN_CLEARANCE_M,
+            nav::PERSON_STEP_CLEARANCE_M,
+        );
         let places = Places::new(&site.config.sim, &mut nav);
         assert_eq!(places.entrances.len(), 2);
         assert_eq!(places.seats.len(), 48);

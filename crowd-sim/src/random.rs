@@ -32,6 +32,18 @@ pub(crate) fn chance(rng: &mut ChaCha8Rng, p: f64) -> bool {
     rng.gen::<f64>() < p
 }
 
+/// A uniformly drawn floor point of a navigation grid's main area.
+pub(crate) trait RandomFloor {
+    fn random_floor_with(&self, rng: &mut ChaCha8Rng) -> Option<[f64; 2]>;
+}
+
+impl RandomFloor for nav::NavGrid {
+    fn random_floor_with(&self, rng: &mut ChaCha8Rng) -> Option<[f64; 2]> {
+        let floor = self.floor();
+        (!floor.is_empty()).then(|| floor[index(rng, floor.len())])
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -50,17 +62,5 @@ mod tests {
         );
         let e = (0..n).map(|_| exponential(&mut rng, 4.0)).sum::<f64>() / n as f64;
         assert!((e - 4.0).abs() < 0.15, "{e}");
-    }
-}
-
-/// A uniformly drawn floor point of a navigation grid's main area.
-pub(crate) trait RandomFloor {
-    fn random_floor_with(&self, rng: &mut ChaCha8Rng) -> Option<[f64; 2]>;
-}
-
-impl RandomFloor for nav::NavGrid {
-    fn random_floor_with(&self, rng: &mut ChaCha8Rng) -> Option<[f64; 2]> {
-        let floor = self.floor();
-        (!floor.is_empty()).then(|| floor[index(rng, floor.len())])
     }
 }

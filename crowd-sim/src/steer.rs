@@ -128,7 +128,11 @@ mod tests {
     #[test]
     fn walkers_slow_and_sidestep_for_someone_ahead_but_not_behind() {
         let site = crate::tests::foodcourt();
-        let nav = NavGrid::new(&site.map, nav::PERSON_PLAN_CLEARANCE_M, nav::PERSON_STEP_CLEARANCE_M);
+        let nav = NavGrid::new(
+            &site.map,
+            nav::PERSON_PLAN_CLEARANCE_M,
+            nav::PERSON_STEP_CLEARANCE_M,
+        );
         let go = |others: &[[f64; 2]], manners, ghost| {
             step_towards(&nav, [7.5, 1.0], [7.5, 5.0], 0.12, others, manners, ghost)
         };

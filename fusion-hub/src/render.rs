@@ -14,7 +14,11 @@ pub fn render_png(map: &OccupancyMap, geom: &GridGeometry, cells: &[f32]) -> Vec
     let (w, h) = (mw + BAR_W, mh.max(120));
     let mut rgb = vec![255u8; (w * h * 3) as usize];
     let max = cells.iter().copied().fold(0.0f32, f32::max);
-    let min = cells.iter().copied().filter(|c| *c > 0.0).fold(f32::INFINITY, f32::min);
+    let min = cells
+        .iter()
+        .copied()
+        .filter(|c| *c > 0.0)
+        .fold(f32::INFINITY, f32::min);
     let min = if min.is_finite() { min } else { 0.0 };
     for py in 0..mh {
         for px in 0..mw {
@@ -23,12 +27,20 @@ pub fn render_png(map: &OccupancyMap, geom: &GridGeometry, cells: &[f32]) -> Vec
             // The map-frame point at this pixel's centre (image row 0 is the top).
             let x = map.origin_m[0] + (f64::from(mx) + 0.5) * map.resolution_m;
             let y = map.origin_m[1] + (f64::from(map.height - 1 - my) + 0.5) * map.resolution_m;
-            let heat = geom.cell_of(x, y).map(|(i, j)| cells[geom.index(i, j)]).unwrap_or(0.0);
+            let heat = geom
+                .cell_of(x, y)
+                .map(|(i, j)| cells[geom.index(i, j)])
+                .unwrap_or(0.0);
             let base = [grey * 0.85 + 30.0; 3];
             let c = if heat > 0.0 && max > 0.0 {
-                let t = if max > min { (heat - min) / (max - min) } else { 1.0 };
+                let t = if max > min {
+                    (heat - min) / (max - min)
+                } else {
+                    1.0
+                };
                 let col = colour(t);
-                let a = 0.35 + 0.6 * t.clamp(0.0, 1.0);
+                // Faint heat stays faint: opacity grows with the square root of the level.
+                let a = 0.9 * t.clamp(0.0, 1.0).sqrt();
                 [0, 1, 2].map(|k| base[k] * (1.0 - a) + col[k] * a)
             } else {
                 base
@@ -109,7 +121,13 @@ fn draw_text(rgb: &mut [u8], w: u32, x0: u32, y0: u32, s: &str) {
             for col in 0..3u32 {
                 if bits & (4 >> col) != 0 {
                     for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                        put(rgb, w, x0 + n as u32 * 8 + col * 2 + dx, y0 + row as u32 * 2 + dy, [0, 0, 0]);
+                        put(
+                            rgb,
+                            w,
+                            x0 + n as u32 * 8 + col * 2 + dx,
+                            y0 + row as u32 * 2 + dy,
+                            [0, 0, 0],
+                        );
                     }
                 }
             }
@@ -123,7 +141,9 @@ fn encode_png(w: u32, h: u32, rgb: &[u8]) -> Vec<u8> {
         let mut enc = png::Encoder::new(&mut out, w, h);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
-        let written = enc.write_header().and_then(|mut wr| wr.write_image_data(rgb));
+        let written = enc
+            .write_header()
+            .and_then(|mut wr| wr.write_image_data(rgb));
         if let Err(error) = written {
             tracing::error!(%error, "PNG encoding failed");
             return Vec::new();

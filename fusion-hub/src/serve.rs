@@ -58,14 +58,15 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                     health.reject("bad_key");
                     continue;
                 };
-                let frame: DetectionFrame = match node::decode_bytes(sample.payload(), sample.encoding(), &limits) {
-                    Ok(f) => f,
-                    Err(error) => {
-                        tracing::warn!(%key, %error, "Rejected detection frame");
-                        health.reject(error.reason());
-                        continue;
-                    }
-                };
+                let frame: DetectionFrame =
+                    match node::decode_bytes(sample.payload(), sample.encoding(), &limits) {
+                        Ok(f) => f,
+                        Err(error) => {
+                            tracing::warn!(%key, %error, "Rejected detection frame");
+                            health.reject(error.reason());
+                            continue;
+                        }
+                    };
                 let mut h = lock(&hub);
                 let now = match clock {
                     ClockMode::Wall => node::now_ns(),
@@ -89,14 +90,15 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         tokio::spawn(async move {
             while let Ok(sample) = progress.recv_async().await {
                 let key = sample.key_expr().as_str();
-                let p: Progress = match node::decode_bytes(sample.payload(), sample.encoding(), &limits) {
-                    Ok(p) => p,
-                    Err(error) => {
-                        tracing::warn!(%key, %error, "Rejected progress");
-                        health.reject(error.reason());
-                        continue;
-                    }
-                };
+                let p: Progress =
+                    match node::decode_bytes(sample.payload(), sample.encoding(), &limits) {
+                        Ok(p) => p,
+                        Err(error) => {
+                            tracing::warn!(%key, %error, "Rejected progress");
+                            health.reject(error.reason());
+                            continue;
+                        }
+                    };
                 if keys::parse_progress(&site_id, key).as_deref() != Some(p.cleaner.as_str()) {
                     health.reject("source_mismatch");
                     continue;
@@ -115,7 +117,13 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         move |query: Query| {
             let (hub, site) = (hub.clone(), site.clone());
             async move {
-                let names: Vec<String> = lock(&hub).state.windows.specs().iter().map(|s| s.name.clone()).collect();
+                let names: Vec<String> = lock(&hub)
+                    .state
+                    .windows
+                    .specs()
+                    .iter()
+                    .map(|s| s.name.clone())
+                    .collect();
                 for name in names {
                     let key = keys::heatmap(site.id(), &name);
                     if !intersects(&query, &key) {
@@ -144,7 +152,13 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         move |query: Query| {
             let (hub, site_id) = (hub.clone(), site_id.clone());
             async move {
-                let names: Vec<String> = lock(&hub).state.windows.specs().iter().map(|s| s.name.clone()).collect();
+                let names: Vec<String> = lock(&hub)
+                    .state
+                    .windows
+                    .specs()
+                    .iter()
+                    .map(|s| s.name.clone())
+                    .collect();
                 for name in names {
                     let key = keys::stats(&site_id, &name);
                     if intersects(&query, &key) {
@@ -172,9 +186,11 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
 
     let plan_q = declare(&session, &keys::plan(&site_id, "*")).await?;
     spawn_queries(plan_q, {
-        let (hub, site, health, session) = (hub.clone(), site.clone(), health.clone(), session.clone());
+        let (hub, site, health, session) =
+            (hub.clone(), site.clone(), health.clone(), session.clone());
         move |query: Query| {
-            let (hub, site, health, session) = (hub.clone(), site.clone(), health.clone(), session.clone());
+            let (hub, site, health, session) =
+                (hub.clone(), site.clone(), health.clone(), session.clone());
             async move { answer_plan(&query, &hub, &site, &health, &session, &limits).await }
         }
     });
@@ -194,7 +210,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                     (h.state.frames, h.state.people_now(), h.planner.totals())
                 };
                 n += 1;
-                if n % 25 == 0 {
+                if n.is_multiple_of(25) {
                     tracing::info!(
                         frames = h.0,
                         people_now = h.1,
@@ -210,13 +226,17 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     shutdown.await;
     ticker.abort();
     if let Some(out) = &config.out {
-        write_outputs(out, &site, &lock(&hub), &health).with_context(|| format!("writing outputs to {}", out.display()))?;
+        write_outputs(out, &site, &lock(&hub), &health)
+            .with_context(|| format!("writing outputs to {}", out.display()))?;
     }
     session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
 }
 
-async fn declare(session: &zenoh::Session, key: &str) -> anyhow::Result<zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>> {
+async fn declare(
+    session: &zenoh::Session,
+    key: &str,
+) -> anyhow::Result<zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>> {
     session
         .declare_queryable(key)
         .await
@@ -224,8 +244,10 @@ async fn declare(session: &zenoh::Session, key: &str) -> anyhow::Result<zenoh::q
 }
 
 /// Serves each query of `q` with `f`, one task per query.
-fn spawn_queries<F, Fut>(q: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>, f: F)
-where
+fn spawn_queries<F, Fut>(
+    q: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>,
+    f: F,
+) where
     F: Fn(Query) -> Fut + Send + 'static,
     Fut: Future<Output = ()> + Send + 'static,
 {
@@ -237,10 +259,19 @@ where
 }
 
 fn intersects(query: &Query, key: &str) -> bool {
-    KeyExpr::try_from(key).map(|k| query.key_expr().intersects(&k)).unwrap_or(false)
+    KeyExpr::try_from(key)
+        .map(|k| query.key_expr().intersects(&k))
+        .unwrap_or(false)
 }
 
-async fn answer_plan(query: &Query, hub: &Shared, site: &Site, health: &Health, session: &zenoh::Session, limits: &Limits) {
+async fn answer_plan(
+    query: &Query,
+    hub: &Shared,
+    site: &Site,
+    health: &Health,
+    session: &zenoh::Session,
+    limits: &Limits,
+) {
     let site_id = site.id();
     let cleaner = keys::last_chunk(query.key_expr().as_str()).to_string();
     if !proto::valid_id(&cleaner) {
@@ -248,22 +279,33 @@ async fn answer_plan(query: &Query, hub: &Shared, site: &Site, health: &Health, 
         return;
     }
     let req: PlanRequest = match (query.payload(), query.encoding()) {
-        (Some(payload), Some(enc)) if !payload.is_empty() => match node::decode_bytes(payload, enc, limits) {
-            Ok(r) => r,
-            Err(error) => {
-                tracing::warn!(%cleaner, %error, "Rejected plan request");
-                health.reject(error.reason());
-                return;
+        (Some(payload), Some(enc)) if !payload.is_empty() => {
+            match node::decode_bytes(payload, enc, limits) {
+                Ok(r) => r,
+                Err(error) => {
+                    tracing::warn!(%cleaner, %error, "Rejected plan request");
+                    health.reject(error.reason());
+                    return;
+                }
             }
+        }
+        _ => PlanRequest {
+            version: proto::VERSION,
+            cleaner: cleaner.clone(),
+            pos_map_m: None,
         },
-        _ => PlanRequest { version: proto::VERSION, cleaner: cleaner.clone(), pos_map_m: None },
     };
     if req.cleaner != cleaner {
         health.reject("source_mismatch");
         return;
     }
     let mut live = Vec::new();
-    if let Ok(replies) = session.liveliness().get(keys::cleaners_alive(site_id)).timeout(Duration::from_millis(300)).await {
+    if let Ok(replies) = session
+        .liveliness()
+        .get(keys::cleaners_alive(site_id))
+        .timeout(Duration::from_millis(300))
+        .await
+    {
         while let Ok(reply) = replies.recv_async().await {
             if let Ok(sample) = reply.result() {
                 if let Some(id) = keys::parse_cleaner_alive(site_id, sample.key_expr().as_str()) {
@@ -272,7 +314,13 @@ async fn answer_plan(query: &Query, hub: &Shared, site: &Site, health: &Health, 
             }
         }
     }
-    let speed = site.config.cleaners.iter().find(|c| c.id == cleaner).map(|c| c.max_speed_mps).unwrap_or(0.5);
+    let speed = site
+        .config
+        .cleaners
+        .iter()
+        .find(|c| c.id == cleaner)
+        .map(|c| c.max_speed_mps)
+        .unwrap_or(0.5);
     let plan = {
         let mut h = lock(hub);
         let Hub { state, planner } = &mut *h;
@@ -283,11 +331,22 @@ async fn answer_plan(query: &Query, hub: &Shared, site: &Site, health: &Health, 
     node::reply(query, &keys::plan(site_id, &cleaner), &plan).await;
 }
 
-fn write_outputs(out: &std::path::Path, site: &Site, hub: &Hub, health: &Health) -> anyhow::Result<()> {
+fn write_outputs(
+    out: &std::path::Path,
+    site: &Site,
+    hub: &Hub,
+    health: &Health,
+) -> anyhow::Result<()> {
     std::fs::create_dir_all(out)?;
     let map = hub.state.heatmap("all").context("no `all` window")?;
-    std::fs::write(out.join("heatmap_all.png"), crate::render::render_png(&site.map, &site.grid, &map.cells))?;
-    std::fs::write(out.join("heatmap_all.json"), proto::encode(&map, Format::Json))?;
+    std::fs::write(
+        out.join("heatmap_all.png"),
+        crate::render::render_png(&site.map, &site.grid, &map.cells),
+    )?;
+    std::fs::write(
+        out.join("heatmap_all.json"),
+        proto::encode(&map, Format::Json),
+    )?;
     let all = hub.state.stats("all").context("no `all` stats")?;
     let totals = hub.planner.totals();
     let h = health.snapshot();

@@ -89,9 +89,15 @@ impl HubState {
             .config
             .cameras
             .iter()
-            .map(|c| Source { kind: proto::SourceKind::Camera, id: c.id.clone() })
+            .map(|c| Source {
+                kind: proto::SourceKind::Camera,
+                id: c.id.clone(),
+            })
             .collect();
-        known.extend(site.config.robots.iter().map(|r| Source { kind: proto::SourceKind::Robot, id: r.id.clone() }));
+        known.extend(site.config.robots.iter().map(|r| Source {
+            kind: proto::SourceKind::Robot,
+            id: r.id.clone(),
+        }));
         HubState {
             site_id: site.id().to_string(),
             geom,
@@ -138,21 +144,32 @@ impl HubState {
     }
 
     fn max_window_s(&self) -> u32 {
-        self.windows.specs().iter().filter_map(|s| s.len_s).max().unwrap_or(1)
+        self.windows
+            .specs()
+            .iter()
+            .filter_map(|s| s.len_s)
+            .max()
+            .unwrap_or(1)
     }
 
     /// Validates a decoded frame against the key it came on and the site, then adds it.
     /// A refused frame changes nothing.
     pub fn ingest(&mut self, frame: &DetectionFrame, key_source: &Source) -> Result<(), Reject> {
         if &frame.source != key_source {
-            return Err(Reject::SourceMismatch { named: frame.source.clone(), key: key_source.clone() });
+            return Err(Reject::SourceMismatch {
+                named: frame.source.clone(),
+                key: key_source.clone(),
+            });
         }
         if !self.accept_unknown && !self.known.contains(&frame.source) {
             return Err(Reject::UnknownSource(frame.source.clone()));
         }
         if let Some(s) = self.sources.get(&frame.source) {
             if frame.seq <= s.last_seq {
-                return Err(Reject::StaleSeq { seq: frame.seq, last: s.last_seq });
+                return Err(Reject::StaleSeq {
+                    seq: frame.seq,
+                    last: s.last_seq,
+                });
             }
         }
         for p in &frame.people {
@@ -162,7 +179,9 @@ impl HubState {
             }
         }
         let dt_s = match self.sources.get(&frame.source) {
-            Some(s) => (frame.stamp_ns.saturating_sub(s.last_stamp_ns) as f64 / 1e9).min(self.max_dt_s),
+            Some(s) => {
+                (frame.stamp_ns.saturating_sub(s.last_stamp_ns) as f64 / 1e9).min(self.max_dt_s)
+            }
             None => self.first_dt_s,
         };
         let weight = dt_s as f32;
@@ -234,12 +253,25 @@ impl HubState {
         let (mean, peak) = match spec.len_s {
             Some(len) => {
                 let from = now_sec.saturating_sub(u64::from(len));
-                let v: Vec<u32> = self.counts.iter().filter(|c| c.sec > from).map(|c| c.people).collect();
-                let mean = if v.is_empty() { 0.0 } else { v.iter().sum::<u32>() as f32 / v.len() as f32 };
+                let v: Vec<u32> = self
+                    .counts
+                    .iter()
+                    .filter(|c| c.sec > from)
+                    .map(|c| c.people)
+                    .collect();
+                let mean = if v.is_empty() {
+                    0.0
+                } else {
+                    v.iter().sum::<u32>() as f32 / v.len() as f32
+                };
                 (mean, v.iter().copied().max().unwrap_or(0))
             }
             None => {
-                let mean = if self.all_count_n == 0 { 0.0 } else { (self.all_count_sum / self.all_count_n as f64) as f32 };
+                let mean = if self.all_count_n == 0 {
+                    0.0
+                } else {
+                    (self.all_count_sum / self.all_count_n as f64) as f32
+                };
                 (mean, self.all_peak)
             }
         };
@@ -247,7 +279,9 @@ impl HubState {
         let mut postures = BTreeMap::new();
         let (mut masked, mut unmasked, mut unknown) = (0, 0, 0);
         for (_, p) in self.fresh_people() {
-            *postures.entry(format!("{:?}", p.posture).to_lowercase()).or_insert(0u32) += 1;
+            *postures
+                .entry(format!("{:?}", p.posture).to_lowercase())
+                .or_insert(0u32) += 1;
             match p.mask {
                 MaskState::Masked => masked += 1,
                 MaskState::Unmasked => unmasked += 1,
@@ -260,7 +294,9 @@ impl HubState {
             .map(|z| {
                 let people_now = self
                     .fresh_people()
-                    .filter(|(_, p)| z.contains(f64::from(p.pos_map_m[0]), f64::from(p.pos_map_m[1])))
+                    .filter(|(_, p)| {
+                        z.contains(f64::from(p.pos_map_m[0]), f64::from(p.pos_map_m[1]))
+                    })
                     .count() as u32;
                 let heat = (0..self.geom.height)
                     .flat_map(|j| (0..self.geom.width).map(move |i| (i, j)))
@@ -270,7 +306,11 @@ impl HubState {
                     })
                     .map(|(i, j)| cells[self.geom.index(i, j)])
                     .sum();
-                proto::ZoneStats { zone: z.id.clone(), people_now, heat }
+                proto::ZoneStats {
+                    zone: z.id.clone(),
+                    people_now,
+                    heat,
+                }
             })
             .collect();
         Some(proto::Stats {
@@ -294,7 +334,11 @@ impl HubState {
         let tracks = self
             .fresh_people()
             .map(|(src, p)| proto::Track {
-                id: self.track_ids.get(&(src.clone(), p.track)).copied().unwrap_or(0),
+                id: self
+                    .track_ids
+                    .get(&(src.clone(), p.track))
+                    .copied()
+                    .unwrap_or(0),
                 pos_map_m: p.pos_map_m,
                 facing_rad: p.facing_rad,
                 facing_conf: p.facing_conf,
@@ -304,6 +348,10 @@ impl HubState {
                 last_seen_ns: self.sources.get(src).map(|s| s.last_seen_ns).unwrap_or(0),
             })
             .collect();
-        proto::Tracks { version: proto::VERSION, stamp_ns: self.now_ns, tracks }
+        proto::Tracks {
+            version: proto::VERSION,
+            stamp_ns: self.now_ns,
+            tracks,
+        }
     }
 }

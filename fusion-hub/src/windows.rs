@@ -13,11 +13,17 @@ pub struct WindowSpec {
 
 impl WindowSpec {
     pub fn finite(len_s: u32) -> WindowSpec {
-        WindowSpec { name: format!("{len_s}s"), len_s: Some(len_s) }
+        WindowSpec {
+            name: format!("{len_s}s"),
+            len_s: Some(len_s),
+        }
     }
 
     pub fn all() -> WindowSpec {
-        WindowSpec { name: "all".into(), len_s: None }
+        WindowSpec {
+            name: "all".into(),
+            len_s: None,
+        }
     }
 }
 
@@ -34,7 +40,10 @@ pub struct Windows {
 
 impl Windows {
     pub fn new(n: usize, finite_s: &[u32]) -> Windows {
-        let mut specs: Vec<WindowSpec> = finite_s.iter().map(|&s| WindowSpec::finite(s.max(1))).collect();
+        let mut specs: Vec<WindowSpec> = finite_s
+            .iter()
+            .map(|&s| WindowSpec::finite(s.max(1)))
+            .collect();
         specs.push(WindowSpec::all());
         let max_len_s = finite_s.iter().copied().max().unwrap_or(1).max(1);
         Windows {
@@ -78,7 +87,9 @@ impl Windows {
             // sec - L leaves it now.
             for (spec, sum) in self.specs.iter().zip(&mut self.sums) {
                 let Some(len) = spec.len_s else { continue };
-                let Some(leaving) = sec.checked_sub(u64::from(len)) else { continue };
+                let Some(leaving) = sec.checked_sub(u64::from(len)) else {
+                    continue;
+                };
                 if let Some((_, slab)) = self.slabs.iter().find(|s| s.0 == leaving) {
                     sum.iter_mut().zip(slab).for_each(|(c, v)| *c -= v);
                 }
@@ -91,11 +102,14 @@ impl Windows {
             } else {
                 None
             };
-            self.slabs.push_back((sec, recycled.unwrap_or_else(|| vec![0.0; self.n])));
+            self.slabs
+                .push_back((sec, recycled.unwrap_or_else(|| vec![0.0; self.n])));
         }
         // Float subtraction leaves tiny residues; clamp them so empty means zero.
         for sum in &mut self.sums {
-            sum.iter_mut().filter(|c| c.abs() < 1e-6).for_each(|c| *c = 0.0);
+            sum.iter_mut()
+                .filter(|c| c.abs() < 1e-6)
+                .for_each(|c| *c = 0.0);
         }
     }
 
@@ -133,7 +147,11 @@ mod tests {
             if add {
                 w.add(&one, 1.0);
             }
-            let got = (w.get("1s").unwrap()[0], w.get("5s").unwrap()[0], w.get("all").unwrap()[0]);
+            let got = (
+                w.get("1s").unwrap()[0],
+                w.get("5s").unwrap()[0],
+                w.get("all").unwrap()[0],
+            );
             assert_eq!(got, (e1, e5, eall), "at second {sec}");
             assert_eq!(w.get("5s").unwrap()[1], 0.0);
         }

@@ -8,7 +8,6 @@ use std::collections::{BinaryHeap, VecDeque};
 
 use site::{GridGeometry, OccupancyMap};
 
-
 /// Planning cell size.
 const CELL_M: f64 = 0.1;
 /// People: paths keep about a body's half width from obstacles.
@@ -170,7 +169,9 @@ impl NavGrid {
     }
 
     fn cell(&self, p: [f64; 2]) -> Option<usize> {
-        self.geom.cell_of(p[0], p[1]).map(|(i, j)| self.geom.index(i, j))
+        self.geom
+            .cell_of(p[0], p[1])
+            .map(|(i, j)| self.geom.index(i, j))
     }
 
     fn centre(&self, k: usize) -> [f64; 2] {
@@ -330,7 +331,10 @@ impl Eq for Open {}
 
 impl Ord for Open {
     fn cmp(&self, other: &Self) -> Ordering {
-        other.f.total_cmp(&self.f).then_with(|| other.k.cmp(&self.k))
+        other
+            .f
+            .total_cmp(&self.f)
+            .then_with(|| other.k.cmp(&self.k))
     }
 }
 
@@ -350,7 +354,10 @@ mod tests {
 
     #[test]
     fn paths_avoid_furniture_and_end_at_the_goal() {
-        let site = site::Site::load(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt")).expect("site");
+        let site = site::Site::load(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt"),
+        )
+        .expect("site");
         let nav = NavGrid::new(&site.map, PERSON_PLAN_CLEARANCE_M, PERSON_STEP_CLEARANCE_M);
         // South door to the middle stall's service point, across the seating area.
         let cases = [
@@ -368,7 +375,10 @@ mod tests {
                     let t = k as f64 / n.max(1) as f64;
                     let x = prev[0] + (p[0] - prev[0]) * t;
                     let y = prev[1] + (p[1] - prev[1]) * t;
-                    assert!(site.map.box_is_free(x, y, x, y, 0.08), "({x:.2}, {y:.2}) on {path:?}");
+                    assert!(
+                        site.map.box_is_free(x, y, x, y, 0.08),
+                        "({x:.2}, {y:.2}) on {path:?}"
+                    );
                 }
                 prev = p;
             }

@@ -48,9 +48,17 @@ impl ZenohArgs {
                 set(&mut c, "mode", "\"peer\"")?;
                 set(&mut c, "scouting/multicast/enabled", "false")?;
                 match role {
-                    Role::Hub => set(&mut c, "listen/endpoints", &json_list(&[DEFAULT_HUB_ENDPOINT]))?,
+                    Role::Hub => set(
+                        &mut c,
+                        "listen/endpoints",
+                        &json_list(&[DEFAULT_HUB_ENDPOINT]),
+                    )?,
                     Role::Node => {
-                        set(&mut c, "connect/endpoints", &json_list(&[DEFAULT_HUB_ENDPOINT]))?;
+                        set(
+                            &mut c,
+                            "connect/endpoints",
+                            &json_list(&[DEFAULT_HUB_ENDPOINT]),
+                        )?;
                         set(&mut c, "listen/endpoints", &json_list(&["tcp/127.0.0.1:0"]))?;
                     }
                 }
@@ -111,7 +119,9 @@ mod tests {
 
     #[test]
     fn defaults_and_overrides() {
-        let hub = ZenohArgs::default().to_config(Role::Hub).expect("hub config");
+        let hub = ZenohArgs::default()
+            .to_config(Role::Hub)
+            .expect("hub config");
         let s = format!("{hub:?}");
         assert!(s.contains("7447"), "{s}");
         let a = ZenohArgs {
@@ -122,7 +132,10 @@ mod tests {
         let c = a.to_config(Role::Node).expect("node config");
         let s = format!("{c:?}");
         assert!(s.contains("9000") && s.contains("Client"), "{s}");
-        let bad = ZenohArgs { mode: Some("boss".into()), ..Default::default() };
+        let bad = ZenohArgs {
+            mode: Some("boss".into()),
+            ..Default::default()
+        };
         assert!(bad.to_config(Role::Node).is_err());
     }
 }

@@ -81,8 +81,16 @@ impl Health {
             frames_in: self.frames_in.load(Ordering::Relaxed),
             frames_out: self.frames_out.load(Ordering::Relaxed),
             drops: self.drops.load(Ordering::Relaxed),
-            rejected: self.rejected.lock().unwrap_or_else(|p| p.into_inner()).clone(),
-            counters: self.counters.lock().unwrap_or_else(|p| p.into_inner()).clone(),
+            rejected: self
+                .rejected
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .clone(),
+            counters: self
+                .counters
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .clone(),
         }
     }
 }

@@ -21,8 +21,7 @@ impl Format {
     /// anything else is postcard, the default.
     pub fn from_mime(mime: &str) -> Format {
         let base = mime.split(';').next().unwrap_or("").trim();
-        if base.eq_ignore_ascii_case(Self::JSON_MIME) || base.eq_ignore_ascii_case("text/json")
-        {
+        if base.eq_ignore_ascii_case(Self::JSON_MIME) || base.eq_ignore_ascii_case("text/json") {
             Format::Json
         } else {
             Format::Postcard
@@ -124,7 +123,10 @@ pub fn encode<T: Serialize>(msg: &T, format: Format) -> Vec<u8> {
 }
 
 /// Decodes and validates with the default `Limits`.
-pub fn decode<T: DeserializeOwned + Validate>(bytes: &[u8], format: Format) -> Result<T, DecodeError> {
+pub fn decode<T: DeserializeOwned + Validate>(
+    bytes: &[u8],
+    format: Format,
+) -> Result<T, DecodeError> {
     decode_with(bytes, format, &Limits::default())
 }
 

@@ -133,7 +133,12 @@ impl Validate for Heatmap {
         if self.cells.len() != n {
             return Err(DecodeError::Inconsistent(
                 "cells",
-                format!("{} cells for a {}x{} grid", self.cells.len(), self.width, self.height),
+                format!(
+                    "{} cells for a {}x{} grid",
+                    self.cells.len(),
+                    self.width,
+                    self.height
+                ),
             ));
         }
         self.cells
@@ -159,7 +164,9 @@ impl Validate for Tracks {
         self.tracks.iter().try_for_each(|t| {
             position("tracks.pos_map_m", t.pos_map_m, limits)?;
             range("tracks.facing_conf", f64::from(t.facing_conf), 0.0, 1.0)?;
-            t.sources.iter().try_for_each(|s| id("tracks.sources", &s.id))
+            t.sources
+                .iter()
+                .try_for_each(|s| id("tracks.sources", &s.id))
         })
     }
 }
@@ -196,7 +203,11 @@ impl Validate for Progress {
         position("pos_map_m", self.pos_map_m, limits)?;
         range("litres_used", f64::from(self.litres_used), 0.0, 1e6)?;
         range("elapsed_s", f64::from(self.elapsed_s), 0.0, 1e9)?;
-        count("cells_done_new", self.cells_done_new.len(), limits.max_cells)?;
+        count(
+            "cells_done_new",
+            self.cells_done_new.len(),
+            limits.max_cells,
+        )?;
         if self.cells_done > self.cells_total {
             return Err(DecodeError::Inconsistent(
                 "cells_done",

@@ -6,7 +6,10 @@ use proto::*;
 fn sample_frame() -> DetectionFrame {
     DetectionFrame {
         version: 1,
-        source: Source { kind: SourceKind::Camera, id: "cam-1".into() },
+        source: Source {
+            kind: SourceKind::Camera,
+            id: "cam-1".into(),
+        },
         seq: 42,
         stamp_ns: 1_765_600_000_000_000_000,
         robot_pose: None,
@@ -64,14 +67,23 @@ fn bad_inputs_get_typed_errors() {
         (good[..good.len() - 3].to_vec(), "malformed_postcard"),
         (with(&|f| f.version = 2), "bad_version"),
         (with(&|f| f.people[0].pos_map_m[0] = f32::NAN), "non_finite"),
-        (with(&|f| f.people[0].facing_rad = f32::INFINITY), "non_finite"),
+        (
+            with(&|f| f.people[0].facing_rad = f32::INFINITY),
+            "non_finite",
+        ),
         (with(&|f| f.people[0].height_m = Some(-1.0)), "out_of_range"),
         (with(&|f| f.people[0].conf = 1.5), "out_of_range"),
         (with(&|f| f.people[0].facing_conf = -0.1), "out_of_range"),
-        (with(&|f| f.people[0].pos_map_m = [1e6, 0.0]), "out_of_range"),
+        (
+            with(&|f| f.people[0].pos_map_m = [1e6, 0.0]),
+            "out_of_range",
+        ),
         (with(&|f| f.source.id = "cam/1".into()), "bad_id"),
         (with(&|f| f.source.id = String::new()), "bad_id"),
-        (with(&|f| f.people = vec![f.people[0].clone(); 600]), "too_many"),
+        (
+            with(&|f| f.people = vec![f.people[0].clone(); 600]),
+            "too_many",
+        ),
         (Vec::new(), "malformed_postcard"),
     ];
     for (bytes, reason) in cases {
@@ -81,8 +93,14 @@ fn bad_inputs_get_typed_errors() {
     let json_cases = [
         (r#"{"version":1}"#, "malformed_json"),
         (r#"not json"#, "malformed_json"),
-        (&README_JSON.replace("\"conf\":0.8", "\"conf\":8"), "out_of_range"),
-        (&README_JSON.replace("\"version\":1", "\"version\":9"), "bad_version"),
+        (
+            &README_JSON.replace("\"conf\":0.8", "\"conf\":8"),
+            "out_of_range",
+        ),
+        (
+            &README_JSON.replace("\"version\":1", "\"version\":9"),
+            "bad_version",
+        ),
         (&format!("{README_JSON} x"), "malformed_json"),
         (&README_JSON.replace("standing", "flying"), "malformed_json"),
     ];
@@ -91,8 +109,20 @@ fn bad_inputs_get_typed_errors() {
         assert_eq!(err.reason(), reason, "{text}: {err}");
     }
     // A configured bound on people.
-    let limits = Limits { max_people: 0, ..Limits::default() };
-    assert_eq!(decode_with::<DetectionFrame>(&encode(&sample_frame(), Format::Postcard), Format::Postcard, &limits).expect_err("bound").reason(), "too_many");
+    let limits = Limits {
+        max_people: 0,
+        ..Limits::default()
+    };
+    assert_eq!(
+        decode_with::<DetectionFrame>(
+            &encode(&sample_frame(), Format::Postcard),
+            Format::Postcard,
+            &limits
+        )
+        .expect_err("bound")
+        .reason(),
+        "too_many"
+    );
 }
 
 mod props {
@@ -100,7 +130,17 @@ mod props {
     use proptest::prelude::*;
 
     fn person() -> impl Strategy<Value = Person> {
-        (any::<u64>(), -500.0f32..500.0, -500.0f32..500.0, -3.14f32..3.14, 0.0f32..=1.0, proptest::option::of(0.5f32..2.5), 0.0f32..=1.0, 0u8..6, 0u8..3)
+        (
+            any::<u64>(),
+            -500.0f32..500.0,
+            -500.0f32..500.0,
+            -std::f32::consts::PI..std::f32::consts::PI,
+            0.0f32..=1.0,
+            proptest::option::of(0.5f32..2.5),
+            0.0f32..=1.0,
+            0u8..6,
+            0u8..3,
+        )
             .prop_map(|(track, x, y, f, fc, h, c, po, m)| Person {
                 track,
                 pos_map_m: [x, y],
@@ -109,20 +149,44 @@ mod props {
                 height_m: h,
                 shoulder_m: h.map(|h| h / 4.0),
                 hip_m: None,
-                posture: [Posture::Standing, Posture::Sitting, Posture::Walking, Posture::Lying, Posture::Other, Posture::Unknown][po as usize],
+                posture: [
+                    Posture::Standing,
+                    Posture::Sitting,
+                    Posture::Walking,
+                    Posture::Lying,
+                    Posture::Other,
+                    Posture::Unknown,
+                ][po as usize],
                 mask: [MaskState::Masked, MaskState::Unmasked, MaskState::Unknown][m as usize],
                 conf: c,
             })
     }
 
     fn frame() -> impl Strategy<Value = DetectionFrame> {
-        ("[a-z0-9-]{1,12}", any::<bool>(), any::<u64>(), any::<u64>(), proptest::collection::vec(person(), 0..20), proptest::option::of((-50.0f32..50.0, -50.0f32..50.0, -3.0f32..3.0)))
+        (
+            "[a-z0-9-]{1,12}",
+            any::<bool>(),
+            any::<u64>(),
+            any::<u64>(),
+            proptest::collection::vec(person(), 0..20),
+            proptest::option::of((-50.0f32..50.0, -50.0f32..50.0, -3.0f32..3.0)),
+        )
             .prop_map(|(id, robot, seq, stamp_ns, people, pose)| DetectionFrame {
                 version: 1,
-                source: Source { kind: if robot { SourceKind::Robot } else { SourceKind::Camera }, id },
+                source: Source {
+                    kind: if robot {
+                        SourceKind::Robot
+                    } else {
+                        SourceKind::Camera
+                    },
+                    id,
+                },
                 seq,
                 stamp_ns,
-                robot_pose: pose.map(|(x, y, yaw)| Pose2 { pos_map_m: [x, y], yaw_rad: yaw }),
+                robot_pose: pose.map(|(x, y, yaw)| Pose2 {
+                    pos_map_m: [x, y],
+                    yaw_rad: yaw,
+                }),
                 people,
             })
     }

@@ -15,7 +15,9 @@ use node::{Health, Role, SimClock};
 use patrol::Base;
 use perception::body;
 use perception::track::{Detection, Tracker};
-use proto::{keys, DetectionFrame, Format, MaskState, Person, Pose2, RobotPose, Source, SourceKind};
+use proto::{
+    keys, DetectionFrame, Format, MaskState, Person, Pose2, RobotPose, Source, SourceKind,
+};
 use site::Site;
 use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
@@ -55,7 +57,13 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         .robots
         .iter()
         .find(|r| r.id == config.id)
-        .with_context(|| format!("robot `{}` is not in {}", config.id, config.site_dir.display()))?
+        .with_context(|| {
+            format!(
+                "robot `{}` is not in {}",
+                config.id,
+                config.site_dir.display()
+            )
+        })?
         .clone();
     let session = config.zenoh.open(Role::Node).await?;
     let health = Health::new(keys::robot_process(&config.id));
@@ -86,10 +94,30 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let fx = f64::from(CAM_W) / 2.0 / (rc.hfov_rad / 2.0).tan();
     let seed = config.seed.unwrap_or(site.config.sim.seed);
     let mut world = World::new(&site, config.scenario.clone(), seed);
-    let mut eye = VirtualRgbd::new(CAM_W, CAM_H, fx, fx, f64::from(CAM_W) / 2.0, f64::from(CAM_H) / 2.0, 0.02, rc.range_m, seed ^ 0x5eed_0b07);
-    let mut base = Base { pos: [rc.start[0], rc.start[1]], yaw: rc.start[2], speed: 0.0, max_speed: rc.max_speed_mps, accel: rc.accel_mps2, yaw_rate: 1.5 };
+    let mut eye = VirtualRgbd::new(
+        CAM_W,
+        CAM_H,
+        fx,
+        fx,
+        f64::from(CAM_W) / 2.0,
+        f64::from(CAM_H) / 2.0,
+        0.02,
+        rc.range_m,
+        seed ^ 0x5eed_0b07,
+    );
+    let mut base = Base {
+        pos: [rc.start[0], rc.start[1]],
+        yaw: rc.start[2],
+        speed: 0.0,
+        max_speed: rc.max_speed_mps,
+        accel: rc.accel_mps2,
+        yaw_rate: 1.5,
+    };
     let mut tracker = Tracker::new(1.0, 1.5);
-    let source = Source { kind: SourceKind::Robot, id: config.id.clone() };
+    let source = Source {
+        kind: SourceKind::Robot,
+        id: config.id.clone(),
+    };
     let frame_every = ((1.0 / rc.fps.max(0.1)) / STEP_S).round().max(1.0) as u64;
     let (mut next_wp, mut path): (usize, Vec<[f64; 2]>) = (0, Vec::new());
     let mut t = (config.clock.sim_now_s() / STEP_S).ceil() * STEP_S;
@@ -109,13 +137,25 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
             step_n += 1;
             if step_n % frame_every == 0 {
                 world.advance_to(t);
-                let cam_pose = site::camera_pose(Vector3::new(base.pos[0], base.pos[1], rc.camera_height_m), base.yaw, CAM_PITCH_RAD);
+                let cam_pose = site::camera_pose(
+                    Vector3::new(base.pos[0], base.pos[1], rc.camera_height_m),
+                    base.yaw,
+                    CAM_PITCH_RAD,
+                );
                 let model = eye.model_at(&cam_pose);
                 let dets: Vec<Detection<see::Seen3d>> = eye
                     .observe(&world, &cam_pose)
                     .iter()
-                    .filter_map(|o| see::see(&see::joints_in_map(&model, &cam_pose, &o.keypoints), &o.keypoints))
-                    .map(|s| Detection { pos_m: s.pos_m, data: s })
+                    .filter_map(|o| {
+                        see::see(
+                            &see::joints_in_map(&model, &cam_pose, &o.keypoints),
+                            &o.keypoints,
+                        )
+                    })
+                    .map(|s| Detection {
+                        pos_m: s.pos_m,
+                        data: s,
+                    })
                     .collect();
                 let people = tracker
                     .update(t, dets)
@@ -131,15 +171,29 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                             height_m: s.height_m.map(|v| v as f32),
                             shoulder_m: s.shoulder_m.map(|v| v as f32),
                             hip_m: s.hip_m.map(|v| v as f32),
-                            posture: body::posture(s.nose_height_m, body::REFERENCE_STATURE_M, speed),
+                            posture: body::posture(
+                                s.nose_height_m,
+                                body::REFERENCE_STATURE_M,
+                                speed,
+                            ),
                             mask: MaskState::Unknown,
                             conf: s.conf.clamp(0.0, 1.0) as f32,
                         }
                     })
                     .collect();
-                let pose = Pose2 { pos_map_m: [base.pos[0] as f32, base.pos[1] as f32], yaw_rad: wrap(base.yaw) as f32 };
+                let pose = Pose2 {
+                    pos_map_m: [base.pos[0] as f32, base.pos[1] as f32],
+                    yaw_rad: wrap(base.yaw) as f32,
+                };
                 seq += 1;
-                let frame = DetectionFrame { version: proto::VERSION, source: source.clone(), seq, stamp_ns: config.clock.stamp_ns(t), robot_pose: Some(pose), people };
+                let frame = DetectionFrame {
+                    version: proto::VERSION,
+                    source: source.clone(),
+                    seq,
+                    stamp_ns: config.clock.stamp_ns(t),
+                    robot_pose: Some(pose),
+                    people,
+                };
                 match det_pub.put(proto::encode(&frame, Format::Postcard)).await {
                     Ok(()) => health.frame_out(),
                     Err(error) => {
@@ -147,7 +201,13 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                         tracing::warn!(%error, "Frame not published");
                     }
                 }
-                let rp = RobotPose { version: proto::VERSION, robot: config.id.clone(), stamp_ns: config.clock.stamp_ns(t), pose, speed_mps: base.speed as f32 };
+                let rp = RobotPose {
+                    version: proto::VERSION,
+                    robot: config.id.clone(),
+                    stamp_ns: config.clock.stamp_ns(t),
+                    pose,
+                    speed_mps: base.speed as f32,
+                };
                 if let Err(error) = pose_pub.put(proto::encode(&rp, Format::Postcard)).await {
                     tracing::debug!(%error, "Pose not published");
                 }

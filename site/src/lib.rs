@@ -86,7 +86,10 @@ impl Site {
                 return Err(at(&c.id, format!("bad id `{}`", c.id)));
             }
             if !inside([c.pos_map_m[0], c.pos_map_m[1]]) {
-                return Err(at(&c.id, format!("camera `{}` stands outside the map", c.id)));
+                return Err(at(
+                    &c.id,
+                    format!("camera `{}` stands outside the map", c.id),
+                ));
             }
         }
         for r in &self.config.robots {
@@ -104,7 +107,10 @@ impl Site {
         }
         for z in &self.config.zones {
             if z.polygon.len() < 3 {
-                return Err(at(&z.id, format!("zone `{}` needs at least 3 corners", z.id)));
+                return Err(at(
+                    &z.id,
+                    format!("zone `{}` needs at least 3 corners", z.id),
+                ));
             }
         }
         let sim = &self.config.sim;
@@ -124,7 +130,8 @@ impl Site {
 fn line_of(text: &str, needle: &str) -> usize {
     let quoted = format!("\"{needle}\"");
     let pos = text.find(&quoted).or_else(|| text.find(needle));
-    pos.map(|p| text[..p].matches('\n').count() + 1).unwrap_or(1)
+    pos.map(|p| text[..p].matches('\n').count() + 1)
+        .unwrap_or(1)
 }
 
 /// Converts a byte offset into a 1-based line number.
@@ -147,7 +154,12 @@ mod tests {
         assert_eq!((site.grid.width, site.grid.height), (160, 125));
         let area = site.map.width_m() * site.map.height_m();
         assert!((190.0..=210.0).contains(&area), "{area}");
-        let free = site.grid.free_cells(&site.map).iter().filter(|f| **f).count();
+        let free = site
+            .grid
+            .free_cells(&site.map)
+            .iter()
+            .filter(|f| **f)
+            .count();
         assert!(free > 10_000 && free < 20_000, "{free}");
         assert_eq!(site.config.sim.seats.len(), 48);
     }

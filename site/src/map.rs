@@ -59,20 +59,32 @@ impl OccupancyMap {
         })?;
         let line_of = |key: &str| crate::line_of(&text, key);
         if !(y.resolution.is_finite() && y.resolution > 0.0) {
-            return Err(at(line_of("resolution"), "resolution must be positive".into()));
+            return Err(at(
+                line_of("resolution"),
+                "resolution must be positive".into(),
+            ));
         }
         if y.origin[2] != 0.0 {
-            return Err(at(line_of("origin"), "a rotated map origin is not supported".into()));
+            return Err(at(
+                line_of("origin"),
+                "a rotated map origin is not supported".into(),
+            ));
         }
         if !(0.0..=1.0).contains(&y.free_thresh)
             || !(0.0..=1.0).contains(&y.occupied_thresh)
             || y.free_thresh >= y.occupied_thresh
         {
-            return Err(at(line_of("free_thresh"), "need 0 <= free_thresh < occupied_thresh <= 1".into()));
+            return Err(at(
+                line_of("free_thresh"),
+                "need 0 <= free_thresh < occupied_thresh <= 1".into(),
+            ));
         }
         if let Some(mode) = &y.mode {
             if mode != "trinary" {
-                return Err(at(line_of("mode"), format!("map mode `{mode}` is not supported")));
+                return Err(at(
+                    line_of("mode"),
+                    format!("map mode `{mode}` is not supported"),
+                ));
             }
         }
         let dir = yaml_path.parent().unwrap_or(Path::new("."));
@@ -154,7 +166,12 @@ impl OccupancyMap {
     /// [x0, x1] x [y0, y1] is free.
     pub fn box_is_free(&self, x0: f64, y0: f64, x1: f64, y1: f64, clearance_m: f64) -> bool {
         let r = self.resolution_m;
-        let (x0, y0, x1, y1) = (x0 - clearance_m, y0 - clearance_m, x1 + clearance_m, y1 + clearance_m);
+        let (x0, y0, x1, y1) = (
+            x0 - clearance_m,
+            y0 - clearance_m,
+            x1 + clearance_m,
+            y1 + clearance_m,
+        );
         let nx = ((x1 - x0) / r).ceil().max(1.0) as usize;
         let ny = ((y1 - y0) / r).ceil().max(1.0) as usize;
         (0..=ny).all(|b| {
@@ -193,7 +210,10 @@ fn parse_pgm(bytes: &[u8]) -> Result<(u32, u32, Vec<u8>), String> {
         Ok(String::from_utf8_lossy(&bytes[start..pos]).into_owned())
     };
     let magic = token()?;
-    let num = |s: String, what: &str| s.parse::<u32>().map_err(|_| format!("bad PGM {what} `{s}`"));
+    let num = |s: String, what: &str| {
+        s.parse::<u32>()
+            .map_err(|_| format!("bad PGM {what} `{s}`"))
+    };
     let width = num(token()?, "width")?;
     let height = num(token()?, "height")?;
     let maxval = num(token()?, "maxval")?;
@@ -207,14 +227,19 @@ fn parse_pgm(bytes: &[u8]) -> Result<(u32, u32, Vec<u8>), String> {
     let pixels = match magic.as_str() {
         "P5" => {
             let start = pos + 1;
-            let data = bytes.get(start..start + n).ok_or("PGM pixel data is truncated")?;
+            let data = bytes
+                .get(start..start + n)
+                .ok_or("PGM pixel data is truncated")?;
             data.to_vec()
         }
         "P2" => {
             let mut v = Vec::with_capacity(n);
             for _ in 0..n {
                 let t = token()?;
-                v.push(t.parse::<u8>().map_err(|_| format!("bad PGM pixel `{t}`"))?);
+                v.push(
+                    t.parse::<u8>()
+                        .map_err(|_| format!("bad PGM pixel `{t}`"))?,
+                );
             }
             v
         }
