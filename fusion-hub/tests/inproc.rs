@@ -1,0 +1,160 @@
+//! The hub in-process on loopback Zenoh: frames in through the real wire, windows, stats
+//! and rejects out through the real queryables. The hub runs on the source clock, so the
+//! frames' stamps drive time and the test is deterministic.
+
+use std::path::Path;
+use std::time::Duration;
+
+use proto::{keys, DetectionFrame, Format, Heatmap, Health, MaskState, Person, Posture, Source, SourceKind, Stats};
+use zenoh::bytes::Encoding;
+
+const T0: u64 = 1_800_000_000_000_000_000;
+
+fn person(track: u64, x: f32, y: f32) -> Person {
+    Person {
+        track,
+        pos_map_m: [x, y],
+        facing_rad: 0.0,
+        facing_conf: 0.0,
+        height_m: None,
+        shoulder_m: None,
+        hip_m: None,
+        posture: Posture::Standing,
+        mask: MaskState::Masked,
+        conf: 0.9,
+    }
+}
+
+fn frame(id: &str, seq: u64, t_s: f64, people: Vec<Person>) -> DetectionFrame {
+    DetectionFrame {
+        version: 1,
+        source: Source { kind: SourceKind::Camera, id: id.into() },
+        seq,
+        stamp_ns: T0 + (t_s * 1e9) as u64,
+        robot_pose: None,
+        people,
+    }
+}
+
+async fn get<T: serde::de::DeserializeOwned + proto::Validate>(s: &zenoh::Session, sel: &str) -> T {
+    let replies = tokio::time::timeout(Duration::from_secs(5), s.get(sel)).await.expect("get in time").expect("get");
+    let reply = tokio::time::timeout(Duration::from_secs(5), replies.recv_async()).await.expect("reply in time").expect("a reply");
+    let sample = reply.result().expect("ok reply");
+    proto::decode(&sample.payload().to_bytes(), node::format_of(sample.encoding())).expect("valid reply")
+}
+
+fn at(m: &Heatmap, x: f64, y: f64) -> f32 {
+    let i = ((x - m.origin_m[0]) / m.resolution_m) as usize;
+    let j = ((y - m.origin_m[1]) / m.resolution_m) as usize;
+    m.cells[j * m.width as usize + i]
+}
+
+async fn put(s: &zenoh::Session, key: &str, f: &DetectionFrame) {
+    s.put(key, proto::encode(f, Format::Postcard)).encoding(Encoding::from(Format::POSTCARD_MIME)).await.expect("put");
+}
+
+/// Polls the hub's health until `frames_in` reaches `n`.
+async fn wait_frames(s: &zenoh::Session, n: u64) -> Health {
+    for _ in 0..100 {
+        let h: Health = get(s, &keys::health("foodcourt", keys::HUB_PROCESS)).await;
+        if h.frames_in >= n {
+            return h;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    panic!("hub never saw {n} frames");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn windows_stats_and_rejects_through_the_wire() {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"peer\"").expect("mode");
+    c.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]").expect("listen");
+    c.insert_json5("scouting/multicast/enabled", "false").expect("scouting");
+    let s = tokio::time::timeout(Duration::from_secs(10), zenoh::open(c)).await.expect("open in time").expect("open");
+    let locator = s.info().locators().await.first().expect("a locator").to_string();
+    let out = std::env::temp_dir().join(format!("proxemap-inproc-{}", std::process::id()));
+    let config = fusion_hub::Config {
+        site_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt"),
+        zenoh: node::ZenohArgs { connect: vec![locator], listen: vec!["tcp/127.0.0.1:0".into()], ..Default::default() },
+        out: Some(out.clone()),
+        clock: fusion_hub::ClockMode::Source,
+    };
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let hub = tokio::spawn(fusion_hub::run(config, async move {
+        let _ = stopped.await;
+    }));
+    // Wait for the hub's health queryable to answer: it is up.
+    let h0: Health = tokio::time::timeout(Duration::from_secs(20), async {
+        loop {
+            if let Ok(replies) = s.get(keys::health("foodcourt", keys::HUB_PROCESS)).await {
+                if let Ok(r) = replies.recv_async().await {
+                    if let Ok(sample) = r.result() {
+                        return proto::decode(&sample.payload().to_bytes(), node::format_of(sample.encoding())).expect("health");
+                    }
+                }
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    })
+    .await
+    .expect("hub up");
+    assert_eq!(h0.frames_in, 0);
+
+    let key = keys::detections("foodcourt", SourceKind::Camera, "cam-1");
+    put(&s, &key, &frame("cam-1", 1, 0.0, vec![person(1, 5.05, 5.05)])).await;
+    put(&s, &key, &frame("cam-1", 2, 0.5, vec![person(1, 5.05, 5.05)])).await;
+    wait_frames(&s, 2).await;
+    let ten: Heatmap = get(&s, &keys::heatmap("foodcourt", "10s")).await;
+    // First frame weighs 0.1 s, the second the 0.5 s since: 0.6 person-seconds at the peak.
+    assert!((at(&ten, 5.05, 5.05) - 0.6).abs() < 1e-4, "{}", at(&ten, 5.05, 5.05));
+
+    // Twelve seconds later someone else, elsewhere: the 10 s window forgets the first.
+    put(&s, &key, &frame("cam-1", 3, 12.0, vec![person(2, 10.05, 5.05)])).await;
+    wait_frames(&s, 3).await;
+    let (ten, one, all): (Heatmap, Heatmap, Heatmap) = (
+        get(&s, &keys::heatmap("foodcourt", "10s")).await,
+        get(&s, &keys::heatmap("foodcourt", "1s")).await,
+        get(&s, &keys::heatmap("foodcourt", "all")).await,
+    );
+    // (map, x, expected peak heat) — the third frame weighs the 1 s cap.
+    let cases = [(&ten, 5.05, 0.0), (&ten, 10.05, 1.0), (&one, 10.05, 1.0), (&one, 5.05, 0.0), (&all, 5.05, 0.6), (&all, 10.05, 1.0)];
+    for (m, x, want) in cases {
+        assert!((at(m, x, 5.05) - want).abs() < 1e-4, "{} at x={x}: {} != {want}", m.window, at(m, x, 5.05));
+    }
+    let stats: Stats = get(&s, &keys::stats("foodcourt", "all")).await;
+    assert_eq!((stats.people_now, stats.masked, stats.frames), (1, 1, 3));
+
+    // Bad frames: each rejected for its reason, nothing else changes.
+    put(&s, &key, &frame("cam-1", 3, 12.5, vec![person(2, 11.0, 5.0)])).await; // stale seq
+    put(&s, &key, &frame("cam-2", 9, 12.5, vec![person(2, 11.0, 5.0)])).await; // names another source
+    put(&s, &key, &frame("cam-1", 4, 12.5, vec![person(2, 40.0, 5.0)])).await; // off the map
+    s.put(&key, vec![1u8, 2, 3]).encoding(Encoding::from(Format::POSTCARD_MIME)).await.expect("put");
+    let h = wait_frames(&s, 7).await;
+    let want: Vec<(&str, u64)> = vec![("malformed_postcard", 1), ("outside_map", 1), ("source_mismatch", 1), ("stale_seq", 1)];
+    let got: Vec<(&str, u64)> = h.rejected.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+    assert_eq!(got, want);
+    let all2: Heatmap = get(&s, &keys::heatmap("foodcourt", "all")).await;
+    assert_eq!(all2.cells, all.cells, "a rejected frame changed the map");
+    // A frame the hub accepts after the bad ones (seq 4 was refused, so still free).
+    put(&s, &key, &frame("cam-1", 4, 13.0, vec![person(2, 10.05, 5.05)])).await;
+    wait_frames(&s, 8).await;
+    let all3: Heatmap = get(&s, &keys::heatmap("foodcourt", "all")).await;
+    // It weighs the 1 s since the last accepted frame of cam-1 (t = 12 s).
+    assert!((at(&all3, 10.05, 5.05) - 2.0).abs() < 1e-4, "{}", at(&all3, 10.05, 5.05));
+
+    // JSON on request.
+    let replies = s.get(format!("{}?format=json", keys::tracks("foodcourt"))).await.expect("get");
+    let r = tokio::time::timeout(Duration::from_secs(5), replies.recv_async()).await.expect("in time").expect("reply");
+    let sample = r.result().expect("ok");
+    assert_eq!(node::format_of(sample.encoding()), Format::Json);
+    let v: serde_json::Value = serde_json::from_slice(&sample.payload().to_bytes()).expect("json");
+    assert_eq!(v["tracks"].as_array().map(|a| a.len()), Some(1));
+
+    stop.send(()).expect("hub still running");
+    tokio::time::timeout(Duration::from_secs(10), hub).await.expect("hub stops").expect("join").expect("run ok");
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("report.json")).expect("report")).expect("json");
+    assert_eq!(report["frames_accepted"], 4);
+    assert!(std::fs::metadata(out.join("heatmap_all.png")).expect("png").len() > 1000);
+    std::fs::remove_dir_all(&out).ok();
+}
