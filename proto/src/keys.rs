@@ -119,7 +119,7 @@ pub fn health(site: &str, process: &str) -> String {
 
 /// The liveliness selector matching every cleaner agent's token.
 pub fn cleaners_alive(site: &str) -> String {
-    format!("{ROOT}/{site}/health/{CLEANER_PREFIX}*")
+    format!("{ROOT}/{site}/health/{CLEANER_PREFIX}$*")
 }
 
 /// The cleaner id a cleaner agent's health or liveliness key names.
@@ -200,6 +200,8 @@ mod tests {
             Some("c-9".into())
         );
         assert_eq!(parse_cleaner_alive("s", &health("s", HUB_PROCESS)), None);
+        // A sub-chunk wildcard: `*` alone would be a literal inside a chunk.
+        assert_eq!(cleaners_alive("s"), "proxemap/s/health/cleaner-agent-$*");
         assert_eq!(last_chunk(&heatmap("s", "5s")), "5s");
     }
 }

@@ -24,10 +24,10 @@ async fn a_walker_becomes_heat_along_its_path_and_the_plan_follows_it() {
     let ep = format!("tcp/127.0.0.1:{port}");
     let site = tests::foodcourt();
     let site_s = site.to_str().expect("utf-8 path");
-    let hub = Proc::start("fusion-hub", &["--site", site_s, "--listen", &ep]);
     let epoch = node::now_ns().to_string();
     let walk = format!("walk:{X0},{Y};{X1},{Y}@1.2");
-    let cam = Proc::start(
+    // The camera starts first: it must keep retrying, not exit, until the hub is there.
+    let mut cam = Proc::start(
         "edge-camera",
         &[
             "--id",
@@ -44,6 +44,9 @@ async fn a_walker_becomes_heat_along_its_path_and_the_plan_follows_it() {
             &epoch,
         ],
     );
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    assert!(cam.is_running(), "edge-camera exited without a hub");
+    let hub = Proc::start("fusion-hub", &["--site", site_s, "--listen", &ep]);
     let s = client(&ep).await;
 
     // About 80 simulated seconds: five passes along the line.
