@@ -2,6 +2,7 @@
 //! windows, statistics and tracks, answers them as Zenoh queryables, and plans cleaning.
 
 pub mod grid;
+pub mod kernel;
 pub mod plan;
 pub mod render;
 mod serve;

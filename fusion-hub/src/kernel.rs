@@ -1,0 +1,197 @@
+//! The robot paper's personal-space kernel (its Algorithm 1): an asymmetric Gaussian in
+//! the form of Kirby (2010), wider in front than behind, scaled by body size, turned to
+//! the person's facing. Values below `CUTOFF` are not plotted.
+
+use std::f64::consts::{PI, TAU};
+
+use site::GridGeometry;
+
+/// The kernel is truncated where it falls below this.
+pub const CUTOFF: f64 = 1e-3;
+
+/// Reference body: 1.50 m tall, 0.40 m between shoulders, 0.30 m between hips.
+pub const REF_HEIGHT_M: f64 = 1.50;
+pub const REF_SHOULDER_M: f64 = 0.40;
+pub const REF_HIP_M: f64 = 0.30;
+
+/// Kernel widths for the reference-size person.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sigmas {
+    /// In front (the paper's σ_h).
+    pub head_m: f64,
+    /// To the sides (σ_s).
+    pub side_m: f64,
+    /// Behind (σ_r).
+    pub rear_m: f64,
+}
+
+impl Default for Sigmas {
+    /// The paper's Fig. 7 values.
+    fn default() -> Self {
+        Sigmas {
+            head_m: 2.0,
+            side_m: 4.0 / 3.0,
+            rear_m: 1.0,
+        }
+    }
+}
+
+/// The size factor of eq. 3: the measured height × shoulder × hip product over the
+/// reference product, each missing measure counting as the reference, clamped to
+/// `[lo, hi]`. No measure at all gives exactly 1.
+pub fn size_factor(
+    height_m: Option<f64>,
+    shoulder_m: Option<f64>,
+    hip_m: Option<f64>,
+    lo: f64,
+    hi: f64,
+) -> f64 {
+    let ratio = |v: Option<f64>, r: f64| v.filter(|v| *v > 0.0).map(|v| v / r).unwrap_or(1.0);
+    let f =
+        ratio(height_m, REF_HEIGHT_M) * ratio(shoulder_m, REF_SHOULDER_M) * ratio(hip_m, REF_HIP_M);
+    f.clamp(lo, hi)
+}
+
+/// Normalises an angle to (−π, π].
+pub fn wrap_pi(a: f64) -> f64 {
+    let w = (a + PI).rem_euclid(TAU) - PI;
+    if w <= -PI {
+        w + TAU
+    } else {
+        w
+    }
+}
+
+/// The kernel's value at (x, y) for a person at `c` facing `theta`, with widths `s`
+/// (already scaled). `symmetric` (unknown facing) uses σ_s in every direction.
+pub fn value(x: f64, y: f64, c: [f64; 2], theta: f64, s: &Sigmas, symmetric: bool) -> f64 {
+    let (dx, dy) = (x - c[0], y - c[1]);
+    if symmetric {
+        let inv = 1.0 / (2.0 * s.side_m * s.side_m);
+        return (-(dx * dx + dy * dy) * inv).exp();
+    }
+    let alpha = wrap_pi(dy.atan2(dx) - theta + PI / 2.0);
+    let sigma = if alpha > 0.0 { s.head_m } else { s.rear_m };
+    let (sin, cos) = theta.sin_cos();
+    let sin2 = (2.0 * theta).sin();
+    let (s2, ss2) = (sigma * sigma, s.side_m * s.side_m);
+    let a = cos * cos / (2.0 * s2) + sin * sin / (2.0 * ss2);
+    let b = sin2 / (4.0 * s2) - sin2 / (4.0 * ss2);
+    let cc = sin * sin / (2.0 * s2) + cos * cos / (2.0 * ss2);
+    (-(a * dx * dx + 2.0 * b * dx * dy + cc * dy * dy)).exp()
+}
+
+/// Writes the kernel's non-negligible cells (value ≥ `CUTOFF`) into `out`.
+pub fn splat(
+    geom: &GridGeometry,
+    c: [f64; 2],
+    theta: f64,
+    s: &Sigmas,
+    symmetric: bool,
+    out: &mut Vec<(usize, f32)>,
+) {
+    out.clear();
+    let widest = if symmetric {
+        s.side_m
+    } else {
+        s.head_m.max(s.side_m).max(s.rear_m)
+    };
+    let r = widest * (2.0 * (1.0 / CUTOFF).ln()).sqrt();
+    let res = geom.resolution_m;
+    let lo_i = ((c[0] - r - geom.origin_m[0]) / res).floor().max(0.0) as i64;
+    let hi_i = (((c[0] + r - geom.origin_m[0]) / res).ceil() as i64).min(i64::from(geom.width) - 1);
+    let lo_j = ((c[1] - r - geom.origin_m[1]) / res).floor().max(0.0) as i64;
+    let hi_j =
+        (((c[1] + r - geom.origin_m[1]) / res).ceil() as i64).min(i64::from(geom.height) - 1);
+    for j in lo_j..=hi_j {
+        for i in lo_i..=hi_i {
+            let [x, y] = geom.centre(i as u32, j as u32);
+            let v = value(x, y, c, theta, s, symmetric);
+            if v >= CUTOFF {
+                out.push((geom.index(i as u32, j as u32), v as f32));
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The formula worked by hand for θ = 0 (facing +x): a = 1/(2σ²), b = 0,
+    /// c = 1/(2σ_s²), so a point 1 m ahead is exp(−1/(2·2²)) = exp(−0.125), 1 m behind
+    /// exp(−1/2), 1 m to either side exp(−1/(2·(4/3)²)) = exp(−0.28125).
+    #[test]
+    fn values_match_the_formula_by_hand() {
+        let s = Sigmas::default();
+        let c = [5.0, 5.0];
+        let cases = [
+            // (x, y, theta, expected)
+            (6.0, 5.0, 0.0, (-0.125f64).exp()),
+            (4.0, 5.0, 0.0, (-0.5f64).exp()),
+            (5.0, 6.0, 0.0, (-0.28125f64).exp()),
+            (5.0, 4.0, 0.0, (-0.28125f64).exp()),
+            (5.0, 5.0, 0.0, 1.0),
+            // Facing +y: ahead is +y.
+            (5.0, 6.0, PI / 2.0, (-0.125f64).exp()),
+            (5.0, 4.0, PI / 2.0, (-0.5f64).exp()),
+            (6.0, 5.0, PI / 2.0, (-0.28125f64).exp()),
+        ];
+        for (x, y, th, want) in cases {
+            let got = value(x, y, c, th, &s, false);
+            assert!(
+                (got - want).abs() < 1e-12,
+                "({x}, {y}) θ={th}: {got} != {want}"
+            );
+        }
+        // θ = π/4, a point 1 m ahead along the diagonal: a·dx² + 2b·dx·dy + c·dy² with
+        // dx = dy = 1/√2 reduces to 1/(2σ_h²) = 0.125.
+        let d = std::f64::consts::FRAC_1_SQRT_2;
+        let got = value(5.0 + d, 5.0 + d, c, PI / 4.0, &s, false);
+        assert!((got - (-0.125f64).exp()).abs() < 1e-12, "{got}");
+        // Unknown facing: symmetric with σ_s.
+        let got = value(6.0, 5.0, c, 1.0, &s, true);
+        assert!((got - (-0.28125f64).exp()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn size_factor_follows_eq_3_and_is_clamped() {
+        let cases = [
+            (None, None, None, 1.0),
+            (Some(1.5), Some(0.4), Some(0.3), 1.0),
+            (Some(1.8), Some(0.4), Some(0.3), 1.2),
+            (Some(1.8), Some(0.48), Some(0.36), 1.728),
+            (Some(1.8), None, None, 1.2),
+            (Some(3.0), Some(1.2), Some(0.9), 2.0),
+            (Some(0.5), Some(0.1), Some(0.1), 0.5),
+        ];
+        for (h, s, p, want) in cases {
+            let got = size_factor(h, s, p, 0.5, 2.0);
+            assert!((got - want).abs() < 1e-12, "{h:?} {s:?} {p:?}: {got}");
+        }
+    }
+
+    #[test]
+    fn splat_is_truncated_at_the_cutoff_and_wider_in_front() {
+        let g = GridGeometry {
+            origin_m: [0.0, 0.0],
+            resolution_m: 0.1,
+            width: 300,
+            height: 300,
+        };
+        let mut out = Vec::new();
+        splat(&g, [15.05, 15.05], 0.0, &Sigmas::default(), false, &mut out);
+        assert!(out.iter().all(|e| f64::from(e.1) >= CUTOFF));
+        let reach = |sign: f64| {
+            out.iter()
+                .filter(|e| (e.0 / 300) == 150)
+                .map(|e| g.centre((e.0 % 300) as u32, 150)[0] - 15.05)
+                .filter(|d| d * sign > 0.0)
+                .map(f64::abs)
+                .fold(0.0, f64::max)
+        };
+        // Ahead reaches σ_h·√(2 ln 1000) ≈ 7.43 m, behind σ_r·3.72 ≈ 3.72 m.
+        assert!((reach(1.0) - 7.4).abs() < 0.11, "{}", reach(1.0));
+        assert!((reach(-1.0) - 3.7).abs() < 0.11, "{}", reach(-1.0));
+    }
+}
