@@ -243,7 +243,7 @@ impl HubState {
             resolution_m: self.geom.resolution_m,
             width: self.geom.width,
             height: self.geom.height,
-            cells: cells.to_vec(),
+            cells,
         })
     }
 

@@ -1,6 +1,10 @@
-//! Time windows over heat grids at a cost that does not grow with a window's length:
-//! heat goes into the current one-second slab and every window's running sum; when a
-//! second passes, each window subtracts the slab that just left it.
+//! Time windows over heat grids at a cost that does not grow with a window's length.
+//!
+//! Heat goes only into the current one-second slab. When a second ends, its slab is added
+//! to every window's running sum once, and each finite window subtracts the slabs that have
+//! just left it. A query returns a window's running sum plus the current slab. So an
+//! observation touches one grid, a second boundary costs O(cells) per window, and nothing
+//! depends on how long a window is.
 
 use std::collections::VecDeque;
 
@@ -13,17 +17,11 @@ pub struct WindowSpec {
 
 impl WindowSpec {
     pub fn finite(len_s: u32) -> WindowSpec {
-        WindowSpec {
-            name: format!("{len_s}s"),
-            len_s: Some(len_s),
-        }
+        WindowSpec { name: format!("{len_s}s"), len_s: Some(len_s) }
     }
 
     pub fn all() -> WindowSpec {
-        WindowSpec {
-            name: "all".into(),
-            len_s: None,
-        }
+        WindowSpec { name: "all".into(), len_s: None }
     }
 }
 
@@ -31,96 +29,87 @@ impl WindowSpec {
 #[derive(Debug, Clone)]
 pub struct Windows {
     specs: Vec<WindowSpec>,
+    /// Per window: the sum of the completed seconds it holds.
     sums: Vec<Vec<f32>>,
-    /// Newest last; slab k covers second `slabs[k].0`.
-    slabs: VecDeque<(u64, Vec<f32>)>,
+    /// The second being filled, and its heat.
+    current: Option<(u64, Vec<f32>)>,
+    /// Completed seconds still inside the longest finite window, oldest first.
+    history: VecDeque<(u64, Vec<f32>)>,
     max_len_s: u32,
     n: usize,
 }
 
 impl Windows {
     pub fn new(n: usize, finite_s: &[u32]) -> Windows {
-        let mut specs: Vec<WindowSpec> = finite_s
-            .iter()
-            .map(|&s| WindowSpec::finite(s.max(1)))
-            .collect();
+        let mut specs: Vec<WindowSpec> = finite_s.iter().map(|&s| WindowSpec::finite(s.max(1))).collect();
+        specs.dedup();
         specs.push(WindowSpec::all());
         let max_len_s = finite_s.iter().copied().max().unwrap_or(1).max(1);
-        Windows {
-            sums: vec![vec![0.0; n]; specs.len()],
-            specs,
-            slabs: VecDeque::new(),
-            max_len_s,
-            n,
-        }
+        Windows { sums: vec![vec![0.0; n]; specs.len()], specs, current: None, history: VecDeque::new(), max_len_s, n }
     }
 
     pub fn specs(&self) -> &[WindowSpec] {
         &self.specs
     }
 
-    /// The grid of window `name`, as of the last `advance`.
-    pub fn get(&self, name: &str) -> Option<&[f32]> {
+    /// Window `name` as of the last `advance`: its completed seconds plus the current one.
+    pub fn get(&self, name: &str) -> Option<Vec<f32>> {
         let k = self.specs.iter().position(|s| s.name == name)?;
-        Some(&self.sums[k])
+        let mut out = self.sums[k].clone();
+        if let Some((_, cur)) = &self.current {
+            out.iter_mut().zip(cur).for_each(|(o, c)| *o += c);
+        }
+        out.iter_mut().filter(|c| c.abs() < 1e-6).for_each(|c| *c = 0.0);
+        Some(out)
     }
 
-    /// Moves the clock to second `now_s`, expiring slabs. Time never runs backwards.
+    /// Moves the clock to second `now_s`. Time never runs backwards.
     pub fn advance(&mut self, now_s: u64) {
-        let newest = self.slabs.back().map(|s| s.0);
-        match newest {
-            Some(t) if now_s <= t => return,
-            Some(t) if now_s - t >= u64::from(self.max_len_s) => {
-                // Everything finite has expired: reset rather than step second by second.
-                for (spec, sum) in self.specs.iter().zip(&mut self.sums) {
-                    if spec.len_s.is_some() {
-                        sum.iter_mut().for_each(|c| *c = 0.0);
-                    }
-                }
-                self.slabs.clear();
-            }
-            _ => {}
+        let Some((cur_sec, _)) = &self.current else {
+            self.current = Some((now_s, vec![0.0; self.n]));
+            return;
+        };
+        let cur_sec = *cur_sec;
+        if now_s <= cur_sec {
+            return;
         }
-        let start = self.slabs.back().map(|s| s.0 + 1).unwrap_or(now_s);
-        for sec in start..=now_s {
-            // Each window of length L holds seconds (sec - L, sec]; the slab of second
-            // sec - L leaves it now.
-            for (spec, sum) in self.specs.iter().zip(&mut self.sums) {
-                let Some(len) = spec.len_s else { continue };
-                let Some(leaving) = sec.checked_sub(u64::from(len)) else {
-                    continue;
-                };
-                if let Some((_, slab)) = self.slabs.iter().find(|s| s.0 == leaving) {
-                    sum.iter_mut().zip(slab).for_each(|(c, v)| *c -= v);
+        // The current second is complete: every window takes it once.
+        if let Some((sec, slab)) = self.current.take() {
+            for sum in &mut self.sums {
+                sum.iter_mut().zip(&slab).for_each(|(s, v)| *s += v);
+            }
+            self.history.push_back((sec, slab));
+        }
+        // Window L at second `now` holds seconds (now - L, now]: slabs of seconds in
+        // (cur_sec - L, now_s - L] leave it now.
+        for (spec, sum) in self.specs.iter().zip(&mut self.sums) {
+            let Some(len) = spec.len_s.map(u64::from) else { continue };
+            for (sec, slab) in &self.history {
+                if *sec + len > cur_sec && *sec + len <= now_s {
+                    sum.iter_mut().zip(slab).for_each(|(s, v)| *s -= v);
                 }
             }
-            let recycled = if self.slabs.len() >= self.max_len_s as usize {
-                self.slabs.pop_front().map(|(_, mut v)| {
-                    v.iter_mut().for_each(|c| *c = 0.0);
-                    v
-                })
-            } else {
-                None
-            };
-            self.slabs
-                .push_back((sec, recycled.unwrap_or_else(|| vec![0.0; self.n])));
         }
-        // Float subtraction leaves tiny residues; clamp them so empty means zero.
-        for sum in &mut self.sums {
-            sum.iter_mut()
-                .filter(|c| c.abs() < 1e-6)
-                .for_each(|c| *c = 0.0);
+        let keep_from = now_s.saturating_sub(u64::from(self.max_len_s));
+        let mut recycled = None;
+        while self.history.front().is_some_and(|(sec, _)| *sec <= keep_from) {
+            recycled = self.history.pop_front().map(|(_, v)| v);
         }
+        let mut slab = recycled.unwrap_or_else(|| vec![0.0; self.n]);
+        slab.iter_mut().for_each(|c| *c = 0.0);
+        self.current = Some((now_s, slab));
     }
 
-    /// Adds heat at the current second (call `advance` first).
+    /// Adds `weight` times `splat` at the current second (call `advance` first).
     pub fn add(&mut self, splat: &[(usize, f32)], weight: f32) {
-        if let Some((_, slab)) = self.slabs.back_mut() {
+        if let Some((_, slab)) = &mut self.current {
             crate::grid::add_splat(slab, splat, weight);
         }
-        for sum in &mut self.sums {
-            crate::grid::add_splat(sum, splat, weight);
-        }
+    }
+
+    /// The current second's slab, for splatting code that writes cells directly.
+    pub fn current_mut(&mut self) -> Option<&mut [f32]> {
+        self.current.as_mut().map(|(_, v)| v.as_mut_slice())
     }
 }
 
@@ -140,18 +129,16 @@ mod tests {
             (104, false, 0.0, 2.0, 2.0),
             (105, false, 0.0, 1.0, 2.0),
             (106, true, 1.0, 1.0, 3.0),
-            (200, false, 0.0, 0.0, 3.0),
+            (106, true, 2.0, 2.0, 4.0),
+            (200, false, 0.0, 0.0, 4.0),
+            (201, true, 1.0, 1.0, 5.0),
         ];
         for (sec, add, e1, e5, eall) in script {
             w.advance(sec);
             if add {
                 w.add(&one, 1.0);
             }
-            let got = (
-                w.get("1s").unwrap()[0],
-                w.get("5s").unwrap()[0],
-                w.get("all").unwrap()[0],
-            );
+            let got = (w.get("1s").unwrap()[0], w.get("5s").unwrap()[0], w.get("all").unwrap()[0]);
             assert_eq!(got, (e1, e5, eall), "at second {sec}");
             assert_eq!(w.get("5s").unwrap()[1], 0.0);
         }
