@@ -2,8 +2,9 @@
 """Write manifest.json for the models cache of deploy/setup-models.
 
 usage: write_manifest.py OUT.json CONVERT_RESULT.json CHECK_RESULT.json KEY=VALUE...
-Keys (all strings): recipe, cache, onnx, onnx_sha256, ort_lib, ort_sha256, and the
-rest as listed in deploy/setup-models. "timing.NAME=SECONDS" become timings_s.
+Keys (all strings): recipe, onnx, onnx_sha256, ort_lib, ort_sha256 (onnx and ort_lib
+are the staged files, measured here; final_onnx / final_ort_lib are the paths recorded),
+and the rest as passed by deploy/setup-models. "timing.NAME=SECONDS" become timings_s.
 The top-level "recipe", "onnx_sha256" and "onnxruntime_sha256" lines are read back
 by the script's cached fast path with sed: keep them top-level, indent 2.
 """
@@ -28,7 +29,7 @@ def main():
         "created_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "pose_model": {
             "name": "MoveNet MultiPose Lightning",
-            "path": kv["onnx"],
+            "path": kv.get("final_onnx", kv["onnx"]),
             "bytes": os.path.getsize(kv["onnx"]),
             "sha256": kv["onnx_sha256"],
             "weights_license": "Apache-2.0 (Google MoveNet, tfhub.dev/google/tfjs-model/movenet/multipose/lightning/1)",
@@ -56,7 +57,7 @@ def main():
         },
         "onnxruntime": {
             "pypi": kv["ort_spec"],
-            "path": kv["ort_lib"],
+            "path": kv.get("final_ort_lib", kv["ort_lib"]),
             "bytes": os.path.getsize(kv["ort_lib"]),
             "sha256": kv["ort_sha256"],
             "use": "ORT_DYLIB_PATH for the ort crate (load-dynamic)",

@@ -195,3 +195,145 @@ mod tests {
         assert!((reach(-1.0) - 3.7).abs() < 0.11, "{}", reach(-1.0));
     }
 }
+
+/// Facing is quantised to this many directions for the stencil cache (5 degrees).
+pub const DIRECTIONS: u32 = 72;
+/// Size factors are quantised to this many log-spaced levels over the clamp range.
+pub const SIZE_LEVELS: u32 = 24;
+
+/// One row of a precomputed kernel: cells `di0..di0+vals.len()` of row `dj`, relative to
+/// the person's cell.
+#[derive(Debug, Clone)]
+struct Span {
+    dj: i32,
+    di0: i32,
+    vals: Vec<f32>,
+}
+
+/// A kernel precomputed on the grid, for a person at a cell centre.
+#[derive(Debug, Clone)]
+pub struct Stencil {
+    spans: Vec<Span>,
+}
+
+impl Stencil {
+    fn compute(res: f64, theta: f64, s: &Sigmas, symmetric: bool) -> Stencil {
+        let widest = if symmetric { s.side_m } else { s.head_m.max(s.side_m).max(s.rear_m) };
+        let r = (widest * (2.0 * (1.0 / CUTOFF).ln()).sqrt() / res).ceil() as i32;
+        let mut spans = Vec::new();
+        for dj in -r..=r {
+            let mut span: Option<Span> = None;
+            for di in -r..=r {
+                let v = value(f64::from(di) * res, f64::from(dj) * res, [0.0, 0.0], theta, s, symmetric);
+                if v >= CUTOFF {
+                    span.get_or_insert_with(|| Span { dj, di0: di, vals: Vec::new() }).vals.push(v as f32);
+                } else if let Some(sp) = span.take() {
+                    spans.push(sp);
+                }
+            }
+            spans.extend(span);
+        }
+        Stencil { spans }
+    }
+
+    /// Number of cells the stencil covers.
+    pub fn len(&self) -> usize {
+        self.spans.iter().map(|s| s.vals.len()).sum()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.spans.is_empty()
+    }
+
+    /// Adds `weight` × the stencil centred on cell (ci, cj) into `cells`, clipped to the grid.
+    pub fn add_to(&self, geom: &GridGeometry, ci: u32, cj: u32, weight: f32, cells: &mut [f32]) {
+        let (w, h) = (geom.width as i64, geom.height as i64);
+        for sp in &self.spans {
+            let j = i64::from(cj) + i64::from(sp.dj);
+            if j < 0 || j >= h {
+                continue;
+            }
+            let i0 = i64::from(ci) + i64::from(sp.di0);
+            let lo = (-i0).max(0) as usize;
+            let hi = (sp.vals.len() as i64).min(w - i0).max(0) as usize;
+            if lo >= hi {
+                continue;
+            }
+            let start = (j * w + i0 + lo as i64) as usize;
+            let dst = &mut cells[start..start + (hi - lo)];
+            for (d, v) in dst.iter_mut().zip(&sp.vals[lo..hi]) {
+                *d += v * weight;
+            }
+        }
+    }
+}
+
+/// Precomputed kernels by (facing, size, symmetric), made on first use. A person's
+/// position snaps to its cell centre (at most half a cell off), facing to 5 degrees and
+/// size to about 3 %: far below what perception can measure.
+#[derive(Debug, Clone)]
+pub struct StencilCache {
+    res: f64,
+    sigmas: Sigmas,
+    lo: f64,
+    hi: f64,
+    cache: std::collections::HashMap<(u32, u32, bool), std::sync::Arc<Stencil>>,
+}
+
+impl StencilCache {
+    pub fn new(res: f64, sigmas: Sigmas, size_lo: f64, size_hi: f64) -> StencilCache {
+        StencilCache { res, sigmas, lo: size_lo, hi: size_hi.max(size_lo * 1.0001), cache: Default::default() }
+    }
+
+    /// The stencil for facing `theta`, size factor `factor` (clamped), or symmetric.
+    pub fn get(&mut self, theta: f64, factor: f64, symmetric: bool) -> std::sync::Arc<Stencil> {
+        let f = factor.clamp(self.lo, self.hi);
+        let level = (((f / self.lo).ln() / (self.hi / self.lo).ln()) * f64::from(SIZE_LEVELS - 1)).round() as u32;
+        let dir = if symmetric { 0 } else { ((theta.rem_euclid(TAU) / TAU) * f64::from(DIRECTIONS)).round() as u32 % DIRECTIONS };
+        let key = (dir, level, symmetric);
+        let (res, sigmas, lo, hi) = (self.res, self.sigmas, self.lo, self.hi);
+        self.cache
+            .entry(key)
+            .or_insert_with(|| {
+                let fq = lo * (hi / lo).powf(f64::from(level) / f64::from(SIZE_LEVELS - 1));
+                let s = Sigmas { head_m: sigmas.head_m * fq, side_m: sigmas.side_m * fq, rear_m: sigmas.rear_m * fq };
+                let th = f64::from(dir) * TAU / f64::from(DIRECTIONS);
+                std::sync::Arc::new(Stencil::compute(res, th, &s, symmetric))
+            })
+            .clone()
+    }
+}
+
+#[cfg(test)]
+mod stencil_tests {
+    use super::*;
+
+    #[test]
+    fn stencils_equal_the_formula_at_cell_centres() {
+        let g = GridGeometry { origin_m: [0.0, 0.0], resolution_m: 0.1, width: 200, height: 150 };
+        let mut cache = StencilCache::new(0.1, Sigmas::default(), 0.5, 2.0);
+        for (theta, sym) in [(0.0, false), (PI / 2.0, false), (70f64.to_radians(), false), (0.0, true)] {
+            let st = cache.get(theta, 1.0, sym);
+            let mut cells = vec![0.0f32; g.len()];
+            st.add_to(&g, 100, 75, 1.0, &mut cells);
+            let c = g.centre(100, 75);
+            // Size 1.0 is on the level grid only approximately: compare with its level.
+            let lvl = ((1.0f64 / 0.5).ln() / 4.0f64.ln() * 23.0).round();
+            let f = 0.5 * 4.0f64.powf(lvl / 23.0);
+            let s = Sigmas { head_m: 2.0 * f, side_m: 4.0 / 3.0 * f, rear_m: f };
+            for (k, got) in cells.iter().enumerate() {
+                let (i, j) = ((k % 200) as u32, (k / 200) as u32);
+                let [x, y] = g.centre(i, j);
+                let want = value(x, y, c, theta, &s, sym);
+                let want = if want >= CUTOFF { want } else { 0.0 };
+                assert!((f64::from(*got) - want).abs() < 1e-6, "θ={theta} sym={sym} at ({x:.2},{y:.2}): {got} vs {want}");
+            }
+        }
+        // Clipping at the grid's corner neither panics nor wraps.
+        let st = cache.get(0.3, 2.0, false);
+        let mut cells = vec![0.0f32; g.len()];
+        st.add_to(&g, 0, 0, 1.0, &mut cells);
+        st.add_to(&g, 199, 149, 1.0, &mut cells);
+        assert!(cells[0] > 0.99 && cells[g.len() - 1] > 0.99);
+    }
+}

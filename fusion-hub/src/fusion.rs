@@ -1,0 +1,269 @@
+//! One person, counted once: observations from every source are associated in the map
+//! frame into fused tracks with their own ids. A source's own track id, once linked to a
+//! fused track, keeps that link; new observations are gated by distance to each fused
+//! track's predicted position and assigned one-to-one, nearest first. The fused position
+//! is the mean of the sources' latest fresh observations.
+
+use std::collections::BTreeMap;
+
+use proto::{Person, Source};
+
+/// A person as the hub sees them, across sources.
+#[derive(Debug, Clone)]
+pub struct FusedTrack {
+    pub id: u64,
+    pub pos_m: [f64; 2],
+    pub vel_mps: [f64; 2],
+    /// Hub time of the last observation, ns.
+    pub last_ns: u64,
+    pub first_ns: u64,
+    /// The freshest observation's attributes (facing, size, posture, mask).
+    pub person: Person,
+    /// Per source: its track id, the time and position of its latest observation.
+    pub links: BTreeMap<Source, Link>,
+    /// The cell the heatmap last plotted this track in (the re-plot rule).
+    pub plotted_cell: Option<(u32, u32)>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Link {
+    pub track: u64,
+    pub at_ns: u64,
+    pub pos_m: [f64; 2],
+}
+
+/// Association settings.
+#[derive(Debug, Clone, Copy)]
+pub struct FusionConfig {
+    /// Observations farther than this from a track's prediction are someone else.
+    pub gate_m: f64,
+    /// A track unseen this long is gone.
+    pub max_age_s: f64,
+    /// Sources' observations younger than this are averaged into the position.
+    pub fresh_s: f64,
+}
+
+impl Default for FusionConfig {
+    fn default() -> Self {
+        FusionConfig { gate_m: 1.0, max_age_s: 2.0, fresh_s: 0.5 }
+    }
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct Fusion {
+    pub cfg: FusionConfig,
+    tracks: Vec<FusedTrack>,
+    next_id: u64,
+}
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+impl Fusion {
+    pub fn new(cfg: FusionConfig) -> Fusion {
+        Fusion { cfg, tracks: Vec::new(), next_id: 1 }
+    }
+
+    pub fn tracks(&self) -> &[FusedTrack] {
+        &self.tracks
+    }
+
+    pub fn tracks_mut(&mut self) -> &mut [FusedTrack] {
+        &mut self.tracks
+    }
+
+    /// Tracks seen within `fresh_s` of `now_ns`: the people present now.
+    pub fn present(&self, now_ns: u64) -> impl Iterator<Item = &FusedTrack> {
+        let fresh = (self.cfg.max_age_s.min(1.0) * 1e9) as u64;
+        self.tracks.iter().filter(move |t| now_ns.saturating_sub(t.last_ns) <= fresh)
+    }
+
+    /// Drops tracks unseen for `max_age_s`.
+    pub fn expire(&mut self, now_ns: u64) {
+        let age = (self.cfg.max_age_s * 1e9) as u64;
+        self.tracks.retain(|t| now_ns.saturating_sub(t.last_ns) <= age);
+    }
+
+    fn predict(t: &FusedTrack, at_ns: u64) -> [f64; 2] {
+        let dt = at_ns.saturating_sub(t.last_ns) as f64 / 1e9;
+        [t.pos_m[0] + t.vel_mps[0] * dt, t.pos_m[1] + t.vel_mps[1] * dt]
+    }
+
+    /// Associates one frame's people from `source` at hub time `at_ns`. Returns, per
+    /// person, the index of the fused track it went to.
+    pub fn update(&mut self, source: &Source, at_ns: u64, people: &[Person]) -> Vec<usize> {
+        self.expire(at_ns);
+        let mut assigned: Vec<Option<usize>> = vec![None; people.len()];
+        let mut taken = vec![false; self.tracks.len()];
+        // 1. Existing links: the source already told us who this is.
+        for (pi, p) in people.iter().enumerate() {
+            let hit = self.tracks.iter().position(|t| t.links.get(source).is_some_and(|l| l.track == p.track));
+            if let Some(ti) = hit {
+                let pos = [f64::from(p.pos_map_m[0]), f64::from(p.pos_map_m[1])];
+                // A link that jumps far is broken (the source reused an id).
+                if dist(Self::predict(&self.tracks[ti], at_ns), pos) <= 3.0 * self.cfg.gate_m && !taken[ti] {
+                    assigned[pi] = Some(ti);
+                    taken[ti] = true;
+                }
+            }
+        }
+        // 2. The rest: gated nearest-first one-to-one assignment. A track this source
+        // already sees as another of its own tracks (freshly) is not a candidate: one
+        // source sees one person once.
+        let fresh_ns = (self.cfg.fresh_s * 1e9) as u64;
+        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+        for (pi, p) in people.iter().enumerate() {
+            if assigned[pi].is_some() {
+                continue;
+            }
+            let pos = [f64::from(p.pos_map_m[0]), f64::from(p.pos_map_m[1])];
+            for (ti, t) in self.tracks.iter().enumerate() {
+                if taken[ti] {
+                    continue;
+                }
+                let other = t.links.get(source).is_some_and(|l| l.track != p.track && at_ns.saturating_sub(l.at_ns) <= fresh_ns);
+                if other {
+                    continue;
+                }
+                let d = dist(Self::predict(t, at_ns), pos);
+                if d <= self.cfg.gate_m {
+                    pairs.push((d, pi, ti));
+                }
+            }
+        }
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        for (_, pi, ti) in pairs {
+            if assigned[pi].is_none() && !taken[ti] {
+                assigned[pi] = Some(ti);
+                taken[ti] = true;
+            }
+        }
+        // 3. Apply: update the matched, open tracks for the unmatched.
+        let mut out = Vec::with_capacity(people.len());
+        for (pi, p) in people.iter().enumerate() {
+            let pos = [f64::from(p.pos_map_m[0]), f64::from(p.pos_map_m[1])];
+            let link = Link { track: p.track, at_ns, pos_m: pos };
+            let ti = match assigned[pi] {
+                Some(ti) => {
+                    let t = &mut self.tracks[ti];
+                    // The source's old link to another fused track, if any, is stale now.
+                    t.links.insert(source.clone(), link);
+                    let fresh: Vec<[f64; 2]> =
+                        t.links.values().filter(|l| at_ns.saturating_sub(l.at_ns) <= fresh_ns).map(|l| l.pos_m).collect();
+                    let n = fresh.len() as f64;
+                    let new = [fresh.iter().map(|q| q[0]).sum::<f64>() / n, fresh.iter().map(|q| q[1]).sum::<f64>() / n];
+                    let dt = at_ns.saturating_sub(t.last_ns) as f64 / 1e9;
+                    if dt > 1e-3 {
+                        for k in 0..2 {
+                            t.vel_mps[k] = 0.7 * t.vel_mps[k] + 0.3 * (new[k] - t.pos_m[k]) / dt;
+                        }
+                    }
+                    t.pos_m = new;
+                    t.last_ns = t.last_ns.max(at_ns);
+                    if p.conf >= t.person.conf * 0.8 || at_ns.saturating_sub(t.last_ns) > fresh_ns {
+                        t.person = p.clone();
+                    }
+                    ti
+                }
+                None => {
+                    let mut links = BTreeMap::new();
+                    links.insert(source.clone(), link);
+                    self.tracks.push(FusedTrack {
+                        id: self.next_id,
+                        pos_m: pos,
+                        vel_mps: [0.0; 2],
+                        last_ns: at_ns,
+                        first_ns: at_ns,
+                        person: p.clone(),
+                        links,
+                        plotted_cell: None,
+                    });
+                    self.next_id += 1;
+                    taken.push(true);
+                    self.tracks.len() - 1
+                }
+            };
+            out.push(ti);
+        }
+        // A source's track now linked here must not stay linked elsewhere.
+        for (pi, p) in people.iter().enumerate() {
+            let keep = out[pi];
+            for (ti, t) in self.tracks.iter_mut().enumerate() {
+                if ti != keep && t.links.get(source).is_some_and(|l| l.track == p.track) {
+                    t.links.remove(source);
+                }
+            }
+        }
+        out
+    }
+
+    /// Fused tracks opened so far.
+    pub fn opened(&self) -> u64 {
+        self.next_id.saturating_sub(1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proto::{MaskState, Posture, SourceKind};
+
+    fn p(track: u64, x: f32, y: f32) -> Person {
+        Person {
+            track,
+            pos_map_m: [x, y],
+            facing_rad: 0.0,
+            facing_conf: 0.0,
+            height_m: None,
+            shoulder_m: None,
+            hip_m: None,
+            posture: Posture::Standing,
+            mask: MaskState::Unknown,
+            conf: 0.8,
+        }
+    }
+
+    fn cam(id: &str) -> Source {
+        Source { kind: SourceKind::Camera, id: id.into() }
+    }
+
+    const S: u64 = 1_000_000_000;
+
+    #[test]
+    fn two_cameras_seeing_one_person_make_one_track() {
+        let mut f = Fusion::new(FusionConfig::default());
+        let a = f.update(&cam("a"), 10 * S, &[p(1, 5.0, 5.0), p(2, 9.0, 5.0)]);
+        let b = f.update(&cam("b"), 10 * S + S / 20, &[p(77, 5.2, 5.1), p(78, 9.1, 4.8)]);
+        assert_eq!(a, vec![0, 1]);
+        assert_eq!(b, vec![0, 1]);
+        assert_eq!(f.tracks().len(), 2);
+        let t = &f.tracks()[0];
+        assert_eq!(t.links.len(), 2);
+        assert!((t.pos_m[0] - 5.1).abs() < 1e-6 && (t.pos_m[1] - 5.05).abs() < 1e-6, "{:?}", t.pos_m);
+    }
+
+    #[test]
+    fn one_source_never_merges_its_own_two_people() {
+        let mut f = Fusion::new(FusionConfig::default());
+        f.update(&cam("a"), 10 * S, &[p(1, 5.0, 5.0), p(2, 5.5, 5.0)]);
+        f.update(&cam("a"), 10 * S + S / 10, &[p(1, 5.0, 5.0), p(2, 5.5, 5.0)]);
+        assert_eq!(f.tracks().len(), 2);
+        // A camera's new id next to an old one it still sees is a new person.
+        f.update(&cam("a"), 10 * S + S / 5, &[p(1, 5.0, 5.0), p(2, 5.5, 5.0), p(3, 5.2, 5.3)]);
+        assert_eq!(f.tracks().len(), 3);
+    }
+
+    #[test]
+    fn links_hold_and_tracks_expire() {
+        let mut f = Fusion::new(FusionConfig::default());
+        f.update(&cam("a"), 10 * S, &[p(1, 5.0, 5.0)]);
+        // Walks 0.9 m in 0.5 s: still linked by id.
+        let r = f.update(&cam("a"), 10 * S + S / 2, &[p(1, 5.9, 5.0)]);
+        assert_eq!((r, f.tracks()[0].id), (vec![0], 1));
+        // Gone for 3 s: expired, a new track.
+        f.update(&cam("a"), 14 * S, &[p(1, 5.9, 5.0)]);
+        assert_eq!(f.tracks()[0].id, 2);
+        assert_eq!(f.opened(), 2);
+    }
+}
