@@ -1,6 +1,7 @@
 //! fusion-hub: merges every source's detections into one map-frame heatmap, keeps time
 //! windows, statistics and tracks, answers them as Zenoh queryables, and plans cleaning.
 
+pub mod analytics;
 pub mod fusion;
 pub mod grid;
 pub mod kernel;
