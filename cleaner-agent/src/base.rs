@@ -30,10 +30,7 @@ mod tests {
 
     #[test]
     fn trapezoid_and_triangle_profiles() {
-        let b = BaseLimits {
-            max_speed_mps: 0.5,
-            accel_mps2: 0.5,
-        };
+        let b = BaseLimits { max_speed_mps: 0.5, accel_mps2: 0.5 };
         // (distance, requested speed, expected seconds)
         let cases = [
             (0.0, 0.5, 0.0),

@@ -38,51 +38,26 @@ struct Robot {
 pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
     let site = Site::load(&config.site_dir)?;
     let site_id = site.id().to_string();
-    anyhow::ensure!(
-        proto::valid_id(&config.id),
-        "bad cleaner id `{}`",
-        config.id
-    );
+    anyhow::ensure!(proto::valid_id(&config.id), "bad cleaner id `{}`", config.id);
     let cfg = site.config.cleaners.iter().find(|c| c.id == config.id);
     let (start, limits) = match cfg {
-        Some(c) => (
-            c.start,
-            BaseLimits {
-                max_speed_mps: c.max_speed_mps,
-                accel_mps2: c.accel_mps2,
-            },
-        ),
+        Some(c) => (c.start, BaseLimits { max_speed_mps: c.max_speed_mps, accel_mps2: c.accel_mps2 }),
         None => {
             tracing::warn!(id = %config.id, "Cleaner not in site.toml; using default limits at the map centre");
             let g = site.grid;
-            (
-                g.centre(g.width / 2, g.height / 2),
-                BaseLimits {
-                    max_speed_mps: 0.5,
-                    accel_mps2: 0.5,
-                },
-            )
+            (g.centre(g.width / 2, g.height / 2), BaseLimits { max_speed_mps: 0.5, accel_mps2: 0.5 })
         }
     };
     let session = config.zenoh.open(Role::Node).await?;
     let health = Health::new(keys::cleaner_process(&config.id));
     let _token = node::serve_health(&session, &site_id, health.clone()).await?;
-    let mut robot = Robot {
-        pos: start,
-        limits,
-        spray_l_per_s: site.config.cleaning.spray_l_per_s,
-        seq: 0,
-    };
+    let mut robot = Robot { pos: start, limits, spray_l_per_s: site.config.cleaning.spray_l_per_s, seq: 0 };
     let work = async {
         loop {
             match fetch_plan(&session, &site_id, &config.id, robot.pos).await {
                 Ok(Some(plan)) if !plan.steps.is_empty() => {
                     health.add("plans", 1);
-                    tracing::info!(
-                        plan = plan.plan_id,
-                        cells = plan.steps.len(),
-                        "Executing plan"
-                    );
+                    tracing::info!(plan = plan.plan_id, cells = plan.steps.len(), "Executing plan");
                     execute(&session, &site_id, &config, &mut robot, &plan, &health).await;
                 }
                 Ok(_) => tokio::time::sleep(Duration::from_secs_f64(config.poll_s)).await,
@@ -131,13 +106,8 @@ async fn fetch_plan(
         .context("querying the plan")?;
     while let Ok(reply) = replies.recv_async().await {
         if let Ok(sample) = reply.result() {
-            let plan: CleaningPlan =
-                node::decode_bytes(sample.payload(), sample.encoding(), &Limits::default())?;
-            anyhow::ensure!(
-                plan.cleaner == id,
-                "plan for `{}` sent to `{id}`",
-                plan.cleaner
-            );
+            let plan: CleaningPlan = node::decode_bytes(sample.payload(), sample.encoding(), &Limits::default())?;
+            anyhow::ensure!(plan.cleaner == id, "plan for `{}` sent to `{id}`", plan.cleaner);
             return Ok(Some(plan));
         }
     }
@@ -179,11 +149,7 @@ async fn execute(
             owed_s = 0.0;
         }
         if last_report.elapsed() >= Duration::from_secs(1) || done == total {
-            let state = if done == total {
-                CleanerState::Done
-            } else {
-                CleanerState::Cleaning
-            };
+            let state = if done == total { CleanerState::Done } else { CleanerState::Cleaning };
             robot.seq += 1;
             let p = Progress {
                 version: proto::VERSION,
@@ -214,11 +180,5 @@ async fn execute(
             last_report = Instant::now();
         }
     }
-    tracing::info!(
-        plan = plan.plan_id,
-        cells = done,
-        litres,
-        elapsed_s,
-        "Plan finished"
-    );
+    tracing::info!(plan = plan.plan_id, cells = done, litres, elapsed_s, "Plan finished");
 }

@@ -5,10 +5,7 @@ use std::path::PathBuf;
 use clap::Parser;
 
 #[derive(Debug, Parser)]
-#[command(
-    version,
-    about = "Proxemap cleaner: pulls its dwell-time plan and carries it out"
-)]
+#[command(version, about = "Proxemap cleaner: pulls its dwell-time plan and carries it out")]
 struct Args {
     /// This cleaner's id, as in site.toml.
     #[arg(long)]

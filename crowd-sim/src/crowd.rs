@@ -118,31 +118,19 @@ enum Fate {
 }
 
 fn walk_to(path: Vec<[f64; 2]>, goal: Goal) -> Fate {
-    Fate::Stays(Activity::Walk {
-        path,
-        next: 0,
-        goal,
-    })
+    Fate::Stays(Activity::Walk { path, next: 0, goal })
 }
 
 impl Crowd {
     pub fn new(map: &site::OccupancyMap, cfg: &SimConfig, rng: &mut ChaCha8Rng) -> Crowd {
-        let mut nav = NavGrid::new(
-            map,
-            nav::PERSON_PLAN_CLEARANCE_M,
-            nav::PERSON_STEP_CLEARANCE_M,
-        );
+        let mut nav = NavGrid::new(map, nav::PERSON_PLAN_CLEARANCE_M, nav::PERSON_STEP_CLEARANCE_M);
         let places = Places::new(cfg, &mut nav);
         let mean_gap_s = if cfg.arrivals_per_min > 0.0 && !places.entrances.is_empty() {
             60.0 / cfg.arrivals_per_min
         } else {
             f64::INFINITY
         };
-        let next_arrival_s = if mean_gap_s.is_finite() {
-            random::exponential(rng, mean_gap_s)
-        } else {
-            f64::INFINITY
-        };
+        let next_arrival_s = if mean_gap_s.is_finite() { random::exponential(rng, mean_gap_s) } else { f64::INFINITY };
         Crowd {
             nav,
             places,
@@ -161,10 +149,7 @@ impl Crowd {
     }
 
     pub fn census(&self, people: &[SimPerson]) -> Census {
-        let mut c = Census {
-            present: people.len(),
-            ..Census::default()
-        };
+        let mut c = Census { present: people.len(), ..Census::default() };
         for (p, a) in people.iter().zip(&self.agents) {
             match (&a.activity, p.posture) {
                 (Activity::Sit { .. }, _) => c.seated += 1,
@@ -191,10 +176,7 @@ impl Crowd {
         let mut agents = std::mem::take(&mut self.agents);
         let mut leaving = Vec::new();
         for (k, (p, a)) in people.iter_mut().zip(agents.iter_mut()).enumerate() {
-            let placeholder = Activity::Wait {
-                until_s: 0.0,
-                through: false,
-            };
+            let placeholder = Activity::Wait { until_s: 0.0, through: false };
             let activity = std::mem::replace(&mut a.activity, placeholder);
             match self.update(p, a, activity, &on_feet, now_s, rng) {
                 Fate::Stays(next) => a.activity = next,
@@ -214,14 +196,9 @@ impl Crowd {
         let doors = &self.places.entrances;
         let first = random::index(rng, doors.len());
         let clear = |e: &usize| {
-            people.iter().all(|p| {
-                p.posture == Posture::Sitting || dist(p.pos_m, doors[*e]) >= MIN_SEPARATION_M
-            })
+            people.iter().all(|p| p.posture == Posture::Sitting || dist(p.pos_m, doors[*e]) >= MIN_SEPARATION_M)
         };
-        let Some(entrance) = (0..doors.len())
-            .map(|k| (first + k) % doors.len())
-            .find(clear)
-        else {
+        let Some(entrance) = (0..doors.len()).map(|k| (first + k) % doors.len()).find(clear) else {
             return false;
         };
         let start = doors[entrance];
@@ -233,9 +210,7 @@ impl Crowd {
             let mut s = random::index(rng, stalls.len());
             if stalls[s].full() {
                 // A full queue sends people to the shortest one instead.
-                s = (0..stalls.len())
-                    .min_by_key(|&k| stalls[k].queue.len() + stalls[k].coming)
-                    .unwrap_or(s);
+                s = (0..stalls.len()).min_by_key(|&k| stalls[k].queue.len() + stalls[k].coming).unwrap_or(s);
             }
             if !stalls[s].full() {
                 if let Some(path) = self.nav.plan(start, self.places.far_tail(s)) {
@@ -245,11 +220,7 @@ impl Crowd {
             }
         }
         if plan.is_none() {
-            let wait_s = if random::chance(rng, 0.5) {
-                0.0
-            } else {
-                random::uniform(rng, LINGER_S.0, LINGER_S.1)
-            };
+            let wait_s = if random::chance(rng, 0.5) { 0.0 } else { random::uniform(rng, LINGER_S.0, LINGER_S.1) };
             plan = self
                 .nav
                 .random_floor_with(rng)
@@ -259,9 +230,7 @@ impl Crowd {
         let Some((path, goal)) = plan else {
             return true;
         };
-        let facing = path
-            .first()
-            .map_or(0.0, |q| (q[1] - start[1]).atan2(q[0] - start[0]));
+        let facing = path.first().map_or(0.0, |q| (q[1] - start[1]).atan2(q[0] - start[0]));
         let mut person = body.person(self.next_id, start, facing);
         self.next_id += 1;
         person.posture = Posture::Walking;
@@ -270,11 +239,7 @@ impl Crowd {
             pref_speed,
             entrance,
             progress: Progress::default(),
-            activity: Activity::Walk {
-                path,
-                next: 0,
-                goal,
-            },
+            activity: Activity::Walk { path, next: 0, goal },
         });
         true
     }
@@ -289,11 +254,7 @@ impl Crowd {
         rng: &mut ChaCha8Rng,
     ) -> Fate {
         match activity {
-            Activity::Walk {
-                mut path,
-                mut next,
-                goal,
-            } => {
+            Activity::Walk { mut path, mut next, goal } => {
                 let Some(&target) = path.get(next) else {
                     return self.reach(p, a, goal, now_s, rng);
                 };
@@ -324,20 +285,12 @@ impl Crowd {
                 }
                 Fate::Stays(Activity::Walk { path, next, goal })
             }
-            Activity::Queue {
-                stall,
-                served_until,
-            } => {
+            Activity::Queue { stall, served_until } => {
                 let queue = &self.places.stalls[stall].queue;
                 let rank = queue.iter().position(|&id| id == p.id).unwrap_or(0);
                 let slot = self.places.slot(stall, rank);
                 let facing = self.places.counter_facing;
-                let stays = |served_until| {
-                    Fate::Stays(Activity::Queue {
-                        stall,
-                        served_until,
-                    })
-                };
+                let stays = |served_until| Fate::Stays(Activity::Queue { stall, served_until });
                 if dist(p.pos_m, slot) > AT_SLOT_M {
                     self.walk(p, a, slot, on_feet, Manners::Follow, now_s);
                     p.facing_rad = facing;
@@ -354,9 +307,7 @@ impl Crowd {
                     }
                 }
             }
-            Activity::Sit { seat, until_s } if now_s < until_s => {
-                Fate::Stays(Activity::Sit { seat, until_s })
-            }
+            Activity::Sit { seat, until_s } if now_s < until_s => Fate::Stays(Activity::Sit { seat, until_s }),
             Activity::Sit { seat, .. } => {
                 let spot = &mut self.places.seats[seat];
                 spot.taken = None;
@@ -364,9 +315,7 @@ impl Crowd {
                 stand(p, approach, wrap(facing + std::f64::consts::PI));
                 self.leave(p, a, false, rng)
             }
-            Activity::Wait { until_s, through } if now_s < until_s => {
-                Fate::Stays(Activity::Wait { until_s, through })
-            }
+            Activity::Wait { until_s, through } if now_s < until_s => Fate::Stays(Activity::Wait { until_s, through }),
             Activity::Wait { through, .. } => self.leave(p, a, through, rng),
         }
     }
@@ -385,17 +334,12 @@ impl Crowd {
         let g = &mut a.progress;
         if now_s - g.last_step_s > 1.5 * DT_S {
             // A fresh start after standing or sitting.
-            *g = Progress {
-                anchor: p.pos_m,
-                ..Progress::default()
-            };
+            *g = Progress { anchor: p.pos_m, ..Progress::default() };
         }
         g.last_step_s = now_s;
         let max_step = a.pref_speed * DT_S;
         let ghost = g.ghost_s > 0.0;
-        let new = step_towards(
-            &self.nav, p.pos_m, target, max_step, on_feet, manners, ghost,
-        );
+        let new = step_towards(&self.nav, p.pos_m, target, max_step, on_feet, manners, ghost);
         g.ghost_s = (g.ghost_s - DT_S).max(0.0);
         if dist(new, g.anchor) >= PROGRESS_M {
             g.anchor = new;
@@ -420,23 +364,13 @@ impl Crowd {
     }
 
     /// The end of a walk.
-    fn reach(
-        &mut self,
-        p: &mut SimPerson,
-        a: &mut Agent,
-        goal: Goal,
-        now_s: f64,
-        rng: &mut ChaCha8Rng,
-    ) -> Fate {
+    fn reach(&mut self, p: &mut SimPerson, a: &mut Agent, goal: Goal, now_s: f64, rng: &mut ChaCha8Rng) -> Fate {
         match goal {
             Goal::Queue(stall) => {
                 let s = &mut self.places.stalls[stall];
                 s.coming = s.coming.saturating_sub(1);
                 s.queue.push(p.id);
-                Fate::Stays(Activity::Queue {
-                    stall,
-                    served_until: None,
-                })
+                Fate::Stays(Activity::Queue { stall, served_until: None })
             }
             Goal::Seat(seat) => {
                 let spot = &self.places.seats[seat];
@@ -449,10 +383,7 @@ impl Crowd {
             }
             Goal::Linger { wait_s } if wait_s > 0.0 => {
                 stand(p, p.pos_m, p.facing_rad);
-                Fate::Stays(Activity::Wait {
-                    until_s: now_s + wait_s,
-                    through: false,
-                })
+                Fate::Stays(Activity::Wait { until_s: now_s + wait_s, through: false })
             }
             Goal::Linger { .. } => self.leave(p, a, true, rng),
             Goal::Leave => Fate::Leaves,
@@ -460,13 +391,7 @@ impl Crowd {
     }
 
     /// Served: off to a free seat, or, with none, to eat standing somewhere.
-    fn head_for_seat(
-        &mut self,
-        p: &mut SimPerson,
-        a: &mut Agent,
-        stall: usize,
-        rng: &mut ChaCha8Rng,
-    ) -> Fate {
+    fn head_for_seat(&mut self, p: &mut SimPerson, a: &mut Agent, stall: usize, rng: &mut ChaCha8Rng) -> Fate {
         let free = self.places.free_seats();
         if !free.is_empty() {
             let seat = free[random::index(rng, free.len())];
@@ -477,10 +402,8 @@ impl Crowd {
             }
         }
         let wait_s = random::uniform(rng, NO_SEAT_S.0, NO_SEAT_S.1);
-        let path = self
-            .nav
-            .random_floor_with(rng)
-            .and_then(|to| self.places.path_out_of_queue(&self.nav, p.pos_m, stall, to));
+        let path =
+            self.nav.random_floor_with(rng).and_then(|to| self.places.path_out_of_queue(&self.nav, p.pos_m, stall, to));
         match path {
             Some(path) => walk_to(path, Goal::Linger { wait_s }),
             None => self.leave(p, a, false, rng),
@@ -490,11 +413,7 @@ impl Crowd {
     /// Heads for an entrance (another one than they came by, if `through` and possible).
     fn leave(&self, p: &SimPerson, a: &Agent, through: bool, rng: &mut ChaCha8Rng) -> Fate {
         let n = self.places.entrances.len();
-        let e = if through && n > 1 {
-            (a.entrance + 1 + random::index(rng, n - 1)) % n
-        } else {
-            random::index(rng, n)
-        };
+        let e = if through && n > 1 { (a.entrance + 1 + random::index(rng, n - 1)) % n } else { random::index(rng, n) };
         match self.nav.plan(p.pos_m, self.places.entrances[e]) {
             Some(path) => walk_to(path, Goal::Leave),
             // Unreachable exits do not exist on a sane site; leaving at once beats a

@@ -17,12 +17,7 @@ pub(crate) struct Density {
 
 impl Density {
     pub fn new(geom: GridGeometry) -> Density {
-        Density {
-            geom,
-            cells: vec![0.0; geom.len()],
-            gx: Vec::new(),
-            gy: Vec::new(),
-        }
+        Density { geom, cells: vec![0.0; geom.len()], gx: Vec::new(), gy: Vec::new() }
     }
 
     pub fn cells(&self) -> &[f32] {
@@ -42,11 +37,7 @@ impl Density {
         let cutoff = CUTOFF_SIGMAS * TRUTH_SIGMA_M;
         let inv = 1.0 / (2.0 * TRUTH_SIGMA_M * TRUTH_SIGMA_M);
         let lo = |v: f64, o: f64| ((v - cutoff - o) / res - 0.5).ceil().max(0.0);
-        let hi = |v: f64, o: f64, n: u32| {
-            ((v + cutoff - o) / res - 0.5)
-                .floor()
-                .min(f64::from(n) - 1.0)
-        };
+        let hi = |v: f64, o: f64, n: u32| ((v + cutoff - o) / res - 0.5).floor().min(f64::from(n) - 1.0);
         let (i0, i1) = (lo(p[0], g.origin_m[0]), hi(p[0], g.origin_m[0], g.width));
         let (j0, j1) = (lo(p[1], g.origin_m[1]), hi(p[1], g.origin_m[1], g.height));
         if i0 > i1 || j0 > j1 {
@@ -89,22 +80,14 @@ mod tests {
 
     #[test]
     fn a_deposit_peaks_at_weight_and_integrates_to_the_gaussian_volume() {
-        let geom = GridGeometry {
-            origin_m: [0.0, 0.0],
-            resolution_m: 0.1,
-            width: 40,
-            height: 40,
-        };
+        let geom = GridGeometry { origin_m: [0.0, 0.0], resolution_m: 0.1, width: 40, height: 40 };
         let mut d = Density::new(geom);
         d.deposit([2.05, 1.95], 0.5);
         let peak = d.cells()[geom.index(20, 19)];
         assert!((peak - 0.5).abs() < 1e-6, "{peak}");
         let volume: f64 = d.cells().iter().map(|&c| f64::from(c)).sum::<f64>() * 0.01;
         let expected = 0.5 * std::f64::consts::TAU * 0.09 * (1.0 - (-4.5f64).exp());
-        assert!(
-            (volume / expected - 1.0).abs() < 0.01,
-            "{volume} {expected}"
-        );
+        assert!((volume / expected - 1.0).abs() < 0.01, "{volume} {expected}");
         // Nothing beyond 3 sigma.
         assert_eq!(d.cells()[geom.index(20 + 10, 19)], 0.0);
         assert!(d.cells()[geom.index(20 + 8, 19)] > 0.0);
@@ -112,12 +95,7 @@ mod tests {
 
     #[test]
     fn deposits_off_the_grid_are_clipped() {
-        let geom = GridGeometry {
-            origin_m: [0.0, 0.0],
-            resolution_m: 0.1,
-            width: 10,
-            height: 10,
-        };
+        let geom = GridGeometry { origin_m: [0.0, 0.0], resolution_m: 0.1, width: 10, height: 10 };
         let mut d = Density::new(geom);
         d.deposit([-5.0, 0.5], 1.0);
         d.deposit([0.05, 0.05], 1.0);

@@ -24,8 +24,7 @@ pub use places::QUEUE_GAP_M;
 pub use run::{run, RunConfig, RunError, Summary};
 pub use scenario::{Scenario, ScenarioError, Walker, DEFAULT_WALK_SPEED_MPS};
 pub use sensors::{
-    Observed2d, Observed3d, VirtualCamera, VirtualRgbd, DEFAULT_DROPOUT, DEFAULT_RGBD_NOISE_PX,
-    MAX_RANGE_M, MIN_JOINTS,
+    Observed2d, Observed3d, VirtualCamera, VirtualRgbd, DEFAULT_DROPOUT, DEFAULT_RGBD_NOISE_PX, MAX_RANGE_M, MIN_JOINTS,
 };
 pub use skeleton::{skeleton, ANKLE_Z_M, COCO_NAMES, SEATED_HIP_Z_M};
 pub use world::{World, DT_S};

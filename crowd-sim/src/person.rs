@@ -36,21 +36,10 @@ impl Body {
     /// Heights around 1.70 m (sd 9 cm) clipped to 1.50-1.90 m; widths grow with height.
     pub fn draw(rng: &mut ChaCha8Rng, mask_share: f64) -> Body {
         let height_m = (1.70 + 0.09 * random::normal(rng)).clamp(1.50, 1.90);
-        let shoulder_m =
-            (0.42 + 0.25 * (height_m - 1.70) + 0.015 * random::normal(rng)).clamp(0.36, 0.48);
-        let hip_m =
-            (0.33 + 0.2 * (height_m - 1.70) + 0.012 * random::normal(rng)).clamp(0.28, 0.38);
-        let mask = if random::chance(rng, mask_share) {
-            MaskState::Masked
-        } else {
-            MaskState::Unmasked
-        };
-        Body {
-            height_m,
-            shoulder_m,
-            hip_m,
-            mask,
-        }
+        let shoulder_m = (0.42 + 0.25 * (height_m - 1.70) + 0.015 * random::normal(rng)).clamp(0.36, 0.48);
+        let hip_m = (0.33 + 0.2 * (height_m - 1.70) + 0.012 * random::normal(rng)).clamp(0.28, 0.38);
+        let mask = if random::chance(rng, mask_share) { MaskState::Masked } else { MaskState::Unmasked };
+        Body { height_m, shoulder_m, hip_m, mask }
     }
 
     pub fn person(&self, id: u64, pos_m: [f64; 2], facing_rad: f64) -> SimPerson {
@@ -82,10 +71,7 @@ mod tests {
             assert!((0.36..=0.48).contains(&b.shoulder_m), "{b:?}");
             assert!((0.28..=0.38).contains(&b.hip_m), "{b:?}");
         }
-        let masked = bodies
-            .iter()
-            .filter(|b| b.mask == MaskState::Masked)
-            .count();
+        let masked = bodies.iter().filter(|b| b.mask == MaskState::Masked).count();
         assert!((400..600).contains(&masked), "{masked}");
     }
 }

@@ -58,25 +58,14 @@ impl Places {
     /// destinations out of queues, doorways and seats' approaches.
     pub fn new(cfg: &SimConfig, nav: &mut NavGrid) -> Places {
         let qn = cfg.queue_dir[0].hypot(cfg.queue_dir[1]);
-        let queue_dir = if qn > 1e-9 {
-            [cfg.queue_dir[0] / qn, cfg.queue_dir[1] / qn]
-        } else {
-            [0.0, -1.0]
-        };
-        let entrances: Vec<[f64; 2]> = cfg
-            .entrances
-            .iter()
-            .copied()
-            .filter(|&e| nav.can_stand(e))
-            .collect();
+        let queue_dir = if qn > 1e-9 { [cfg.queue_dir[0] / qn, cfg.queue_dir[1] / qn] } else { [0.0, -1.0] };
+        let entrances: Vec<[f64; 2]> = cfg.entrances.iter().copied().filter(|&e| nav.can_stand(e)).collect();
         let stalls: Vec<Stall> = cfg
             .stalls
             .iter()
             .map(|&service| Stall {
                 service,
-                slots: (0..MAX_QUEUE)
-                    .take_while(|&k| nav.can_stand(slot_at(service, queue_dir, k)))
-                    .count(),
+                slots: (0..MAX_QUEUE).take_while(|&k| nav.can_stand(slot_at(service, queue_dir, k))).count(),
                 queue: Vec::new(),
                 coming: 0,
             })
@@ -94,12 +83,7 @@ impl Places {
                     .flat_map(|&l| (0..4).map(move |k| (APPROACH_M + 0.05 * f64::from(k), l)))
                     .map(|(r, l)| [s.0 - cos * r - sin * l, s.1 - sin * r + cos * l])
                     .find(|&a| nav.can_stand(a))
-                    .map(|approach| SeatSpot {
-                        seat: [s.0, s.1],
-                        facing: s.2,
-                        approach,
-                        taken: None,
-                    })
+                    .map(|approach| SeatSpot { seat: [s.0, s.1], facing: s.2, approach, taken: None })
             })
             .collect();
         let mut keep_clear = entrances.clone();
@@ -108,13 +92,7 @@ impl Places {
         }
         keep_clear.extend(seats.iter().map(|s| s.approach));
         nav.restrict_floor(|p| keep_clear.iter().all(|&q| dist(p, q) >= KEEP_CLEAR_M));
-        Places {
-            entrances,
-            stalls,
-            seats,
-            queue_dir,
-            counter_facing: (-queue_dir[1]).atan2(-queue_dir[0]),
-        }
+        Places { entrances, stalls, seats, queue_dir, counter_facing: (-queue_dir[1]).atan2(-queue_dir[0]) }
     }
 
     /// Where the person of `rank` (0 = being served) stands in stall `s`'s queue.
@@ -134,30 +112,19 @@ impl Places {
     }
 
     pub fn free_seats(&self) -> Vec<usize> {
-        (0..self.seats.len())
-            .filter(|&k| self.seats[k].taken.is_none())
-            .collect()
+        (0..self.seats.len()).filter(|&k| self.seats[k].taken.is_none()).collect()
     }
 
     /// A path from stall `s`'s service point to `to` that first steps sideways out of the
     /// line (on the side `to` lies), rather than walking back through the queue.
-    pub fn path_out_of_queue(
-        &self,
-        nav: &NavGrid,
-        from: [f64; 2],
-        s: usize,
-        to: [f64; 2],
-    ) -> Option<Vec<[f64; 2]>> {
+    pub fn path_out_of_queue(&self, nav: &NavGrid, from: [f64; 2], s: usize, to: [f64; 2]) -> Option<Vec<[f64; 2]>> {
         let q = self.queue_dir;
         let side = [-q[1], q[0]];
         let towards = (to[0] - from[0]) * side[0] + (to[1] - from[1]) * side[1];
         let first = if towards >= 0.0 { 1.0 } else { -1.0 };
         let service = self.stalls[s].service;
         for k in [first, -first] {
-            let aside = [
-                service[0] + side[0] * k * STEP_ASIDE_M,
-                service[1] + side[1] * k * STEP_ASIDE_M,
-            ];
+            let aside = [service[0] + side[0] * k * STEP_ASIDE_M, service[1] + side[1] * k * STEP_ASIDE_M];
             if !nav.can_stand(aside) {
                 continue;
             }
@@ -183,11 +150,7 @@ mod tests {
     #[test]
     fn the_food_courts_places_are_all_usable() {
         let site = crate::tests::foodcourt();
-        let mut nav = NavGrid::new(
-            &site.map,
-            nav::PERSON_PLAN_CLEARANCE_M,
-            nav::PERSON_STEP_CLEARANCE_M,
-        );
+        let mut nav = NavGrid::new(&site.map, nav::PERSON_PLAN_CLEARANCE_M, nav::PERSON_STEP_CLEARANCE_M);
         let places = Places::new(&site.config.sim, &mut nav);
         assert_eq!(places.entrances.len(), 2);
         assert_eq!(places.seats.len(), 48);
@@ -199,28 +162,17 @@ mod tests {
         assert!((places.counter_facing - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
         // The second slot of the first stall is 0.7 m south of its service point.
         let s = places.slot(0, 1);
-        assert!(
-            (s[0] - 1.8).abs() < 1e-12 && (s[1] - 9.9).abs() < 1e-12,
-            "{s:?}"
-        );
+        assert!((s[0] - 1.8).abs() < 1e-12 && (s[1] - 9.9).abs() < 1e-12, "{s:?}");
         for seat in &places.seats {
             // The approach point is outward from the chair, opposite its facing.
-            let out = [
-                seat.approach[0] - seat.seat[0],
-                seat.approach[1] - seat.seat[1],
-            ];
+            let out = [seat.approach[0] - seat.seat[0], seat.approach[1] - seat.seat[1]];
             let along = out[0] * seat.facing.cos() + out[1] * seat.facing.sin();
             assert!((-0.6..=-0.45 + 1e-9).contains(&along), "{along}");
             let aside = out[1] * seat.facing.cos() - out[0] * seat.facing.sin();
             assert!(aside.abs() <= 0.3 + 1e-9, "{aside}");
             assert!(!nav.can_stand(seat.seat), "a seat is on a chair");
         }
-        let path = places
-            .path_out_of_queue(&nav, places.slot(2, 0), 2, [9.6, 1.4])
-            .expect("a way out");
-        assert!(
-            (path[0][0] - 8.4).abs() < 1e-12 && (path[0][1] - 10.6).abs() < 1e-12,
-            "{path:?}"
-        );
+        let path = places.path_out_of_queue(&nav, places.slot(2, 0), 2, [9.6, 1.4]).expect("a way out");
+        assert!((path[0][0] - 8.4).abs() < 1e-12 && (path[0][1] - 10.6).abs() < 1e-12, "{path:?}");
     }
 }

@@ -56,10 +56,7 @@ mod tests {
         let xs: Vec<f64> = (0..n).map(|_| normal(&mut rng)).collect();
         let mean = xs.iter().sum::<f64>() / n as f64;
         let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
-        assert!(
-            mean.abs() < 0.03 && (var - 1.0).abs() < 0.05,
-            "{mean} {var}"
-        );
+        assert!(mean.abs() < 0.03 && (var - 1.0).abs() < 0.05, "{mean} {var}");
         let e = (0..n).map(|_| exponential(&mut rng, 4.0)).sum::<f64>() / n as f64;
         assert!((e - 4.0).abs() < 0.15, "{e}");
     }

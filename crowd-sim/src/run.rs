@@ -40,10 +40,7 @@ pub enum RunError {
     #[error("minutes must be a non-negative number, not {0}")]
     Minutes(f64),
     #[error("{path}: cannot write: {source}")]
-    Write {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    Write { path: PathBuf, source: std::io::Error },
     #[error("cannot write the report: {0}")]
     Report(std::io::Error),
 }
@@ -99,11 +96,7 @@ pub fn run(config: &RunConfig, report: &mut dyn Write) -> Result<Summary, RunErr
         minutes: config.minutes,
         people_total: world.people_total(),
         peak,
-        mean_present: if steps > 0 {
-            present_sum as f64 / steps as f64
-        } else {
-            0.0
-        },
+        mean_present: if steps > 0 { present_sum as f64 / steps as f64 } else { 0.0 },
     };
     writeln!(
         report,
@@ -124,10 +117,7 @@ pub fn run(config: &RunConfig, report: &mut dyn Write) -> Result<Summary, RunErr
                 cells: world.truth_density(),
             },
         };
-        let write = |source| RunError::Write {
-            path: path.clone(),
-            source,
-        };
+        let write = |source| RunError::Write { path: path.clone(), source };
         std::fs::create_dir_all(dir).map_err(write)?;
         let json = serde_json::to_vec(&truth).map_err(|e| write(e.into()))?;
         std::fs::write(&path, json).map_err(write)?;
@@ -153,14 +143,9 @@ mod tests {
         let mut report = Vec::new();
         let summary = run(&config, &mut report).expect("runs");
         let text = String::from_utf8(report).expect("utf-8");
-        assert_eq!(
-            text.lines().filter(|l| l.starts_with("minute")).count(),
-            2,
-            "{text}"
-        );
+        assert_eq!(text.lines().filter(|l| l.starts_with("minute")).count(), 2, "{text}");
         let json: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(out.join("truth.json")).expect("written"))
-                .expect("json");
+            serde_json::from_slice(&std::fs::read(out.join("truth.json")).expect("written")).expect("json");
         assert_eq!(json["minutes"], 2.0);
         assert_eq!(json["people_total"], summary.people_total);
         assert_eq!(json["density"]["width"], 160);
@@ -169,13 +154,7 @@ mod tests {
         assert_eq!(cells.len(), 160 * 125);
         assert!(summary.people_total > 5 && summary.peak > 0, "{summary:?}");
         std::fs::remove_dir_all(&out).ok();
-        let bad = RunConfig {
-            minutes: -1.0,
-            ..config
-        };
-        assert!(matches!(
-            run(&bad, &mut Vec::new()),
-            Err(RunError::Minutes(_))
-        ));
+        let bad = RunConfig { minutes: -1.0, ..config };
+        assert!(matches!(run(&bad, &mut Vec::new()), Err(RunError::Minutes(_))));
     }
 }

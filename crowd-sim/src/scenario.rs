@@ -48,10 +48,7 @@ impl Scenario {
         };
         let (points, speed_mps) = match rest.split_once('@') {
             Some((points, speed)) => {
-                let v: f64 = speed
-                    .trim()
-                    .parse()
-                    .map_err(|_| ScenarioError::Speed(speed.to_string()))?;
+                let v: f64 = speed.trim().parse().map_err(|_| ScenarioError::Speed(speed.to_string()))?;
                 if !(v.is_finite() && v > 0.0) {
                     return Err(ScenarioError::Speed(speed.to_string()));
                 }
@@ -59,20 +56,12 @@ impl Scenario {
             }
             None => (rest, DEFAULT_WALK_SPEED_MPS),
         };
-        let waypoints = points
-            .split(';')
-            .filter(|p| !p.trim().is_empty())
-            .map(parse_point)
-            .collect::<Result<Vec<_>, _>>()?;
+        let waypoints =
+            points.split(';').filter(|p| !p.trim().is_empty()).map(parse_point).collect::<Result<Vec<_>, _>>()?;
         if waypoints.is_empty() {
             return Err(ScenarioError::Empty);
         }
-        Ok(Scenario::Scripted(vec![Walker {
-            waypoints,
-            speed_mps,
-            start_s: 0.0,
-            repeat: true,
-        }]))
+        Ok(Scenario::Scripted(vec![Walker { waypoints, speed_mps, start_s: 0.0, repeat: true }]))
     }
 }
 
@@ -100,12 +89,7 @@ mod tests {
     use super::*;
 
     fn walk(points: &[[f64; 2]], speed_mps: f64) -> Scenario {
-        Scenario::Scripted(vec![Walker {
-            waypoints: points.to_vec(),
-            speed_mps,
-            start_s: 0.0,
-            repeat: true,
-        }])
+        Scenario::Scripted(vec![Walker { waypoints: points.to_vec(), speed_mps, start_s: 0.0, repeat: true }])
     }
 
     #[test]
@@ -114,10 +98,7 @@ mod tests {
             ("crowd", Ok(Scenario::Crowd)),
             (" crowd ", Ok(Scenario::Crowd)),
             ("walk:1,2;3,4", Ok(walk(&[[1.0, 2.0], [3.0, 4.0]], 1.2))),
-            (
-                "walk:1.5,2;3,4.25;@0.8",
-                Ok(walk(&[[1.5, 2.0], [3.0, 4.25]], 0.8)),
-            ),
+            ("walk:1.5,2;3,4.25;@0.8", Ok(walk(&[[1.5, 2.0], [3.0, 4.25]], 0.8))),
             ("walk:1,2", Ok(walk(&[[1.0, 2.0]], 1.2))),
             ("walk:1;3,4", Err(ScenarioError::Waypoint("1".into()))),
             ("walk:1,2@-1", Err(ScenarioError::Speed("-1".into()))),

@@ -52,12 +52,7 @@ pub struct VirtualCamera {
 
 impl VirtualCamera {
     pub fn new(model: CameraModel, noise_px: f64, seed: u64) -> VirtualCamera {
-        VirtualCamera {
-            model,
-            noise_px,
-            dropout: DEFAULT_DROPOUT,
-            rng: ChaCha8Rng::seed_from_u64(seed),
-        }
+        VirtualCamera { model, noise_px, dropout: DEFAULT_DROPOUT, rng: ChaCha8Rng::seed_from_u64(seed) }
     }
 
     /// Sets the random per-joint miss probability (default `DEFAULT_DROPOUT`).
@@ -81,10 +76,7 @@ impl VirtualCamera {
         };
         lens.look(world.people(), &mut self.rng)
             .into_iter()
-            .map(|(truth_id, joints)| Observed2d {
-                truth_id,
-                keypoints: joints.map(|j| [j[0], j[1], j[2]]),
-            })
+            .map(|(truth_id, joints)| Observed2d { truth_id, keypoints: joints.map(|j| [j[0], j[1], j[2]]) })
             .collect()
     }
 }
@@ -171,10 +163,7 @@ impl VirtualRgbd {
         };
         lens.look(world.people(), &mut self.rng)
             .into_iter()
-            .map(|(truth_id, keypoints)| Observed3d {
-                truth_id,
-                keypoints,
-            })
+            .map(|(truth_id, keypoints)| Observed3d { truth_id, keypoints })
             .collect()
     }
 }
@@ -218,9 +207,7 @@ impl Lens<'_> {
                 let hidden = near.iter().enumerate().any(|(b, pb)| {
                     b != a
                         && pb.depth_m < pa.depth_m
-                        && pb
-                            .occluding_box
-                            .is_some_and(|r| u >= r[0] && u <= r[2] && v >= r[1] && v <= r[3])
+                        && pb.occluding_box.is_some_and(|r| u >= r[0] && u <= r[2] && v >= r[1] && v <= r[3])
                 });
                 if hidden || random::chance(rng, self.dropout) {
                     continue;
@@ -246,11 +233,8 @@ impl Lens<'_> {
     fn project(&self, p: &SimPerson) -> Projected {
         let joints = skeleton(p).map(|k: Point3<f64>| self.model.project(&k));
         let front: Vec<(f64, f64, f64)> = joints.iter().flatten().copied().collect();
-        let depth_m = if front.is_empty() {
-            f64::INFINITY
-        } else {
-            front.iter().map(|j| j.2).sum::<f64>() / front.len() as f64
-        };
+        let depth_m =
+            if front.is_empty() { f64::INFINITY } else { front.iter().map(|j| j.2).sum::<f64>() / front.len() as f64 };
         // A person with joints behind the camera has no sensible image box.
         let occluding_box = (front.len() == 17).then(|| {
             let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
@@ -263,12 +247,7 @@ impl Lens<'_> {
             let (du, dv) = ((u1 - u0) * BOX_SHRINK, (v1 - v0) * BOX_SHRINK);
             [u0 + du, v0 + dv, u1 - du, v1 - dv]
         });
-        Projected {
-            id: p.id,
-            joints,
-            depth_m,
-            occluding_box,
-        }
+        Projected { id: p.id, joints, depth_m, occluding_box }
     }
 }
 
@@ -306,19 +285,14 @@ mod tests {
         let world = scripted(&site, &paths, 1.0, false);
         let mut cam = VirtualCamera::new(cam1(&site), 0.0, 3).with_dropout(0.0);
         let seen = cam.observe(&world);
-        assert_eq!(
-            seen.iter().map(|o| o.truth_id).collect::<Vec<_>>(),
-            [1, 2, 3]
-        );
+        assert_eq!(seen.iter().map(|o| o.truth_id).collect::<Vec<_>>(), [1, 2, 3]);
         for (o, p) in seen.iter().zip(world.people()) {
             let truth = skeleton(p);
             for j in [L_ANKLE, R_ANKLE] {
                 let [u, v, score] = o.keypoints[j];
                 assert!((0.6..=0.95).contains(&score), "{score} {j} {o:?}");
-                let back = cam
-                    .model()
-                    .pixel_to_plane(f64::from(u), f64::from(v), ANKLE_Z_M)
-                    .expect("hits the ankle plane");
+                let back =
+                    cam.model().pixel_to_plane(f64::from(u), f64::from(v), ANKLE_Z_M).expect("hits the ankle plane");
                 assert!((back - truth[j]).norm() < 0.01, "{back} {}", truth[j]);
             }
             // The feet pixel (between the ankles) lands on the person's floor position.
@@ -362,10 +336,7 @@ mod tests {
         assert_eq!(seen_alone.len(), 1);
         assert_eq!(visible(&seen_alone[0]), 17);
         let seen = cam.observe(&both);
-        let near_obs = seen
-            .iter()
-            .find(|o| o.truth_id == 2)
-            .expect("near person seen");
+        let near_obs = seen.iter().find(|o| o.truth_id == 2).expect("near person seen");
         assert_eq!(visible(near_obs), 17, "nobody hides the near person");
         // Seen from above, the far person's head rises above the near one's; the legs do not.
         if let Some(far_obs) = seen.iter().find(|o| o.truth_id == 1) {
@@ -428,9 +399,8 @@ mod tests {
         };
         let pose = CameraModel::from_config(&head).map_from_camera;
         let world = scripted(&site, &[&[[7.5, 4.0]], &[[7.5, 7.0]]], 1.0, false);
-        let mut rgbd = VirtualRgbd::new(640, 480, 525.0, 525.0, 320.0, 240.0, 0.0, 4.0, 9)
-            .with_noise_px(0.0)
-            .with_dropout(0.0);
+        let mut rgbd =
+            VirtualRgbd::new(640, 480, 525.0, 525.0, 320.0, 240.0, 0.0, 4.0, 9).with_noise_px(0.0).with_dropout(0.0);
         let seen = rgbd.observe(&world, &pose);
         assert_eq!(seen.len(), 1, "the person 5.8 m away is beyond range");
         let o = &seen[0];

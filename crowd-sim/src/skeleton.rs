@@ -57,21 +57,13 @@ pub fn skeleton(p: &SimPerson) -> [Point3<f64>; 17] {
     let fwd = [c, s];
     let left = [-s, c];
     let at = |f: f64, l: f64, z: f64| {
-        Point3::new(
-            p.pos_m[0] + fwd[0] * f + left[0] * l,
-            p.pos_m[1] + fwd[1] * f + left[1] * l,
-            z,
-        )
+        Point3::new(p.pos_m[0] + fwd[0] * f + left[0] * l, p.pos_m[1] + fwd[1] * f + left[1] * l, z)
     };
     let hs = p.shoulder_m / 2.0;
     let hh = p.hip_m / 2.0;
     let sitting = p.posture == Posture::Sitting;
     // Seated, the upper body drops with the hips.
-    let drop = if sitting {
-        HIP_Z * h - SEATED_HIP_Z_M
-    } else {
-        0.0
-    };
+    let drop = if sitting { HIP_Z * h - SEATED_HIP_Z_M } else { 0.0 };
     let head = [
         at(NOSE_FWD_M, 0.0, NOSE_Z * h - drop),
         at(EYE_FWD_M, EYE_HALF_M, EYE_Z * h - drop),
@@ -146,10 +138,7 @@ mod tests {
     }
 
     fn idx(name: &str) -> usize {
-        COCO_NAMES
-            .iter()
-            .position(|n| *n == name)
-            .expect("a COCO name")
+        COCO_NAMES.iter().position(|n| *n == name).expect("a COCO name")
     }
 
     #[test]

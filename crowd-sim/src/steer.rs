@@ -48,11 +48,8 @@ pub(crate) fn step_towards(
     let right = [dir[1], -dir[0]];
     // Only people within reach of this step matter for slowing and spacing.
     let reach = SLOW_RANGE_M + max_step_m;
-    let near: Vec<[f64; 2]> = others
-        .iter()
-        .copied()
-        .filter(|q| (q[0] - pos[0]).abs() < reach && (q[1] - pos[1]).abs() < reach)
-        .collect();
+    let near: Vec<[f64; 2]> =
+        others.iter().copied().filter(|q| (q[0] - pos[0]).abs() < reach && (q[1] - pos[1]).abs() < reach).collect();
     let mut slow: f64 = 1.0;
     let mut side = 0.0;
     for &q in &near {
@@ -128,11 +125,7 @@ mod tests {
     #[test]
     fn walkers_slow_and_sidestep_for_someone_ahead_but_not_behind() {
         let site = crate::tests::foodcourt();
-        let nav = NavGrid::new(
-            &site.map,
-            nav::PERSON_PLAN_CLEARANCE_M,
-            nav::PERSON_STEP_CLEARANCE_M,
-        );
+        let nav = NavGrid::new(&site.map, nav::PERSON_PLAN_CLEARANCE_M, nav::PERSON_STEP_CLEARANCE_M);
         let go = |others: &[[f64; 2]], manners, ghost| {
             step_towards(&nav, [7.5, 1.0], [7.5, 5.0], 0.12, others, manners, ghost)
         };
@@ -142,18 +135,12 @@ mod tests {
         assert_eq!(go(&[[7.1, 1.0]], Manners::Dodge, false), free, "beside");
         // Someone 0.5 m dead ahead: slower, and to the right.
         let dodged = go(&[[7.5, 1.5]], Manners::Dodge, false);
-        assert!(
-            dodged[1] > 1.0 && dodged[1] < 1.1 && dodged[0] > 7.5,
-            "{dodged:?}"
-        );
+        assert!(dodged[1] > 1.0 && dodged[1] < 1.1 && dodged[0] > 7.5, "{dodged:?}");
         // Someone at the separation limit ahead: no step brings the walker closer.
         let ahead = [7.5, 1.0 + MIN_SEPARATION_M];
         let around = go(&[ahead], Manners::Dodge, false);
         assert!(dist(around, ahead) >= MIN_SEPARATION_M - 1e-9, "{around:?}");
-        assert!(
-            dist(around, [7.5, 1.0]) > 0.05,
-            "turns to walk around: {around:?}"
-        );
+        assert!(dist(around, [7.5, 1.0]) > 0.05, "turns to walk around: {around:?}");
         // In a queue nobody turns away; they wait, unless ghosting.
         assert_eq!(go(&[ahead], Manners::Follow, false), [7.5, 1.0]);
         let ghost = go(&[ahead], Manners::Follow, true);

@@ -19,15 +19,8 @@ pub(crate) fn foodcourt() -> Site {
 
 /// One scripted walker per waypoint list, all from t = 0 at `speed` m/s.
 pub(crate) fn scripted(site: &Site, paths: &[&[[f64; 2]]], speed: f64, repeat: bool) -> World {
-    let walkers = paths
-        .iter()
-        .map(|w| Walker {
-            waypoints: w.to_vec(),
-            speed_mps: speed,
-            start_s: 0.0,
-            repeat,
-        })
-        .collect();
+    let walkers =
+        paths.iter().map(|w| Walker { waypoints: w.to_vec(), speed_mps: speed, start_s: 0.0, repeat }).collect();
     World::new(site, Scenario::Scripted(walkers), 1)
 }
 
@@ -57,12 +50,7 @@ fn the_same_seed_gives_the_same_crowd_and_another_seed_does_not() {
     }
     assert!(differed);
     assert!(!a.people().is_empty());
-    let bits = |w: &World| {
-        w.truth_density()
-            .iter()
-            .map(|v| v.to_bits())
-            .collect::<Vec<_>>()
-    };
+    let bits = |w: &World| w.truth_density().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
     assert_eq!(bits(&a), bits(&b));
     assert_eq!(a.time_s(), 300.0);
 }
@@ -122,11 +110,7 @@ fn a_ten_minute_crowd_keeps_every_invariant() {
         max_walking = max_walking.max(c.walking);
         // Someone standing at a service point faces the counter.
         for p in people.iter().filter(|p| p.posture == Posture::Standing) {
-            if sim
-                .stalls
-                .iter()
-                .any(|s| (s[0] - p.pos_m[0]).hypot(s[1] - p.pos_m[1]) < 1e-9)
-            {
+            if sim.stalls.iter().any(|s| (s[0] - p.pos_m[0]).hypot(s[1] - p.pos_m[1]) < 1e-9) {
                 assert!((p.facing_rad - counter_facing).abs() < 1e-9, "{p:?}");
             }
         }
@@ -158,9 +142,7 @@ fn off_path(p: [f64; 2], pts: &[[f64; 2]]) -> f64 {
         .map(|s| {
             let (a, b) = (s[0], s[1]);
             let ab = [b[0] - a[0], b[1] - a[1]];
-            let t = (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1])
-                / (ab[0] * ab[0] + ab[1] * ab[1]))
-                .clamp(0.0, 1.0);
+            let t = (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / (ab[0] * ab[0] + ab[1] * ab[1])).clamp(0.0, 1.0);
             (p[0] - a[0] - t * ab[0]).hypot(p[1] - a[1] - t * ab[1])
         })
         .fold(f64::INFINITY, f64::min)
@@ -199,18 +181,8 @@ fn a_repeating_walker_goes_back_and_forth_and_late_starters_appear_late() {
     let site = foodcourt();
     let path = [[3.0, 9.0], [7.0, 9.0]];
     let walkers = vec![
-        Walker {
-            waypoints: path.to_vec(),
-            speed_mps: 2.0,
-            start_s: 0.0,
-            repeat: true,
-        },
-        Walker {
-            waypoints: vec![[10.0, 9.0]],
-            speed_mps: 1.0,
-            start_s: 1.0,
-            repeat: false,
-        },
+        Walker { waypoints: path.to_vec(), speed_mps: 2.0, start_s: 0.0, repeat: true },
+        Walker { waypoints: vec![[10.0, 9.0]], speed_mps: 1.0, start_s: 1.0, repeat: false },
     ];
     let mut w = World::new(&site, Scenario::Scripted(walkers), 9);
     assert_eq!(w.people().len(), 1);
@@ -220,10 +192,7 @@ fn a_repeating_walker_goes_back_and_forth_and_late_starters_appear_late() {
     let ids: Vec<u64> = w.people().iter().map(|p| p.id).collect();
     assert_eq!(ids, [1, 2]);
     let p = &w.people()[0];
-    assert!(
-        (p.pos_m[0] - 5.0).abs() < 1e-9 && (p.pos_m[1] - 9.0).abs() < 1e-9,
-        "{p:?}"
-    );
+    assert!((p.pos_m[0] - 5.0).abs() < 1e-9 && (p.pos_m[1] - 9.0).abs() < 1e-9, "{p:?}");
     assert!((p.facing_rad.cos() + 1.0).abs() < 1e-9);
     assert_eq!(w.people()[1].posture, Posture::Standing);
     w.advance_to(8.0);
@@ -235,21 +204,13 @@ fn a_repeating_walker_goes_back_and_forth_and_late_starters_appear_late() {
 #[test]
 fn the_truth_heat_integrates_to_person_seconds() {
     let site = foodcourt();
-    let mut w = scripted(
-        &site,
-        &[&[[4.0, 9.0], [12.0, 9.0]], &[[8.0, 4.0]]],
-        1.0,
-        true,
-    );
+    let mut w = scripted(&site, &[&[[4.0, 9.0], [12.0, 9.0]], &[[8.0, 4.0]]], 1.0, true);
     w.advance_to(30.0);
     let person_s = 2.0 * 30.0;
     let res = site.grid.resolution_m;
     let volume: f64 = w.truth_density().iter().map(|&v| f64::from(v)).sum::<f64>() * res * res;
     let per_person_s = std::f64::consts::TAU * TRUTH_SIGMA_M.powi(2) * (1.0 - (-4.5f64).exp());
-    assert!(
-        (volume / (person_s * per_person_s) - 1.0).abs() < 0.01,
-        "{volume}"
-    );
+    assert!((volume / (person_s * per_person_s) - 1.0).abs() < 0.01, "{volume}");
     // The standing person's cell has 30 person-seconds of peak-1 kernel.
     let (i, j) = site.grid.cell_of(8.0, 4.0).expect("on the grid");
     let at = f64::from(w.truth_density()[site.grid.index(i, j)]);

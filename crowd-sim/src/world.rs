@@ -45,21 +45,11 @@ impl World {
                 walkers
                     .into_iter()
                     .zip(1u64..)
-                    .map(|(walker, id)| Scripted {
-                        id,
-                        walker,
-                        body: Body::draw(&mut rng, sim.mask_share),
-                    })
+                    .map(|(walker, id)| Scripted { id, walker, body: Body::draw(&mut rng, sim.mask_share) })
                     .collect(),
             ),
         };
-        let mut world = World {
-            steps: 0,
-            rng,
-            people: Vec::new(),
-            density: Density::new(site.grid),
-            mode,
-        };
+        let mut world = World { steps: 0, rng, people: Vec::new(), density: Density::new(site.grid), mode };
         if let Mode::Scripted(walkers) = &world.mode {
             world.people = scripted_people(walkers, 0.0);
         }
@@ -104,11 +94,7 @@ impl World {
             Mode::Crowd(c) => c.census(&self.people),
             Mode::Scripted(_) => Census {
                 present: self.people.len(),
-                walking: self
-                    .people
-                    .iter()
-                    .filter(|p| p.posture == Posture::Walking)
-                    .count(),
+                walking: self.people.iter().filter(|p| p.posture == Posture::Walking).count(),
                 ..Census::default()
             },
         }
@@ -163,28 +149,14 @@ struct Pose {
 fn pose_along(w: &Walker, dt_s: f64) -> Pose {
     let pts = &w.waypoints;
     let Some(&first) = pts.first() else {
-        return Pose {
-            pos_m: [0.0, 0.0],
-            facing_rad: 0.0,
-            moving: false,
-        };
+        return Pose { pos_m: [0.0, 0.0], facing_rad: 0.0, moving: false };
     };
-    let lens: Vec<f64> = pts
-        .windows(2)
-        .map(|s| (s[1][0] - s[0][0]).hypot(s[1][1] - s[0][1]))
-        .collect();
+    let lens: Vec<f64> = pts.windows(2).map(|s| (s[1][0] - s[0][0]).hypot(s[1][1] - s[0][1])).collect();
     let total: f64 = lens.iter().sum();
     let speed = w.speed_mps.max(0.0);
     if total < 1e-9 || speed == 0.0 {
-        let facing_rad = lens
-            .iter()
-            .position(|&l| l > 0.0)
-            .map_or(0.0, |k| heading(pts[k], pts[k + 1]));
-        return Pose {
-            pos_m: first,
-            facing_rad,
-            moving: false,
-        };
+        let facing_rad = lens.iter().position(|&l| l > 0.0).map_or(0.0, |k| heading(pts[k], pts[k + 1]));
+        return Pose { pos_m: first, facing_rad, moving: false };
     }
     let s = speed * dt_s.max(0.0);
     let (s, backwards, moving) = if w.repeat {
@@ -212,18 +184,10 @@ fn pose_along(w: &Walker, dt_s: f64) -> Pose {
         if backwards {
             facing_rad += std::f64::consts::PI;
         }
-        return Pose {
-            pos_m: [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t],
-            facing_rad,
-            moving,
-        };
+        return Pose { pos_m: [a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t], facing_rad, moving };
     }
     // Only reached when every segment but a zero-length last one was consumed.
-    Pose {
-        pos_m: pts[pts.len() - 1],
-        facing_rad: 0.0,
-        moving: false,
-    }
+    Pose { pos_m: pts[pts.len() - 1], facing_rad: 0.0, moving: false }
 }
 
 fn heading(a: [f64; 2], b: [f64; 2]) -> f64 {

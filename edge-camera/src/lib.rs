@@ -46,13 +46,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         .cameras
         .iter()
         .find(|c| c.id == config.id)
-        .with_context(|| {
-            format!(
-                "camera `{}` is not in {}",
-                config.id,
-                config.site_dir.display()
-            )
-        })?
+        .with_context(|| format!("camera `{}` is not in {}", config.id, config.site_dir.display()))?
         .clone();
     let model = CameraModel::from_config(&cam_cfg);
     let session = config.zenoh.open(Role::Node).await?;
@@ -70,10 +64,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let mut eye = VirtualCamera::new(model.clone(), config.noise_px, seed ^ fnv(&config.id));
     let mut tracker = Tracker::new(1.0, 1.0);
     let period_s = 1.0 / cam_cfg.fps.max(0.1);
-    let source = Source {
-        kind: SourceKind::Camera,
-        id: config.id.clone(),
-    };
+    let source = Source { kind: SourceKind::Camera, id: config.id.clone() };
     let mut seq = 0u64;
     let mut t = (config.clock.sim_now_s() / period_s).ceil() * period_s;
     tracing::info!(camera = %config.id, %key, fps = cam_cfg.fps, "Camera running");
@@ -91,10 +82,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
             let mut dets = Vec::new();
             for obs in eye.observe(&world) {
                 match locate::locate(&model, &obs.keypoints) {
-                    Ok(l) => dets.push(Detection {
-                        pos_m: l.pos_m,
-                        data: l,
-                    }),
+                    Ok(l) => dets.push(Detection { pos_m: l.pos_m, data: l }),
                     Err(why) => health.add(why.reason(), 1),
                 }
             }
@@ -147,7 +135,5 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
 
 /// A stable 64-bit hash of an id, to give each virtual sensor its own noise stream.
 pub fn fnv(s: &str) -> u64 {
-    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
-    })
+    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
 }

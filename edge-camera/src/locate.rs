@@ -2,8 +2,7 @@
 //! feet on the floor, head height above the feet, shoulders and hips on their planes.
 
 use perception::body::{
-    self, ANKLE_HEIGHT_M, HIP_OVER_STATURE, NOSE_OVER_STATURE, NOSE_TO_SHOULDER_M,
-    REFERENCE_STATURE_M, SEATED_HIP_M,
+    self, ANKLE_HEIGHT_M, HIP_OVER_STATURE, NOSE_OVER_STATURE, NOSE_TO_SHOULDER_M, REFERENCE_STATURE_M, SEATED_HIP_M,
 };
 use perception::coco;
 use proto::Posture;
@@ -56,42 +55,21 @@ fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
 }
 
 pub fn locate(cam: &CameraModel, k: &[[f32; 3]; 17]) -> Result<Located, Unplaced> {
-    let feet: Vec<(f64, f64)> = [coco::L_ANKLE, coco::R_ANKLE]
-        .iter()
-        .filter_map(|&i| seen(k, i))
-        .collect();
+    let feet: Vec<(f64, f64)> = [coco::L_ANKLE, coco::R_ANKLE].iter().filter_map(|&i| seen(k, i)).collect();
     if feet.is_empty() {
         return Err(Unplaced::NoFeet);
     }
     let n = feet.len() as f64;
-    let (u, v) = (
-        feet.iter().map(|f| f.0).sum::<f64>() / n,
-        feet.iter().map(|f| f.1).sum::<f64>() / n,
-    );
-    let foot = cam
-        .pixel_to_plane(u, v, ANKLE_HEIGHT_M)
-        .ok_or(Unplaced::OffFloor)?;
+    let (u, v) = (feet.iter().map(|f| f.0).sum::<f64>() / n, feet.iter().map(|f| f.1).sum::<f64>() / n);
+    let foot = cam.pixel_to_plane(u, v, ANKLE_HEIGHT_M).ok_or(Unplaced::OffFloor)?;
     let nose_height_m = seen(k, coco::NOSE).and_then(|(u, v)| cam.height_above(u, v, &foot));
     let nose_height_m = nose_height_m.filter(|h| (0.2..2.6).contains(h));
     let seated = body::posture(nose_height_m, REFERENCE_STATURE_M, 0.0) == Posture::Sitting;
     // Stature only from someone upright: a seated nose says nothing about height.
-    let height_m = nose_height_m
-        .filter(|_| !seated)
-        .map(|h| h / NOSE_OVER_STATURE);
-    let shoulder_z = nose_height_m
-        .map(|h| h - NOSE_TO_SHOULDER_M)
-        .unwrap_or(1.35);
-    let hip_z = if seated {
-        SEATED_HIP_M
-    } else {
-        height_m.unwrap_or(REFERENCE_STATURE_M) * HIP_OVER_STATURE
-    };
-    let shoulders = on_plane(cam, k, coco::L_SHOULDER, shoulder_z).zip(on_plane(
-        cam,
-        k,
-        coco::R_SHOULDER,
-        shoulder_z,
-    ));
+    let height_m = nose_height_m.filter(|_| !seated).map(|h| h / NOSE_OVER_STATURE);
+    let shoulder_z = nose_height_m.map(|h| h - NOSE_TO_SHOULDER_M).unwrap_or(1.35);
+    let hip_z = if seated { SEATED_HIP_M } else { height_m.unwrap_or(REFERENCE_STATURE_M) * HIP_OVER_STATURE };
+    let shoulders = on_plane(cam, k, coco::L_SHOULDER, shoulder_z).zip(on_plane(cam, k, coco::R_SHOULDER, shoulder_z));
     let hips = on_plane(cam, k, coco::L_HIP, hip_z).zip(on_plane(cam, k, coco::R_HIP, hip_z));
     let (facing_rad, facing_conf) = match (shoulders, hips) {
         (Some((l, r)), _) => body::facing_from_shoulders(l, r, 0.42),
@@ -101,22 +79,10 @@ pub fn locate(cam: &CameraModel, k: &[[f32; 3]; 17]) -> Result<Located, Unplaced
         }
         (None, None) => (0.0, 0.0),
     };
-    let shoulder_m = shoulders
-        .map(|(l, r)| dist(l, r))
-        .filter(|w| (0.2..0.7).contains(w));
-    let hip_m = hips
-        .map(|(l, r)| dist(l, r))
-        .filter(|w| (0.15..0.6).contains(w));
-    let scores: Vec<f64> = k
-        .iter()
-        .filter(|j| j[2] >= MIN_SCORE)
-        .map(|j| f64::from(j[2]))
-        .collect();
-    let conf = if scores.is_empty() {
-        0.0
-    } else {
-        scores.iter().sum::<f64>() / scores.len() as f64
-    };
+    let shoulder_m = shoulders.map(|(l, r)| dist(l, r)).filter(|w| (0.2..0.7).contains(w));
+    let hip_m = hips.map(|(l, r)| dist(l, r)).filter(|w| (0.15..0.6).contains(w));
+    let scores: Vec<f64> = k.iter().filter(|j| j[2] >= MIN_SCORE).map(|j| f64::from(j[2])).collect();
+    let conf = if scores.is_empty() { 0.0 } else { scores.iter().sum::<f64>() / scores.len() as f64 };
     Ok(Located {
         pos_m: [foot.x, foot.y],
         facing_rad,

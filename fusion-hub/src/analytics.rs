@@ -128,7 +128,12 @@ mod tests {
 
     #[test]
     fn risk_weights_follow_eq_1_and_2() {
-        let cfg = RiskConfig { tau_dist: 1.0, tau_mask: 0.5, tau_pose: 0.5, risky_postures: vec![Posture::Sitting, Posture::Lying] };
+        let cfg = RiskConfig {
+            tau_dist: 1.0,
+            tau_mask: 0.5,
+            tau_pose: 0.5,
+            risky_postures: vec![Posture::Sitting, Posture::Lying],
+        };
         let cases = [
             (false, MaskState::Unmasked, Posture::Sitting, 0.0),
             (true, MaskState::Masked, Posture::Standing, 1.0),

@@ -122,7 +122,10 @@ impl Fusion {
                 if taken[ti] {
                     continue;
                 }
-                let other = t.links.get(source).is_some_and(|l| l.track != p.track && at_ns.saturating_sub(l.at_ns) <= fresh_ns);
+                let other = t
+                    .links
+                    .get(source)
+                    .is_some_and(|l| l.track != p.track && at_ns.saturating_sub(l.at_ns) <= fresh_ns);
                 if other {
                     continue;
                 }
@@ -149,10 +152,15 @@ impl Fusion {
                     let t = &mut self.tracks[ti];
                     // The source's old link to another fused track, if any, is stale now.
                     t.links.insert(source.clone(), link);
-                    let fresh: Vec<[f64; 2]> =
-                        t.links.values().filter(|l| at_ns.saturating_sub(l.at_ns) <= fresh_ns).map(|l| l.pos_m).collect();
+                    let fresh: Vec<[f64; 2]> = t
+                        .links
+                        .values()
+                        .filter(|l| at_ns.saturating_sub(l.at_ns) <= fresh_ns)
+                        .map(|l| l.pos_m)
+                        .collect();
                     let n = fresh.len() as f64;
-                    let new = [fresh.iter().map(|q| q[0]).sum::<f64>() / n, fresh.iter().map(|q| q[1]).sum::<f64>() / n];
+                    let new =
+                        [fresh.iter().map(|q| q[0]).sum::<f64>() / n, fresh.iter().map(|q| q[1]).sum::<f64>() / n];
                     let dt = at_ns.saturating_sub(t.last_ns) as f64 / 1e9;
                     if dt > 1e-3 {
                         for k in 0..2 {

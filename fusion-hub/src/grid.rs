@@ -7,21 +7,14 @@ const TRUNCATE_SIGMAS: f64 = 3.0;
 
 /// A plain isotropic Gaussian, peak 1, as a list of (cell index, value) around a centre.
 /// Computed once per observation and added to every grid that wants it.
-pub fn gaussian_splat(
-    geom: &GridGeometry,
-    centre: [f64; 2],
-    sigma_m: f64,
-    out: &mut Vec<(usize, f32)>,
-) {
+pub fn gaussian_splat(geom: &GridGeometry, centre: [f64; 2], sigma_m: f64, out: &mut Vec<(usize, f32)>) {
     out.clear();
     let r = TRUNCATE_SIGMAS * sigma_m;
     let res = geom.resolution_m;
     let lo_i = ((centre[0] - r - geom.origin_m[0]) / res).floor().max(0.0) as i64;
-    let hi_i =
-        (((centre[0] + r - geom.origin_m[0]) / res).ceil() as i64).min(i64::from(geom.width) - 1);
+    let hi_i = (((centre[0] + r - geom.origin_m[0]) / res).ceil() as i64).min(i64::from(geom.width) - 1);
     let lo_j = ((centre[1] - r - geom.origin_m[1]) / res).floor().max(0.0) as i64;
-    let hi_j =
-        (((centre[1] + r - geom.origin_m[1]) / res).ceil() as i64).min(i64::from(geom.height) - 1);
+    let hi_j = (((centre[1] + r - geom.origin_m[1]) / res).ceil() as i64).min(i64::from(geom.height) - 1);
     let inv = 1.0 / (2.0 * sigma_m * sigma_m);
     for j in lo_j..=hi_j {
         for i in lo_i..=hi_i {
@@ -47,18 +40,10 @@ mod tests {
 
     #[test]
     fn gaussian_peaks_at_the_person_and_is_truncated() {
-        let g = GridGeometry {
-            origin_m: [0.0, 0.0],
-            resolution_m: 0.1,
-            width: 50,
-            height: 50,
-        };
+        let g = GridGeometry { origin_m: [0.0, 0.0], resolution_m: 0.1, width: 50, height: 50 };
         let mut s = Vec::new();
         gaussian_splat(&g, [2.05, 2.05], 0.3, &mut s);
-        let peak = s
-            .iter()
-            .max_by(|a, b| a.1.total_cmp(&b.1))
-            .expect("non-empty");
+        let peak = s.iter().max_by(|a, b| a.1.total_cmp(&b.1)).expect("non-empty");
         assert_eq!(peak.0, g.index(20, 20));
         assert!((peak.1 - 1.0).abs() < 1e-6);
         // One cell (0.1 m) away: exp(-0.01 / 0.18).

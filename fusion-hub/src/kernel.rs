@@ -28,27 +28,16 @@ pub struct Sigmas {
 impl Default for Sigmas {
     /// The paper's Fig. 7 values.
     fn default() -> Self {
-        Sigmas {
-            head_m: 2.0,
-            side_m: 4.0 / 3.0,
-            rear_m: 1.0,
-        }
+        Sigmas { head_m: 2.0, side_m: 4.0 / 3.0, rear_m: 1.0 }
     }
 }
 
 /// The size factor of eq. 3: the measured height × shoulder × hip product over the
 /// reference product, each missing measure counting as the reference, clamped to
 /// `[lo, hi]`. No measure at all gives exactly 1.
-pub fn size_factor(
-    height_m: Option<f64>,
-    shoulder_m: Option<f64>,
-    hip_m: Option<f64>,
-    lo: f64,
-    hi: f64,
-) -> f64 {
+pub fn size_factor(height_m: Option<f64>, shoulder_m: Option<f64>, hip_m: Option<f64>, lo: f64, hi: f64) -> f64 {
     let ratio = |v: Option<f64>, r: f64| v.filter(|v| *v > 0.0).map(|v| v / r).unwrap_or(1.0);
-    let f =
-        ratio(height_m, REF_HEIGHT_M) * ratio(shoulder_m, REF_SHOULDER_M) * ratio(hip_m, REF_HIP_M);
+    let f = ratio(height_m, REF_HEIGHT_M) * ratio(shoulder_m, REF_SHOULDER_M) * ratio(hip_m, REF_HIP_M);
     f.clamp(lo, hi)
 }
 
@@ -82,27 +71,15 @@ pub fn value(x: f64, y: f64, c: [f64; 2], theta: f64, s: &Sigmas, symmetric: boo
 }
 
 /// Writes the kernel's non-negligible cells (value ≥ `CUTOFF`) into `out`.
-pub fn splat(
-    geom: &GridGeometry,
-    c: [f64; 2],
-    theta: f64,
-    s: &Sigmas,
-    symmetric: bool,
-    out: &mut Vec<(usize, f32)>,
-) {
+pub fn splat(geom: &GridGeometry, c: [f64; 2], theta: f64, s: &Sigmas, symmetric: bool, out: &mut Vec<(usize, f32)>) {
     out.clear();
-    let widest = if symmetric {
-        s.side_m
-    } else {
-        s.head_m.max(s.side_m).max(s.rear_m)
-    };
+    let widest = if symmetric { s.side_m } else { s.head_m.max(s.side_m).max(s.rear_m) };
     let r = widest * (2.0 * (1.0 / CUTOFF).ln()).sqrt();
     let res = geom.resolution_m;
     let lo_i = ((c[0] - r - geom.origin_m[0]) / res).floor().max(0.0) as i64;
     let hi_i = (((c[0] + r - geom.origin_m[0]) / res).ceil() as i64).min(i64::from(geom.width) - 1);
     let lo_j = ((c[1] - r - geom.origin_m[1]) / res).floor().max(0.0) as i64;
-    let hi_j =
-        (((c[1] + r - geom.origin_m[1]) / res).ceil() as i64).min(i64::from(geom.height) - 1);
+    let hi_j = (((c[1] + r - geom.origin_m[1]) / res).ceil() as i64).min(i64::from(geom.height) - 1);
     for j in lo_j..=hi_j {
         for i in lo_i..=hi_i {
             let [x, y] = geom.centre(i as u32, j as u32);
@@ -139,10 +116,7 @@ mod tests {
         ];
         for (x, y, th, want) in cases {
             let got = value(x, y, c, th, &s, false);
-            assert!(
-                (got - want).abs() < 1e-12,
-                "({x}, {y}) θ={th}: {got} != {want}"
-            );
+            assert!((got - want).abs() < 1e-12, "({x}, {y}) θ={th}: {got} != {want}");
         }
         // θ = π/4, a point 1 m ahead along the diagonal: a·dx² + 2b·dx·dy + c·dy² with
         // dx = dy = 1/√2 reduces to 1/(2σ_h²) = 0.125.
@@ -173,12 +147,7 @@ mod tests {
 
     #[test]
     fn splat_is_truncated_at_the_cutoff_and_wider_in_front() {
-        let g = GridGeometry {
-            origin_m: [0.0, 0.0],
-            resolution_m: 0.1,
-            width: 300,
-            height: 300,
-        };
+        let g = GridGeometry { origin_m: [0.0, 0.0], resolution_m: 0.1, width: 300, height: 300 };
         let mut out = Vec::new();
         splat(&g, [15.05, 15.05], 0.0, &Sigmas::default(), false, &mut out);
         assert!(out.iter().all(|e| f64::from(e.1) >= CUTOFF));
@@ -277,7 +246,7 @@ pub struct StencilCache {
     sigmas: Sigmas,
     lo: f64,
     hi: f64,
-    cache: std::collections::HashMap<(u32, u32, bool), std::sync::Arc<Stencil>>,
+    cache: std::collections::HashMap<(u32, i32, bool), std::sync::Arc<Stencil>>,
 }
 
 impl StencilCache {
@@ -286,16 +255,22 @@ impl StencilCache {
     }
 
     /// The stencil for facing `theta`, size factor `factor` (clamped), or symmetric.
+    /// Sizes are quantised on a log grid anchored at 1, so an unmeasured person
+    /// (factor exactly 1) gets the reference kernel exactly.
     pub fn get(&mut self, theta: f64, factor: f64, symmetric: bool) -> std::sync::Arc<Stencil> {
-        let f = factor.clamp(self.lo, self.hi);
-        let level = (((f / self.lo).ln() / (self.hi / self.lo).ln()) * f64::from(SIZE_LEVELS - 1)).round() as u32;
-        let dir = if symmetric { 0 } else { ((theta.rem_euclid(TAU) / TAU) * f64::from(DIRECTIONS)).round() as u32 % DIRECTIONS };
+        let step = (self.hi / self.lo).ln() / f64::from(SIZE_LEVELS - 1);
+        let level = (factor.clamp(self.lo, self.hi).ln() / step).round() as i32;
+        let dir = if symmetric {
+            0
+        } else {
+            ((theta.rem_euclid(TAU) / TAU) * f64::from(DIRECTIONS)).round() as u32 % DIRECTIONS
+        };
         let key = (dir, level, symmetric);
-        let (res, sigmas, lo, hi) = (self.res, self.sigmas, self.lo, self.hi);
+        let (res, sigmas) = (self.res, self.sigmas);
         self.cache
             .entry(key)
             .or_insert_with(|| {
-                let fq = lo * (hi / lo).powf(f64::from(level) / f64::from(SIZE_LEVELS - 1));
+                let fq = (f64::from(level) * step).exp();
                 let s = Sigmas { head_m: sigmas.head_m * fq, side_m: sigmas.side_m * fq, rear_m: sigmas.rear_m * fq };
                 let th = f64::from(dir) * TAU / f64::from(DIRECTIONS);
                 std::sync::Arc::new(Stencil::compute(res, th, &s, symmetric))
@@ -317,16 +292,17 @@ mod stencil_tests {
             let mut cells = vec![0.0f32; g.len()];
             st.add_to(&g, 100, 75, 1.0, &mut cells);
             let c = g.centre(100, 75);
-            // Size 1.0 is on the level grid only approximately: compare with its level.
-            let lvl = ((1.0f64 / 0.5).ln() / 4.0f64.ln() * 23.0).round();
-            let f = 0.5 * 4.0f64.powf(lvl / 23.0);
-            let s = Sigmas { head_m: 2.0 * f, side_m: 4.0 / 3.0 * f, rear_m: f };
+            // Size 1 is the reference kernel, exactly.
+            let s = Sigmas::default();
             for (k, got) in cells.iter().enumerate() {
                 let (i, j) = ((k % 200) as u32, (k / 200) as u32);
                 let [x, y] = g.centre(i, j);
                 let want = value(x, y, c, theta, &s, sym);
                 let want = if want >= CUTOFF { want } else { 0.0 };
-                assert!((f64::from(*got) - want).abs() < 1e-6, "θ={theta} sym={sym} at ({x:.2},{y:.2}): {got} vs {want}");
+                assert!(
+                    (f64::from(*got) - want).abs() < 1e-6,
+                    "θ={theta} sym={sym} at ({x:.2},{y:.2}): {got} vs {want}"
+                );
             }
         }
         // Clipping at the grid's corner neither panics nor wraps.

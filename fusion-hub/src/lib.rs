@@ -1,6 +1,7 @@
 //! fusion-hub: merges every source's detections into one map-frame heatmap, keeps time
 //! windows, statistics and tracks, answers them as Zenoh queryables, and plans cleaning.
 
+pub mod alerts;
 pub mod analytics;
 pub mod fusion;
 pub mod grid;
@@ -9,6 +10,7 @@ pub mod plan;
 pub mod render;
 mod serve;
 pub mod state;
+pub mod stats;
 pub mod windows;
 
 use std::path::PathBuf;

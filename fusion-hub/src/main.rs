@@ -5,10 +5,7 @@ use std::path::PathBuf;
 use clap::Parser;
 
 #[derive(Debug, Parser)]
-#[command(
-    version,
-    about = "Proxemap fusion hub: shared heatmap, statistics and cleaning plans"
-)]
+#[command(version, about = "Proxemap fusion hub: shared heatmap, statistics and cleaning plans")]
 struct Args {
     /// The site directory holding site.toml and its map.
     #[arg(long, default_value = "deploy/sites/foodcourt")]
@@ -27,11 +24,6 @@ struct Args {
 async fn main() -> anyhow::Result<()> {
     node::init_tracing();
     let a = Args::parse();
-    let config = fusion_hub::Config {
-        site_dir: a.site,
-        zenoh: a.zenoh,
-        out: a.out,
-        clock: a.clock,
-    };
+    let config = fusion_hub::Config { site_dir: a.site, zenoh: a.zenoh, out: a.out, clock: a.clock };
     fusion_hub::run(config, node::shutdown_signal()).await
 }

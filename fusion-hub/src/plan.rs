@@ -37,17 +37,12 @@ pub struct CleaningTotals {
 
 impl Planner {
     pub fn new(cfg: CleaningConfig) -> Planner {
-        Planner {
-            cfg,
-            next_plan_id: 1,
-            ..Default::default()
-        }
+        Planner { cfg, next_plan_id: 1, ..Default::default() }
     }
 
     /// Drops expired leases and the previous leases of `cleaner`, which is asking again.
     fn release(&mut self, now_ns: u64, cleaner: &str) {
-        self.leases
-            .retain(|_, l| l.until_ns > now_ns && l.cleaner != cleaner);
+        self.leases.retain(|_, l| l.until_ns > now_ns && l.cleaner != cleaner);
     }
 
     /// The cleaners that hold a live lease.
@@ -61,29 +56,15 @@ impl Planner {
     /// Makes `req.cleaner`'s next plan. `live` lists the cleaners whose liveliness token
     /// is up; the unleased work is split evenly among the idle ones and the requester
     /// gets the band nearest to it.
-    pub fn plan(
-        &mut self,
-        state: &HubState,
-        req: &PlanRequest,
-        live: &[String],
-        speed_mps: f64,
-    ) -> CleaningPlan {
+    pub fn plan(&mut self, state: &HubState, req: &PlanRequest, live: &[String], speed_mps: f64) -> CleaningPlan {
         let now = state.now_ns;
         self.release(now, &req.cleaner);
         let g = state.geom;
-        let max_soil = state
-            .soil
-            .iter()
-            .zip(&state.free)
-            .filter(|(_, f)| **f)
-            .map(|(s, _)| *s)
-            .fold(0.0f32, f32::max);
+        let max_soil = state.soil.iter().zip(&state.free).filter(|(_, f)| **f).map(|(s, _)| *s).fold(0.0f32, f32::max);
         let dwell = |k: usize| -> Option<f32> {
             let s = state.soil[k];
-            let needy = state.free[k]
-                && max_soil > 0.0
-                && s > 0.0
-                && f64::from(s / max_soil) >= self.cfg.min_heat_fraction;
+            let needy =
+                state.free[k] && max_soil > 0.0 && s > 0.0 && f64::from(s / max_soil) >= self.cfg.min_heat_fraction;
             needy.then(|| (self.cfg.uniform_cell_s as f32) * s / max_soil)
         };
         // Work per row: spray time plus the time to cross the cell.
@@ -98,19 +79,12 @@ impl Planner {
             })
             .collect();
         let busy = self.busy();
-        let mut idle: Vec<&str> = live
-            .iter()
-            .map(String::as_str)
-            .filter(|c| !busy.contains(c))
-            .collect();
+        let mut idle: Vec<&str> = live.iter().map(String::as_str).filter(|c| !busy.contains(c)).collect();
         if !idle.contains(&req.cleaner.as_str()) {
             idle.push(&req.cleaner);
         }
         let bands = split_rows(&rows, idle.len());
-        let pos = req
-            .pos_map_m
-            .map(|p| [f64::from(p[0]), f64::from(p[1])])
-            .unwrap_or(g.centre(0, 0));
+        let pos = req.pos_map_m.map(|p| [f64::from(p[0]), f64::from(p[1])]).unwrap_or(g.centre(0, 0));
         let row_y = |j: u32| g.centre(0, j)[1];
         let band = bands
             .iter()
@@ -126,16 +100,11 @@ impl Planner {
         if (pos[1] - row_y(band.1.saturating_sub(1))).abs() < (pos[1] - row_y(band.0)).abs() {
             order.reverse();
         }
-        let mut left_to_right =
-            (pos[0] - g.centre(0, 0)[0]).abs() <= (pos[0] - g.centre(g.width - 1, 0)[0]).abs();
+        let mut left_to_right = (pos[0] - g.centre(0, 0)[0]).abs() <= (pos[0] - g.centre(g.width - 1, 0)[0]).abs();
         let until_ns = now + (self.cfg.lease_s * 1e9) as u64;
         let mut steps = Vec::new();
         for j in order {
-            let cols: Vec<u32> = if left_to_right {
-                (0..g.width).collect()
-            } else {
-                (0..g.width).rev().collect()
-            };
+            let cols: Vec<u32> = if left_to_right { (0..g.width).collect() } else { (0..g.width).rev().collect() };
             let before = steps.len();
             for i in cols {
                 let k = g.index(i, j);
@@ -150,13 +119,7 @@ impl Planner {
                         dwell_s: d,
                         speed_mps: speed_mps as f32,
                     });
-                    self.leases.insert(
-                        k,
-                        Lease {
-                            cleaner: req.cleaner.clone(),
-                            until_ns,
-                        },
-                    );
+                    self.leases.insert(k, Lease { cleaner: req.cleaner.clone(), until_ns });
                 }
             }
             if steps.len() > before {
@@ -190,11 +153,7 @@ impl Planner {
         self.cells_cleaned += p.cells_done_new.len() as u64;
         self.reported.insert(
             (p.cleaner.clone(), p.plan_id),
-            (
-                f64::from(p.litres_used),
-                f64::from(p.elapsed_s),
-                u64::from(p.cells_done),
-            ),
+            (f64::from(p.litres_used), f64::from(p.elapsed_s), u64::from(p.cells_done)),
         );
     }
 
@@ -236,11 +195,7 @@ mod tests {
         type Case<'a> = (&'a [f32], usize, Vec<(u32, u32)>);
         let cases: [Case; 3] = [
             (&[1.0, 1.0, 1.0, 1.0], 2, vec![(0, 2), (2, 4)]),
-            (
-                &[0.0, 4.0, 0.0, 1.0, 1.0, 1.0, 1.0],
-                2,
-                vec![(0, 2), (2, 7)],
-            ),
+            (&[0.0, 4.0, 0.0, 1.0, 1.0, 1.0, 1.0], 2, vec![(0, 2), (2, 7)]),
             (&[1.0, 1.0, 1.0], 1, vec![(0, 3)]),
         ];
         for (work, n, want) in cases {

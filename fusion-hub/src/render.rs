@@ -7,19 +7,22 @@ use site::{GridGeometry, OccupancyMap};
 const SCALE: u32 = 2;
 const BAR_W: u32 = 70;
 
-/// Renders `cells` (in `geom`) over `map` as an RGB PNG. The colour scale spans the
-/// grid's min-to-max interval (the robot paper's rendering); zero heat is transparent.
-pub fn render_png(map: &OccupancyMap, geom: &GridGeometry, cells: &[f32]) -> Vec<u8> {
+/// The colour scale: each end fixed, or (None) the grid's own min (of non-zero cells) and max.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Scale {
+    pub min: Option<f32>,
+    pub max: Option<f32>,
+}
+
+/// Renders `cells` (in `geom`) over `map` as an RGB PNG. By default the colour scale spans
+/// the grid's min-to-max interval (the robot paper's rendering); zero heat is transparent.
+pub fn render_png(map: &OccupancyMap, geom: &GridGeometry, cells: &[f32], scale: Scale) -> Vec<u8> {
     let (mw, mh) = (map.width * SCALE, map.height * SCALE);
     let (w, h) = (mw + BAR_W, mh.max(120));
     let mut rgb = vec![255u8; (w * h * 3) as usize];
-    let max = cells.iter().copied().fold(0.0f32, f32::max);
-    let min = cells
-        .iter()
-        .copied()
-        .filter(|c| *c > 0.0)
-        .fold(f32::INFINITY, f32::min);
-    let min = if min.is_finite() { min } else { 0.0 };
+    let max = scale.max.unwrap_or_else(|| cells.iter().copied().fold(0.0f32, f32::max));
+    let min = cells.iter().copied().filter(|c| *c > 0.0).fold(f32::INFINITY, f32::min);
+    let min = scale.min.unwrap_or(if min.is_finite() { min } else { 0.0 });
     for py in 0..mh {
         for px in 0..mw {
             let (mx, my) = (px / SCALE, py / SCALE);
@@ -27,17 +30,10 @@ pub fn render_png(map: &OccupancyMap, geom: &GridGeometry, cells: &[f32]) -> Vec
             // The map-frame point at this pixel's centre (image row 0 is the top).
             let x = map.origin_m[0] + (f64::from(mx) + 0.5) * map.resolution_m;
             let y = map.origin_m[1] + (f64::from(map.height - 1 - my) + 0.5) * map.resolution_m;
-            let heat = geom
-                .cell_of(x, y)
-                .map(|(i, j)| cells[geom.index(i, j)])
-                .unwrap_or(0.0);
+            let heat = geom.cell_of(x, y).map(|(i, j)| cells[geom.index(i, j)]).unwrap_or(0.0);
             let base = [grey * 0.85 + 30.0; 3];
             let c = if heat > 0.0 && max > 0.0 {
-                let t = if max > min {
-                    (heat - min) / (max - min)
-                } else {
-                    1.0
-                };
+                let t = if max > min { (heat - min) / (max - min) } else { 1.0 };
                 let col = colour(t);
                 // Faint heat stays faint: opacity grows with the square root of the level.
                 let a = 0.9 * t.clamp(0.0, 1.0).sqrt();
@@ -81,13 +77,8 @@ fn label(v: f32) -> String {
 
 /// An inferno-like ramp from dark purple through red to yellow.
 fn colour(t: f32) -> [f32; 3] {
-    const STOPS: [[f32; 3]; 5] = [
-        [40.0, 11.0, 84.0],
-        [120.0, 28.0, 109.0],
-        [212.0, 72.0, 66.0],
-        [250.0, 155.0, 6.0],
-        [252.0, 255.0, 164.0],
-    ];
+    const STOPS: [[f32; 3]; 5] =
+        [[40.0, 11.0, 84.0], [120.0, 28.0, 109.0], [212.0, 72.0, 66.0], [250.0, 155.0, 6.0], [252.0, 255.0, 164.0]];
     let t = t.clamp(0.0, 1.0) * (STOPS.len() - 1) as f32;
     let k = (t.floor() as usize).min(STOPS.len() - 2);
     let f = t - k as f32;
@@ -121,13 +112,7 @@ fn draw_text(rgb: &mut [u8], w: u32, x0: u32, y0: u32, s: &str) {
             for col in 0..3u32 {
                 if bits & (4 >> col) != 0 {
                     for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                        put(
-                            rgb,
-                            w,
-                            x0 + n as u32 * 8 + col * 2 + dx,
-                            y0 + row as u32 * 2 + dy,
-                            [0, 0, 0],
-                        );
+                        put(rgb, w, x0 + n as u32 * 8 + col * 2 + dx, y0 + row as u32 * 2 + dy, [0, 0, 0]);
                     }
                 }
             }
@@ -141,9 +126,7 @@ fn encode_png(w: u32, h: u32, rgb: &[u8]) -> Vec<u8> {
         let mut enc = png::Encoder::new(&mut out, w, h);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
-        let written = enc
-            .write_header()
-            .and_then(|mut wr| wr.write_image_data(rgb));
+        let written = enc.write_header().and_then(|mut wr| wr.write_image_data(rgb));
         if let Err(error) = written {
             tracing::error!(%error, "PNG encoding failed");
             return Vec::new();

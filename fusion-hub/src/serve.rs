@@ -13,7 +13,7 @@ use zenoh::key_expr::KeyExpr;
 use zenoh::query::Query;
 
 use crate::plan::Planner;
-use crate::state::HubState;
+use crate::state::{Family, HubState};
 use crate::{ClockMode, Config};
 
 struct Hub {
@@ -35,7 +35,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let health = Health::new(keys::HUB_PROCESS);
     let _token = node::serve_health(&session, &site_id, health.clone()).await?;
     let hub: Shared = Arc::new(Mutex::new(Hub {
-        state: HubState::new(&site),
+        state: HubState::new(&site, config.clock),
         planner: Planner::new(site.config.cleaning.clone()),
     }));
     let limits = Limits::default();
@@ -44,61 +44,38 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         lock(&hub).state.tick(node::now_ns());
     }
 
-    let detections = session
-        .declare_subscriber(keys::detections_any(&site_id))
-        .await
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let detections =
+        session.declare_subscriber(keys::detections_any(&site_id)).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     {
         let (hub, health, site_id) = (hub.clone(), health.clone(), site_id.clone());
         tokio::spawn(async move {
             while let Ok(sample) = detections.recv_async().await {
-                health.frame_in();
-                let key = sample.key_expr().as_str();
-                let Some((kind, id)) = keys::parse_detections(&site_id, key) else {
-                    health.reject("bad_key");
-                    continue;
-                };
-                let frame: DetectionFrame =
-                    match node::decode_bytes(sample.payload(), sample.encoding(), &limits) {
-                        Ok(f) => f,
-                        Err(error) => {
-                            tracing::warn!(%key, %error, "Rejected detection frame");
-                            health.reject(error.reason());
-                            continue;
-                        }
-                    };
-                let mut h = lock(&hub);
-                let now = match clock {
-                    ClockMode::Wall => node::now_ns(),
-                    ClockMode::Source => frame.stamp_ns,
-                };
-                h.state.tick(now);
-                if let Err(error) = h.state.ingest(&frame, &Source { kind, id }) {
-                    tracing::warn!(%key, %error, "Rejected detection frame");
-                    health.reject(error.reason());
+                let outcome = take_detection(&hub, &site_id, &sample, clock, &limits);
+                // Counted once handled, so a reader of health sees its effect too.
+                if let Err((error, reason)) = outcome {
+                    tracing::warn!(key = %sample.key_expr(), %error, "Rejected detection frame");
+                    health.reject(reason);
                 }
+                health.frame_in();
             }
         });
     }
 
-    let progress = session
-        .declare_subscriber(keys::progress_any(&site_id))
-        .await
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let progress =
+        session.declare_subscriber(keys::progress_any(&site_id)).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     {
         let (hub, health, site_id) = (hub.clone(), health.clone(), site_id.clone());
         tokio::spawn(async move {
             while let Ok(sample) = progress.recv_async().await {
                 let key = sample.key_expr().as_str();
-                let p: Progress =
-                    match node::decode_bytes(sample.payload(), sample.encoding(), &limits) {
-                        Ok(p) => p,
-                        Err(error) => {
-                            tracing::warn!(%key, %error, "Rejected progress");
-                            health.reject(error.reason());
-                            continue;
-                        }
-                    };
+                let p: Progress = match node::decode_bytes(sample.payload(), sample.encoding(), &limits) {
+                    Ok(p) => p,
+                    Err(error) => {
+                        tracing::warn!(%key, %error, "Rejected progress");
+                        health.reject(error.reason());
+                        continue;
+                    }
+                };
                 if keys::parse_progress(&site_id, key).as_deref() != Some(p.cleaner.as_str()) {
                     health.reject("source_mismatch");
                     continue;
@@ -111,40 +88,16 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         });
     }
 
-    let map_q = declare(&session, &format!("proxemap/{site_id}/heatmap/*")).await?;
-    spawn_queries(map_q, {
-        let (hub, site) = (hub.clone(), site.clone());
-        move |query: Query| {
+    for family in [Family::Heat, Family::Risk] {
+        let q = declare(&session, &format!("proxemap/{site_id}/{}/*", family.name())).await?;
+        spawn_queries(q, {
             let (hub, site) = (hub.clone(), site.clone());
-            async move {
-                let names: Vec<String> = lock(&hub)
-                    .state
-                    .windows
-                    .specs()
-                    .iter()
-                    .map(|s| s.name.clone())
-                    .collect();
-                for name in names {
-                    let key = keys::heatmap(site.id(), &name);
-                    if !intersects(&query, &key) {
-                        continue;
-                    }
-                    let map = lock(&hub).state.heatmap(&name);
-                    let Some(map) = map else { continue };
-                    if query.parameters().get("format") == Some("png") {
-                        let geom = site.grid;
-                        let png = crate::render::render_png(&site.map, &geom, &map.cells);
-                        let sent = query.reply(&key, png).encoding(Encoding::IMAGE_PNG).await;
-                        if let Err(error) = sent {
-                            tracing::debug!(%key, %error, "Reply not sent");
-                        }
-                    } else {
-                        node::reply(&query, &key, &map).await;
-                    }
-                }
+            move |query: Query| {
+                let (hub, site) = (hub.clone(), site.clone());
+                async move { answer_map(&query, &hub, &site, family).await }
             }
-        }
-    });
+        });
+    }
 
     let stats_q = declare(&session, &format!("proxemap/{site_id}/stats/*")).await?;
     spawn_queries(stats_q, {
@@ -152,13 +105,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         move |query: Query| {
             let (hub, site_id) = (hub.clone(), site_id.clone());
             async move {
-                let names: Vec<String> = lock(&hub)
-                    .state
-                    .windows
-                    .specs()
-                    .iter()
-                    .map(|s| s.name.clone())
-                    .collect();
+                let names = lock(&hub).state.window_names();
                 for name in names {
                     let key = keys::stats(&site_id, &name);
                     if intersects(&query, &key) {
@@ -186,29 +133,39 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
 
     let plan_q = declare(&session, &keys::plan(&site_id, "*")).await?;
     spawn_queries(plan_q, {
-        let (hub, site, health, session) =
-            (hub.clone(), site.clone(), health.clone(), session.clone());
+        let (hub, site, health, session) = (hub.clone(), site.clone(), health.clone(), session.clone());
         move |query: Query| {
-            let (hub, site, health, session) =
-                (hub.clone(), site.clone(), health.clone(), session.clone());
+            let (hub, site, health, session) = (hub.clone(), site.clone(), health.clone(), session.clone());
             async move { answer_plan(&query, &hub, &site, &health, &session, &limits).await }
         }
     });
 
     // The wall clock moves windows even when no frame arrives; a status line every 5 s.
     let ticker = {
-        let (hub, health) = (hub.clone(), health.clone());
+        let (hub, health, session_t) = (hub.clone(), health.clone(), session.clone());
+        let alert_key = keys::alerts(&site_id);
         tokio::spawn(async move {
             let mut n = 0u64;
             loop {
                 tokio::time::sleep(Duration::from_millis(200)).await;
-                let h = {
+                let (h, alerts) = {
                     let mut h = lock(&hub);
                     if clock == ClockMode::Wall {
                         h.state.tick(node::now_ns());
                     }
-                    (h.state.frames, h.state.people_now(), h.planner.totals())
+                    health.set("fused_tracks_opened", h.state.fusion.opened());
+                    health.set("late_frames", h.state.late_frames);
+                    health.set("max_clock_skew_ms", (h.state.max_skew_s() * 1e3) as u64);
+                    let alerts = std::mem::take(&mut h.state.outbox);
+                    ((h.state.frames, h.state.people_now(), h.planner.totals()), alerts)
                 };
+                for alert in alerts {
+                    tracing::info!(alert = alert.id, state = ?alert.state, zone = ?alert.zone, level = alert.level, "{}", alert.message);
+                    match node::publish(&session_t, &alert_key, &alert, Format::Postcard).await {
+                        Ok(()) => health.add("alerts_out", 1),
+                        Err(error) => tracing::warn!(%error, "Alert not published"),
+                    }
+                }
                 n += 1;
                 if n.is_multiple_of(25) {
                     tracing::info!(
@@ -237,17 +194,12 @@ async fn declare(
     session: &zenoh::Session,
     key: &str,
 ) -> anyhow::Result<zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>> {
-    session
-        .declare_queryable(key)
-        .await
-        .map_err(|e| anyhow::anyhow!("declaring queryable {key}: {e}"))
+    session.declare_queryable(key).await.map_err(|e| anyhow::anyhow!("declaring queryable {key}: {e}"))
 }
 
 /// Serves each query of `q` with `f`, one task per query.
-fn spawn_queries<F, Fut>(
-    q: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>,
-    f: F,
-) where
+fn spawn_queries<F, Fut>(q: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>, f: F)
+where
     F: Fn(Query) -> Fut + Send + 'static,
     Fut: Future<Output = ()> + Send + 'static,
 {
@@ -259,9 +211,7 @@ fn spawn_queries<F, Fut>(
 }
 
 fn intersects(query: &Query, key: &str) -> bool {
-    KeyExpr::try_from(key)
-        .map(|k| query.key_expr().intersects(&k))
-        .unwrap_or(false)
+    KeyExpr::try_from(key).map(|k| query.key_expr().intersects(&k)).unwrap_or(false)
 }
 
 async fn answer_plan(
@@ -279,32 +229,23 @@ async fn answer_plan(
         return;
     }
     let req: PlanRequest = match (query.payload(), query.encoding()) {
-        (Some(payload), Some(enc)) if !payload.is_empty() => {
-            match node::decode_bytes(payload, enc, limits) {
-                Ok(r) => r,
-                Err(error) => {
-                    tracing::warn!(%cleaner, %error, "Rejected plan request");
-                    health.reject(error.reason());
-                    return;
-                }
+        (Some(payload), Some(enc)) if !payload.is_empty() => match node::decode_bytes(payload, enc, limits) {
+            Ok(r) => r,
+            Err(error) => {
+                tracing::warn!(%cleaner, %error, "Rejected plan request");
+                health.reject(error.reason());
+                return;
             }
-        }
-        _ => PlanRequest {
-            version: proto::VERSION,
-            cleaner: cleaner.clone(),
-            pos_map_m: None,
         },
+        _ => PlanRequest { version: proto::VERSION, cleaner: cleaner.clone(), pos_map_m: None },
     };
     if req.cleaner != cleaner {
         health.reject("source_mismatch");
         return;
     }
     let mut live = Vec::new();
-    if let Ok(replies) = session
-        .liveliness()
-        .get(keys::cleaners_alive(site_id))
-        .timeout(Duration::from_millis(300))
-        .await
+    if let Ok(replies) =
+        session.liveliness().get(keys::cleaners_alive(site_id)).timeout(Duration::from_millis(300)).await
     {
         while let Ok(reply) = replies.recv_async().await {
             if let Ok(sample) = reply.result() {
@@ -314,13 +255,7 @@ async fn answer_plan(
             }
         }
     }
-    let speed = site
-        .config
-        .cleaners
-        .iter()
-        .find(|c| c.id == cleaner)
-        .map(|c| c.max_speed_mps)
-        .unwrap_or(0.5);
+    let speed = site.config.cleaners.iter().find(|c| c.id == cleaner).map(|c| c.max_speed_mps).unwrap_or(0.5);
     let plan = {
         let mut h = lock(hub);
         let Hub { state, planner } = &mut *h;
@@ -331,22 +266,15 @@ async fn answer_plan(
     node::reply(query, &keys::plan(site_id, &cleaner), &plan).await;
 }
 
-fn write_outputs(
-    out: &std::path::Path,
-    site: &Site,
-    hub: &Hub,
-    health: &Health,
-) -> anyhow::Result<()> {
+fn write_outputs(out: &std::path::Path, site: &Site, hub: &Hub, health: &Health) -> anyhow::Result<()> {
     std::fs::create_dir_all(out)?;
     let map = hub.state.heatmap("all").context("no `all` window")?;
-    std::fs::write(
-        out.join("heatmap_all.png"),
-        crate::render::render_png(&site.map, &site.grid, &map.cells),
-    )?;
-    std::fs::write(
-        out.join("heatmap_all.json"),
-        proto::encode(&map, Format::Json),
-    )?;
+    let png = |cells: &[f32]| crate::render::render_png(&site.map, &site.grid, cells, Default::default());
+    std::fs::write(out.join("heatmap_all.png"), png(&map.cells))?;
+    if let Some(risk) = hub.state.map(Family::Risk, "all") {
+        std::fs::write(out.join("risk_all.png"), png(&risk.cells))?;
+    }
+    std::fs::write(out.join("heatmap_all.json"), proto::encode(&map, Format::Json))?;
     let all = hub.state.stats("all").context("no `all` stats")?;
     let totals = hub.planner.totals();
     let h = health.snapshot();
@@ -356,11 +284,13 @@ fn write_outputs(
         "frames_accepted": hub.state.frames,
         "rejected": h.rejected,
         "people_seen": {
-            "tracks": hub.state.tracks_seen,
+            "fused_tracks": hub.state.fusion.opened(),
             "peak_concurrent": all.people_peak,
             "mean_concurrent": all.people_mean,
         },
-        "heat_total_person_s": map.cells.iter().map(|c| f64::from(*c)).sum::<f64>() / gaussian_mass(site),
+        "groups_mean": all.groups_mean,
+        "violations_mean": all.violations_mean,
+        "posture_share": all.posture_share,
         "cells_cleaned": totals.cells_cleaned,
         "cleaning_time_s": totals.cleaning_time_s,
         "liquid_l": totals.liquid_l,
@@ -370,11 +300,48 @@ fn write_outputs(
     Ok(())
 }
 
-/// Sum of one unit splat over the grid, to turn summed heat back into person-seconds.
-fn gaussian_mass(site: &Site) -> f64 {
-    let mut s = Vec::new();
-    let g = site.grid;
-    let c = g.centre(g.width / 2, g.height / 2);
-    crate::grid::gaussian_splat(&g, c, site.config.hub.kernel_sigma_m, &mut s);
-    s.iter().map(|e| f64::from(e.1)).sum::<f64>().max(1e-9)
+/// Answers a map family's query: every window whose key the selector matches, as the
+/// wire format asked for, or as a PNG for `format=png` (scale `min`/`max` parameters
+/// fix the colour scale; the default is the map's own min-to-max).
+async fn answer_map(query: &Query, hub: &Shared, site: &Site, family: Family) {
+    let names = lock(hub).state.window_names();
+    for name in names {
+        let key = match family {
+            Family::Heat => keys::heatmap(site.id(), &name),
+            Family::Risk => keys::risk(site.id(), &name),
+        };
+        if !intersects(query, &key) {
+            continue;
+        }
+        let Some(map) = lock(hub).state.map(family, &name) else { continue };
+        if query.parameters().get("format") == Some("png") {
+            let num = |k: &str| query.parameters().get(k).and_then(|v| v.parse::<f32>().ok()).filter(|v| v.is_finite());
+            let scale = crate::render::Scale { min: num("min"), max: num("max") };
+            let png = crate::render::render_png(&site.map, &site.grid, &map.cells, scale);
+            if let Err(error) = query.reply(&key, png).encoding(Encoding::IMAGE_PNG).await {
+                tracing::debug!(%key, %error, "Reply not sent");
+            }
+        } else {
+            node::reply(query, &key, &map).await;
+        }
+    }
+}
+
+/// Decodes, validates and ingests one detection sample; the error names the counter.
+fn take_detection(
+    hub: &Shared,
+    site_id: &str,
+    sample: &zenoh::sample::Sample,
+    clock: ClockMode,
+    limits: &Limits,
+) -> Result<(), (String, &'static str)> {
+    let key = sample.key_expr().as_str();
+    let (kind, id) = keys::parse_detections(site_id, key).ok_or_else(|| (format!("bad key {key}"), "bad_key"))?;
+    let frame: DetectionFrame =
+        node::decode_bytes(sample.payload(), sample.encoding(), limits).map_err(|e| (e.to_string(), e.reason()))?;
+    let mut h = lock(hub);
+    if clock == ClockMode::Wall {
+        h.state.tick(node::now_ns());
+    }
+    h.state.ingest(&frame, &Source { kind, id }, node::now_ns()).map_err(|e| (e.to_string(), e.reason()))
 }

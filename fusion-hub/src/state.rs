@@ -1,12 +1,19 @@
-//! The hub's state: validated detections in, heat windows, soiling, tracks and statistics out.
+//! The hub's state: validated detections in; fused tracks, heat and risk windows, soiling,
+//! statistics and alerts out. Everything runs on the hub's clock (`tick`).
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 
-use proto::{DetectionFrame, MaskState, Source};
-use site::{GridGeometry, Site};
+use proto::{Alert, AlertState, DetectionFrame, Source};
+use site::{GridGeometry, HeatMode, HubConfig, Site, ZoneConfig};
 
-use crate::grid::{add_splat, gaussian_splat};
+use crate::alerts::{AlertBook, Transition};
+use crate::analytics::{self, RiskConfig};
+use crate::fusion::{FusedTrack, Fusion, FusionConfig};
+use crate::grid::gaussian_splat;
+use crate::kernel::{size_factor, Sigmas, StencilCache};
+use crate::stats::{parse_posture, posture_name, Sample, Samples};
 use crate::windows::Windows;
+use crate::ClockMode;
 
 /// Why a frame was refused; `reason()` names its health counter.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -19,6 +26,12 @@ pub enum Reject {
     StaleSeq { seq: u64, last: u64 },
     #[error("a person at ({0}, {1}) is outside the map")]
     OutsideMap(f32, f32),
+    #[error("stamp is {0:.1} s ahead of the source's clock")]
+    FutureStamp(f64),
+    #[error("frame arrived {0:.1} s late")]
+    LateStamp(f64),
+    #[error("stamp runs backwards by {0:.3} s")]
+    StampRegress(f64),
 }
 
 impl Reject {
@@ -28,6 +41,9 @@ impl Reject {
             Reject::UnknownSource(_) => "unknown_source",
             Reject::StaleSeq { .. } => "stale_seq",
             Reject::OutsideMap(..) => "outside_map",
+            Reject::FutureStamp(_) => "future_stamp",
+            Reject::LateStamp(_) => "late_stamp",
+            Reject::StampRegress(_) => "stamp_regress",
         }
     }
 }
@@ -36,16 +52,33 @@ impl Reject {
 struct SourceState {
     last_seq: u64,
     last_stamp_ns: u64,
-    /// Hub time of the last frame, and its people, for `tracks` and `people_now`.
-    last_seen_ns: u64,
-    people: Vec<proto::Person>,
+    /// Hub time minus source stamp, at the least-delayed frame seen (learned per source,
+    /// so skewed clocks are aligned rather than trusted).
+    offset_ns: i128,
 }
 
-/// One second's people count, for window statistics.
-#[derive(Debug, Clone, Copy)]
-struct CountSample {
-    sec: u64,
-    people: u32,
+/// Which heat family a map belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Family {
+    Heat,
+    Risk,
+}
+
+impl Family {
+    pub fn parse(s: &str) -> Option<Family> {
+        match s {
+            "heatmap" => Some(Family::Heat),
+            "risk" => Some(Family::Risk),
+            _ => None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Family::Heat => "heatmap",
+            Family::Risk => "risk",
+        }
+    }
 }
 
 /// Everything the hub knows.
@@ -55,75 +88,101 @@ pub struct HubState {
     pub geom: GridGeometry,
     /// Free floor cells (cleanable, and where people may stand).
     pub free: Vec<bool>,
-    pub windows: Windows,
-    /// Person-seconds since each cell was last cleaned: what the cleaning plans follow.
+    heat: Windows,
+    risk: Windows,
+    /// Person-seconds (dwell) since each cell was last cleaned: what cleaning follows.
     pub soil: Vec<f32>,
-    sigma_m: f64,
-    first_dt_s: f64,
-    max_dt_s: f64,
-    accept_unknown: bool,
+    stencils: StencilCache,
+    pub fusion: Fusion,
+    cfg: HubConfig,
+    risk_cfg: RiskConfig,
+    clock: ClockMode,
     known: Vec<Source>,
-    zones: Vec<site::ZoneConfig>,
+    zones: Vec<ZoneConfig>,
+    zone_cells: Vec<Vec<usize>>,
     sources: BTreeMap<Source, SourceState>,
-    counts: Vec<CountSample>,
-    all_count_sum: f64,
-    all_count_n: u64,
-    all_peak: u32,
+    samples: Samples,
+    ticks: u64,
+    rules: Vec<site::AlertRule>,
+    book: AlertBook,
+    /// Alert events waiting to be published.
+    pub outbox: Vec<Alert>,
     pub frames: u64,
-    /// Distinct (source, track) pairs seen.
-    pub tracks_seen: u64,
-    track_ids: HashMap<(Source, u64), u64>,
+    /// Frames accepted although later than the source's usual delay by over 1 s.
+    pub late_frames: u64,
     splat: Vec<(usize, f32)>,
     /// Hub clock, nanoseconds.
     pub now_ns: u64,
 }
 
-/// Observations older than this no longer count as "now".
-const FRESH_NS: u64 = 2_000_000_000;
+const NS: f64 = 1e9;
 
 impl HubState {
-    pub fn new(site: &Site) -> HubState {
+    pub fn new(site: &Site, clock: ClockMode) -> HubState {
         let geom = site.grid;
-        let hub = &site.config.hub;
-        let mut known: Vec<Source> = site
-            .config
-            .cameras
+        let hub = site.config.hub.clone();
+        let mut known: Vec<Source> =
+            site.config.cameras.iter().map(|c| Source { kind: proto::SourceKind::Camera, id: c.id.clone() }).collect();
+        known.extend(site.config.robots.iter().map(|r| Source { kind: proto::SourceKind::Robot, id: r.id.clone() }));
+        let zones = site.config.zones.clone();
+        let zone_cells = zones
             .iter()
-            .map(|c| Source {
-                kind: proto::SourceKind::Camera,
-                id: c.id.clone(),
+            .map(|z| {
+                (0..geom.height)
+                    .flat_map(|j| (0..geom.width).map(move |i| (i, j)))
+                    .filter(|&(i, j)| {
+                        let [x, y] = geom.centre(i, j);
+                        z.contains(x, y)
+                    })
+                    .map(|(i, j)| geom.index(i, j))
+                    .collect()
             })
             .collect();
-        known.extend(site.config.robots.iter().map(|r| Source {
-            kind: proto::SourceKind::Robot,
-            id: r.id.clone(),
-        }));
+        let sigmas = Sigmas { head_m: hub.sigma_head_m, side_m: hub.sigma_side_m, rear_m: hub.sigma_rear_m };
+        let max_window = hub.windows_s.iter().copied().max().unwrap_or(1);
         HubState {
             site_id: site.id().to_string(),
             geom,
             free: geom.free_cells(&site.map),
-            windows: Windows::new(geom.len(), &hub.windows_s),
+            heat: Windows::new(geom.len(), &hub.windows_s),
+            risk: Windows::new(geom.len(), &hub.windows_s),
             soil: vec![0.0; geom.len()],
-            sigma_m: hub.kernel_sigma_m,
-            first_dt_s: hub.first_frame_dt_s,
-            max_dt_s: hub.max_frame_dt_s,
-            accept_unknown: hub.accept_unknown_sources,
+            stencils: StencilCache::new(geom.resolution_m, sigmas, hub.size_factor_min, hub.size_factor_max),
+            fusion: Fusion::new(FusionConfig {
+                gate_m: hub.fusion_gate_m,
+                max_age_s: hub.track_max_age_s,
+                fresh_s: 0.5,
+            }),
+            risk_cfg: RiskConfig {
+                tau_dist: hub.tau_dist,
+                tau_mask: hub.tau_mask,
+                tau_pose: hub.tau_pose,
+                risky_postures: hub.risky_postures.iter().filter_map(|p| parse_posture(p)).collect(),
+            },
+            cfg: hub,
+            clock,
             known,
-            zones: site.config.zones.clone(),
+            zones,
+            zone_cells,
             sources: BTreeMap::new(),
-            counts: Vec::new(),
-            all_count_sum: 0.0,
-            all_count_n: 0,
-            all_peak: 0,
+            samples: Samples::new(max_window),
+            ticks: 0,
+            rules: site.config.alerts.clone(),
+            book: AlertBook::default(),
+            outbox: Vec::new(),
             frames: 0,
-            tracks_seen: 0,
-            track_ids: HashMap::new(),
+            late_frames: 0,
             splat: Vec::new(),
             now_ns: 0,
         }
     }
 
-    /// Moves the hub clock (never backwards) and expires windows.
+    pub fn window_names(&self) -> Vec<String> {
+        self.heat.specs().iter().map(|s| s.name.clone()).collect()
+    }
+
+    /// Moves the hub clock (never backwards), expiring windows; once per new second it
+    /// adds dwell and risk, samples statistics and evaluates alerts.
     pub fn tick(&mut self, now_ns: u64) {
         if now_ns <= self.now_ns {
             return;
@@ -131,45 +190,96 @@ impl HubState {
         let old_sec = self.now_ns / 1_000_000_000;
         self.now_ns = now_ns;
         let sec = now_ns / 1_000_000_000;
-        self.windows.advance(sec);
+        self.heat.advance(sec);
+        self.risk.advance(sec);
         if sec > old_sec {
-            let people = self.people_now();
-            self.counts.push(CountSample { sec, people });
-            let keep_from = sec.saturating_sub(u64::from(self.max_window_s()));
-            self.counts.retain(|c| c.sec > keep_from);
-            self.all_count_sum += f64::from(people);
-            self.all_count_n += 1;
-            self.all_peak = self.all_peak.max(people);
+            self.per_second(sec);
         }
     }
 
-    fn max_window_s(&self) -> u32 {
-        self.windows
-            .specs()
-            .iter()
-            .filter_map(|s| s.len_s)
-            .max()
-            .unwrap_or(1)
+    fn stencil_of(&mut self, t: &FusedTrack) -> std::sync::Arc<crate::kernel::Stencil> {
+        let p = &t.person;
+        let f = size_factor(
+            p.height_m.map(f64::from),
+            p.shoulder_m.map(f64::from),
+            p.hip_m.map(f64::from),
+            self.cfg.size_factor_min,
+            self.cfg.size_factor_max,
+        );
+        self.stencils.get(f64::from(p.facing_rad), f, p.facing_conf <= 0.0)
     }
 
-    /// Validates a decoded frame against the key it came on and the site, then adds it.
-    /// A refused frame changes nothing.
-    pub fn ingest(&mut self, frame: &DetectionFrame, key_source: &Source) -> Result<(), Reject> {
+    fn per_second(&mut self, sec: u64) {
+        let now = self.now_ns;
+        self.fusion.expire(now);
+        let present: Vec<FusedTrack> = self.fusion.present(now).cloned().collect();
+        let g = self.geom;
+        for t in &present {
+            let Some((i, j)) = g.cell_of(t.pos_m[0], t.pos_m[1]) else { continue };
+            let st = self.stencil_of(t);
+            st.add_to(&g, i, j, 1.0, &mut self.soil);
+            if self.cfg.heatmap_mode == HeatMode::Dwell {
+                if let Some(cur) = self.heat.current_mut() {
+                    st.add_to(&g, i, j, 1.0, cur);
+                }
+            }
+        }
+        let points: Vec<[f64; 2]> = present.iter().map(|t| t.pos_m).collect();
+        let labels = analytics::dbscan(&points, self.cfg.dbscan_eps_m, self.cfg.dbscan_min_samples);
+        let pairs = analytics::violations(&points, self.cfg.violation_m);
+        let mut in_vio = vec![false; points.len()];
+        for &(a, b) in &pairs {
+            in_vio[a] = true;
+            in_vio[b] = true;
+        }
+        let h = analytics::scott_bandwidth(
+            &points,
+            self.cfg.risk_bandwidth_scale,
+            self.cfg.risk_bandwidth_min_m,
+            self.cfg.risk_bandwidth_max_m,
+        );
+        for (k, t) in present.iter().enumerate() {
+            let a = analytics::risk_weight(in_vio[k], t.person.mask, t.person.posture, &self.risk_cfg);
+            if a > 0.0 {
+                gaussian_splat(&g, t.pos_m, h, &mut self.splat);
+                self.risk.add(&self.splat, a as f32);
+            }
+        }
+        let mut sample = Sample { sec, zone_people: vec![0; self.zones.len()], ..Default::default() };
+        for t in &present {
+            sample.count(t.person.mask, t.person.posture);
+            for (k, z) in self.zones.iter().enumerate() {
+                if z.contains(t.pos_m[0], t.pos_m[1]) {
+                    sample.zone_people[k] += 1;
+                }
+            }
+        }
+        let mut sizes: BTreeMap<usize, u32> = BTreeMap::new();
+        labels.iter().flatten().for_each(|l| *sizes.entry(*l).or_default() += 1);
+        sample.groups = sizes.len() as u32;
+        sample.max_group = sizes.values().copied().max().unwrap_or(0);
+        sample.violations = pairs.len() as u32;
+        self.samples.push(sample);
+        self.ticks += 1;
+        self.evaluate_alerts(&present);
+    }
+
+    /// Validates a decoded frame against the key it came on, the site and the source's
+    /// clock, then fuses its people. A refused frame changes nothing.
+    pub fn ingest(&mut self, frame: &DetectionFrame, key_source: &Source, arrival_ns: u64) -> Result<(), Reject> {
         if &frame.source != key_source {
-            return Err(Reject::SourceMismatch {
-                named: frame.source.clone(),
-                key: key_source.clone(),
-            });
+            return Err(Reject::SourceMismatch { named: frame.source.clone(), key: key_source.clone() });
         }
-        if !self.accept_unknown && !self.known.contains(&frame.source) {
+        if !self.cfg.accept_unknown_sources && !self.known.contains(&frame.source) {
             return Err(Reject::UnknownSource(frame.source.clone()));
         }
-        if let Some(s) = self.sources.get(&frame.source) {
+        let prev = self.sources.get(&frame.source);
+        if let Some(s) = prev {
             if frame.seq <= s.last_seq {
-                return Err(Reject::StaleSeq {
-                    seq: frame.seq,
-                    last: s.last_seq,
-                });
+                return Err(Reject::StaleSeq { seq: frame.seq, last: s.last_seq });
+            }
+            if frame.stamp_ns < s.last_stamp_ns {
+                return Err(Reject::StampRegress((s.last_stamp_ns - frame.stamp_ns) as f64 / NS));
             }
         }
         for p in &frame.people {
@@ -178,36 +288,73 @@ impl HubState {
                 return Err(Reject::OutsideMap(x, y));
             }
         }
-        let dt_s = match self.sources.get(&frame.source) {
-            Some(s) => {
-                (frame.stamp_ns.saturating_sub(s.last_stamp_ns) as f64 / 1e9).min(self.max_dt_s)
+        let stamp = i128::from(frame.stamp_ns);
+        let (aligned_ns, offset_ns, late_s) = match self.clock {
+            // Replays and time-scaled runs: the stamps are the clock, so a gap is just
+            // time passing; only a frame far behind the clock is refused.
+            ClockMode::Source => {
+                let behind = (i128::from(self.now_ns) - stamp) as f64 / NS;
+                if self.now_ns > 0 && behind > self.cfg.max_late_s {
+                    return Err(Reject::LateStamp(behind));
+                }
+                (frame.stamp_ns, 0, behind.max(0.0))
             }
-            None => self.first_dt_s,
+            ClockMode::Wall => {
+                let delay = i128::from(arrival_ns) - stamp;
+                match prev {
+                    None => (arrival_ns, delay, 0.0),
+                    Some(s) => {
+                        let late = (delay - s.offset_ns) as f64 / NS;
+                        if late < -self.cfg.max_future_s {
+                            return Err(Reject::FutureStamp(-late));
+                        }
+                        if late > self.cfg.max_late_s {
+                            return Err(Reject::LateStamp(late));
+                        }
+                        // The offset follows the least-delayed frames, creeping up 1 ms
+                        // a frame so a source whose clock slows is followed too.
+                        let offset = delay.min(s.offset_ns + 1_000_000);
+                        let aligned = (stamp + offset).clamp(0, i128::from(arrival_ns)) as u64;
+                        (aligned, offset, late.max(0.0))
+                    }
+                }
+            }
         };
-        let weight = dt_s as f32;
-        for p in &frame.people {
-            let centre = [f64::from(p.pos_map_m[0]), f64::from(p.pos_map_m[1])];
-            gaussian_splat(&self.geom, centre, self.sigma_m, &mut self.splat);
-            self.windows.add(&self.splat, weight);
-            add_splat(&mut self.soil, &self.splat, weight);
-            let key = (frame.source.clone(), p.track);
-            if !self.track_ids.contains_key(&key) {
-                self.tracks_seen += 1;
-                self.track_ids.insert(key, self.tracks_seen);
-            }
+        if late_s > 1.0 {
+            self.late_frames += 1;
         }
-        self.frames += 1;
-        let now = self.now_ns;
+        // On the source clock, an accepted frame moves time; a refused one never does.
+        if self.clock == ClockMode::Source {
+            self.tick(frame.stamp_ns);
+        }
         self.sources.insert(
             frame.source.clone(),
-            SourceState {
-                last_seq: frame.seq,
-                last_stamp_ns: frame.stamp_ns,
-                last_seen_ns: now,
-                people: frame.people.clone(),
-            },
+            SourceState { last_seq: frame.seq, last_stamp_ns: frame.stamp_ns, offset_ns },
         );
+        self.frames += 1;
+        let idx = self.fusion.update(&frame.source, aligned_ns, &frame.people);
+        if self.cfg.heatmap_mode == HeatMode::Replot {
+            let g = self.geom;
+            for ti in idx {
+                let t = self.fusion.tracks()[ti].clone();
+                let Some(cell) = g.cell_of(t.pos_m[0], t.pos_m[1]) else { continue };
+                // The paper's rule: same id in the same cell is not plotted again.
+                if t.plotted_cell == Some(cell) {
+                    continue;
+                }
+                let st = self.stencil_of(&t);
+                if let Some(cur) = self.heat.current_mut() {
+                    st.add_to(&g, cell.0, cell.1, 1.0, cur);
+                }
+                self.fusion.tracks_mut()[ti].plotted_cell = Some(cell);
+            }
+        }
         Ok(())
+    }
+
+    /// Largest clock offset between any source and the hub, seconds (health).
+    pub fn max_skew_s(&self) -> f64 {
+        self.sources.values().map(|s| (s.offset_ns as f64 / NS).abs()).fold(0.0, f64::max)
     }
 
     /// Cleaned cells lose their soiling.
@@ -220,21 +367,30 @@ impl HubState {
         }
     }
 
-    fn fresh_people(&self) -> impl Iterator<Item = (&Source, &proto::Person)> {
-        let now = self.now_ns;
-        self.sources
-            .iter()
-            .filter(move |(_, s)| now.saturating_sub(s.last_seen_ns) <= FRESH_NS)
-            .flat_map(|(src, s)| s.people.iter().map(move |p| (src, p)))
-    }
-
-    /// People seen now, summed over sources (cross-source fusion is not done here).
     pub fn people_now(&self) -> u32 {
-        self.fresh_people().count() as u32
+        self.fusion.present(self.now_ns).count() as u32
     }
 
-    pub fn heatmap(&self, window: &str) -> Option<proto::Heatmap> {
-        let cells = self.windows.get(window)?;
+    /// A window of a family: heat as accumulated, risk averaged per second.
+    pub fn grid(&self, family: Family, window: &str) -> Option<Vec<f32>> {
+        match family {
+            Family::Heat => self.heat.get(window),
+            Family::Risk => {
+                let spec = self.risk.specs().iter().find(|s| s.name == window)?;
+                let secs = match spec.len_s {
+                    Some(l) => u64::from(l).min(self.ticks),
+                    None => self.ticks,
+                }
+                .max(1);
+                let mut cells = self.risk.get(window)?;
+                cells.iter_mut().for_each(|c| *c /= secs as f32);
+                Some(cells)
+            }
+        }
+    }
+
+    pub fn map(&self, family: Family, window: &str) -> Option<proto::Heatmap> {
+        let cells = self.grid(family, window)?;
         Some(proto::Heatmap {
             version: proto::VERSION,
             window: window.to_string(),
@@ -247,111 +403,291 @@ impl HubState {
         })
     }
 
+    pub fn heatmap(&self, window: &str) -> Option<proto::Heatmap> {
+        self.map(Family::Heat, window)
+    }
+
     pub fn stats(&self, window: &str) -> Option<proto::Stats> {
-        let spec = self.windows.specs().iter().find(|s| s.name == window)?;
-        let now_sec = self.now_ns / 1_000_000_000;
-        let (mean, peak) = match spec.len_s {
-            Some(len) => {
-                let from = now_sec.saturating_sub(u64::from(len));
-                let v: Vec<u32> = self
-                    .counts
-                    .iter()
-                    .filter(|c| c.sec > from)
-                    .map(|c| c.people)
-                    .collect();
-                let mean = if v.is_empty() {
-                    0.0
-                } else {
-                    v.iter().sum::<u32>() as f32 / v.len() as f32
-                };
-                (mean, v.iter().copied().max().unwrap_or(0))
+        let spec = self.heat.specs().iter().find(|s| s.name == window)?.clone();
+        let cells = self.heat.get(window)?;
+        let agg = self.samples.window(self.now_ns / 1_000_000_000, spec.len_s);
+        let present: Vec<&FusedTrack> = self.fusion.present(self.now_ns).collect();
+        let points: Vec<[f64; 2]> = present.iter().map(|t| t.pos_m).collect();
+        let labels = analytics::dbscan(&points, self.cfg.dbscan_eps_m, self.cfg.dbscan_min_samples);
+        let mut groups: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+        for (k, l) in labels.iter().enumerate() {
+            if let Some(l) = l {
+                groups.entry(*l).or_default().push(k);
             }
-            None => {
-                let mean = if self.all_count_n == 0 {
-                    0.0
-                } else {
-                    (self.all_count_sum / self.all_count_n as f64) as f32
-                };
-                (mean, self.all_peak)
-            }
-        };
-        let cells = self.windows.get(window)?;
+        }
+        let groups_now = groups
+            .values()
+            .map(|m| {
+                let n = m.len() as f64;
+                proto::Group {
+                    size: m.len() as u32,
+                    centroid_m: [
+                        (m.iter().map(|&k| points[k][0]).sum::<f64>() / n) as f32,
+                        (m.iter().map(|&k| points[k][1]).sum::<f64>() / n) as f32,
+                    ],
+                    members: m.iter().map(|&k| present[k].id).collect(),
+                }
+            })
+            .collect();
+        let pairs = analytics::violations(&points, self.cfg.violation_m);
+        let mut violators: Vec<usize> = pairs.iter().flat_map(|&(a, b)| [a, b]).collect();
+        violators.sort_unstable();
+        violators.dedup();
         let mut postures = BTreeMap::new();
-        let (mut masked, mut unmasked, mut unknown) = (0, 0, 0);
-        for (_, p) in self.fresh_people() {
-            *postures
-                .entry(format!("{:?}", p.posture).to_lowercase())
-                .or_insert(0u32) += 1;
-            match p.mask {
-                MaskState::Masked => masked += 1,
-                MaskState::Unmasked => unmasked += 1,
-                MaskState::Unknown => unknown += 1,
-            }
+        let mut masks = [0u32; 3];
+        for t in &present {
+            *postures.entry(posture_name(t.person.posture).to_string()).or_insert(0u32) += 1;
+            masks[match t.person.mask {
+                proto::MaskState::Masked => 0,
+                proto::MaskState::Unmasked => 1,
+                proto::MaskState::Unknown => 2,
+            }] += 1;
         }
         let zones = self
             .zones
             .iter()
-            .map(|z| {
-                let people_now = self
-                    .fresh_people()
-                    .filter(|(_, p)| {
-                        z.contains(f64::from(p.pos_map_m[0]), f64::from(p.pos_map_m[1]))
-                    })
-                    .count() as u32;
-                let heat = (0..self.geom.height)
-                    .flat_map(|j| (0..self.geom.width).map(move |i| (i, j)))
-                    .filter(|&(i, j)| {
-                        let [x, y] = self.geom.centre(i, j);
-                        z.contains(x, y)
-                    })
-                    .map(|(i, j)| cells[self.geom.index(i, j)])
-                    .sum();
-                proto::ZoneStats {
-                    zone: z.id.clone(),
-                    people_now,
-                    heat,
-                }
+            .enumerate()
+            .map(|(k, z)| proto::ZoneStats {
+                zone: z.id.clone(),
+                people_now: present.iter().filter(|t| z.contains(t.pos_m[0], t.pos_m[1])).count() as u32,
+                people_mean: agg.mean(agg.zone_sum.get(k).copied().unwrap_or(0)),
+                people_peak: agg.zone_peak.get(k).copied().unwrap_or(0),
+                heat: self.zone_cells[k].iter().map(|&c| cells[c]).sum(),
             })
             .collect();
         Some(proto::Stats {
             version: proto::VERSION,
             window: window.to_string(),
             stamp_ns: self.now_ns,
-            people_now: self.people_now(),
-            people_mean: mean,
-            people_peak: peak,
+            seconds: agg.seconds,
+            people_now: present.len() as u32,
+            people_mean: agg.mean(agg.people_sum),
+            people_peak: agg.people_peak,
             frames: self.frames,
             sources: self.sources.len() as u32,
-            masked,
-            unmasked,
-            mask_unknown: unknown,
+            masked: masks[0],
+            unmasked: masks[1],
+            mask_unknown: masks[2],
+            mask_share: agg.mask_share(),
             postures,
+            posture_share: agg.posture_share(),
+            groups_now,
+            groups_mean: agg.mean(agg.groups_sum),
+            group_size_max: agg.max_group,
+            violations_now: pairs.iter().map(|&(a, b)| [present[a].id, present[b].id]).collect(),
+            violations_mean: agg.mean(agg.violations_sum),
+            violators_now: violators.len() as u32,
             zones,
         })
     }
 
     pub fn tracks(&self) -> proto::Tracks {
+        let fresh = (0.5 * NS) as u64;
         let tracks = self
-            .fresh_people()
-            .map(|(src, p)| proto::Track {
-                id: self
-                    .track_ids
-                    .get(&(src.clone(), p.track))
-                    .copied()
-                    .unwrap_or(0),
-                pos_map_m: p.pos_map_m,
-                facing_rad: p.facing_rad,
-                facing_conf: p.facing_conf,
-                posture: p.posture,
-                mask: p.mask,
-                sources: vec![src.clone()],
-                last_seen_ns: self.sources.get(src).map(|s| s.last_seen_ns).unwrap_or(0),
+            .fusion
+            .present(self.now_ns)
+            .map(|t| proto::Track {
+                id: t.id,
+                pos_map_m: [t.pos_m[0] as f32, t.pos_m[1] as f32],
+                facing_rad: t.person.facing_rad,
+                facing_conf: t.person.facing_conf,
+                posture: t.person.posture,
+                mask: t.person.mask,
+                sources: t
+                    .links
+                    .iter()
+                    .filter(|(_, l)| t.last_ns.saturating_sub(l.at_ns) <= fresh)
+                    .map(|(s, _)| s.clone())
+                    .collect(),
+                last_seen_ns: t.last_ns,
             })
             .collect();
-        proto::Tracks {
-            version: proto::VERSION,
-            stamp_ns: self.now_ns,
-            tracks,
+        proto::Tracks { version: proto::VERSION, stamp_ns: self.now_ns, tracks }
+    }
+
+    /// Feeds every rule's levels through the hysteresis book; events go to `outbox`.
+    fn evaluate_alerts(&mut self, present: &[FusedTrack]) {
+        const TILE: u32 = 10;
+        let g = self.geom;
+        for rule in self.rules.clone() {
+            let Some(family) = Family::parse(&rule.family) else { continue };
+            let Some(cells) = self.grid(family, &rule.window) else { continue };
+            // (key, level, hottest cell's centre, zone, radius for "who is there")
+            let mut areas: Vec<(String, f64, [f64; 2], Option<String>)> = Vec::new();
+            match &rule.zone {
+                Some(z) => {
+                    let Some(k) = self.zones.iter().position(|zz| &zz.id == z) else { continue };
+                    let best = self.zone_cells[k].iter().copied().max_by(|a, b| cells[*a].total_cmp(&cells[*b]));
+                    if let Some(c) = best {
+                        let w = g.width as usize;
+                        let pos = g.centre((c % w) as u32, (c / w) as u32);
+                        areas.push((
+                            format!("{}/{}/zone:{z}", rule.family, rule.window),
+                            f64::from(cells[c]),
+                            pos,
+                            Some(z.clone()),
+                        ));
+                    }
+                }
+                None => {
+                    for tj in 0..g.height.div_ceil(TILE) {
+                        for ti in 0..g.width.div_ceil(TILE) {
+                            let mut best = (0.0f32, (ti * TILE, tj * TILE));
+                            for j in tj * TILE..((tj + 1) * TILE).min(g.height) {
+                                for i in ti * TILE..((ti + 1) * TILE).min(g.width) {
+                                    let v = cells[g.index(i, j)];
+                                    if v > best.0 {
+                                        best = (v, (i, j));
+                                    }
+                                }
+                            }
+                            let pos = g.centre(best.1 .0, best.1 .1);
+                            let zone = self.zones.iter().find(|z| z.contains(pos[0], pos[1])).map(|z| z.id.clone());
+                            areas.push((
+                                format!("{}/{}/tile:{ti},{tj}", rule.family, rule.window),
+                                f64::from(best.0),
+                                pos,
+                                zone,
+                            ));
+                        }
+                    }
+                }
+            }
+            for (key, level, pos, zone) in areas {
+                let Some(tr) = self.book.step(&key, level, rule.raise, rule.clear, rule.hold_s, self.now_ns) else {
+                    continue;
+                };
+                let (state, id, threshold) = match tr {
+                    Transition::Raised { id } => (AlertState::Raised, id, rule.raise),
+                    Transition::Cleared { id } => (AlertState::Cleared, id, rule.clear),
+                };
+                let people: Vec<u64> = present
+                    .iter()
+                    .filter(|t| match &rule.zone {
+                        Some(z) => self.zones.iter().any(|zz| &zz.id == z && zz.contains(t.pos_m[0], t.pos_m[1])),
+                        None => (t.pos_m[0] - pos[0]).hypot(t.pos_m[1] - pos[1]) <= 2.0,
+                    })
+                    .map(|t| t.id)
+                    .collect();
+                let verb = if state == AlertState::Raised { "over" } else { "back under" };
+                self.outbox.push(Alert {
+                    version: proto::VERSION,
+                    id,
+                    stamp_ns: self.now_ns,
+                    raised_by: proto::keys::HUB_PROCESS.to_string(),
+                    state,
+                    zone,
+                    pos_map_m: [pos[0] as f32, pos[1] as f32],
+                    level: level as f32,
+                    threshold: threshold as f32,
+                    window: rule.window.clone(),
+                    message: format!(
+                        "{} {} {verb} {threshold} at ({:.1}, {:.1}): {level:.2}",
+                        rule.family, rule.window, pos[0], pos[1]
+                    ),
+                    family: rule.family.clone(),
+                    people,
+                });
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proto::{MaskState, Person, Posture, SourceKind};
+
+    fn site() -> Site {
+        Site::load(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt")).expect("site")
+    }
+
+    fn frame(seq: u64, t_s: f64, track: u64, x: f32, y: f32) -> DetectionFrame {
+        DetectionFrame {
+            version: 1,
+            source: Source { kind: SourceKind::Camera, id: "c".into() },
+            seq,
+            stamp_ns: 1_800_000_000_000_000_000 + (t_s * 1e9) as u64,
+            robot_pose: None,
+            people: vec![Person {
+                track,
+                pos_map_m: [x, y],
+                facing_rad: 0.0,
+                facing_conf: 0.0,
+                height_m: None,
+                shoulder_m: None,
+                hip_m: None,
+                posture: Posture::Standing,
+                mask: MaskState::Masked,
+                conf: 0.9,
+            }],
+        }
+    }
+
+    fn at(m: &[f32], g: &GridGeometry, x: f64, y: f64) -> f32 {
+        let (i, j) = g.cell_of(x, y).expect("on grid");
+        m[g.index(i, j)]
+    }
+
+    #[test]
+    fn skewed_clocks_are_aligned_and_future_or_late_frames_refused() {
+        let site = site();
+        let mut h = HubState::new(&site, ClockMode::Wall);
+        let src = Source { kind: SourceKind::Camera, id: "c".into() };
+        const S: u64 = 1_000_000_000;
+        let hub0 = 1_900_000_000 * S;
+        // The source's clock is 3600 s behind the hub's; frames arrive 20 ms after capture.
+        // (seq, source t, arrival t, expected outcome)
+        let script: [(u64, f64, f64, Result<(), &str>); 6] = [
+            (1, 0.0, 0.02, Ok(())),
+            (2, 0.1, 0.12, Ok(())),
+            (3, 0.2, 3.5, Ok(())),              // 3.3 s late: accepted, counted late
+            (4, 9.2, 3.6, Err("future_stamp")), // 5.6 s ahead of its usual offset
+            (5, 0.3, 12.0, Err("late_stamp")),  // 11.7 s late
+            (6, 4.0, 4.02, Ok(())),
+        ];
+        for (seq, t, arrive, want) in script {
+            let mut f = frame(seq, t, 1, 5.05, 5.05);
+            f.stamp_ns = hub0 - 3600 * S + (t * 1e9) as u64;
+            let arrival = hub0 + (arrive * 1e9) as u64;
+            h.tick(arrival);
+            let got = h.ingest(&f, &src, arrival).map_err(|e| e.reason());
+            assert_eq!(got, want, "seq {seq}");
+        }
+        assert_eq!(h.late_frames, 1);
+        assert!((h.max_skew_s() - 3600.02).abs() < 1e-3, "{}", h.max_skew_s());
+        // The fused track lives on the hub's clock, not the source's.
+        assert!(h.fusion.tracks()[0].last_ns >= hub0 + 4 * S);
+    }
+
+    #[test]
+    fn replot_rule_and_window_expiry_on_the_source_clock() {
+        let site = site();
+        let mut h = HubState::new(&site, ClockMode::Source);
+        let src = Source { kind: SourceKind::Camera, id: "c".into() };
+        let g = h.geom;
+        // (seq, t, track, x, expected 10s at 5.05, expected all at 5.05)
+        let script = [
+            (1, 0.0, 1, 5.05, 1.0, 1.0),
+            (2, 0.5, 1, 5.05, 1.0, 1.0), // same id, same cell: not plotted again
+            (3, 0.7, 1, 5.15, 1.0 + 0.99719, 1.0 + 0.99719), // moved a cell: plotted
+            (4, 12.0, 2, 12.05, 0.0, 1.0 + 0.99719),
+        ];
+        for (seq, t, track, x, e10, eall) in script {
+            h.ingest(&frame(seq, t, track, x, 5.05), &src, 0).expect("accepted");
+            let ten = h.grid(Family::Heat, "10s").expect("10s");
+            let all = h.grid(Family::Heat, "all").expect("all");
+            assert!((at(&ten, &g, 5.05, 5.05) - e10).abs() < 1e-3, "10s after seq {seq}: {}", at(&ten, &g, 5.05, 5.05));
+            assert!(
+                (at(&all, &g, 5.05, 5.05) - eall).abs() < 1e-3,
+                "all after seq {seq}: {}",
+                at(&all, &g, 5.05, 5.05)
+            );
         }
     }
 }

@@ -5,10 +5,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-use proto::{
-    keys, DetectionFrame, Format, Health, Heatmap, MaskState, Person, Posture, Source, SourceKind,
-    Stats,
-};
+use proto::{keys, DetectionFrame, Format, Health, Heatmap, MaskState, Person, Posture, Source, SourceKind, Stats};
 use zenoh::bytes::Encoding;
 
 const T0: u64 = 1_800_000_000_000_000_000;
@@ -31,10 +28,7 @@ fn person(track: u64, x: f32, y: f32) -> Person {
 fn frame(id: &str, seq: u64, t_s: f64, people: Vec<Person>) -> DetectionFrame {
     DetectionFrame {
         version: 1,
-        source: Source {
-            kind: SourceKind::Camera,
-            id: id.into(),
-        },
+        source: Source { kind: SourceKind::Camera, id: id.into() },
         seq,
         stamp_ns: T0 + (t_s * 1e9) as u64,
         robot_pose: None,
@@ -43,20 +37,13 @@ fn frame(id: &str, seq: u64, t_s: f64, people: Vec<Person>) -> DetectionFrame {
 }
 
 async fn get<T: serde::de::DeserializeOwned + proto::Validate>(s: &zenoh::Session, sel: &str) -> T {
-    let replies = tokio::time::timeout(Duration::from_secs(5), s.get(sel))
-        .await
-        .expect("get in time")
-        .expect("get");
+    let replies = tokio::time::timeout(Duration::from_secs(5), s.get(sel)).await.expect("get in time").expect("get");
     let reply = tokio::time::timeout(Duration::from_secs(5), replies.recv_async())
         .await
         .expect("reply in time")
         .expect("a reply");
     let sample = reply.result().expect("ok reply");
-    proto::decode(
-        &sample.payload().to_bytes(),
-        node::format_of(sample.encoding()),
-    )
-    .expect("valid reply")
+    proto::decode(&sample.payload().to_bytes(), node::format_of(sample.encoding())).expect("valid reply")
 }
 
 fn at(m: &Heatmap, x: f64, y: f64) -> f32 {
@@ -66,10 +53,7 @@ fn at(m: &Heatmap, x: f64, y: f64) -> f32 {
 }
 
 async fn put(s: &zenoh::Session, key: &str, f: &DetectionFrame) {
-    s.put(key, proto::encode(f, Format::Postcard))
-        .encoding(Encoding::from(Format::POSTCARD_MIME))
-        .await
-        .expect("put");
+    s.put(key, proto::encode(f, Format::Postcard)).encoding(Encoding::from(Format::POSTCARD_MIME)).await.expect("put");
 }
 
 /// Polls the hub's health until `frames_in` reaches `n`.
@@ -96,29 +80,14 @@ struct Running {
 async fn start_hub(tag: &str) -> Running {
     let mut c = zenoh::Config::default();
     c.insert_json5("mode", "\"peer\"").expect("mode");
-    c.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]")
-        .expect("listen");
-    c.insert_json5("scouting/multicast/enabled", "false")
-        .expect("scouting");
-    let s = tokio::time::timeout(Duration::from_secs(10), zenoh::open(c))
-        .await
-        .expect("open in time")
-        .expect("open");
-    let locator = s
-        .info()
-        .locators()
-        .await
-        .first()
-        .expect("a locator")
-        .to_string();
+    c.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]").expect("listen");
+    c.insert_json5("scouting/multicast/enabled", "false").expect("scouting");
+    let s = tokio::time::timeout(Duration::from_secs(10), zenoh::open(c)).await.expect("open in time").expect("open");
+    let locator = s.info().locators().await.first().expect("a locator").to_string();
     let out = std::env::temp_dir().join(format!("proxemap-inproc-{tag}-{}", std::process::id()));
     let config = fusion_hub::Config {
         site_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt"),
-        zenoh: node::ZenohArgs {
-            connect: vec![locator],
-            listen: vec!["tcp/127.0.0.1:0".into()],
-            ..Default::default()
-        },
+        zenoh: node::ZenohArgs { connect: vec![locator], listen: vec!["tcp/127.0.0.1:0".into()], ..Default::default() },
         out: Some(out.clone()),
         clock: fusion_hub::ClockMode::Source,
     };
@@ -132,11 +101,8 @@ async fn start_hub(tag: &str) -> Running {
             if let Ok(replies) = s.get(keys::health("foodcourt", keys::HUB_PROCESS)).await {
                 if let Ok(r) = replies.recv_async().await {
                     if let Ok(sample) = r.result() {
-                        return proto::decode(
-                            &sample.payload().to_bytes(),
-                            node::format_of(sample.encoding()),
-                        )
-                        .expect("health");
+                        return proto::decode(&sample.payload().to_bytes(), node::format_of(sample.encoding()))
+                            .expect("health");
                     }
                 }
             }
@@ -145,200 +111,115 @@ async fn start_hub(tag: &str) -> Running {
     })
     .await
     .expect("hub up");
-    Running {
-        s,
-        stop,
-        hub,
-        out,
-        first_health,
-    }
+    Running { s, stop, hub, out, first_health }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn windows_stats_and_rejects_through_the_wire() {
-    let Running {
-        s,
-        stop,
-        hub,
-        out,
-        first_health: h0,
-    } = start_hub("windows").await;
+    let Running { s, stop, hub, out, first_health: h0 } = start_hub("windows").await;
     assert_eq!(h0.frames_in, 0);
 
     let key = keys::detections("foodcourt", SourceKind::Camera, "cam-1");
-    put(
-        &s,
-        &key,
-        &frame("cam-1", 1, 0.0, vec![person(1, 5.05, 5.05)]),
-    )
-    .await;
-    put(
-        &s,
-        &key,
-        &frame("cam-1", 2, 0.5, vec![person(1, 5.05, 5.05)]),
-    )
-    .await;
+    put(&s, &key, &frame("cam-1", 1, 0.0, vec![person(1, 5.05, 5.05)])).await;
+    put(&s, &key, &frame("cam-1", 2, 0.5, vec![person(1, 5.05, 5.05)])).await;
     wait_frames(&s, 2).await;
     let ten: Heatmap = get(&s, &keys::heatmap("foodcourt", "10s")).await;
-    // First frame weighs 0.1 s, the second the 0.5 s since: 0.6 person-seconds at the peak.
-    assert!(
-        (at(&ten, 5.05, 5.05) - 0.6).abs() < 1e-4,
-        "{}",
-        at(&ten, 5.05, 5.05)
-    );
+    // The re-plot rule: the same id in the same cell is plotted once, peak 1.
+    assert!((at(&ten, 5.05, 5.05) - 1.0).abs() < 1e-4, "{}", at(&ten, 5.05, 5.05));
+    // Unknown facing: the symmetric kernel, exp(-d^2 / (2 sigma_s^2)) one metre away.
+    let want = (-1.0f64 / (2.0 * 1.3333f64 * 1.3333)).exp() as f32;
+    assert!((at(&ten, 6.05, 5.05) - want).abs() < 1e-4 && (at(&ten, 5.05, 6.05) - want).abs() < 1e-4);
 
     // Twelve seconds later someone else, elsewhere: the 10 s window forgets the first.
-    put(
-        &s,
-        &key,
-        &frame("cam-1", 3, 12.0, vec![person(2, 10.05, 5.05)]),
-    )
-    .await;
+    put(&s, &key, &frame("cam-1", 3, 12.0, vec![person(2, 12.05, 5.05)])).await;
     wait_frames(&s, 3).await;
     let (ten, one, all): (Heatmap, Heatmap, Heatmap) = (
         get(&s, &keys::heatmap("foodcourt", "10s")).await,
         get(&s, &keys::heatmap("foodcourt", "1s")).await,
         get(&s, &keys::heatmap("foodcourt", "all")).await,
     );
-    // (map, x, expected peak heat) — the third frame weighs the 1 s cap.
+    // (map, x, expected peak heat)
     let cases = [
         (&ten, 5.05, 0.0),
-        (&ten, 10.05, 1.0),
-        (&one, 10.05, 1.0),
+        (&ten, 12.05, 1.0),
+        (&one, 12.05, 1.0),
         (&one, 5.05, 0.0),
-        (&all, 5.05, 0.6),
-        (&all, 10.05, 1.0),
+        (&all, 5.05, 1.0),
+        (&all, 12.05, 1.0),
     ];
     for (m, x, want) in cases {
-        assert!(
-            (at(m, x, 5.05) - want).abs() < 1e-4,
-            "{} at x={x}: {} != {want}",
-            m.window,
-            at(m, x, 5.05)
-        );
+        assert!((at(m, x, 5.05) - want).abs() < 1e-4, "{} at x={x}: {} != {want}", m.window, at(m, x, 5.05));
     }
     let stats: Stats = get(&s, &keys::stats("foodcourt", "all")).await;
     assert_eq!((stats.people_now, stats.masked, stats.frames), (1, 1, 3));
 
     // Bad frames: each rejected for its reason, nothing else changes.
-    put(
-        &s,
-        &key,
-        &frame("cam-1", 3, 12.5, vec![person(2, 11.0, 5.0)]),
-    )
-    .await; // stale seq
-    put(
-        &s,
-        &key,
-        &frame("cam-2", 9, 12.5, vec![person(2, 11.0, 5.0)]),
-    )
-    .await; // names another source
-    put(
-        &s,
-        &key,
-        &frame("cam-1", 4, 12.5, vec![person(2, 40.0, 5.0)]),
-    )
-    .await; // off the map
-    s.put(&key, vec![1u8, 2, 3])
-        .encoding(Encoding::from(Format::POSTCARD_MIME))
-        .await
-        .expect("put");
-    let h = wait_frames(&s, 7).await;
+    put(&s, &key, &frame("cam-1", 3, 12.5, vec![person(2, 11.0, 5.0)])).await; // stale seq
+    put(&s, &key, &frame("cam-2", 9, 12.5, vec![person(2, 11.0, 5.0)])).await; // names another source
+    put(&s, &key, &frame("cam-1", 4, 12.5, vec![person(2, 40.0, 5.0)])).await; // off the map
+    let cam3 = keys::detections("foodcourt", SourceKind::Camera, "cam-3");
+    put(&s, &cam3, &frame("cam-3", 1, 1.0, vec![person(2, 11.0, 5.0)])).await; // 11 s behind the clock
+    put(&s, &key, &frame("cam-1", 4, 11.0, vec![person(2, 11.0, 5.0)])).await; // stamp runs backwards
+    s.put(&key, vec![1u8, 2, 3]).encoding(Encoding::from(Format::POSTCARD_MIME)).await.expect("put");
+    let h = wait_frames(&s, 9).await;
     let want: Vec<(&str, u64)> = vec![
+        ("late_stamp", 1),
         ("malformed_postcard", 1),
         ("outside_map", 1),
         ("source_mismatch", 1),
         ("stale_seq", 1),
+        ("stamp_regress", 1),
     ];
     let got: Vec<(&str, u64)> = h.rejected.iter().map(|(k, v)| (k.as_str(), *v)).collect();
     assert_eq!(got, want);
     let all2: Heatmap = get(&s, &keys::heatmap("foodcourt", "all")).await;
     assert_eq!(all2.cells, all.cells, "a rejected frame changed the map");
-    // A frame the hub accepts after the bad ones (seq 4 was refused, so still free).
-    put(
-        &s,
-        &key,
-        &frame("cam-1", 4, 13.0, vec![person(2, 10.05, 5.05)]),
-    )
-    .await;
-    wait_frames(&s, 8).await;
+    // The same person moves 0.3 m to another cell: re-plotted there.
+    put(&s, &key, &frame("cam-1", 4, 13.0, vec![person(2, 12.35, 5.05)])).await;
+    wait_frames(&s, 10).await;
     let all3: Heatmap = get(&s, &keys::heatmap("foodcourt", "all")).await;
-    // It weighs the 1 s since the last accepted frame of cam-1 (t = 12 s).
-    assert!(
-        (at(&all3, 10.05, 5.05) - 2.0).abs() < 1e-4,
-        "{}",
-        at(&all3, 10.05, 5.05)
-    );
+    let want = 1.0 + (-0.09f64 / (2.0 * 1.3333f64 * 1.3333)).exp() as f32;
+    assert!((at(&all3, 12.05, 5.05) - want).abs() < 1e-3, "{} != {want}", at(&all3, 12.05, 5.05));
 
     // JSON on request.
-    let replies = s
-        .get(format!("{}?format=json", keys::tracks("foodcourt")))
-        .await
-        .expect("get");
-    let r = tokio::time::timeout(Duration::from_secs(5), replies.recv_async())
-        .await
-        .expect("in time")
-        .expect("reply");
+    let replies = s.get(format!("{}?format=json", keys::tracks("foodcourt"))).await.expect("get");
+    let r = tokio::time::timeout(Duration::from_secs(5), replies.recv_async()).await.expect("in time").expect("reply");
     let sample = r.result().expect("ok");
     assert_eq!(node::format_of(sample.encoding()), Format::Json);
     let v: serde_json::Value = serde_json::from_slice(&sample.payload().to_bytes()).expect("json");
     assert_eq!(v["tracks"].as_array().map(|a| a.len()), Some(1));
 
     stop.send(()).expect("hub still running");
-    tokio::time::timeout(Duration::from_secs(10), hub)
-        .await
-        .expect("hub stops")
-        .expect("join")
-        .expect("run ok");
+    tokio::time::timeout(Duration::from_secs(10), hub).await.expect("hub stops").expect("join").expect("run ok");
     let report: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("report.json")).expect("report"))
-            .expect("json");
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).expect("report")).expect("json");
     assert_eq!(report["frames_accepted"], 4);
-    assert!(
-        std::fs::metadata(out.join("heatmap_all.png"))
-            .expect("png")
-            .len()
-            > 1000
-    );
+    assert_eq!(report["people_seen"]["fused_tracks"], 2);
+    assert!(std::fs::metadata(out.join("heatmap_all.png")).expect("png").len() > 1000);
     std::fs::remove_dir_all(&out).ok();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn live_cleaners_split_the_work_and_no_cell_goes_to_two() {
-    let Running {
-        s, stop, hub, out, ..
-    } = start_hub("split").await;
+    let Running { s, stop, hub, out, .. } = start_hub("split").await;
     // Two cleaners are alive: their liveliness tokens, as cleaner-agent declares them.
-    let _a = s
-        .liveliness()
-        .declare_token(keys::health("foodcourt", &keys::cleaner_process("ca")))
-        .await
-        .expect("token");
-    let _b = s
-        .liveliness()
-        .declare_token(keys::health("foodcourt", &keys::cleaner_process("cb")))
-        .await
-        .expect("token");
+    let _a =
+        s.liveliness().declare_token(keys::health("foodcourt", &keys::cleaner_process("ca"))).await.expect("token");
+    let _b =
+        s.liveliness().declare_token(keys::health("foodcourt", &keys::cleaner_process("cb"))).await.expect("token");
     // People along the south and the north of the hall.
     let key = keys::detections("foodcourt", SourceKind::Camera, "cam-1");
-    let people: Vec<Person> = (0..10)
-        .flat_map(|k| {
-            [
-                person(k, 2.0 + k as f32, 1.2),
-                person(100 + k, 2.0 + k as f32, 8.6),
-            ]
-        })
-        .collect();
-    put(&s, &key, &frame("cam-1", 1, 0.0, people)).await;
-    wait_frames(&s, 1).await;
+    let people: Vec<Person> =
+        (0..10).flat_map(|k| [person(k, 2.0 + k as f32, 1.2), person(100 + k, 2.0 + k as f32, 8.6)]).collect();
+    // Soiling is dwell: every second present adds a kernel, so let three seconds pass.
+    for (seq, t) in [(1, 0.0), (2, 1.0), (3, 2.0), (4, 3.0)] {
+        put(&s, &key, &frame("cam-1", seq, t, people.clone())).await;
+    }
+    wait_frames(&s, 4).await;
     let ask = |who: &'static str, pos: [f32; 2]| {
         let s = s.clone();
         async move {
-            let req = proto::PlanRequest {
-                version: 1,
-                cleaner: who.into(),
-                pos_map_m: Some(pos),
-            };
+            let req = proto::PlanRequest { version: 1, cleaner: who.into(), pos_map_m: Some(pos) };
             let replies = s
                 .get(keys::plan("foodcourt", who))
                 .payload(proto::encode(&req, Format::Postcard))
@@ -350,52 +231,25 @@ async fn live_cleaners_split_the_work_and_no_cell_goes_to_two() {
                 .expect("in time")
                 .expect("reply");
             let sample = r.result().expect("ok");
-            proto::decode::<proto::CleaningPlan>(
-                &sample.payload().to_bytes(),
-                node::format_of(sample.encoding()),
-            )
-            .expect("plan")
+            proto::decode::<proto::CleaningPlan>(&sample.payload().to_bytes(), node::format_of(sample.encoding()))
+                .expect("plan")
         }
     };
     let pa = ask("ca", [2.0, 1.0]).await;
     let pb = ask("cb", [2.0, 9.0]).await;
     assert_eq!((pa.cleaner.as_str(), pb.cleaner.as_str()), ("ca", "cb"));
     let cells_a: std::collections::HashSet<[u32; 2]> = pa.steps.iter().map(|s| s.cell).collect();
-    assert!(
-        pb.steps.iter().all(|s| !cells_a.contains(&s.cell)),
-        "a cell leased twice"
-    );
+    assert!(pb.steps.iter().all(|s| !cells_a.contains(&s.cell)), "a cell leased twice");
     let (na, nb) = (pa.steps.len() as f64, pb.steps.len() as f64);
-    assert!(
-        na > 0.0 && nb > 0.0 && (na - nb).abs() / (na + nb) < 0.2,
-        "unbalanced split {na} / {nb}"
-    );
+    assert!(na > 0.0 && nb > 0.0 && (na - nb).abs() / (na + nb) < 0.2, "unbalanced split {na} / {nb}");
     // Each got the band near it: south for ca, north for cb.
-    let mean_y = |p: &proto::CleaningPlan| {
-        p.steps
-            .iter()
-            .map(|s| f64::from(s.pos_map_m[1]))
-            .sum::<f64>()
-            / p.steps.len() as f64
-    };
-    assert!(
-        mean_y(&pa) < 3.0 && mean_y(&pb) > 6.5,
-        "{} {}",
-        mean_y(&pa),
-        mean_y(&pb)
-    );
+    let mean_y =
+        |p: &proto::CleaningPlan| p.steps.iter().map(|s| f64::from(s.pos_map_m[1])).sum::<f64>() / p.steps.len() as f64;
+    assert!(mean_y(&pa) + 3.0 < mean_y(&pb), "{} {}", mean_y(&pa), mean_y(&pb));
     // Nothing is left to give while both leases hold.
     let pc = ask("cc", [8.0, 5.0]).await;
-    assert!(
-        pc.steps.is_empty(),
-        "{} cells given a third time",
-        pc.steps.len()
-    );
+    assert!(pc.steps.is_empty(), "{} cells given a third time", pc.steps.len());
     stop.send(()).expect("hub still running");
-    tokio::time::timeout(Duration::from_secs(10), hub)
-        .await
-        .expect("hub stops")
-        .expect("join")
-        .expect("run ok");
+    tokio::time::timeout(Duration::from_secs(10), hub).await.expect("hub stops").expect("join").expect("run ok");
     std::fs::remove_dir_all(&out).ok();
 }

@@ -49,13 +49,7 @@ impl NavGrid {
         };
         let walk = free_with(plan_clearance_m);
         let hard = free_with(step_clearance_m);
-        let mut nav = NavGrid {
-            geom,
-            walk,
-            hard,
-            floor: Vec::new(),
-            area: Vec::new(),
-        };
+        let mut nav = NavGrid { geom, walk, hard, floor: Vec::new(), area: Vec::new() };
         let cells = nav.largest_area();
         nav.area = vec![false; nav.walk.len()];
         for &k in &cells {
@@ -145,9 +139,7 @@ impl NavGrid {
             let x = [p[0] + (q[0] - p[0]) * t, p[1] + (q[1] - p[1]) * t];
             match self.cell(x) {
                 Some(c) if self.walk[c] => true,
-                Some(c) => {
-                    self.hard[c] && (dist(x, ends.0) < END_SLACK_M || dist(x, ends.1) < END_SLACK_M)
-                }
+                Some(c) => self.hard[c] && (dist(x, ends.0) < END_SLACK_M || dist(x, ends.1) < END_SLACK_M),
                 None => false,
             }
         })
@@ -169,9 +161,7 @@ impl NavGrid {
     }
 
     fn cell(&self, p: [f64; 2]) -> Option<usize> {
-        self.geom
-            .cell_of(p[0], p[1])
-            .map(|(i, j)| self.geom.index(i, j))
+        self.geom.cell_of(p[0], p[1]).map(|(i, j)| self.geom.index(i, j))
     }
 
     fn centre(&self, k: usize) -> [f64; 2] {
@@ -218,10 +208,7 @@ impl NavGrid {
         let mut came = vec![usize::MAX; self.walk.len()];
         let mut open = BinaryHeap::new();
         cost[s] = 0.0;
-        open.push(Open {
-            f: heuristic(s),
-            k: s,
-        });
+        open.push(Open { f: heuristic(s), k: s });
         while let Some(Open { k, f }) = open.pop() {
             if k == g {
                 let mut path = vec![g];
@@ -247,24 +234,15 @@ impl NavGrid {
                     continue;
                 }
                 let diagonal = di != 0 && dj != 0;
-                if diagonal
-                    && !(self.walk[(j * w + ni) as usize] && self.walk[(nj * w + i) as usize])
-                {
+                if diagonal && !(self.walk[(j * w + ni) as usize] && self.walk[(nj * w + i) as usize]) {
                     continue;
                 }
-                let step = if diagonal {
-                    std::f64::consts::SQRT_2
-                } else {
-                    1.0
-                };
+                let step = if diagonal { std::f64::consts::SQRT_2 } else { 1.0 };
                 let c = cost[k] + step;
                 if c < cost[n] {
                     cost[n] = c;
                     came[n] = k;
-                    open.push(Open {
-                        f: c + heuristic(n),
-                        k: n,
-                    });
+                    open.push(Open { f: c + heuristic(n), k: n });
                 }
             }
         }
@@ -308,16 +286,7 @@ impl NavGrid {
     }
 }
 
-const NEIGHBOURS: [(i64, i64); 8] = [
-    (1, 0),
-    (-1, 0),
-    (0, 1),
-    (0, -1),
-    (1, 1),
-    (1, -1),
-    (-1, 1),
-    (-1, -1),
-];
+const NEIGHBOURS: [(i64, i64); 8] = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)];
 
 /// An open-list entry; the heap pops the lowest `f`, ties by lowest cell index, so the
 /// search order never depends on anything but the grid.
@@ -331,10 +300,7 @@ impl Eq for Open {}
 
 impl Ord for Open {
     fn cmp(&self, other: &Self) -> Ordering {
-        other
-            .f
-            .total_cmp(&self.f)
-            .then_with(|| other.k.cmp(&self.k))
+        other.f.total_cmp(&self.f).then_with(|| other.k.cmp(&self.k))
     }
 }
 
@@ -354,17 +320,11 @@ mod tests {
 
     #[test]
     fn paths_avoid_furniture_and_end_at_the_goal() {
-        let site = site::Site::load(
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt"),
-        )
-        .expect("site");
+        let site = site::Site::load(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt"))
+            .expect("site");
         let nav = NavGrid::new(&site.map, PERSON_PLAN_CLEARANCE_M, PERSON_STEP_CLEARANCE_M);
         // South door to the middle stall's service point, across the seating area.
-        let cases = [
-            ([7.5, 0.5], [7.8, 10.6]),
-            ([0.5, 4.75], [13.8, 10.6]),
-            ([15.0, 1.0], [2.0, 2.6]),
-        ];
+        let cases = [([7.5, 0.5], [7.8, 10.6]), ([0.5, 4.75], [13.8, 10.6]), ([15.0, 1.0], [2.0, 2.6])];
         for (from, to) in cases {
             let path = nav.plan(from, to).expect("route exists");
             assert_eq!(path.last().copied(), Some(to));
@@ -375,10 +335,7 @@ mod tests {
                     let t = k as f64 / n.max(1) as f64;
                     let x = prev[0] + (p[0] - prev[0]) * t;
                     let y = prev[1] + (p[1] - prev[1]) * t;
-                    assert!(
-                        site.map.box_is_free(x, y, x, y, 0.08),
-                        "({x:.2}, {y:.2}) on {path:?}"
-                    );
+                    assert!(site.map.box_is_free(x, y, x, y, 0.08), "({x:.2}, {y:.2}) on {path:?}");
                 }
                 prev = p;
             }

@@ -48,17 +48,9 @@ impl ZenohArgs {
                 set(&mut c, "mode", "\"peer\"")?;
                 set(&mut c, "scouting/multicast/enabled", "false")?;
                 match role {
-                    Role::Hub => set(
-                        &mut c,
-                        "listen/endpoints",
-                        &json_list(&[DEFAULT_HUB_ENDPOINT]),
-                    )?,
+                    Role::Hub => set(&mut c, "listen/endpoints", &json_list(&[DEFAULT_HUB_ENDPOINT]))?,
                     Role::Node => {
-                        set(
-                            &mut c,
-                            "connect/endpoints",
-                            &json_list(&[DEFAULT_HUB_ENDPOINT]),
-                        )?;
+                        set(&mut c, "connect/endpoints", &json_list(&[DEFAULT_HUB_ENDPOINT]))?;
                         set(&mut c, "listen/endpoints", &json_list(&["tcp/127.0.0.1:0"]))?;
                     }
                 }
@@ -82,11 +74,7 @@ impl ZenohArgs {
             // Retry for ever, in the background, with exponential backoff up to 4 s.
             set(&mut c, "connect/timeout_ms", "-1")?;
             set(&mut c, "connect/exit_on_failure", "false")?;
-            set(
-                &mut c,
-                "connect/retry",
-                "{ period_init_ms: 250, period_max_ms: 4000, period_increase_factor: 2 }",
-            )?;
+            set(&mut c, "connect/retry", "{ period_init_ms: 250, period_max_ms: 4000, period_increase_factor: 2 }")?;
             set(&mut c, "listen/exit_on_failure", "true")?;
         }
         Ok(c)
@@ -95,10 +83,7 @@ impl ZenohArgs {
     /// Opens the session for `role`.
     pub async fn open(&self, role: Role) -> anyhow::Result<zenoh::Session> {
         let config = self.to_config(role)?;
-        zenoh::open(config)
-            .await
-            .map_err(|e| anyhow::anyhow!("{e}"))
-            .context("opening the Zenoh session")
+        zenoh::open(config).await.map_err(|e| anyhow::anyhow!("{e}")).context("opening the Zenoh session")
     }
 }
 
@@ -119,23 +104,15 @@ mod tests {
 
     #[test]
     fn defaults_and_overrides() {
-        let hub = ZenohArgs::default()
-            .to_config(Role::Hub)
-            .expect("hub config");
+        let hub = ZenohArgs::default().to_config(Role::Hub).expect("hub config");
         let s = format!("{hub:?}");
         assert!(s.contains("7447"), "{s}");
-        let a = ZenohArgs {
-            mode: Some("client".into()),
-            connect: vec!["tcp/127.0.0.1:9000".into()],
-            ..Default::default()
-        };
+        let a =
+            ZenohArgs { mode: Some("client".into()), connect: vec!["tcp/127.0.0.1:9000".into()], ..Default::default() };
         let c = a.to_config(Role::Node).expect("node config");
         let s = format!("{c:?}");
         assert!(s.contains("9000") && s.contains("Client"), "{s}");
-        let bad = ZenohArgs {
-            mode: Some("boss".into()),
-            ..Default::default()
-        };
+        let bad = ZenohArgs { mode: Some("boss".into()), ..Default::default() };
         assert!(bad.to_config(Role::Node).is_err());
     }
 }

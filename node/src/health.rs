@@ -81,16 +81,8 @@ impl Health {
             frames_in: self.frames_in.load(Ordering::Relaxed),
             frames_out: self.frames_out.load(Ordering::Relaxed),
             drops: self.drops.load(Ordering::Relaxed),
-            rejected: self
-                .rejected
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .clone(),
-            counters: self
-                .counters
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .clone(),
+            rejected: self.rejected.lock().unwrap_or_else(|p| p.into_inner()).clone(),
+            counters: self.counters.lock().unwrap_or_else(|p| p.into_inner()).clone(),
         }
     }
 }
@@ -108,10 +100,8 @@ pub async fn serve_health(
         .declare_token(&key)
         .await
         .map_err(|e| anyhow::anyhow!("declaring liveliness token {key}: {e}"))?;
-    let queryable = session
-        .declare_queryable(&key)
-        .await
-        .map_err(|e| anyhow::anyhow!("declaring queryable {key}: {e}"))?;
+    let queryable =
+        session.declare_queryable(&key).await.map_err(|e| anyhow::anyhow!("declaring queryable {key}: {e}"))?;
     tokio::spawn(async move {
         while let Ok(query) = queryable.recv_async().await {
             crate::reply(&query, &key, &health.snapshot()).await;

@@ -31,21 +31,14 @@ pub async fn publish<T: Serialize>(
     msg: &T,
     format: Format,
 ) -> Result<(), zenoh::Error> {
-    session
-        .put(key, proto::encode(msg, format))
-        .encoding(Encoding::from(format.mime()))
-        .await
+    session.put(key, proto::encode(msg, format)).encoding(Encoding::from(format.mime())).await
 }
 
 /// Replies to `query` with `msg` on `key`, in the format the query asked for. A reply
 /// that cannot be sent (the querier left) is logged, not returned: nothing can be done.
 pub async fn reply<T: Serialize>(query: &zenoh::query::Query, key: &str, msg: &T) {
     let format = query_format(query);
-    if let Err(error) = query
-        .reply(key, proto::encode(msg, format))
-        .encoding(Encoding::from(format.mime()))
-        .await
-    {
+    if let Err(error) = query.reply(key, proto::encode(msg, format)).encoding(Encoding::from(format.mime())).await {
         tracing::debug!(%key, %error, "Reply not sent");
     }
 }

@@ -25,8 +25,7 @@ pub fn facing_from_shoulders(left: [f64; 2], right: [f64; 2], expected_width_m: 
         return (0.0, 0.0);
     }
     let facing = dy.atan2(dx) - std::f64::consts::FRAC_PI_2;
-    let facing =
-        (facing + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    let facing = (facing + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
     let conf = (width / expected_width_m.max(1e-3)).clamp(0.0, 1.0);
     (facing, conf)
 }
@@ -58,8 +57,7 @@ mod tests {
         ];
         for (l, r, want) in cases {
             let (f, c) = facing_from_shoulders(l, r, 0.4);
-            let d = (f - want + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-                - std::f64::consts::PI;
+            let d = (f - want + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
             assert!(d.abs() < 1e-9, "{l:?} {r:?}: {f} != {want}");
             assert!((c - 1.0).abs() < 1e-9);
         }

@@ -35,12 +35,7 @@ pub struct Tracker {
 
 impl Tracker {
     pub fn new(gate_m: f64, max_age_s: f64) -> Tracker {
-        Tracker {
-            tracks: Vec::new(),
-            next_id: 1,
-            gate_m,
-            max_age_s,
-        }
+        Tracker { tracks: Vec::new(), next_id: 1, gate_m, max_age_s }
     }
 
     /// Assigns this instant's detections to tracks; returns one `Tracked` per detection.
@@ -91,23 +86,13 @@ impl Tracker {
                     ti
                 }
                 None => {
-                    self.tracks.push(Track {
-                        id: self.next_id,
-                        pos: det.pos_m,
-                        vel: [0.0; 2],
-                        last_s: t_s,
-                    });
+                    self.tracks.push(Track { id: self.next_id, pos: det.pos_m, vel: [0.0; 2], last_s: t_s });
                     self.next_id += 1;
                     self.tracks.len() - 1
                 }
             };
             let tr = &self.tracks[ti];
-            out.push(Tracked {
-                id: tr.id,
-                pos_m: tr.pos,
-                vel_mps: tr.vel,
-                data: det.data,
-            });
+            out.push(Tracked { id: tr.id, pos_m: tr.pos, vel_mps: tr.vel, data: det.data });
         }
         out
     }
@@ -118,10 +103,7 @@ mod tests {
     use super::*;
 
     fn det(x: f64, y: f64) -> Detection<()> {
-        Detection {
-            pos_m: [x, y],
-            data: (),
-        }
+        Detection { pos_m: [x, y], data: () }
     }
 
     #[test]

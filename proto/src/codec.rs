@@ -58,11 +58,7 @@ pub struct Limits {
 
 impl Default for Limits {
     fn default() -> Self {
-        Limits {
-            max_abs_pos_m: 10_000.0,
-            max_people: 512,
-            max_cells: 4_000_000,
-        }
+        Limits { max_abs_pos_m: 10_000.0, max_people: 512, max_cells: 4_000_000 }
     }
 }
 
@@ -82,11 +78,7 @@ pub enum DecodeError {
     #[error("field `{field}` is out of range: {value}")]
     OutOfRange { field: &'static str, value: f64 },
     #[error("field `{field}` has {len} items, more than the bound {max}")]
-    TooMany {
-        field: &'static str,
-        len: usize,
-        max: usize,
-    },
+    TooMany { field: &'static str, len: usize, max: usize },
     #[error("field `{0}` is not a valid id")]
     BadId(&'static str),
     #[error("field `{0}` is inconsistent: {1}")]
@@ -123,10 +115,7 @@ pub fn encode<T: Serialize>(msg: &T, format: Format) -> Vec<u8> {
 }
 
 /// Decodes and validates with the default `Limits`.
-pub fn decode<T: DeserializeOwned + Validate>(
-    bytes: &[u8],
-    format: Format,
-) -> Result<T, DecodeError> {
+pub fn decode<T: DeserializeOwned + Validate>(bytes: &[u8], format: Format) -> Result<T, DecodeError> {
     decode_with(bytes, format, &Limits::default())
 }
 
@@ -138,16 +127,14 @@ pub fn decode_with<T: DeserializeOwned + Validate>(
 ) -> Result<T, DecodeError> {
     let msg: T = match format {
         Format::Postcard => {
-            let (msg, rest) = postcard::take_from_bytes::<T>(bytes)
-                .map_err(|e| DecodeError::Postcard(e.to_string()))?;
+            let (msg, rest) =
+                postcard::take_from_bytes::<T>(bytes).map_err(|e| DecodeError::Postcard(e.to_string()))?;
             if !rest.is_empty() {
                 return Err(DecodeError::TrailingBytes(rest.len()));
             }
             msg
         }
-        Format::Json => {
-            serde_json::from_slice::<T>(bytes).map_err(|e| DecodeError::Json(e.to_string()))?
-        }
+        Format::Json => serde_json::from_slice::<T>(bytes).map_err(|e| DecodeError::Json(e.to_string()))?,
     };
     msg.validate(limits)?;
     Ok(msg)

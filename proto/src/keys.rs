@@ -145,37 +145,16 @@ mod tests {
     #[test]
     fn keys_have_the_documented_layout() {
         let cases = [
-            (
-                detections("foodcourt", SourceKind::Camera, "cam-1"),
-                "proxemap/foodcourt/detections/camera/cam-1",
-            ),
-            (
-                detections("foodcourt", SourceKind::Robot, "hsr-1"),
-                "proxemap/foodcourt/detections/robot/hsr-1",
-            ),
-            (
-                robot_pose("foodcourt", "hsr-1"),
-                "proxemap/foodcourt/robot/hsr-1/pose",
-            ),
-            (
-                progress("foodcourt", "cleaner-1"),
-                "proxemap/foodcourt/cleaner/cleaner-1/progress",
-            ),
+            (detections("foodcourt", SourceKind::Camera, "cam-1"), "proxemap/foodcourt/detections/camera/cam-1"),
+            (detections("foodcourt", SourceKind::Robot, "hsr-1"), "proxemap/foodcourt/detections/robot/hsr-1"),
+            (robot_pose("foodcourt", "hsr-1"), "proxemap/foodcourt/robot/hsr-1/pose"),
+            (progress("foodcourt", "cleaner-1"), "proxemap/foodcourt/cleaner/cleaner-1/progress"),
             (alerts("foodcourt"), "proxemap/foodcourt/alerts"),
-            (
-                heatmap("foodcourt", "all"),
-                "proxemap/foodcourt/heatmap/all",
-            ),
+            (heatmap("foodcourt", "all"), "proxemap/foodcourt/heatmap/all"),
             (stats("foodcourt", "10s"), "proxemap/foodcourt/stats/10s"),
             (tracks("foodcourt"), "proxemap/foodcourt/tracks"),
-            (
-                plan("foodcourt", "cleaner-1"),
-                "proxemap/foodcourt/plan/cleaner-1",
-            ),
-            (
-                health("foodcourt", HUB_PROCESS),
-                "proxemap/foodcourt/health/fusion-hub",
-            ),
+            (plan("foodcourt", "cleaner-1"), "proxemap/foodcourt/plan/cleaner-1"),
+            (health("foodcourt", HUB_PROCESS), "proxemap/foodcourt/health/fusion-hub"),
         ];
         for (got, want) in cases {
             assert_eq!(got, want);
@@ -185,20 +164,11 @@ mod tests {
     #[test]
     fn parsers_invert_builders() {
         let k = detections("s", SourceKind::Robot, "r-2");
-        assert_eq!(
-            parse_detections("s", &k),
-            Some((SourceKind::Robot, "r-2".into()))
-        );
+        assert_eq!(parse_detections("s", &k), Some((SourceKind::Robot, "r-2".into())));
         assert_eq!(parse_detections("s", "proxemap/s/detections/drone/x"), None);
         assert_eq!(parse_detections("t", &k), None);
-        assert_eq!(
-            parse_progress("s", &progress("s", "c-1")),
-            Some("c-1".into())
-        );
-        assert_eq!(
-            parse_cleaner_alive("s", &health("s", &cleaner_process("c-9"))),
-            Some("c-9".into())
-        );
+        assert_eq!(parse_progress("s", &progress("s", "c-1")), Some("c-1".into()));
+        assert_eq!(parse_cleaner_alive("s", &health("s", &cleaner_process("c-9"))), Some("c-9".into()));
         assert_eq!(parse_cleaner_alive("s", &health("s", HUB_PROCESS)), None);
         // A sub-chunk wildcard: `*` alone would be a literal inside a chunk.
         assert_eq!(cleaners_alive("s"), "proxemap/s/health/cleaner-agent-$*");

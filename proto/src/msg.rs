@@ -124,6 +124,10 @@ pub struct Alert {
     pub threshold: f32,
     pub window: String,
     pub message: String,
+    /// `heatmap` or `risk`, the map family the level was read from.
+    pub family: String,
+    /// Fused track ids of the people in the alerted area when it was raised.
+    pub people: Vec<u64>,
 }
 
 /// A map-frame grid snapshot, answered on `keys::heatmap`.
@@ -147,15 +151,38 @@ pub struct Heatmap {
 pub struct ZoneStats {
     pub zone: String,
     pub people_now: u32,
+    pub people_mean: f32,
+    pub people_peak: u32,
+    /// Sum of the window's heat over the zone's cells.
     pub heat: f32,
 }
 
-/// Statistics over one window, answered on `keys::stats`.
+/// A DBSCAN group of people present now.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Group {
+    pub size: u32,
+    pub centroid_m: [f32; 2],
+    /// Fused track ids.
+    pub members: Vec<u64>,
+}
+
+/// Shares of person-seconds over a window, each 0..1.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct MaskShare {
+    pub masked: f32,
+    pub unmasked: f32,
+    pub unknown: f32,
+}
+
+/// Statistics over one window, answered on `keys::stats`. `*_now` fields describe the
+/// present instant; `*_mean`, `*_peak`, `*_share` the window (per-second samples).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Stats {
     pub version: u16,
     pub window: String,
     pub stamp_ns: u64,
+    /// Seconds of samples the window holds.
+    pub seconds: u32,
     pub people_now: u32,
     pub people_mean: f32,
     pub people_peak: u32,
@@ -164,7 +191,19 @@ pub struct Stats {
     pub masked: u32,
     pub unmasked: u32,
     pub mask_unknown: u32,
+    pub mask_share: MaskShare,
+    /// People now by posture.
     pub postures: BTreeMap<String, u32>,
+    /// Share of person-seconds by posture over the window.
+    pub posture_share: BTreeMap<String, f32>,
+    pub groups_now: Vec<Group>,
+    pub groups_mean: f32,
+    pub group_size_max: u32,
+    /// Pairs of fused track ids closer than the violation distance, now.
+    pub violations_now: Vec<[u64; 2]>,
+    pub violations_mean: f32,
+    /// People now within the violation distance of someone.
+    pub violators_now: u32,
     pub zones: Vec<ZoneStats>,
 }
 

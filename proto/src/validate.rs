@@ -52,11 +52,7 @@ fn count(field: &'static str, len: usize, max: usize) -> Result<(), DecodeError>
 /// An id is one key-expression chunk: 1..=64 of `[A-Za-z0-9_.-]`, so that it can never
 /// widen or escape the key it is put into.
 pub fn valid_id(id: &str) -> bool {
-    !id.is_empty()
-        && id.len() <= 64
-        && id
-            .bytes()
-            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'_' | b'-' | b'.'))
+    !id.is_empty() && id.len() <= 64 && id.bytes().all(|b| b.is_ascii_alphanumeric() || matches!(b, b'_' | b'-' | b'.'))
 }
 
 fn id(field: &'static str, s: &str) -> Result<(), DecodeError> {
@@ -118,7 +114,9 @@ impl Validate for Alert {
         finite("level", f64::from(self.level))?;
         finite("threshold", f64::from(self.threshold))?;
         text("window", &self.window, 32)?;
-        text("message", &self.message, 4096)
+        text("message", &self.message, 4096)?;
+        text("family", &self.family, 32)?;
+        count("people", self.people.len(), limits.max_people)
     }
 }
 
@@ -133,17 +131,10 @@ impl Validate for Heatmap {
         if self.cells.len() != n {
             return Err(DecodeError::Inconsistent(
                 "cells",
-                format!(
-                    "{} cells for a {}x{} grid",
-                    self.cells.len(),
-                    self.width,
-                    self.height
-                ),
+                format!("{} cells for a {}x{} grid", self.cells.len(), self.width, self.height),
             ));
         }
-        self.cells
-            .iter()
-            .try_for_each(|c| finite("cells", f64::from(*c)).map(|_| ()))
+        self.cells.iter().try_for_each(|c| finite("cells", f64::from(*c)).map(|_| ()))
     }
 }
 
@@ -151,9 +142,22 @@ impl Validate for Stats {
     fn validate(&self, _limits: &Limits) -> Result<(), DecodeError> {
         version(self.version)?;
         finite("people_mean", f64::from(self.people_mean))?;
-        self.zones
-            .iter()
-            .try_for_each(|z| finite("zones.heat", f64::from(z.heat)).map(|_| ()))
+        finite("groups_mean", f64::from(self.groups_mean))?;
+        finite("violations_mean", f64::from(self.violations_mean))?;
+        for v in [self.mask_share.masked, self.mask_share.unmasked, self.mask_share.unknown] {
+            range("mask_share", f64::from(v), 0.0, 1.0)?;
+        }
+        for v in self.posture_share.values() {
+            range("posture_share", f64::from(*v), 0.0, 1.0)?;
+        }
+        for g in &self.groups_now {
+            finite("groups_now.centroid_m", f64::from(g.centroid_m[0]))?;
+            finite("groups_now.centroid_m", f64::from(g.centroid_m[1]))?;
+        }
+        self.zones.iter().try_for_each(|z| {
+            finite("zones.heat", f64::from(z.heat))?;
+            finite("zones.people_mean", f64::from(z.people_mean)).map(|_| ())
+        })
     }
 }
 
@@ -164,9 +168,7 @@ impl Validate for Tracks {
         self.tracks.iter().try_for_each(|t| {
             position("tracks.pos_map_m", t.pos_map_m, limits)?;
             range("tracks.facing_conf", f64::from(t.facing_conf), 0.0, 1.0)?;
-            t.sources
-                .iter()
-                .try_for_each(|s| id("tracks.sources", &s.id))
+            t.sources.iter().try_for_each(|s| id("tracks.sources", &s.id))
         })
     }
 }
@@ -203,11 +205,7 @@ impl Validate for Progress {
         position("pos_map_m", self.pos_map_m, limits)?;
         range("litres_used", f64::from(self.litres_used), 0.0, 1e6)?;
         range("elapsed_s", f64::from(self.elapsed_s), 0.0, 1e9)?;
-        count(
-            "cells_done_new",
-            self.cells_done_new.len(),
-            limits.max_cells,
-        )?;
+        count("cells_done_new", self.cells_done_new.len(), limits.max_cells)?;
         if self.cells_done > self.cells_total {
             return Err(DecodeError::Inconsistent(
                 "cells_done",

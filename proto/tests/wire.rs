@@ -6,10 +6,7 @@ use proto::*;
 fn sample_frame() -> DetectionFrame {
     DetectionFrame {
         version: 1,
-        source: Source {
-            kind: SourceKind::Camera,
-            id: "cam-1".into(),
-        },
+        source: Source { kind: SourceKind::Camera, id: "cam-1".into() },
         seq: 42,
         stamp_ns: 1_765_600_000_000_000_000,
         robot_pose: None,
@@ -67,23 +64,14 @@ fn bad_inputs_get_typed_errors() {
         (good[..good.len() - 3].to_vec(), "malformed_postcard"),
         (with(&|f| f.version = 2), "bad_version"),
         (with(&|f| f.people[0].pos_map_m[0] = f32::NAN), "non_finite"),
-        (
-            with(&|f| f.people[0].facing_rad = f32::INFINITY),
-            "non_finite",
-        ),
+        (with(&|f| f.people[0].facing_rad = f32::INFINITY), "non_finite"),
         (with(&|f| f.people[0].height_m = Some(-1.0)), "out_of_range"),
         (with(&|f| f.people[0].conf = 1.5), "out_of_range"),
         (with(&|f| f.people[0].facing_conf = -0.1), "out_of_range"),
-        (
-            with(&|f| f.people[0].pos_map_m = [1e6, 0.0]),
-            "out_of_range",
-        ),
+        (with(&|f| f.people[0].pos_map_m = [1e6, 0.0]), "out_of_range"),
         (with(&|f| f.source.id = "cam/1".into()), "bad_id"),
         (with(&|f| f.source.id = String::new()), "bad_id"),
-        (
-            with(&|f| f.people = vec![f.people[0].clone(); 600]),
-            "too_many",
-        ),
+        (with(&|f| f.people = vec![f.people[0].clone(); 600]), "too_many"),
         (Vec::new(), "malformed_postcard"),
     ];
     for (bytes, reason) in cases {
@@ -93,14 +81,8 @@ fn bad_inputs_get_typed_errors() {
     let json_cases = [
         (r#"{"version":1}"#, "malformed_json"),
         (r#"not json"#, "malformed_json"),
-        (
-            &README_JSON.replace("\"conf\":0.8", "\"conf\":8"),
-            "out_of_range",
-        ),
-        (
-            &README_JSON.replace("\"version\":1", "\"version\":9"),
-            "bad_version",
-        ),
+        (&README_JSON.replace("\"conf\":0.8", "\"conf\":8"), "out_of_range"),
+        (&README_JSON.replace("\"version\":1", "\"version\":9"), "bad_version"),
         (&format!("{README_JSON} x"), "malformed_json"),
         (&README_JSON.replace("standing", "flying"), "malformed_json"),
     ];
@@ -109,18 +91,11 @@ fn bad_inputs_get_typed_errors() {
         assert_eq!(err.reason(), reason, "{text}: {err}");
     }
     // A configured bound on people.
-    let limits = Limits {
-        max_people: 0,
-        ..Limits::default()
-    };
+    let limits = Limits { max_people: 0, ..Limits::default() };
     assert_eq!(
-        decode_with::<DetectionFrame>(
-            &encode(&sample_frame(), Format::Postcard),
-            Format::Postcard,
-            &limits
-        )
-        .expect_err("bound")
-        .reason(),
+        decode_with::<DetectionFrame>(&encode(&sample_frame(), Format::Postcard), Format::Postcard, &limits)
+            .expect_err("bound")
+            .reason(),
         "too_many"
     );
 }
@@ -173,20 +148,10 @@ mod props {
         )
             .prop_map(|(id, robot, seq, stamp_ns, people, pose)| DetectionFrame {
                 version: 1,
-                source: Source {
-                    kind: if robot {
-                        SourceKind::Robot
-                    } else {
-                        SourceKind::Camera
-                    },
-                    id,
-                },
+                source: Source { kind: if robot { SourceKind::Robot } else { SourceKind::Camera }, id },
                 seq,
                 stamp_ns,
-                robot_pose: pose.map(|(x, y, yaw)| Pose2 {
-                    pos_map_m: [x, y],
-                    yaw_rad: yaw,
-                }),
+                robot_pose: pose.map(|(x, y, yaw)| Pose2 { pos_map_m: [x, y], yaw_rad: yaw }),
                 people,
             })
     }

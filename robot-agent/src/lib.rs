@@ -15,9 +15,7 @@ use node::{Health, Role, SimClock};
 use patrol::Base;
 use perception::body;
 use perception::track::{Detection, Tracker};
-use proto::{
-    keys, DetectionFrame, Format, MaskState, Person, Pose2, RobotPose, Source, SourceKind,
-};
+use proto::{keys, DetectionFrame, Format, MaskState, Person, Pose2, RobotPose, Source, SourceKind};
 use site::Site;
 use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
@@ -57,13 +55,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         .robots
         .iter()
         .find(|r| r.id == config.id)
-        .with_context(|| {
-            format!(
-                "robot `{}` is not in {}",
-                config.id,
-                config.site_dir.display()
-            )
-        })?
+        .with_context(|| format!("robot `{}` is not in {}", config.id, config.site_dir.display()))?
         .clone();
     let session = config.zenoh.open(Role::Node).await?;
     let health = Health::new(keys::robot_process(&config.id));
@@ -114,10 +106,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         yaw_rate: 1.5,
     };
     let mut tracker = Tracker::new(1.0, 1.5);
-    let source = Source {
-        kind: SourceKind::Robot,
-        id: config.id.clone(),
-    };
+    let source = Source { kind: SourceKind::Robot, id: config.id.clone() };
     let frame_every = ((1.0 / rc.fps.max(0.1)) / STEP_S).round().max(1.0) as u64;
     let (mut next_wp, mut path): (usize, Vec<[f64; 2]>) = (0, Vec::new());
     let mut t = (config.clock.sim_now_s() / STEP_S).ceil() * STEP_S;
@@ -146,16 +135,8 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                 let dets: Vec<Detection<see::Seen3d>> = eye
                     .observe(&world, &cam_pose)
                     .iter()
-                    .filter_map(|o| {
-                        see::see(
-                            &see::joints_in_map(&model, &cam_pose, &o.keypoints),
-                            &o.keypoints,
-                        )
-                    })
-                    .map(|s| Detection {
-                        pos_m: s.pos_m,
-                        data: s,
-                    })
+                    .filter_map(|o| see::see(&see::joints_in_map(&model, &cam_pose, &o.keypoints), &o.keypoints))
+                    .map(|s| Detection { pos_m: s.pos_m, data: s })
                     .collect();
                 let people = tracker
                     .update(t, dets)
@@ -171,20 +152,14 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                             height_m: s.height_m.map(|v| v as f32),
                             shoulder_m: s.shoulder_m.map(|v| v as f32),
                             hip_m: s.hip_m.map(|v| v as f32),
-                            posture: body::posture(
-                                s.nose_height_m,
-                                body::REFERENCE_STATURE_M,
-                                speed,
-                            ),
+                            posture: body::posture(s.nose_height_m, body::REFERENCE_STATURE_M, speed),
                             mask: MaskState::Unknown,
                             conf: s.conf.clamp(0.0, 1.0) as f32,
                         }
                     })
                     .collect();
-                let pose = Pose2 {
-                    pos_map_m: [base.pos[0] as f32, base.pos[1] as f32],
-                    yaw_rad: wrap(base.yaw) as f32,
-                };
+                let pose =
+                    Pose2 { pos_map_m: [base.pos[0] as f32, base.pos[1] as f32], yaw_rad: wrap(base.yaw) as f32 };
                 seq += 1;
                 let frame = DetectionFrame {
                     version: proto::VERSION,

@@ -5,10 +5,7 @@ use std::path::PathBuf;
 use clap::Parser;
 
 #[derive(Debug, Parser)]
-#[command(
-    version,
-    about = "Proxemap patrol robot: zig-zag patrol, RGB-D people in the map frame"
-)]
+#[command(version, about = "Proxemap patrol robot: zig-zag patrol, RGB-D people in the map frame")]
 struct Args {
     /// This robot's id, as in site.toml.
     #[arg(long)]

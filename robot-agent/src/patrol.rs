@@ -62,20 +62,14 @@ impl Base {
             return 0.0;
         }
         let want = if d < 1e-6 { self.yaw } else { dy.atan2(dx) };
-        let err = (want - self.yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-            - std::f64::consts::PI;
+        let err = (want - self.yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
         let turn = err.clamp(-self.yaw_rate * dt, self.yaw_rate * dt);
         self.yaw += turn;
-        let remaining: f64 = d + path
-            .windows(2)
-            .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
-            .sum::<f64>();
+        let remaining: f64 = d + path.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum::<f64>();
         let v_cap = if err.abs() > 0.5 { 0.0 } else { self.max_speed };
         // Brake to arrive within the 5 cm tolerance at no more than one step's worth of
         // speed, so stopping never exceeds the acceleration limit.
-        let v_stop = (2.0 * self.accel * (remaining - 0.05).max(0.0))
-            .sqrt()
-            .max(self.accel * dt);
+        let v_stop = (2.0 * self.accel * (remaining - 0.05).max(0.0)).sqrt().max(self.accel * dt);
         let target_v = v_cap.min(v_stop);
         self.speed = if self.speed < target_v {
             (self.speed + self.accel * dt).min(target_v)
@@ -83,10 +77,7 @@ impl Base {
             (self.speed - self.accel * dt).max(target_v)
         };
         let step = (self.speed * dt).min(d);
-        self.pos = [
-            self.pos[0] + self.yaw.cos() * step,
-            self.pos[1] + self.yaw.sin() * step,
-        ];
+        self.pos = [self.pos[0] + self.yaw.cos() * step, self.pos[1] + self.yaw.sin() * step];
         step
     }
 }
@@ -97,14 +88,7 @@ mod tests {
 
     #[test]
     fn base_respects_limits_and_arrives() {
-        let mut b = Base {
-            pos: [0.0, 0.0],
-            yaw: 0.0,
-            speed: 0.0,
-            max_speed: 0.4,
-            accel: 0.5,
-            yaw_rate: 1.5,
-        };
+        let mut b = Base { pos: [0.0, 0.0], yaw: 0.0, speed: 0.0, max_speed: 0.4, accel: 0.5, yaw_rate: 1.5 };
         let mut path = vec![[2.0, 0.0], [2.0, 1.0]];
         let mut prev = 0.0;
         for _ in 0..400 {
@@ -119,10 +103,6 @@ mod tests {
             prev = b.speed;
         }
         assert!(path.is_empty(), "{path:?}");
-        assert!(
-            (b.pos[0] - 2.0).abs() < 0.06 && (b.pos[1] - 1.0).abs() < 0.06,
-            "{:?}",
-            b.pos
-        );
+        assert!((b.pos[0] - 2.0).abs() < 0.06 && (b.pos[1] - 1.0).abs() < 0.06, "{:?}", b.pos);
     }
 }

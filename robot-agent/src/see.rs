@@ -48,10 +48,7 @@ pub fn see(j: &[Option<Point3<f64>>; 17], k: &[[f32; 4]; 17]) -> Option<Seen3d> 
                 return None;
             }
             let n = seen.len() as f64;
-            [
-                seen.iter().map(|p| p.x).sum::<f64>() / n,
-                seen.iter().map(|p| p.y).sum::<f64>() / n,
-            ]
+            [seen.iter().map(|p| p.x).sum::<f64>() / n, seen.iter().map(|p| p.y).sum::<f64>() / n]
         }
     };
     let (facing_rad, facing_conf) = match (shoulders, hips) {
@@ -62,33 +59,12 @@ pub fn see(j: &[Option<Point3<f64>>; 17], k: &[[f32; 4]; 17]) -> Option<Seen3d> 
         }
         _ => (0.0, 0.0),
     };
-    let nose_height_m = j[coco::NOSE]
-        .map(|p| p.z)
-        .filter(|z| (0.2..2.6).contains(z));
+    let nose_height_m = j[coco::NOSE].map(|p| p.z).filter(|z| (0.2..2.6).contains(z));
     let seated = body::posture(nose_height_m, REFERENCE_STATURE_M, 0.0) == proto::Posture::Sitting;
-    let height_m = nose_height_m
-        .filter(|_| !seated)
-        .map(|z| z / NOSE_OVER_STATURE);
-    let shoulder_m = shoulders
-        .map(|(l, r)| (l - r).norm())
-        .filter(|w| (0.2..0.7).contains(w));
-    let hip_m = hips
-        .map(|(l, r)| (l - r).norm())
-        .filter(|w| (0.15..0.6).contains(w));
-    let scores: Vec<f64> = k
-        .iter()
-        .filter(|p| p[2] >= MIN_SCORE)
-        .map(|p| f64::from(p[2]))
-        .collect();
+    let height_m = nose_height_m.filter(|_| !seated).map(|z| z / NOSE_OVER_STATURE);
+    let shoulder_m = shoulders.map(|(l, r)| (l - r).norm()).filter(|w| (0.2..0.7).contains(w));
+    let hip_m = hips.map(|(l, r)| (l - r).norm()).filter(|w| (0.15..0.6).contains(w));
+    let scores: Vec<f64> = k.iter().filter(|p| p[2] >= MIN_SCORE).map(|p| f64::from(p[2])).collect();
     let conf = scores.iter().sum::<f64>() / (scores.len().max(1) as f64);
-    Some(Seen3d {
-        pos_m,
-        facing_rad,
-        facing_conf: 0.9 * facing_conf,
-        nose_height_m,
-        height_m,
-        shoulder_m,
-        hip_m,
-        conf,
-    })
+    Some(Seen3d { pos_m, facing_rad, facing_conf: 0.9 * facing_conf, nose_height_m, height_m, shoulder_m, hip_m, conf })
 }

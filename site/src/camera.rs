@@ -36,11 +36,7 @@ impl CameraModel {
         if p.z <= 1e-6 {
             return None;
         }
-        Some((
-            self.fx * p.x / p.z + self.cx,
-            self.fy * p.y / p.z + self.cy,
-            p.z,
-        ))
+        Some((self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy, p.z))
     }
 
     pub fn in_image(&self, u: f64, v: f64) -> bool {
@@ -49,11 +45,7 @@ impl CameraModel {
 
     /// The camera-frame point at pixel (u, v) and depth `depth_m` along the optical axis.
     pub fn backproject(&self, u: f64, v: f64, depth_m: f64) -> Point3<f64> {
-        Point3::new(
-            (u - self.cx) / self.fx * depth_m,
-            (v - self.cy) / self.fy * depth_m,
-            depth_m,
-        )
+        Point3::new((u - self.cx) / self.fx * depth_m, (v - self.cy) / self.fy * depth_m, depth_m)
     }
 
     /// Where the ray through pixel (u, v) meets the horizontal plane at height `z_m`.
@@ -86,11 +78,7 @@ impl CameraModel {
 /// The map-from-camera isometry of a camera at `pos` whose optical axis points along
 /// `yaw` (CCW from map +x) tilted down by `pitch`.
 pub fn camera_pose(pos: Vector3<f64>, yaw: f64, pitch: f64) -> Isometry3<f64> {
-    let forward = Vector3::new(
-        pitch.cos() * yaw.cos(),
-        pitch.cos() * yaw.sin(),
-        -pitch.sin(),
-    );
+    let forward = Vector3::new(pitch.cos() * yaw.cos(), pitch.cos() * yaw.sin(), -pitch.sin());
     let right = Vector3::new(yaw.sin(), -yaw.cos(), 0.0);
     let down = forward.cross(&right);
     let m = Matrix3::from_columns(&[right, down, forward]);
@@ -131,15 +119,8 @@ mod tests {
     fn optical_axis_points_where_configured() {
         let c = cam();
         let (y, p) = (0.3f64, 0.5f64);
-        let ahead = Point3::new(
-            3.0 * p.cos() * y.cos(),
-            3.0 * p.cos() * y.sin(),
-            3.0 - 3.0 * p.sin(),
-        );
+        let ahead = Point3::new(3.0 * p.cos() * y.cos(), 3.0 * p.cos() * y.sin(), 3.0 - 3.0 * p.sin());
         let (u, v, _) = c.project(&ahead).expect("front");
-        assert!(
-            (u - 320.0).abs() < 1e-6 && (v - 240.0).abs() < 1e-6,
-            "{u} {v}"
-        );
+        assert!((u - 320.0).abs() < 1e-6 && (v - 240.0).abs() < 1e-6, "{u} {v}");
     }
 }

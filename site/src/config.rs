@@ -28,6 +28,8 @@ pub struct SiteConfig {
     #[serde(default)]
     pub zones: Vec<ZoneConfig>,
     #[serde(default)]
+    pub alerts: Vec<AlertRule>,
+    #[serde(default)]
     pub sim: SimConfig,
 }
 
@@ -40,10 +42,7 @@ impl SiteConfig {
                 line: crate::line_at(text, span.start),
                 message: e.message().to_string(),
             },
-            None => SiteError::Whole {
-                file: file.to_path_buf(),
-                message: e.message().to_string(),
-            },
+            None => SiteError::Whole { file: file.to_path_buf(), message: e.message().to_string() },
         })
     }
 }
@@ -60,32 +59,101 @@ impl Default for GridConfig {
     }
 }
 
-/// How the hub accumulates heat.
+/// How the hub accumulates heat and risk, fuses sources, and judges input.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct HubConfig {
     /// Finite windows besides `all`, in seconds, named `<n>s`.
     pub windows_s: Vec<u32>,
-    /// Standard deviation of the plain Gaussian each person adds.
-    pub kernel_sigma_m: f64,
-    /// Weight of a source's first frame, seconds (later frames weigh the time since the
-    /// previous one, capped by `max_frame_dt_s`), so heat is person-seconds.
-    pub first_frame_dt_s: f64,
-    pub max_frame_dt_s: f64,
+    /// How the `heatmap` family accumulates: `replot` (the robot paper's rule) or `dwell`.
+    /// The soiling map that cleaning follows is always `dwell`.
+    pub heatmap_mode: HeatMode,
+    /// Personal-space kernel widths for a reference-size person (the paper's Fig. 7).
+    pub sigma_head_m: f64,
+    pub sigma_side_m: f64,
+    pub sigma_rear_m: f64,
+    /// Clamp of the eq. 3 size factor.
+    pub size_factor_min: f64,
+    pub size_factor_max: f64,
+    /// Cross-source association gate and track lifetime.
+    pub fusion_gate_m: f64,
+    pub track_max_age_s: f64,
+    /// The CCTV paper's distance violation, DBSCAN and risk factors.
+    pub violation_m: f64,
+    pub dbscan_eps_m: f64,
+    pub dbscan_min_samples: usize,
+    pub tau_dist: f64,
+    pub tau_mask: f64,
+    pub tau_pose: f64,
+    pub risky_postures: Vec<String>,
+    /// Risk KDE bandwidth: Scott's rule times this, clamped to [min, max].
+    pub risk_bandwidth_scale: f64,
+    pub risk_bandwidth_min_m: f64,
+    pub risk_bandwidth_max_m: f64,
+    /// A frame stamped this far ahead of its source's usual clock offset is refused.
+    pub max_future_s: f64,
+    /// A frame arriving this much later than its source's usual delay is refused.
+    pub max_late_s: f64,
     /// Accept frames from sources not named in this file.
     pub accept_unknown_sources: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeatMode {
+    /// A person is plotted when first seen and whenever they move to another cell.
+    Replot,
+    /// A person adds their kernel for every second present.
+    Dwell,
 }
 
 impl Default for HubConfig {
     fn default() -> Self {
         HubConfig {
             windows_s: vec![1, 5, 10],
-            kernel_sigma_m: 0.3,
-            first_frame_dt_s: 0.1,
-            max_frame_dt_s: 1.0,
+            heatmap_mode: HeatMode::Replot,
+            sigma_head_m: 2.0,
+            sigma_side_m: 4.0 / 3.0,
+            sigma_rear_m: 1.0,
+            size_factor_min: 0.5,
+            size_factor_max: 2.0,
+            fusion_gate_m: 1.0,
+            track_max_age_s: 2.0,
+            violation_m: 1.6,
+            dbscan_eps_m: 1.0,
+            dbscan_min_samples: 2,
+            tau_dist: 1.0,
+            tau_mask: 0.5,
+            tau_pose: 0.5,
+            risky_postures: vec!["sitting".into(), "lying".into()],
+            risk_bandwidth_scale: 0.4,
+            risk_bandwidth_min_m: 0.3,
+            risk_bandwidth_max_m: 2.0,
+            max_future_s: 5.0,
+            max_late_s: 10.0,
             accept_unknown_sources: true,
         }
     }
+}
+
+/// An alert rule: a level over `raise` raises, below `clear` for `hold_s` clears.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AlertRule {
+    /// `heatmap` or `risk`.
+    pub family: String,
+    pub window: String,
+    /// A zone id; without one, any 1 m hot spot of the whole map.
+    #[serde(default)]
+    pub zone: Option<String>,
+    pub raise: f64,
+    pub clear: f64,
+    #[serde(default = "default_hold")]
+    pub hold_s: f64,
+}
+
+fn default_hold() -> f64 {
+    5.0
 }
 
 /// The dose model of cleaning.
@@ -104,12 +172,7 @@ pub struct CleaningConfig {
 
 impl Default for CleaningConfig {
     fn default() -> Self {
-        CleaningConfig {
-            uniform_cell_s: 0.12,
-            spray_l_per_s: 0.00066,
-            min_heat_fraction: 0.01,
-            lease_s: 600.0,
-        }
+        CleaningConfig { uniform_cell_s: 0.12, spray_l_per_s: 0.00066, min_heat_fraction: 0.01, lease_s: 600.0 }
     }
 }
 

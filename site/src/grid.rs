@@ -69,12 +69,7 @@ mod tests {
 
     #[test]
     fn cells_and_centres_agree() {
-        let g = GridGeometry {
-            origin_m: [1.0, -2.0],
-            resolution_m: 0.1,
-            width: 10,
-            height: 5,
-        };
+        let g = GridGeometry { origin_m: [1.0, -2.0], resolution_m: 0.1, width: 10, height: 5 };
         assert_eq!(g.cell_of(1.05, -1.95), Some((0, 0)));
         assert_eq!(g.cell_of(1.99, -1.51), Some((9, 4)));
         assert_eq!(g.cell_of(2.01, -1.9), None);

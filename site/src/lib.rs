@@ -19,16 +19,9 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum SiteError {
     #[error("{file}: cannot read: {source}")]
-    Io {
-        file: PathBuf,
-        source: std::io::Error,
-    },
+    Io { file: PathBuf, source: std::io::Error },
     #[error("{file}:{line}: {message}")]
-    At {
-        file: PathBuf,
-        line: usize,
-        message: String,
-    },
+    At { file: PathBuf, line: usize, message: String },
     #[error("{file}: {message}")]
     Whole { file: PathBuf, message: String },
 }
@@ -48,19 +41,11 @@ impl Site {
     pub fn load(dir: impl AsRef<Path>) -> Result<Site, SiteError> {
         let dir = dir.as_ref().to_path_buf();
         let file = dir.join("site.toml");
-        let text = std::fs::read_to_string(&file).map_err(|source| SiteError::Io {
-            file: file.clone(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(&file).map_err(|source| SiteError::Io { file: file.clone(), source })?;
         let config = SiteConfig::parse(&text, &file)?;
         let map = OccupancyMap::load(&dir.join(&config.map))?;
         let grid = GridGeometry::over_map(&map, config.grid.resolution_m);
-        let site = Site {
-            dir,
-            config,
-            map,
-            grid,
-        };
+        let site = Site { dir, config, map, grid };
         site.check(&text, &file)?;
         Ok(site)
     }
@@ -86,10 +71,7 @@ impl Site {
                 return Err(at(&c.id, format!("bad id `{}`", c.id)));
             }
             if !inside([c.pos_map_m[0], c.pos_map_m[1]]) {
-                return Err(at(
-                    &c.id,
-                    format!("camera `{}` stands outside the map", c.id),
-                ));
+                return Err(at(&c.id, format!("camera `{}` stands outside the map", c.id)));
             }
         }
         for r in &self.config.robots {
@@ -107,19 +89,13 @@ impl Site {
         }
         for z in &self.config.zones {
             if z.polygon.len() < 3 {
-                return Err(at(
-                    &z.id,
-                    format!("zone `{}` needs at least 3 corners", z.id),
-                ));
+                return Err(at(&z.id, format!("zone `{}` needs at least 3 corners", z.id)));
             }
         }
         let sim = &self.config.sim;
         for p in sim.entrances.iter().chain(&sim.stalls) {
             if !self.map.is_free(p[0], p[1]) {
-                return Err(at(
-                    "[sim]",
-                    format!("sim point ({}, {}) is not free floor", p[0], p[1]),
-                ));
+                return Err(at("[sim]", format!("sim point ({}, {}) is not free floor", p[0], p[1])));
             }
         }
         Ok(())
@@ -130,8 +106,7 @@ impl Site {
 fn line_of(text: &str, needle: &str) -> usize {
     let quoted = format!("\"{needle}\"");
     let pos = text.find(&quoted).or_else(|| text.find(needle));
-    pos.map(|p| text[..p].matches('\n').count() + 1)
-        .unwrap_or(1)
+    pos.map(|p| text[..p].matches('\n').count() + 1).unwrap_or(1)
 }
 
 /// Converts a byte offset into a 1-based line number.
@@ -154,12 +129,7 @@ mod tests {
         assert_eq!((site.grid.width, site.grid.height), (160, 125));
         let area = site.map.width_m() * site.map.height_m();
         assert!((190.0..=210.0).contains(&area), "{area}");
-        let free = site
-            .grid
-            .free_cells(&site.map)
-            .iter()
-            .filter(|f| **f)
-            .count();
+        let free = site.grid.free_cells(&site.map).iter().filter(|f| **f).count();
         assert!(free > 10_000 && free < 20_000, "{free}");
         assert_eq!(site.config.sim.seats.len(), 48);
     }

@@ -44,67 +44,40 @@ pub struct OccupancyMap {
 impl OccupancyMap {
     /// Loads `map.yaml` and the image it names (relative to the YAML's directory).
     pub fn load(yaml_path: &Path) -> Result<OccupancyMap, SiteError> {
-        let text = std::fs::read_to_string(yaml_path).map_err(|source| SiteError::Io {
-            file: yaml_path.to_path_buf(),
-            source,
-        })?;
-        let at = |line: usize, message: String| SiteError::At {
-            file: yaml_path.to_path_buf(),
-            line,
-            message,
-        };
+        let text = std::fs::read_to_string(yaml_path)
+            .map_err(|source| SiteError::Io { file: yaml_path.to_path_buf(), source })?;
+        let at = |line: usize, message: String| SiteError::At { file: yaml_path.to_path_buf(), line, message };
         let y: MapYaml = serde_yaml::from_str(&text).map_err(|e| {
             let line = e.location().map(|l| l.line()).unwrap_or(1);
             at(line, e.to_string())
         })?;
         let line_of = |key: &str| crate::line_of(&text, key);
         if !(y.resolution.is_finite() && y.resolution > 0.0) {
-            return Err(at(
-                line_of("resolution"),
-                "resolution must be positive".into(),
-            ));
+            return Err(at(line_of("resolution"), "resolution must be positive".into()));
         }
         if y.origin[2] != 0.0 {
-            return Err(at(
-                line_of("origin"),
-                "a rotated map origin is not supported".into(),
-            ));
+            return Err(at(line_of("origin"), "a rotated map origin is not supported".into()));
         }
         if !(0.0..=1.0).contains(&y.free_thresh)
             || !(0.0..=1.0).contains(&y.occupied_thresh)
             || y.free_thresh >= y.occupied_thresh
         {
-            return Err(at(
-                line_of("free_thresh"),
-                "need 0 <= free_thresh < occupied_thresh <= 1".into(),
-            ));
+            return Err(at(line_of("free_thresh"), "need 0 <= free_thresh < occupied_thresh <= 1".into()));
         }
         if let Some(mode) = &y.mode {
             if mode != "trinary" {
-                return Err(at(
-                    line_of("mode"),
-                    format!("map mode `{mode}` is not supported"),
-                ));
+                return Err(at(line_of("mode"), format!("map mode `{mode}` is not supported")));
             }
         }
         let dir = yaml_path.parent().unwrap_or(Path::new("."));
         let image_path = dir.join(&y.image);
-        let bytes = std::fs::read(&image_path).map_err(|source| SiteError::Io {
-            file: image_path.clone(),
-            source,
-        })?;
-        let (width, height, pixels) = parse_pgm(&bytes).map_err(|message| SiteError::Whole {
-            file: image_path.clone(),
-            message,
-        })?;
+        let bytes = std::fs::read(&image_path).map_err(|source| SiteError::Io { file: image_path.clone(), source })?;
+        let (width, height, pixels) =
+            parse_pgm(&bytes).map_err(|message| SiteError::Whole { file: image_path.clone(), message })?;
         let cells = pixels
             .iter()
             .map(|&v| {
-                let occ = if y.negate == 0 {
-                    f64::from(255 - v) / 255.0
-                } else {
-                    f64::from(v) / 255.0
-                };
+                let occ = if y.negate == 0 { f64::from(255 - v) / 255.0 } else { f64::from(v) / 255.0 };
                 if occ > y.occupied_thresh {
                     Occupancy::Occupied
                 } else if occ < y.free_thresh {
@@ -166,12 +139,7 @@ impl OccupancyMap {
     /// [x0, x1] x [y0, y1] is free.
     pub fn box_is_free(&self, x0: f64, y0: f64, x1: f64, y1: f64, clearance_m: f64) -> bool {
         let r = self.resolution_m;
-        let (x0, y0, x1, y1) = (
-            x0 - clearance_m,
-            y0 - clearance_m,
-            x1 + clearance_m,
-            y1 + clearance_m,
-        );
+        let (x0, y0, x1, y1) = (x0 - clearance_m, y0 - clearance_m, x1 + clearance_m, y1 + clearance_m);
         let nx = ((x1 - x0) / r).ceil().max(1.0) as usize;
         let ny = ((y1 - y0) / r).ceil().max(1.0) as usize;
         (0..=ny).all(|b| {
@@ -210,10 +178,7 @@ fn parse_pgm(bytes: &[u8]) -> Result<(u32, u32, Vec<u8>), String> {
         Ok(String::from_utf8_lossy(&bytes[start..pos]).into_owned())
     };
     let magic = token()?;
-    let num = |s: String, what: &str| {
-        s.parse::<u32>()
-            .map_err(|_| format!("bad PGM {what} `{s}`"))
-    };
+    let num = |s: String, what: &str| s.parse::<u32>().map_err(|_| format!("bad PGM {what} `{s}`"));
     let width = num(token()?, "width")?;
     let height = num(token()?, "height")?;
     let maxval = num(token()?, "maxval")?;
@@ -227,19 +192,14 @@ fn parse_pgm(bytes: &[u8]) -> Result<(u32, u32, Vec<u8>), String> {
     let pixels = match magic.as_str() {
         "P5" => {
             let start = pos + 1;
-            let data = bytes
-                .get(start..start + n)
-                .ok_or("PGM pixel data is truncated")?;
+            let data = bytes.get(start..start + n).ok_or("PGM pixel data is truncated")?;
             data.to_vec()
         }
         "P2" => {
             let mut v = Vec::with_capacity(n);
             for _ in 0..n {
                 let t = token()?;
-                v.push(
-                    t.parse::<u8>()
-                        .map_err(|_| format!("bad PGM pixel `{t}`"))?,
-                );
+                v.push(t.parse::<u8>().map_err(|_| format!("bad PGM pixel `{t}`"))?);
             }
             v
         }

@@ -21,15 +21,9 @@ pub fn foodcourt() -> PathBuf {
 /// Path of a workspace binary built by `cargo build --bins` (the test command does that
 /// first). Fails clearly when it is missing.
 pub fn bin(name: &str) -> PathBuf {
-    let target = std::env::var_os("CARGO_TARGET_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root().join("target"));
+    let target = std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target"));
     let p = target.join("debug").join(name);
-    assert!(
-        p.exists(),
-        "{} is missing: run `cargo build --workspace --bins` first",
-        p.display()
-    );
+    assert!(p.exists(), "{} is missing: run `cargo build --workspace --bins` first", p.display());
     p
 }
 
@@ -55,10 +49,7 @@ impl Proc {
             .stderr(err)
             .spawn()
             .unwrap_or_else(|e| panic!("starting {name}: {e}"));
-        Proc {
-            name: name.to_string(),
-            child,
-        }
+        Proc { name: name.to_string(), child }
     }
 
     /// Sends SIGTERM and waits for a clean exit; returns whether it exited with success.
@@ -88,25 +79,17 @@ impl Drop for Proc {
 
 /// A loopback TCP port that was free a moment ago.
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .expect("free port")
+    std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).expect("free port")
 }
 
 /// A client-mode session connected to `endpoint`.
 pub async fn client(endpoint: &str) -> zenoh::Session {
     let mut c = zenoh::Config::default();
     c.insert_json5("mode", "\"client\"").expect("mode");
-    c.insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]"))
-        .expect("connect");
+    c.insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]")).expect("connect");
     c.insert_json5("connect/timeout_ms", "-1").expect("timeout");
-    c.insert_json5("scouting/multicast/enabled", "false")
-        .expect("scouting");
-    tokio::time::timeout(Duration::from_secs(30), zenoh::open(c))
-        .await
-        .expect("open in time")
-        .expect("open")
+    c.insert_json5("scouting/multicast/enabled", "false").expect("scouting");
+    tokio::time::timeout(Duration::from_secs(30), zenoh::open(c)).await.expect("open in time").expect("open")
 }
 
 /// Gets `selector` and decodes the first good reply; retries until `deadline` passes.
@@ -120,29 +103,20 @@ pub async fn get<T: DeserializeOwned + Validate>(
     loop {
         let mut g = s.get(selector).timeout(Duration::from_secs(3));
         if let Some(p) = &payload {
-            g = g
-                .payload(p.clone())
-                .encoding(zenoh::bytes::Encoding::from(Format::POSTCARD_MIME));
+            g = g.payload(p.clone()).encoding(zenoh::bytes::Encoding::from(Format::POSTCARD_MIME));
         }
         if let Ok(replies) = g.await {
             while let Ok(r) = replies.recv_async().await {
                 if let Ok(sample) = r.result() {
                     let fmt = node::format_of(sample.encoding());
-                    match proto::decode_with::<T>(
-                        &sample.payload().to_bytes(),
-                        fmt,
-                        &Limits::default(),
-                    ) {
+                    match proto::decode_with::<T>(&sample.payload().to_bytes(), fmt, &Limits::default()) {
                         Ok(v) => return v,
                         Err(e) => panic!("bad reply to {selector}: {e}"),
                     }
                 }
             }
         }
-        assert!(
-            std::time::Instant::now() < until,
-            "no reply to {selector} in {deadline:?}"
-        );
+        assert!(std::time::Instant::now() < until, "no reply to {selector} in {deadline:?}");
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
 }

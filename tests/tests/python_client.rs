@@ -18,10 +18,7 @@ fn python_producer_and_operator_on_the_embedded_default() {
         .expect("python3 runs (deploy/setup-python installs eclipse-zenoh)");
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.success(),
-        "python client failed:\n{stdout}\n{stderr}"
-    );
+    assert!(out.status.success(), "python client failed:\n{stdout}\n{stderr}");
     let v: serde_json::Value = serde_json::from_str(stdout.trim()).expect("one JSON line");
     assert_eq!(v["ok"], true);
     assert!(v["heat_after"].as_f64().unwrap_or(0.0) > v["heat_before"].as_f64().unwrap_or(0.0));

@@ -51,37 +51,16 @@ async fn a_walker_becomes_heat_along_its_path_and_the_plan_follows_it() {
 
     // About 80 simulated seconds: five passes along the line.
     tokio::time::sleep(Duration::from_secs(20)).await;
-    let map: Heatmap = get(
-        &s,
-        &keys::heatmap("foodcourt", "all"),
-        None,
-        Duration::from_secs(20),
-    )
-    .await;
+    let map: Heatmap = get(&s, &keys::heatmap("foodcourt", "all"), None, Duration::from_secs(20)).await;
     let centre = |k: usize| {
-        let (i, j) = (
-            (k % map.width as usize) as f64,
-            (k / map.width as usize) as f64,
-        );
-        [
-            map.origin_m[0] + (i + 0.5) * map.resolution_m,
-            map.origin_m[1] + (j + 0.5) * map.resolution_m,
-        ]
+        let (i, j) = ((k % map.width as usize) as f64, (k / map.width as usize) as f64);
+        [map.origin_m[0] + (i + 0.5) * map.resolution_m, map.origin_m[1] + (j + 0.5) * map.resolution_m]
     };
     let total: f64 = map.cells.iter().map(|c| f64::from(*c)).sum();
     assert!(total > 0.0, "no heat at all");
-    let near: f64 = map
-        .cells
-        .iter()
-        .enumerate()
-        .filter(|(k, _)| off_path(centre(*k)) <= 0.6)
-        .map(|(_, c)| f64::from(*c))
-        .sum();
-    assert!(
-        near / total >= 0.95,
-        "only {:.3} of the heat within 0.6 m of the path",
-        near / total
-    );
+    let near: f64 =
+        map.cells.iter().enumerate().filter(|(k, _)| off_path(centre(*k)) <= 0.6).map(|(_, c)| f64::from(*c)).sum();
+    assert!(near / total >= 0.95, "only {:.3} of the heat within 0.6 m of the path", near / total);
     let far: Vec<[f64; 2]> = map
         .cells
         .iter()
@@ -89,27 +68,16 @@ async fn a_walker_becomes_heat_along_its_path_and_the_plan_follows_it() {
         .filter(|(k, c)| **c > 0.0 && off_path(centre(*k)) > 1.5)
         .map(|(k, _)| centre(k))
         .collect();
-    assert!(
-        far.is_empty(),
-        "heat far from the path at {:?}",
-        &far[..far.len().min(5)]
-    );
+    assert!(far.is_empty(), "heat far from the path at {:?}", &far[..far.len().min(5)]);
     // Heat along the whole line, not in one spot.
     for x in [5.0, 7.0, 9.0, 11.0, 12.0] {
         let i = ((x - map.origin_m[0]) / map.resolution_m) as usize;
         let j = ((Y - map.origin_m[1]) / map.resolution_m) as usize;
-        assert!(
-            map.cells[j * map.width as usize + i] > 0.0,
-            "no heat at ({x}, {Y})"
-        );
+        assert!(map.cells[j * map.width as usize + i] > 0.0, "no heat at ({x}, {Y})");
     }
 
     // The plan, asked for as a cleaner would.
-    let req = PlanRequest {
-        version: proto::VERSION,
-        cleaner: "probe".into(),
-        pos_map_m: Some([1.0, 1.0]),
-    };
+    let req = PlanRequest { version: proto::VERSION, cleaner: "probe".into(), pos_map_m: Some([1.0, 1.0]) };
     let plan: CleaningPlan = get(
         &s,
         &keys::plan("foodcourt", "probe"),
@@ -132,54 +100,26 @@ async fn a_walker_becomes_heat_along_its_path_and_the_plan_follows_it() {
         .fold(0.0f32, f32::max);
     assert!(!on.is_empty(), "the plan skips the path");
     let on_mean = on.iter().sum::<f32>() / on.len() as f32;
-    assert!(
-        on_mean > off_max,
-        "dwell on the path {on_mean} is not above dwell beside it {off_max}"
-    );
-    let top = plan
-        .steps
-        .iter()
-        .max_by(|a, b| a.dwell_s.total_cmp(&b.dwell_s))
-        .expect("steps");
+    assert!(on_mean > off_max, "dwell on the path {on_mean} is not above dwell beside it {off_max}");
+    let top = plan.steps.iter().max_by(|a, b| a.dwell_s.total_cmp(&b.dwell_s)).expect("steps");
     assert!(
         off_path([f64::from(top.pos_map_m[0]), f64::from(top.pos_map_m[1])]) <= 0.3,
         "longest dwell off the path at {:?}",
         top.pos_map_m
     );
-    assert!(
-        (top.dwell_s - 0.12).abs() < 1e-4,
-        "the hottest cell gets the uniform time, not {}",
-        top.dwell_s
-    );
+    assert!((top.dwell_s - 0.12).abs() < 1e-4, "the hottest cell gets the uniform time, not {}", top.dwell_s);
 
     // A real cleaner pulls its own plan and reports progress with cells done.
-    let progress = s
-        .declare_subscriber(keys::progress("foodcourt", "cleaner-1"))
-        .await
-        .expect("subscriber");
+    let progress = s.declare_subscriber(keys::progress("foodcourt", "cleaner-1")).await.expect("subscriber");
     let cleaner = Proc::start(
         "cleaner-agent",
-        &[
-            "--id",
-            "cleaner-1",
-            "--site",
-            site_s,
-            "--connect",
-            &ep,
-            "--time-scale",
-            "50",
-            "--poll-s",
-            "0.5",
-        ],
+        &["--id", "cleaner-1", "--site", site_s, "--connect", &ep, "--time-scale", "50", "--poll-s", "0.5"],
     );
     let p = tokio::time::timeout(Duration::from_secs(60), async {
         loop {
             let sample = progress.recv_async().await.expect("progress stream");
-            let p: Progress = proto::decode(
-                &sample.payload().to_bytes(),
-                node::format_of(sample.encoding()),
-            )
-            .expect("valid progress");
+            let p: Progress = proto::decode(&sample.payload().to_bytes(), node::format_of(sample.encoding()))
+                .expect("valid progress");
             if p.cells_done > 0 {
                 return p;
             }

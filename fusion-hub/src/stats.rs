@@ -1,0 +1,179 @@
+//! Per-second samples of who is present, and their aggregation over windows: people
+//! counts, mask and posture shares, groups, violations, and per-zone counts.
+
+use std::collections::{BTreeMap, VecDeque};
+
+use proto::{MaskState, Posture};
+
+pub const POSTURES: [Posture; 6] =
+    [Posture::Standing, Posture::Sitting, Posture::Walking, Posture::Lying, Posture::Other, Posture::Unknown];
+
+pub fn posture_name(p: Posture) -> &'static str {
+    match p {
+        Posture::Standing => "standing",
+        Posture::Sitting => "sitting",
+        Posture::Walking => "walking",
+        Posture::Lying => "lying",
+        Posture::Other => "other",
+        Posture::Unknown => "unknown",
+    }
+}
+
+pub fn parse_posture(s: &str) -> Option<Posture> {
+    POSTURES.iter().copied().find(|p| posture_name(*p) == s)
+}
+
+/// What one second looked like.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Sample {
+    pub sec: u64,
+    pub people: u32,
+    /// masked, unmasked, unknown
+    pub masks: [u32; 3],
+    pub postures: [u32; 6],
+    pub groups: u32,
+    pub max_group: u32,
+    pub violations: u32,
+    pub zone_people: Vec<u32>,
+}
+
+impl Sample {
+    pub fn count(&mut self, mask: MaskState, posture: Posture) {
+        self.people += 1;
+        self.masks[match mask {
+            MaskState::Masked => 0,
+            MaskState::Unmasked => 1,
+            MaskState::Unknown => 2,
+        }] += 1;
+        let k = POSTURES.iter().position(|p| *p == posture).unwrap_or(5);
+        self.postures[k] += 1;
+    }
+}
+
+/// Sums of samples: enough to give means, peaks and shares.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Aggregate {
+    pub seconds: u32,
+    pub people_sum: u64,
+    pub people_peak: u32,
+    pub masks: [u64; 3],
+    pub postures: [u64; 6],
+    pub groups_sum: u64,
+    pub max_group: u32,
+    pub violations_sum: u64,
+    pub zone_sum: Vec<u64>,
+    pub zone_peak: Vec<u32>,
+}
+
+impl Aggregate {
+    pub fn add(&mut self, s: &Sample) {
+        self.seconds += 1;
+        self.people_sum += u64::from(s.people);
+        self.people_peak = self.people_peak.max(s.people);
+        for k in 0..3 {
+            self.masks[k] += u64::from(s.masks[k]);
+        }
+        for k in 0..6 {
+            self.postures[k] += u64::from(s.postures[k]);
+        }
+        self.groups_sum += u64::from(s.groups);
+        self.max_group = self.max_group.max(s.max_group);
+        self.violations_sum += u64::from(s.violations);
+        if self.zone_sum.len() < s.zone_people.len() {
+            self.zone_sum.resize(s.zone_people.len(), 0);
+            self.zone_peak.resize(s.zone_people.len(), 0);
+        }
+        for (k, z) in s.zone_people.iter().enumerate() {
+            self.zone_sum[k] += u64::from(*z);
+            self.zone_peak[k] = self.zone_peak[k].max(*z);
+        }
+    }
+
+    pub fn mean(&self, sum: u64) -> f32 {
+        if self.seconds == 0 {
+            0.0
+        } else {
+            sum as f32 / self.seconds as f32
+        }
+    }
+
+    pub fn mask_share(&self) -> proto::MaskShare {
+        let t = self.masks.iter().sum::<u64>();
+        let f = |v: u64| if t == 0 { 0.0 } else { v as f32 / t as f32 };
+        proto::MaskShare { masked: f(self.masks[0]), unmasked: f(self.masks[1]), unknown: f(self.masks[2]) }
+    }
+
+    pub fn posture_share(&self) -> BTreeMap<String, f32> {
+        let t = self.postures.iter().sum::<u64>();
+        POSTURES
+            .iter()
+            .zip(self.postures)
+            .filter(|(_, v)| *v > 0)
+            .map(|(p, v)| (posture_name(*p).to_string(), v as f32 / t.max(1) as f32))
+            .collect()
+    }
+}
+
+/// Samples of the last `max_len_s` seconds, and the running aggregate of all of them.
+#[derive(Debug, Clone, Default)]
+pub struct Samples {
+    recent: VecDeque<Sample>,
+    all: Aggregate,
+    max_len_s: u32,
+}
+
+impl Samples {
+    pub fn new(max_len_s: u32) -> Samples {
+        Samples { recent: VecDeque::new(), all: Aggregate::default(), max_len_s: max_len_s.max(1) }
+    }
+
+    pub fn push(&mut self, s: Sample) {
+        self.all.add(&s);
+        let keep_from = s.sec.saturating_sub(u64::from(self.max_len_s));
+        self.recent.push_back(s);
+        while self.recent.front().is_some_and(|x| x.sec <= keep_from) {
+            self.recent.pop_front();
+        }
+    }
+
+    /// The aggregate of the seconds in (now - len, now], or of everything for `None`.
+    pub fn window(&self, now_sec: u64, len_s: Option<u32>) -> Aggregate {
+        match len_s {
+            None => self.all.clone(),
+            Some(len) => {
+                let from = now_sec.saturating_sub(u64::from(len));
+                let mut a = Aggregate::default();
+                self.recent.iter().filter(|s| s.sec > from && s.sec <= now_sec).for_each(|s| a.add(s));
+                a
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn window_aggregates_means_peaks_and_shares() {
+        let mut s = Samples::new(5);
+        for sec in 1..=8u64 {
+            let mut x = Sample { sec, zone_people: vec![0], ..Default::default() };
+            for k in 0..sec {
+                x.count(if k % 2 == 0 { MaskState::Masked } else { MaskState::Unknown }, Posture::Sitting);
+            }
+            x.zone_people[0] = sec as u32;
+            s.push(x);
+        }
+        // Seconds 4..=8 hold 4+5+6+7+8 = 30 people-seconds.
+        let w = s.window(8, Some(5));
+        assert_eq!((w.seconds, w.people_sum, w.people_peak), (5, 30, 8));
+        assert!((w.mean(w.people_sum) - 6.0).abs() < 1e-6);
+        assert_eq!(w.zone_peak, vec![8]);
+        let m = w.mask_share();
+        assert!((m.masked - 16.0 / 30.0).abs() < 1e-6 && (m.unknown - 14.0 / 30.0).abs() < 1e-6 && m.unmasked == 0.0);
+        assert_eq!(w.posture_share().get("sitting"), Some(&1.0));
+        let all = s.window(8, None);
+        assert_eq!((all.seconds, all.people_sum), (8, 36));
+    }
+}

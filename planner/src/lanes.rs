@@ -1,0 +1,369 @@
+//! Lanes (straight runs of cells along one axis) and the orders a cleaner visits them in:
+//! boustrophedon regions chained nearest-first, or lanes chained greedily one by one.
+
+use site::GridGeometry;
+
+use crate::dose::DoseModel;
+use crate::sim::dist;
+
+/// Which way lanes run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum Axis {
+    /// Along rows: west-east lanes.
+    X,
+    /// Along columns: south-north lanes.
+    Y,
+}
+
+impl Axis {
+    /// Number of lines (rows for X) and cells along each.
+    fn shape(self, g: &GridGeometry) -> (u32, u32) {
+        match self {
+            Axis::X => (g.height, g.width),
+            Axis::Y => (g.width, g.height),
+        }
+    }
+
+    /// The cell at position `at` of line `line`.
+    pub(crate) fn cell(self, line: u32, at: u32) -> (u32, u32) {
+        match self {
+            Axis::X => (at, line),
+            Axis::Y => (line, at),
+        }
+    }
+
+    fn unit(self, forward: bool) -> [f64; 2] {
+        let s = if forward { 1.0 } else { -1.0 };
+        match self {
+            Axis::X => [s, 0.0],
+            Axis::Y => [0.0, s],
+        }
+    }
+}
+
+/// Cells `lo..=hi` of one line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Lane {
+    pub line: u32,
+    pub lo: u32,
+    pub hi: u32,
+}
+
+/// A lane and the way it is driven: forward is increasing position along the line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Visit {
+    pub lane: usize,
+    pub forward: bool,
+}
+
+/// The runs of `want` cells along `axis`, sorted by line then position. Runs of one line
+/// separated by at most `max_gap` cells, all of them `bridge`, become one lane.
+pub(crate) fn lanes(
+    g: &GridGeometry,
+    axis: Axis,
+    want: impl Fn(u32, u32) -> bool,
+    bridge: impl Fn(u32, u32) -> bool,
+    max_gap: u32,
+) -> Vec<Lane> {
+    let (lines, along) = axis.shape(g);
+    let mut out: Vec<Lane> = Vec::new();
+    for line in 0..lines {
+        let first = out.len();
+        let mut start: Option<u32> = None;
+        for at in 0..=along {
+            let hit = at < along && {
+                let (i, j) = axis.cell(line, at);
+                want(i, j)
+            };
+            match (hit, start) {
+                (true, None) => start = Some(at),
+                (false, Some(lo)) => {
+                    let run = Lane { line, lo, hi: at - 1 };
+                    let merged = out[first..].last_mut().filter(|prev| {
+                        run.lo - prev.hi - 1 <= max_gap
+                            && (prev.hi + 1..run.lo).all(|k| {
+                                let (i, j) = axis.cell(line, k);
+                                bridge(i, j)
+                            })
+                    });
+                    match merged {
+                        Some(prev) => prev.hi = run.hi,
+                        None => out.push(run),
+                    }
+                    start = None;
+                }
+                _ => {}
+            }
+        }
+    }
+    out
+}
+
+/// Where a visit starts and ends, as cells.
+pub(crate) fn ends(axis: Axis, lane: &Lane, forward: bool) -> ((u32, u32), (u32, u32)) {
+    let (a, b) = if forward {
+        (lane.lo, lane.hi)
+    } else {
+        (lane.hi, lane.lo)
+    };
+    (axis.cell(lane.line, a), axis.cell(lane.line, b))
+}
+
+/// Estimated seconds to get from `from` (heading `heading`) to `to` and set off along
+/// `dir`: straight-line travel at top speed, the turns, and a stop's lost time per turn.
+fn transfer_s(
+    model: &DoseModel,
+    from: [f64; 2],
+    heading: Option<[f64; 2]>,
+    to: [f64; 2],
+    dir: [f64; 2],
+) -> f64 {
+    let stop_s = model.top_speed() / model.accel();
+    let turn = |a: Option<[f64; 2]>, b: [f64; 2]| -> f64 {
+        let Some(a) = a else { return 0.0 };
+        let angle = (a[0] * b[0] + a[1] * b[1]).clamp(-1.0, 1.0).acos();
+        if angle > 1e-3 {
+            model.turn_time_s(angle) + stop_s
+        } else {
+            0.0
+        }
+    };
+    let d = dist(from, to);
+    if d < 1e-9 {
+        return turn(heading, dir);
+    }
+    let u = [(to[0] - from[0]) / d, (to[1] - from[1]) / d];
+    d / model.top_speed() + turn(heading, u) + turn(Some(u), dir)
+}
+
+/// Lanes grouped into boustrophedon regions: stacks of lanes on consecutive lines, one
+/// per line, where neither neighbour line splits or merges. `max_shift` also ends a
+/// region where a lane's ends move by more than that many cells from the lane below,
+/// since a zig-zag turning there would travel along the step.
+pub(crate) fn regions(lanes: &[Lane], max_shift: Option<u32>) -> Vec<Vec<usize>> {
+    let mut regions: Vec<Vec<usize>> = Vec::new();
+    let mut region_of = vec![usize::MAX; lanes.len()];
+    let overlaps = |a: &Lane, b: &Lane| a.lo <= b.hi && b.lo <= a.hi;
+    // Lanes are sorted by line, so each line is one slice.
+    let mut line_start = vec![0usize];
+    for k in 1..lanes.len() {
+        if lanes[k].line != lanes[k - 1].line {
+            line_start.push(k);
+        }
+    }
+    line_start.push(lanes.len());
+    for w in 0..line_start.len() - 1 {
+        let cur = line_start[w]..line_start[w + 1];
+        let prev = if w > 0 {
+            line_start[w - 1]..line_start[w]
+        } else {
+            0..0
+        };
+        for c in cur.clone() {
+            let l = &lanes[c];
+            let below: Vec<usize> = prev
+                .clone()
+                .filter(|&p| lanes[p].line + 1 == l.line && overlaps(&lanes[p], l))
+                .collect();
+            let joined = match below.as_slice() {
+                [p] => {
+                    let above = cur.clone().filter(|&q| overlaps(&lanes[*p], &lanes[q])).count();
+                    let shift_ok = max_shift.is_none_or(|s| {
+                        lanes[*p].lo.abs_diff(l.lo) <= s && lanes[*p].hi.abs_diff(l.hi) <= s
+                    });
+                    (above == 1 && shift_ok).then_some(region_of[*p])
+                }
+                _ => None,
+            };
+            match joined {
+                Some(r) => {
+                    regions[r].push(c);
+                    region_of[c] = r;
+                }
+                None => {
+                    region_of[c] = regions.len();
+                    regions.push(vec![c]);
+                }
+            }
+        }
+    }
+    regions
+}
+
+/// Zig-zag through each region, regions chained nearest-first: from wherever the robot
+/// is, the region and entry corner (bottom or top, either end) cheapest to reach.
+pub(crate) fn order_regions(
+    g: &GridGeometry,
+    axis: Axis,
+    lanes: &[Lane],
+    regions: &[Vec<usize>],
+    model: &DoseModel,
+    start: [f64; 2],
+) -> Vec<Visit> {
+    let centre = |c: (u32, u32)| g.centre(c.0, c.1);
+    let tour = |r: &[usize], from_bottom: bool, first_forward: bool| -> Vec<Visit> {
+        let mut idx: Vec<usize> = r.to_vec();
+        if !from_bottom {
+            idx.reverse();
+        }
+        idx.into_iter()
+            .enumerate()
+            .map(|(k, lane)| Visit {
+                lane,
+                forward: first_forward == (k % 2 == 0),
+            })
+            .collect()
+    };
+    let mut done = vec![false; regions.len()];
+    let mut out = Vec::new();
+    let (mut pos, mut heading) = (start, None);
+    for _ in 0..regions.len() {
+        let mut best: Option<(f64, usize, bool, bool)> = None;
+        for (r, reg) in regions.iter().enumerate() {
+            if done[r] {
+                continue;
+            }
+            for from_bottom in [true, false] {
+                for first_forward in [true, false] {
+                    let lane = if from_bottom { reg[0] } else { reg[reg.len() - 1] };
+                    let (entry, _) = ends(axis, &lanes[lane], first_forward);
+                    let est = transfer_s(model, pos, heading, centre(entry), axis.unit(first_forward));
+                    if best.is_none_or(|b| est < b.0) {
+                        best = Some((est, r, from_bottom, first_forward));
+                    }
+                }
+            }
+        }
+        let Some((_, r, from_bottom, first_forward)) = best else {
+            break;
+        };
+        done[r] = true;
+        let visits = tour(&regions[r], from_bottom, first_forward);
+        if let Some(last) = visits.last() {
+            let (_, exit) = ends(axis, &lanes[last.lane], last.forward);
+            pos = centre(exit);
+            heading = Some(axis.unit(last.forward));
+        }
+        out.extend(visits);
+    }
+    out
+}
+
+/// Lanes chained one at a time: from wherever the robot is, the lane and direction
+/// cheapest to reach and start.
+pub(crate) fn order_greedy(
+    g: &GridGeometry,
+    axis: Axis,
+    lanes: &[Lane],
+    model: &DoseModel,
+    start: [f64; 2],
+) -> Vec<Visit> {
+    let centre = |c: (u32, u32)| g.centre(c.0, c.1);
+    let mut done = vec![false; lanes.len()];
+    let mut out = Vec::with_capacity(lanes.len());
+    let (mut pos, mut heading) = (start, None);
+    for _ in 0..lanes.len() {
+        let mut best: Option<(f64, Visit)> = None;
+        for (k, lane) in lanes.iter().enumerate() {
+            if done[k] {
+                continue;
+            }
+            for forward in [true, false] {
+                let (entry, _) = ends(axis, lane, forward);
+                let est = transfer_s(model, pos, heading, centre(entry), axis.unit(forward));
+                if best.is_none_or(|b| est < b.0) {
+                    best = Some((est, Visit { lane: k, forward }));
+                }
+            }
+        }
+        let Some((_, v)) = best else { break };
+        done[v.lane] = true;
+        let (_, exit) = ends(axis, &lanes[v.lane], v.forward);
+        pos = centre(exit);
+        heading = Some(axis.unit(v.forward));
+        out.push(v);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grid(width: u32, height: u32) -> GridGeometry {
+        GridGeometry {
+            origin_m: [0.0, 0.0],
+            resolution_m: 0.1,
+            width,
+            height,
+        }
+    }
+
+    /// Cells drawn as text, bottom row LAST (as on a map): `x` wanted, `.` bridgeable,
+    /// `#` neither.
+    fn art(rows: &[&str]) -> (GridGeometry, Vec<char>) {
+        let g = grid(rows[0].len() as u32, rows.len() as u32);
+        let mut cells = vec!['#'; g.len()];
+        for (r, row) in rows.iter().enumerate() {
+            let j = rows.len() as u32 - 1 - r as u32;
+            for (i, ch) in row.chars().enumerate() {
+                cells[g.index(i as u32, j)] = ch;
+            }
+        }
+        (g, cells)
+    }
+
+    #[test]
+    fn lanes_bridge_short_free_gaps_only() {
+        // (rows, axis, max gap, lanes as (line, lo, hi))
+        let cases: [(&[&str], Axis, u32, Vec<(u32, u32, u32)>); 4] = [
+            (&["xx..xx#x"], Axis::X, 0, vec![(0, 0, 1), (0, 4, 5), (0, 7, 7)]),
+            (&["xx..xx#x"], Axis::X, 2, vec![(0, 0, 5), (0, 7, 7)]),
+            (&["xx..xx#x"], Axis::X, 1, vec![(0, 0, 1), (0, 4, 5), (0, 7, 7)]),
+            (&["x.", "xx"], Axis::Y, 0, vec![(0, 0, 1), (1, 0, 0)]),
+        ];
+        for (rows, axis, gap, want) in cases {
+            let (g, cells) = art(rows);
+            let got: Vec<(u32, u32, u32)> = lanes(
+                &g,
+                axis,
+                |i, j| cells[g.index(i, j)] == 'x',
+                |i, j| cells[g.index(i, j)] != '#',
+                gap,
+            )
+            .iter()
+            .map(|l| (l.line, l.lo, l.hi))
+            .collect();
+            assert_eq!(got, want, "{rows:?} {axis:?} gap {gap}");
+        }
+    }
+
+    #[test]
+    fn regions_split_where_an_obstacle_splits_the_lines() {
+        // A block in the middle: below it one region, beside it two, above it one.
+        let rows = ["xxxxxx", "xx##xx", "xx##xx", "xxxxxx"];
+        let (g, cells) = art(&rows);
+        let ls = lanes(&g, Axis::X, |i, j| cells[g.index(i, j)] == 'x', |_, _| false, 0);
+        let regs = regions(&ls, None);
+        let shape: Vec<Vec<(u32, u32)>> = regs
+            .iter()
+            .map(|r| r.iter().map(|&k| (ls[k].line, ls[k].lo)).collect())
+            .collect();
+        assert_eq!(
+            shape,
+            vec![
+                vec![(0, 0)],
+                vec![(1, 0), (2, 0)],
+                vec![(1, 4), (2, 4)],
+                vec![(3, 0)],
+            ]
+        );
+        // A zig-zag over one region alternates direction.
+        let order = order_regions(&g, Axis::X, &ls, &regs, &DoseModel::default(), g.centre(0, 0));
+        assert_eq!(order.len(), ls.len());
+        assert!(order.windows(2).any(|w| w[0].forward != w[1].forward));
+        let mut seen: Vec<usize> = order.iter().map(|v| v.lane).collect();
+        seen.sort_unstable();
+        assert_eq!(seen, (0..ls.len()).collect::<Vec<_>>());
+    }
+}

@@ -1,0 +1,334 @@
+//! The three planners over the same heat: `uniform` (the paper's baseline zig-zag),
+//! `paper` (the same zig-zag with the paper's dwell rule and adaptive velocity) and
+//! `proxemap` (needy cells only, in lanes ordered to save turns and dead travel).
+
+use crate::dose::DoseModel;
+use crate::floor::{Floor, RouteStats};
+use crate::heat::demand;
+use crate::lanes::{ends, lanes, order_greedy, order_regions, regions, Axis, Lane, Visit};
+use crate::sim::{simulate, PlanCost, Step};
+use crate::PlanError;
+
+/// A plan and what it costs under the dose model it was made for.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Plan {
+    /// Which planner and variant made it.
+    pub label: String,
+    pub start_m: [f64; 2],
+    pub steps: Vec<Step>,
+    /// As measured by [`crate::simulate`].
+    pub cost: PlanCost,
+    #[serde(skip)]
+    pub routes: RouteStats,
+}
+
+impl Plan {
+    /// The steps as the wire carries them. Steps not sprayed have `dwell_s` 0; a
+    /// cleaner must not report those cells as cleaned.
+    pub fn to_proto_steps(&self) -> Vec<proto::PlanStep> {
+        self.steps
+            .iter()
+            .map(|s| proto::PlanStep {
+                cell: s.cell,
+                pos_map_m: [s.pos_map_m[0] as f32, s.pos_map_m[1] as f32],
+                dwell_s: if s.spray { s.dwell_s as f32 } else { 0.0 },
+                speed_mps: s.speed_mps as f32,
+            })
+            .collect()
+    }
+}
+
+/// How `proxemap` groups and orders its lanes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum Order {
+    /// Boustrophedon regions, each zig-zagged, chained nearest-first.
+    Regions,
+    /// Lanes chained one by one, nearest-first, each in the cheaper direction.
+    Greedy,
+}
+
+/// One way of making a `proxemap` plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct Variant {
+    pub axis: Axis,
+    pub order: Order,
+    /// Needy runs of a line this close (in free cells) are driven as one lane, passing
+    /// the gap with the valve closed instead of ending the lane.
+    pub max_gap_cells: u32,
+}
+
+impl Variant {
+    pub fn label(&self) -> String {
+        let order = match self.order {
+            Order::Regions => "regions",
+            Order::Greedy => "greedy",
+        };
+        format!("{order}-{:?}-gap{}", self.axis, self.max_gap_cells).to_lowercase()
+    }
+}
+
+/// The variants `proxemap` tries; it keeps the fastest. Chosen by measurement on the
+/// demo site (see the crate docs and `plan-bench --variants`).
+pub const VARIANTS: [Variant; 4] = [
+    Variant {
+        axis: Axis::X,
+        order: Order::Regions,
+        max_gap_cells: 3,
+    },
+    Variant {
+        axis: Axis::Y,
+        order: Order::Regions,
+        max_gap_cells: 3,
+    },
+    Variant {
+        axis: Axis::X,
+        order: Order::Greedy,
+        max_gap_cells: 3,
+    },
+    Variant {
+        axis: Axis::Y,
+        order: Order::Greedy,
+        max_gap_cells: 3,
+    },
+];
+
+/// The baseline: a zig-zag over every floor cell, each sprayed for `uniform_cell_s`
+/// (or longer where the top speed cannot cross it that fast).
+pub fn uniform(floor: &Floor, model: &DoseModel, start: [f64; 2]) -> Result<Plan, PlanError> {
+    model.check()?;
+    let c = floor.grid().resolution_m;
+    let speed = model.crossing_speed_mps(model.uniform_cell_s, c);
+    zigzag(floor, model, start, "uniform", |_, _| Step {
+        dwell_s: c / speed,
+        speed_mps: speed,
+        spray: true,
+        ..blank()
+    })
+}
+
+/// The robot paper's selective cleaning: the same zig-zag, each cell crossed at the
+/// speed that sprays it for its needed time (capped at the top speed). Its sprayer has
+/// no valve per cell: it sprays the whole way, so cells needing nothing get what the
+/// top speed gives them. (Table 1's liquid per minute, 0.038 vs 0.040 L/min for
+/// regular and selective, shows the paper's robot spraying throughout.)
+pub fn paper(floor: &Floor, model: &DoseModel, heat: &[f64], start: [f64; 2]) -> Result<Plan, PlanError> {
+    paper_with(floor, model, heat, start, true)
+}
+
+/// `paper` with a valve: closed over cells needing nothing. Not the paper's robot; it
+/// shows how much of `proxemap`'s saving the valve alone would give.
+pub fn paper_valved(
+    floor: &Floor,
+    model: &DoseModel,
+    heat: &[f64],
+    start: [f64; 2],
+) -> Result<Plan, PlanError> {
+    paper_with(floor, model, heat, start, false)
+}
+
+fn paper_with(
+    floor: &Floor,
+    model: &DoseModel,
+    heat: &[f64],
+    start: [f64; 2],
+    spray_cold: bool,
+) -> Result<Plan, PlanError> {
+    model.check()?;
+    let need = demand(floor, model, heat)?;
+    let g = *floor.grid();
+    let c = g.resolution_m;
+    let label = if spray_cold { "paper" } else { "paper-valved" };
+    zigzag(floor, model, start, label, |i, j| {
+        let need = need[g.index(i, j)];
+        let speed = model.crossing_speed_mps(need, c);
+        let spray = spray_cold || need > 0.0;
+        Step {
+            dwell_s: if spray { c / speed } else { 0.0 },
+            speed_mps: speed,
+            spray,
+            ..blank()
+        }
+    })
+}
+
+/// Proxemap's plan: only the cells whose heat needs spraying, each getting at least
+/// what `paper` gives it, in lanes ordered to save turns and dead travel, moving between
+/// lanes along routes around obstacles with the valve closed. The fastest of
+/// [`VARIANTS`].
+pub fn proxemap(floor: &Floor, model: &DoseModel, heat: &[f64], start: [f64; 2]) -> Result<Plan, PlanError> {
+    model.check()?;
+    let need = demand(floor, model, heat)?;
+    proxemap_for(floor, model, &need, start)
+}
+
+/// `proxemap` over a demand map (spray seconds per cell, as [`crate::demand`] makes;
+/// 0 = nothing), e.g. the cells still outstanding.
+pub fn proxemap_for(
+    floor: &Floor,
+    model: &DoseModel,
+    need: &[f64],
+    start: [f64; 2],
+) -> Result<Plan, PlanError> {
+    let mut best: Option<Plan> = None;
+    for v in VARIANTS {
+        let p = proxemap_variant(floor, model, need, start, v)?;
+        if best.as_ref().is_none_or(|b| p.cost.time_s < b.cost.time_s) {
+            best = Some(p);
+        }
+    }
+    best.ok_or(PlanError::NoVariant)
+}
+
+/// `proxemap` made one particular way.
+pub fn proxemap_variant(
+    floor: &Floor,
+    model: &DoseModel,
+    need: &[f64],
+    start: [f64; 2],
+    variant: Variant,
+) -> Result<Plan, PlanError> {
+    model.check()?;
+    let g = *floor.grid();
+    if need.len() != g.len() {
+        return Err(PlanError::HeatSize {
+            got: need.len(),
+            want: g.len(),
+        });
+    }
+    let c = g.resolution_m;
+    let needy = |i: u32, j: u32| floor.is_floor(i, j) && need[g.index(i, j)] > 0.0;
+    let ls = lanes(&g, variant.axis, needy, |i, j| floor.is_floor(i, j), variant.max_gap_cells);
+    let start = snapped(floor, start)?;
+    let order = match variant.order {
+        Order::Regions => {
+            let regs = regions(&ls, Some(variant.max_gap_cells.max(2)));
+            order_regions(&g, variant.axis, &ls, &regs, model, start)
+        }
+        Order::Greedy => order_greedy(&g, variant.axis, &ls, model, start),
+    };
+    let label = format!("proxemap/{}", variant.label());
+    build(floor, model, start, &label, variant.axis, &ls, &order, |i, j| {
+        let need = need[g.index(i, j)];
+        let speed = model.crossing_speed_mps(need, c);
+        Step {
+            dwell_s: if need > 0.0 { c / speed } else { 0.0 },
+            speed_mps: speed,
+            spray: need > 0.0,
+            ..blank()
+        }
+    })
+}
+
+/// The baseline zig-zag: lanes of every floor cell along rows, in boustrophedon regions.
+fn zigzag(
+    floor: &Floor,
+    model: &DoseModel,
+    start: [f64; 2],
+    label: &str,
+    step: impl Fn(u32, u32) -> Step,
+) -> Result<Plan, PlanError> {
+    let g = *floor.grid();
+    let ls = lanes(&g, Axis::X, |i, j| floor.is_floor(i, j), |_, _| false, 0);
+    let start = snapped(floor, start)?;
+    let regs = regions(&ls, None);
+    let order = order_regions(&g, Axis::X, &ls, &regs, model, start);
+    build(floor, model, start, label, Axis::X, &ls, &order, step)
+}
+
+/// Where a plan starts: `start` itself on the floor, else refused when too far from it.
+fn snapped(floor: &Floor, start: [f64; 2]) -> Result<[f64; 2], PlanError> {
+    floor
+        .snap(start)
+        .map(|_| start)
+        .ok_or(PlanError::StartOffFloor { x: start[0], y: start[1] })
+}
+
+fn blank() -> Step {
+    Step {
+        cell: [0, 0],
+        pos_map_m: [0.0, 0.0],
+        dwell_s: 0.0,
+        speed_mps: 0.0,
+        spray: false,
+    }
+}
+
+/// Lays the visits out as steps, with transits between lanes that are not adjacent, and
+/// costs the result.
+#[allow(clippy::too_many_arguments)]
+fn build(
+    floor: &Floor,
+    model: &DoseModel,
+    start: [f64; 2],
+    label: &str,
+    axis: Axis,
+    lanes: &[Lane],
+    order: &[Visit],
+    step: impl Fn(u32, u32) -> Step,
+) -> Result<Plan, PlanError> {
+    let top = model.top_speed();
+    let mut steps: Vec<Step> = Vec::new();
+    let mut routes = RouteStats::default();
+    let mut pos = start;
+    let mut at: Option<(u32, u32)> = None;
+    // A start beside the floor (a robot pressed against furniture) first steps onto it.
+    if let Some((i, j)) = floor.snap(start).filter(|_| {
+        floor
+            .cell_of(start)
+            .is_none_or(|(i, j)| !floor.is_floor(i, j))
+    }) {
+        pos = floor.centre(i, j);
+        steps.push(Step {
+            cell: [i, j],
+            pos_map_m: pos,
+            speed_mps: top,
+            ..blank()
+        });
+        at = Some((i, j));
+    }
+    for v in order {
+        let lane = &lanes[v.lane];
+        let (entry, _) = ends(axis, lane, v.forward);
+        let adjacent = at.is_some_and(|(i, j)| i.abs_diff(entry.0) + j.abs_diff(entry.1) <= 1);
+        if !adjacent {
+            let target = floor.centre(entry.0, entry.1);
+            let (path, kind) = floor.route(pos, target).ok_or(PlanError::Unreachable {
+                cell: [entry.0, entry.1],
+            })?;
+            routes.add(kind);
+            for &wp in &path[..path.len().saturating_sub(1)] {
+                let (i, j) = floor.cell_of(wp).unwrap_or(entry);
+                steps.push(Step {
+                    cell: [i, j],
+                    pos_map_m: wp,
+                    speed_mps: top,
+                    ..blank()
+                });
+            }
+        }
+        let cells: Box<dyn Iterator<Item = u32>> = if v.forward {
+            Box::new(lane.lo..=lane.hi)
+        } else {
+            Box::new((lane.lo..=lane.hi).rev())
+        };
+        for at_k in cells {
+            let (i, j) = axis.cell(lane.line, at_k);
+            let centre = floor.centre(i, j);
+            steps.push(Step {
+                cell: [i, j],
+                pos_map_m: centre,
+                ..step(i, j)
+            });
+            pos = centre;
+            at = Some((i, j));
+        }
+    }
+    let cost = simulate(model, floor.grid().resolution_m, start, &steps).cost;
+    Ok(Plan {
+        label: label.to_string(),
+        start_m: start,
+        steps,
+        cost,
+        routes,
+    })
+}
