@@ -7,7 +7,7 @@ use std::time::Instant;
 use crate::dose::DoseModel;
 use crate::floor::{Floor, RouteStats};
 use crate::heat::demand;
-use crate::plans::{paper, paper_valved, proxemap_for, proxemap_variant, uniform, Plan, VARIANTS};
+use crate::plans::{paper, paper_valved, proxemap_for, proxemap_variant, uniform, Plan, Variant};
 use crate::split::{split, Cleaner};
 use crate::PlanError;
 
@@ -83,7 +83,7 @@ pub fn bench(
         p.label = format!("proxemap ({})", p.label.trim_start_matches("proxemap/"));
     }
     if variants {
-        for v in VARIANTS {
+        for v in Variant::all() {
             plans.push(timed(&|| proxemap_variant(floor, model, &need, start, v))?);
         }
     }

@@ -16,14 +16,6 @@ pub enum Axis {
 }
 
 impl Axis {
-    /// Number of lines (rows for X) and cells along each.
-    fn shape(self, g: &GridGeometry) -> (u32, u32) {
-        match self {
-            Axis::X => (g.height, g.width),
-            Axis::Y => (g.width, g.height),
-        }
-    }
-
     /// The cell at position `at` of line `line`.
     pub(crate) fn cell(self, line: u32, at: u32) -> (u32, u32) {
         match self {
@@ -41,12 +33,44 @@ impl Axis {
     }
 }
 
-/// Cells `lo..=hi` of one line.
+/// Cells `lo..=hi` of one line along `axis`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct Lane {
+    pub axis: Axis,
     pub line: u32,
     pub lo: u32,
     pub hi: u32,
+}
+
+impl Lane {
+    /// The cells in driving order.
+    pub(crate) fn cells(&self, forward: bool) -> impl Iterator<Item = (u32, u32)> + '_ {
+        let n = self.hi - self.lo;
+        (0..=n).map(move |k| {
+            let at = if forward { self.lo + k } else { self.hi - k };
+            self.axis.cell(self.line, at)
+        })
+    }
+}
+
+/// The cells `lanes` may take: those of a box `[i0, i1] x [j0, j1]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Bounds {
+    pub i0: u32,
+    pub j0: u32,
+    pub i1: u32,
+    pub j1: u32,
+}
+
+impl Bounds {
+    pub(crate) fn all(g: &GridGeometry) -> Bounds {
+        Bounds {
+            i0: 0,
+            j0: 0,
+            i1: g.width.saturating_sub(1),
+            j1: g.height.saturating_sub(1),
+        }
+    }
 }
 
 /// A lane and the way it is driven: forward is increasing position along the line.
@@ -56,29 +80,39 @@ pub(crate) struct Visit {
     pub forward: bool,
 }
 
-/// The runs of `want` cells along `axis`, sorted by line then position. Runs of one line
-/// separated by at most `max_gap` cells, all of them `bridge`, become one lane.
+/// The runs of `want` cells along `axis` within `b`, sorted by line then position. Runs
+/// of one line separated by at most `max_gap` cells, all of them `bridge`, become one
+/// lane.
 pub(crate) fn lanes(
-    g: &GridGeometry,
+    b: Bounds,
     axis: Axis,
     want: impl Fn(u32, u32) -> bool,
     bridge: impl Fn(u32, u32) -> bool,
     max_gap: u32,
 ) -> Vec<Lane> {
-    let (lines, along) = axis.shape(g);
+    let (lines, along) = match axis {
+        Axis::X => (b.j0..=b.j1, b.i0..=b.i1),
+        Axis::Y => (b.i0..=b.i1, b.j0..=b.j1),
+    };
     let mut out: Vec<Lane> = Vec::new();
-    for line in 0..lines {
+    for line in lines {
         let first = out.len();
         let mut start: Option<u32> = None;
-        for at in 0..=along {
-            let hit = at < along && {
+        let end = *along.end() + 1;
+        for at in *along.start()..=end {
+            let hit = at < end && {
                 let (i, j) = axis.cell(line, at);
                 want(i, j)
             };
             match (hit, start) {
                 (true, None) => start = Some(at),
                 (false, Some(lo)) => {
-                    let run = Lane { line, lo, hi: at - 1 };
+                    let run = Lane {
+                        axis,
+                        line,
+                        lo,
+                        hi: at - 1,
+                    };
                     let merged = out[first..].last_mut().filter(|prev| {
                         run.lo - prev.hi - 1 <= max_gap
                             && (prev.hi + 1..run.lo).all(|k| {
@@ -100,13 +134,58 @@ pub(crate) fn lanes(
 }
 
 /// Where a visit starts and ends, as cells.
-pub(crate) fn ends(axis: Axis, lane: &Lane, forward: bool) -> ((u32, u32), (u32, u32)) {
+pub(crate) fn ends(lane: &Lane, forward: bool) -> ((u32, u32), (u32, u32)) {
     let (a, b) = if forward {
         (lane.lo, lane.hi)
     } else {
         (lane.hi, lane.lo)
     };
-    (axis.cell(lane.line, a), axis.cell(lane.line, b))
+    (lane.axis.cell(lane.line, a), lane.axis.cell(lane.line, b))
+}
+
+/// The 8-connected areas of `want` cells: per cell its area (or `usize::MAX`), and
+/// each area's bounding box, numbered in the order their first cells come in the grid.
+pub(crate) fn areas(g: &GridGeometry, want: impl Fn(u32, u32) -> bool) -> (Vec<usize>, Vec<Bounds>) {
+    let (w, h) = (g.width as i64, g.height as i64);
+    let mut label = vec![usize::MAX; g.len()];
+    let mut boxes: Vec<Bounds> = Vec::new();
+    for start in 0..g.len() {
+        let (si, sj) = ((start as i64 % w) as u32, (start as i64 / w) as u32);
+        if label[start] != usize::MAX || !want(si, sj) {
+            continue;
+        }
+        let id = boxes.len();
+        let mut b = Bounds {
+            i0: si,
+            j0: sj,
+            i1: si,
+            j1: sj,
+        };
+        label[start] = id;
+        let mut stack = vec![start];
+        while let Some(k) = stack.pop() {
+            let (i, j) = (k as i64 % w, k as i64 / w);
+            b.i0 = b.i0.min(i as u32);
+            b.i1 = b.i1.max(i as u32);
+            b.j0 = b.j0.min(j as u32);
+            b.j1 = b.j1.max(j as u32);
+            for dj in -1..=1 {
+                for di in -1..=1 {
+                    let (ni, nj) = (i + di, j + dj);
+                    if ni < 0 || nj < 0 || ni >= w || nj >= h {
+                        continue;
+                    }
+                    let n = (nj * w + ni) as usize;
+                    if label[n] == usize::MAX && want(ni as u32, nj as u32) {
+                        label[n] = id;
+                        stack.push(n);
+                    }
+                }
+            }
+        }
+        boxes.push(b);
+    }
+    (label, boxes)
 }
 
 /// Estimated seconds to get from `from` (heading `heading`) to `to` and set off along
@@ -136,11 +215,10 @@ fn transfer_s(
     d / model.top_speed() + turn(heading, u) + turn(Some(u), dir)
 }
 
-/// Lanes grouped into boustrophedon regions: stacks of lanes on consecutive lines, one
-/// per line, where neither neighbour line splits or merges. `max_shift` also ends a
-/// region where a lane's ends move by more than that many cells from the lane below,
-/// since a zig-zag turning there would travel along the step.
-pub(crate) fn regions(lanes: &[Lane], max_shift: Option<u32>) -> Vec<Vec<usize>> {
+/// Lanes (of one axis, sorted by line) grouped into boustrophedon regions: stacks of
+/// lanes on consecutive lines, one per line, where neither neighbour line splits or
+/// merges.
+pub(crate) fn regions(lanes: &[Lane]) -> Vec<Vec<usize>> {
     let mut regions: Vec<Vec<usize>> = Vec::new();
     let mut region_of = vec![usize::MAX; lanes.len()];
     let overlaps = |a: &Lane, b: &Lane| a.lo <= b.hi && b.lo <= a.hi;
@@ -168,10 +246,7 @@ pub(crate) fn regions(lanes: &[Lane], max_shift: Option<u32>) -> Vec<Vec<usize>>
             let joined = match below.as_slice() {
                 [p] => {
                     let above = cur.clone().filter(|&q| overlaps(&lanes[*p], &lanes[q])).count();
-                    let shift_ok = max_shift.is_none_or(|s| {
-                        lanes[*p].lo.abs_diff(l.lo) <= s && lanes[*p].hi.abs_diff(l.hi) <= s
-                    });
-                    (above == 1 && shift_ok).then_some(region_of[*p])
+                    (above == 1).then_some(region_of[*p])
                 }
                 _ => None,
             };
@@ -194,7 +269,6 @@ pub(crate) fn regions(lanes: &[Lane], max_shift: Option<u32>) -> Vec<Vec<usize>>
 /// is, the region and entry corner (bottom or top, either end) cheapest to reach.
 pub(crate) fn order_regions(
     g: &GridGeometry,
-    axis: Axis,
     lanes: &[Lane],
     regions: &[Vec<usize>],
     model: &DoseModel,
@@ -226,8 +300,9 @@ pub(crate) fn order_regions(
             for from_bottom in [true, false] {
                 for first_forward in [true, false] {
                     let lane = if from_bottom { reg[0] } else { reg[reg.len() - 1] };
-                    let (entry, _) = ends(axis, &lanes[lane], first_forward);
-                    let est = transfer_s(model, pos, heading, centre(entry), axis.unit(first_forward));
+                    let l = &lanes[lane];
+                    let (entry, _) = ends(l, first_forward);
+                    let est = transfer_s(model, pos, heading, centre(entry), l.axis.unit(first_forward));
                     if best.is_none_or(|b| est < b.0) {
                         best = Some((est, r, from_bottom, first_forward));
                     }
@@ -240,9 +315,10 @@ pub(crate) fn order_regions(
         done[r] = true;
         let visits = tour(&regions[r], from_bottom, first_forward);
         if let Some(last) = visits.last() {
-            let (_, exit) = ends(axis, &lanes[last.lane], last.forward);
+            let l = &lanes[last.lane];
+            let (_, exit) = ends(l, last.forward);
             pos = centre(exit);
-            heading = Some(axis.unit(last.forward));
+            heading = Some(l.axis.unit(last.forward));
         }
         out.extend(visits);
     }
@@ -253,7 +329,6 @@ pub(crate) fn order_regions(
 /// cheapest to reach and start.
 pub(crate) fn order_greedy(
     g: &GridGeometry,
-    axis: Axis,
     lanes: &[Lane],
     model: &DoseModel,
     start: [f64; 2],
@@ -269,8 +344,8 @@ pub(crate) fn order_greedy(
                 continue;
             }
             for forward in [true, false] {
-                let (entry, _) = ends(axis, lane, forward);
-                let est = transfer_s(model, pos, heading, centre(entry), axis.unit(forward));
+                let (entry, _) = ends(lane, forward);
+                let est = transfer_s(model, pos, heading, centre(entry), lane.axis.unit(forward));
                 if best.is_none_or(|b| est < b.0) {
                     best = Some((est, Visit { lane: k, forward }));
                 }
@@ -278,9 +353,10 @@ pub(crate) fn order_greedy(
         }
         let Some((_, v)) = best else { break };
         done[v.lane] = true;
-        let (_, exit) = ends(axis, &lanes[v.lane], v.forward);
+        let l = &lanes[v.lane];
+        let (_, exit) = ends(l, v.forward);
         pos = centre(exit);
-        heading = Some(axis.unit(v.forward));
+        heading = Some(l.axis.unit(v.forward));
         out.push(v);
     }
     out
@@ -325,7 +401,7 @@ mod tests {
         for (rows, axis, gap, want) in cases {
             let (g, cells) = art(rows);
             let got: Vec<(u32, u32, u32)> = lanes(
-                &g,
+                Bounds::all(&g),
                 axis,
                 |i, j| cells[g.index(i, j)] == 'x',
                 |i, j| cells[g.index(i, j)] != '#',
@@ -343,8 +419,8 @@ mod tests {
         // A block in the middle: below it one region, beside it two, above it one.
         let rows = ["xxxxxx", "xx##xx", "xx##xx", "xxxxxx"];
         let (g, cells) = art(&rows);
-        let ls = lanes(&g, Axis::X, |i, j| cells[g.index(i, j)] == 'x', |_, _| false, 0);
-        let regs = regions(&ls, None);
+        let ls = lanes(Bounds::all(&g), Axis::X, |i, j| cells[g.index(i, j)] == 'x', |_, _| false, 0);
+        let regs = regions(&ls);
         let shape: Vec<Vec<(u32, u32)>> = regs
             .iter()
             .map(|r| r.iter().map(|&k| (ls[k].line, ls[k].lo)).collect())
@@ -359,7 +435,7 @@ mod tests {
             ]
         );
         // A zig-zag over one region alternates direction.
-        let order = order_regions(&g, Axis::X, &ls, &regs, &DoseModel::default(), g.centre(0, 0));
+        let order = order_regions(&g, &ls, &regs, &DoseModel::default(), g.centre(0, 0));
         assert_eq!(order.len(), ls.len());
         assert!(order.windows(2).any(|w| w[0].forward != w[1].forward));
         let mut seen: Vec<usize> = order.iter().map(|v| v.lane).collect();

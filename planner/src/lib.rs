@@ -31,9 +31,8 @@ pub use bench::{bench, extra_starts, BenchReport, BenchRow, SplitReport};
 pub use dose::DoseModel;
 pub use floor::{Floor, RouteKind, RouteStats, SNAP_RADIUS_M};
 pub use heat::{demand, heat_from_json, synthetic_heat};
-pub use lanes::Axis;
 pub use plans::{
-    paper, paper_valved, proxemap, proxemap_for, proxemap_variant, uniform, Order, Plan,
+    paper, paper_valved, proxemap, proxemap_for, proxemap_variant, uniform, Lanes, Order, Plan,
     Variant, VARIANTS,
 };
 pub use sim::{simulate, PlanCost, Simulation, Step};

@@ -5,7 +5,7 @@
 use crate::dose::DoseModel;
 use crate::floor::{Floor, RouteStats};
 use crate::heat::demand;
-use crate::lanes::{ends, lanes, order_greedy, order_regions, regions, Axis, Lane, Visit};
+use crate::lanes::{areas, ends, lanes, order_greedy, order_regions, regions, Axis, Bounds, Lane, Visit};
 use crate::sim::{simulate, PlanCost, Step};
 use crate::PlanError;
 
@@ -47,10 +47,21 @@ pub enum Order {
     Greedy,
 }
 
+/// Which way `proxemap`'s lanes run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum Lanes {
+    /// West-east everywhere.
+    X,
+    /// South-north everywhere.
+    Y,
+    /// Per connected needy area, whichever way gives it fewer lanes (so fewer turns).
+    PerArea,
+}
+
 /// One way of making a `proxemap` plan.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub struct Variant {
-    pub axis: Axis,
+    pub lanes: Lanes,
     pub order: Order,
     /// Needy runs of a line this close (in free cells) are driven as one lane, passing
     /// the gap with the valve closed instead of ending the lane.
@@ -63,34 +74,48 @@ impl Variant {
             Order::Regions => "regions",
             Order::Greedy => "greedy",
         };
-        format!("{order}-{:?}-gap{}", self.axis, self.max_gap_cells).to_lowercase()
+        format!("{order}-{:?}-gap{}", self.lanes, self.max_gap_cells).to_lowercase()
+    }
+
+    /// Every combination the bench can list.
+    pub fn all() -> Vec<Variant> {
+        let mut out = Vec::new();
+        for order in [Order::Regions, Order::Greedy] {
+            for lanes in [Lanes::X, Lanes::Y, Lanes::PerArea] {
+                for max_gap_cells in [0, 4, 8, 15, 30] {
+                    out.push(Variant {
+                        lanes,
+                        order,
+                        max_gap_cells,
+                    });
+                }
+            }
+        }
+        out
     }
 }
 
 /// The variants `proxemap` tries; it keeps the fastest. Chosen by measurement on the
-/// demo site (see the crate docs and `plan-bench --variants`).
-pub const VARIANTS: [Variant; 4] = [
-    Variant {
-        axis: Axis::X,
-        order: Order::Regions,
-        max_gap_cells: 3,
-    },
-    Variant {
-        axis: Axis::Y,
-        order: Order::Regions,
-        max_gap_cells: 3,
-    },
-    Variant {
-        axis: Axis::X,
-        order: Order::Greedy,
-        max_gap_cells: 3,
-    },
-    Variant {
-        axis: Axis::Y,
-        order: Order::Greedy,
-        max_gap_cells: 3,
-    },
-];
+/// demo site (`plan-bench --variants`): regions beat greedy chaining by a quarter or
+/// more, bridging gaps of 8-15 cells beats shorter ones by 2-4%, and which lane
+/// direction wins depends on the heat, so all three are tried.
+pub const VARIANTS: [Variant; 6] = {
+    const fn v(lanes: Lanes, max_gap_cells: u32) -> Variant {
+        Variant {
+            lanes,
+            order: Order::Regions,
+            max_gap_cells,
+        }
+    }
+    [
+        v(Lanes::X, 8),
+        v(Lanes::Y, 8),
+        v(Lanes::PerArea, 8),
+        v(Lanes::X, 15),
+        v(Lanes::Y, 15),
+        v(Lanes::PerArea, 15),
+    ]
+};
 
 /// The baseline: a zig-zag over every floor cell, each sprayed for `uniform_cell_s`
 /// (or longer where the top speed cannot cross it that fast).
@@ -197,17 +222,37 @@ pub fn proxemap_variant(
     }
     let c = g.resolution_m;
     let needy = |i: u32, j: u32| floor.is_floor(i, j) && need[g.index(i, j)] > 0.0;
-    let ls = lanes(&g, variant.axis, needy, |i, j| floor.is_floor(i, j), variant.max_gap_cells);
+    let bridge = |i: u32, j: u32| floor.is_floor(i, j);
+    let gap = variant.max_gap_cells;
+    let mut ls: Vec<Lane> = Vec::new();
+    let mut regs: Vec<Vec<usize>> = Vec::new();
+    let mut add = |more: Vec<Lane>| {
+        let base = ls.len();
+        for r in regions(&more) {
+            regs.push(r.into_iter().map(|k| k + base).collect());
+        }
+        ls.extend(more);
+    };
+    match variant.lanes {
+        Lanes::X => add(lanes(Bounds::all(&g), Axis::X, needy, bridge, gap)),
+        Lanes::Y => add(lanes(Bounds::all(&g), Axis::Y, needy, bridge, gap)),
+        Lanes::PerArea => {
+            let (label, boxes) = areas(&g, needy);
+            for (id, b) in boxes.into_iter().enumerate() {
+                let mine = |i: u32, j: u32| label[g.index(i, j)] == id;
+                let x = lanes(b, Axis::X, mine, bridge, gap);
+                let y = lanes(b, Axis::Y, mine, bridge, gap);
+                add(if y.len() < x.len() { y } else { x });
+            }
+        }
+    }
     let start = snapped(floor, start)?;
     let order = match variant.order {
-        Order::Regions => {
-            let regs = regions(&ls, Some(variant.max_gap_cells.max(2)));
-            order_regions(&g, variant.axis, &ls, &regs, model, start)
-        }
-        Order::Greedy => order_greedy(&g, variant.axis, &ls, model, start),
+        Order::Regions => order_regions(&g, &ls, &regs, model, start),
+        Order::Greedy => order_greedy(&g, &ls, model, start),
     };
     let label = format!("proxemap/{}", variant.label());
-    build(floor, model, start, &label, variant.axis, &ls, &order, |i, j| {
+    build(floor, model, start, &label, &ls, &order, |i, j| {
         let need = need[g.index(i, j)];
         let speed = model.crossing_speed_mps(need, c);
         Step {
@@ -228,11 +273,11 @@ fn zigzag(
     step: impl Fn(u32, u32) -> Step,
 ) -> Result<Plan, PlanError> {
     let g = *floor.grid();
-    let ls = lanes(&g, Axis::X, |i, j| floor.is_floor(i, j), |_, _| false, 0);
+    let ls = lanes(Bounds::all(&g), Axis::X, |i, j| floor.is_floor(i, j), |_, _| false, 0);
     let start = snapped(floor, start)?;
-    let regs = regions(&ls, None);
-    let order = order_regions(&g, Axis::X, &ls, &regs, model, start);
-    build(floor, model, start, label, Axis::X, &ls, &order, step)
+    let regs = regions(&ls);
+    let order = order_regions(&g, &ls, &regs, model, start);
+    build(floor, model, start, label, &ls, &order, step)
 }
 
 /// Where a plan starts: `start` itself on the floor, else refused when too far from it.
@@ -261,7 +306,6 @@ fn build(
     model: &DoseModel,
     start: [f64; 2],
     label: &str,
-    axis: Axis,
     lanes: &[Lane],
     order: &[Visit],
     step: impl Fn(u32, u32) -> Step,
@@ -288,7 +332,7 @@ fn build(
     }
     for v in order {
         let lane = &lanes[v.lane];
-        let (entry, _) = ends(axis, lane, v.forward);
+        let (entry, _) = ends(lane, v.forward);
         let adjacent = at.is_some_and(|(i, j)| i.abs_diff(entry.0) + j.abs_diff(entry.1) <= 1);
         if !adjacent {
             let target = floor.centre(entry.0, entry.1);
@@ -306,13 +350,7 @@ fn build(
                 });
             }
         }
-        let cells: Box<dyn Iterator<Item = u32>> = if v.forward {
-            Box::new(lane.lo..=lane.hi)
-        } else {
-            Box::new((lane.lo..=lane.hi).rev())
-        };
-        for at_k in cells {
-            let (i, j) = axis.cell(lane.line, at_k);
+        for (i, j) in lane.cells(v.forward) {
             let centre = floor.centre(i, j);
             steps.push(Step {
                 cell: [i, j],

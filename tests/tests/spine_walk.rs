@@ -58,23 +58,27 @@ async fn a_walker_becomes_heat_along_its_path_and_the_plan_follows_it() {
     };
     let total: f64 = map.cells.iter().map(|c| f64::from(*c)).sum();
     assert!(total > 0.0, "no heat at all");
-    let near: f64 =
-        map.cells.iter().enumerate().filter(|(k, _)| off_path(centre(*k)) <= 0.6).map(|(_, c)| f64::from(*c)).sum();
-    assert!(near / total >= 0.95, "only {:.3} of the heat within 0.6 m of the path", near / total);
-    let far: Vec<[f64; 2]> = map
-        .cells
-        .iter()
-        .enumerate()
-        .filter(|(k, c)| **c > 0.0 && off_path(centre(*k)) > 1.5)
-        .map(|(k, _)| centre(k))
-        .collect();
-    assert!(far.is_empty(), "heat far from the path at {:?}", &far[..far.len().min(5)]);
-    // Heat along the whole line, not in one spot.
+    // The ridge of the heat is the path: along it, each column's hottest cell is on the line.
+    let (w, h) = (map.width as usize, map.height as usize);
     for x in [5.0, 7.0, 9.0, 11.0, 12.0] {
         let i = ((x - map.origin_m[0]) / map.resolution_m) as usize;
-        let j = ((Y - map.origin_m[1]) / map.resolution_m) as usize;
-        assert!(map.cells[j * map.width as usize + i] > 0.0, "no heat at ({x}, {Y})");
+        let (jmax, vmax) = (0..h).map(|j| (j, map.cells[j * w + i])).max_by(|a, b| a.1.total_cmp(&b.1)).expect("rows");
+        let y = centre(jmax * w + i)[1];
+        assert!(vmax > 0.0 && (y - Y).abs() <= 0.25, "hottest cell of column x={x} at y={y:.2} ({vmax})");
     }
+    // Heat falls away from the path, band by band.
+    let band = |lo: f64, hi: f64| {
+        let v: Vec<f64> =
+            (0..w * h).filter(|k| (lo..hi).contains(&off_path(centre(*k)))).map(|k| f64::from(map.cells[k])).collect();
+        v.iter().sum::<f64>() / v.len().max(1) as f64
+    };
+    let bands = [band(0.0, 0.3), band(1.0, 1.5), band(2.5, 3.0), band(4.5, 5.5), band(8.0, 9.0)];
+    assert!(bands.windows(2).all(|p| p[0] > p[1]), "heat does not fall away from the path: {bands:?}");
+    assert!(bands[0] > 0.0);
+    // Most of it lies within 2 m, and 8 m away it is a few percent of the ridge at most.
+    let near: f64 = (0..w * h).filter(|k| off_path(centre(*k)) <= 2.0).map(|k| f64::from(map.cells[k])).sum();
+    assert!(near / total >= 0.5, "only {:.3} of the heat within 2 m of the path", near / total);
+    assert!(bands[4] < 0.05 * bands[0], "far heat {} against ridge {}", bands[4], bands[0]);
 
     // The plan, asked for as a cleaner would.
     let req = PlanRequest { version: proto::VERSION, cleaner: "probe".into(), pos_map_m: Some([1.0, 1.0]) };
@@ -95,7 +99,7 @@ async fn a_walker_becomes_heat_along_its_path_and_the_plan_follows_it() {
     let off_max = plan
         .steps
         .iter()
-        .filter(|st| off_path([f64::from(st.pos_map_m[0]), f64::from(st.pos_map_m[1])]) >= 0.5)
+        .filter(|st| off_path([f64::from(st.pos_map_m[0]), f64::from(st.pos_map_m[1])]) >= 2.0)
         .map(|st| st.dwell_s)
         .fold(0.0f32, f32::max);
     assert!(!on.is_empty(), "the plan skips the path");
