@@ -10,9 +10,8 @@ use std::path::PathBuf;
 use anyhow::Context;
 use crowd_sim::{Scenario, VirtualCamera, World};
 use node::{Health, Role, SimClock};
-use perception::body;
-use perception::track::{Detection, Tracker};
-use proto::{keys, DetectionFrame, Format, MaskState, Person, Source, SourceKind};
+use perception::track::Tracker;
+use proto::{keys, DetectionFrame, Format, Person, Source, SourceKind};
 use site::{CameraModel, Site};
 use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
@@ -62,7 +61,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let seed = config.seed.unwrap_or(site.config.sim.seed);
     let mut world = World::new(&site, config.scenario.clone(), seed);
     let mut eye = VirtualCamera::new(model.clone(), config.noise_px, seed ^ fnv(&config.id));
-    let mut tracker = Tracker::new(1.0, 1.0);
+    let mut pipeline = Pipeline::new(model.clone());
     let period_s = 1.0 / cam_cfg.fps.max(0.1);
     let source = Source { kind: SourceKind::Camera, id: config.id.clone() };
     let mut seq = 0u64;
@@ -79,33 +78,8 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                 t += skip * period_s;
             }
             world.advance_to(t);
-            let mut dets = Vec::new();
-            for obs in eye.observe(&world) {
-                match locate::locate(&model, &obs.keypoints) {
-                    Ok(l) => dets.push(Detection { pos_m: l.pos_m, data: l }),
-                    Err(why) => health.add(why.reason(), 1),
-                }
-            }
-            let people = tracker
-                .update(t, dets)
-                .into_iter()
-                .map(|tr| {
-                    let l = tr.data;
-                    let speed = tr.vel_mps[0].hypot(tr.vel_mps[1]);
-                    Person {
-                        track: tr.id,
-                        pos_map_m: [tr.pos_m[0] as f32, tr.pos_m[1] as f32],
-                        facing_rad: l.facing_rad as f32,
-                        facing_conf: l.facing_conf.clamp(0.0, 1.0) as f32,
-                        height_m: l.height_m.map(|v| v as f32),
-                        shoulder_m: l.shoulder_m.map(|v| v as f32),
-                        hip_m: l.hip_m.map(|v| v as f32),
-                        posture: body::posture(l.nose_height_m, body::REFERENCE_STATURE_M, speed),
-                        mask: MaskState::Unknown,
-                        conf: l.conf.clamp(0.0, 1.0) as f32,
-                    }
-                })
-                .collect();
+            let people = pipeline
+                .process(t, eye.observe(&world).iter().map(|o| &o.keypoints), |why| health.add(why.reason(), 1));
             seq += 1;
             let frame = DetectionFrame {
                 version: proto::VERSION,
@@ -131,6 +105,36 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     }
     session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
+}
+
+/// Keypoints to tracked map-frame people: the per-frame work of a camera, whatever the
+/// keypoints' origin (the simulator's virtual camera or a pose model).
+pub struct Pipeline {
+    model: CameraModel,
+    tracker: Tracker,
+}
+
+impl Pipeline {
+    pub fn new(model: CameraModel) -> Pipeline {
+        Pipeline { model, tracker: Tracker::new(1.0, 1.0) }
+    }
+
+    /// One frame at time `t_s`; people that cannot be placed are reported to `unplaced`.
+    pub fn process<'a>(
+        &mut self,
+        t_s: f64,
+        keypoints: impl Iterator<Item = &'a [[f32; 3]; 17]>,
+        mut unplaced: impl FnMut(locate::Unplaced),
+    ) -> Vec<Person> {
+        let mut found = Vec::new();
+        for k in keypoints {
+            match locate::locate(&self.model, k) {
+                Ok(l) => found.push(l),
+                Err(why) => unplaced(why),
+            }
+        }
+        perception::estimate::track_people(&mut self.tracker, t_s, found)
+    }
 }
 
 /// A stable 64-bit hash of an id, to give each virtual sensor its own noise stream.

@@ -12,17 +12,7 @@ use site::CameraModel;
 pub const MIN_SCORE: f32 = 0.3;
 
 /// A person placed on the floor, before tracking.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Located {
-    pub pos_m: [f64; 2],
-    pub facing_rad: f64,
-    pub facing_conf: f64,
-    pub nose_height_m: Option<f64>,
-    pub height_m: Option<f64>,
-    pub shoulder_m: Option<f64>,
-    pub hip_m: Option<f64>,
-    pub conf: f64,
-}
+pub type Located = perception::estimate::Estimate;
 
 /// Why a detection could not be placed (counted in health).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -99,7 +99,8 @@ mod tests {
     #[test]
     fn dbscan_on_known_layouts() {
         // (points, eps, min_samples, expected labels)
-        let cases: Vec<(Vec<[f64; 2]>, Vec<Option<usize>>)> = vec![
+        type Case = (Vec<[f64; 2]>, Vec<Option<usize>>);
+        let cases: Vec<Case> = vec![
             (vec![], vec![]),
             (vec![[0.0, 0.0]], vec![None]),
             (vec![[0.0, 0.0], [0.8, 0.0]], vec![Some(0), Some(0)]),

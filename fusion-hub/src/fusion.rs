@@ -21,8 +21,9 @@ pub struct FusedTrack {
     pub person: Person,
     /// Per source: its track id, the time and position of its latest observation.
     pub links: BTreeMap<Source, Link>,
-    /// The cell the heatmap last plotted this track in (the re-plot rule).
+    /// Where and in which cell the heatmap last plotted this track (the re-plot rule).
     pub plotted_cell: Option<(u32, u32)>,
+    pub plotted_at_m: [f64; 2],
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -161,13 +162,15 @@ impl Fusion {
                     let n = fresh.len() as f64;
                     let new =
                         [fresh.iter().map(|q| q[0]).sum::<f64>() / n, fresh.iter().map(|q| q[1]).sum::<f64>() / n];
+                    let pred = Self::predict(t, at_ns);
                     let dt = at_ns.saturating_sub(t.last_ns) as f64 / 1e9;
                     if dt > 1e-3 {
-                        for k in 0..2 {
-                            t.vel_mps[k] = 0.7 * t.vel_mps[k] + 0.3 * (new[k] - t.pos_m[k]) / dt;
+                        for ((v, n), p) in t.vel_mps.iter_mut().zip(new).zip(t.pos_m) {
+                            *v = 0.8 * *v + 0.2 * (n - p) / dt;
                         }
                     }
-                    t.pos_m = new;
+                    // A light filter: estimates jitter by decimetres from frame to frame.
+                    t.pos_m = [pred[0] + 0.6 * (new[0] - pred[0]), pred[1] + 0.6 * (new[1] - pred[1])];
                     t.last_ns = t.last_ns.max(at_ns);
                     if p.conf >= t.person.conf * 0.8 || at_ns.saturating_sub(t.last_ns) > fresh_ns {
                         t.person = p.clone();
@@ -186,6 +189,7 @@ impl Fusion {
                         person: p.clone(),
                         links,
                         plotted_cell: None,
+                        plotted_at_m: pos,
                     });
                     self.next_id += 1;
                     taken.push(true);
@@ -203,7 +207,60 @@ impl Fusion {
                 }
             }
         }
+        // Links not refreshed for a while say nothing about who is who any more.
+        let stale = (self.cfg.max_age_s.min(1.0) * 1e9) as u64;
+        for t in &mut self.tracks {
+            t.links.retain(|_, l| at_ns.saturating_sub(l.at_ns) <= stale);
+        }
+        self.merge_split_tracks(at_ns, &mut out);
         out
+    }
+
+    /// Two tracks of one person, each held by different sources (the sources' views split
+    /// the person in two), are merged once they are near each other and no source sees
+    /// both: the older id survives.
+    fn merge_split_tracks(&mut self, at_ns: u64, out: &mut [usize]) {
+        let fresh_ns = (self.cfg.fresh_s * 1e9) as u64;
+        let near = self.cfg.gate_m * 0.6;
+        let mut a = 0;
+        while a < self.tracks.len() {
+            let mut b = a + 1;
+            while b < self.tracks.len() {
+                let (ta, tb) = (&self.tracks[a], &self.tracks[b]);
+                let fresh = |t: &FusedTrack, s: &Source| {
+                    t.links.get(s).is_some_and(|l| at_ns.saturating_sub(l.at_ns) <= fresh_ns)
+                };
+                let shared = ta.links.keys().any(|s| fresh(ta, s) && fresh(tb, s));
+                if !shared && dist(Self::predict(ta, at_ns), Self::predict(tb, at_ns)) <= near {
+                    let (keep, gone) = if ta.first_ns <= tb.first_ns { (a, b) } else { (b, a) };
+                    let g = self.tracks[gone].clone();
+                    let k = &mut self.tracks[keep];
+                    for (s, l) in g.links {
+                        let newer = k.links.get(&s).is_none_or(|m| m.at_ns < l.at_ns);
+                        if newer {
+                            k.links.insert(s, l);
+                        }
+                    }
+                    k.last_ns = k.last_ns.max(g.last_ns);
+                    k.plotted_cell = k.plotted_cell.or(g.plotted_cell);
+                    self.tracks.remove(gone);
+                    for o in out.iter_mut() {
+                        if *o == gone {
+                            *o = if keep > gone { keep - 1 } else { keep };
+                        } else if *o > gone {
+                            *o -= 1;
+                        }
+                    }
+                    if gone == a {
+                        b = a + 1;
+                        continue;
+                    }
+                    continue;
+                }
+                b += 1;
+            }
+            a += 1;
+        }
     }
 
     /// Fused tracks opened so far.
@@ -248,7 +305,8 @@ mod tests {
         assert_eq!(f.tracks().len(), 2);
         let t = &f.tracks()[0];
         assert_eq!(t.links.len(), 2);
-        assert!((t.pos_m[0] - 5.1).abs() < 1e-6 && (t.pos_m[1] - 5.05).abs() < 1e-6, "{:?}", t.pos_m);
+        // The mean of both cameras (5.1, 5.05), reached with the filter's gain 0.6.
+        assert!((t.pos_m[0] - 5.06).abs() < 1e-6 && (t.pos_m[1] - 5.03).abs() < 1e-6, "{:?}", t.pos_m);
     }
 
     #[test]
@@ -260,6 +318,20 @@ mod tests {
         // A camera's new id next to an old one it still sees is a new person.
         f.update(&cam("a"), 10 * S + S / 5, &[p(1, 5.0, 5.0), p(2, 5.5, 5.0), p(3, 5.2, 5.3)]);
         assert_eq!(f.tracks().len(), 3);
+    }
+
+    #[test]
+    fn a_person_split_between_two_cameras_is_merged() {
+        let mut f = Fusion::new(FusionConfig::default());
+        // Each camera opens its own track 1.2 m apart (beyond the gate) ...
+        f.update(&cam("a"), 10 * S, &[p(1, 5.0, 5.0)]);
+        f.update(&cam("b"), 10 * S, &[p(9, 6.2, 5.0)]);
+        assert_eq!(f.tracks().len(), 2);
+        // ... then their estimates converge: one person, the older id.
+        f.update(&cam("a"), 10 * S + S / 10, &[p(1, 5.4, 5.0)]);
+        let r = f.update(&cam("b"), 10 * S + S / 10, &[p(9, 5.6, 5.0)]);
+        assert_eq!(f.tracks().len(), 1);
+        assert_eq!((r, f.tracks()[0].id, f.tracks()[0].links.len()), (vec![0], 1, 2));
     }
 
     #[test]

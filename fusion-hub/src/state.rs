@@ -339,14 +339,19 @@ impl HubState {
                 let t = self.fusion.tracks()[ti].clone();
                 let Some(cell) = g.cell_of(t.pos_m[0], t.pos_m[1]) else { continue };
                 // The paper's rule: same id in the same cell is not plotted again.
-                if t.plotted_cell == Some(cell) {
+                // With noisy estimates a standing person's cell flickers: a move counts
+                // once the track is also `replot_min_move_m` from where it was plotted.
+                let moved = (t.pos_m[0] - t.plotted_at_m[0]).hypot(t.pos_m[1] - t.plotted_at_m[1]);
+                if t.plotted_cell.is_some() && (t.plotted_cell == Some(cell) || moved < self.cfg.replot_min_move_m) {
                     continue;
                 }
                 let st = self.stencil_of(&t);
                 if let Some(cur) = self.heat.current_mut() {
                     st.add_to(&g, cell.0, cell.1, 1.0, cur);
                 }
-                self.fusion.tracks_mut()[ti].plotted_cell = Some(cell);
+                let tm = &mut self.fusion.tracks_mut()[ti];
+                tm.plotted_cell = Some(cell);
+                tm.plotted_at_m = tm.pos_m;
             }
         }
         Ok(())
@@ -675,8 +680,11 @@ mod tests {
         let script = [
             (1, 0.0, 1, 5.05, 1.0, 1.0),
             (2, 0.5, 1, 5.05, 1.0, 1.0), // same id, same cell: not plotted again
-            (3, 0.7, 1, 5.15, 1.0 + 0.99719, 1.0 + 0.99719), // moved a cell: plotted
-            (4, 12.0, 2, 12.05, 0.0, 1.0 + 0.99719),
+            (3, 0.6, 1, 5.15, 1.0, 1.0), // jitter into the next cell: not a move
+            // Walked on: the filtered track reaches 5.05 + 0.6 * 0.6 = 5.41, cell 54, 0.36 m
+            // from the last plot: plotted at that cell's centre (5.45), 0.4 m away.
+            (4, 0.7, 1, 5.65, 1.0 + 0.95599, 1.0 + 0.95599),
+            (5, 12.0, 2, 12.05, 0.0, 1.0 + 0.95599),
         ];
         for (seq, t, track, x, e10, eall) in script {
             h.ingest(&frame(seq, t, track, x, 5.05), &src, 0).expect("accepted");

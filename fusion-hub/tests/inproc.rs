@@ -174,11 +174,13 @@ async fn windows_stats_and_rejects_through_the_wire() {
     assert_eq!(got, want);
     let all2: Heatmap = get(&s, &keys::heatmap("foodcourt", "all")).await;
     assert_eq!(all2.cells, all.cells, "a rejected frame changed the map");
-    // The same person moves 0.3 m to another cell: re-plotted there.
-    put(&s, &key, &frame("cam-1", 4, 13.0, vec![person(2, 12.35, 5.05)])).await;
+    // The same person walks on 0.6 m: the filtered track reaches 12.05 + 0.6 * 0.6 =
+    // 12.41, another cell and 0.36 m from the last plot, so it is plotted at that cell's
+    // centre, 12.45, 0.4 m from 12.05.
+    put(&s, &key, &frame("cam-1", 4, 13.0, vec![person(2, 12.65, 5.05)])).await;
     wait_frames(&s, 10).await;
     let all3: Heatmap = get(&s, &keys::heatmap("foodcourt", "all")).await;
-    let want = 1.0 + (-0.09f64 / (2.0 * 1.3333f64 * 1.3333)).exp() as f32;
+    let want = 1.0 + (-0.16f64 / (2.0 * 1.3333f64 * 1.3333)).exp() as f32;
     assert!((at(&all3, 12.05, 5.05) - want).abs() < 1e-3, "{} != {want}", at(&all3, 12.05, 5.05));
 
     // JSON on request.

@@ -2,6 +2,7 @@
 //! body geometry (facing from the shoulder line, posture), and a map-frame tracker.
 
 pub mod body;
+pub mod estimate;
 pub mod track;
 
 /// COCO-17 keypoint indices.

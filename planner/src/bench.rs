@@ -40,6 +40,14 @@ pub struct SplitReport {
     pub plan_ms: f64,
 }
 
+/// What a planner saves against `uniform`, in percent.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Saving {
+    pub planner: String,
+    pub time_pct: f64,
+    pub liquid_pct: f64,
+}
+
 /// Everything `plan-bench` prints.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct BenchReport {
@@ -50,23 +58,24 @@ pub struct BenchReport {
     pub unreachable_free_cells: usize,
     pub needy_cells: usize,
     pub rows: Vec<BenchRow>,
-    /// (planner, time saved %, liquid saved %) against `uniform`.
-    pub savings_pct: Vec<(String, f64, f64)>,
+    /// Against `uniform`.
+    pub savings: Vec<Saving>,
     pub split: SplitReport,
 }
 
-/// Runs every planner from `starts[0]`, and the split among all of `starts`.
+/// Runs every planner from `start`, and the split among cleaners at `split_starts`.
 /// `variants` adds a row per `proxemap` variant.
+#[allow(clippy::too_many_arguments)]
 pub fn bench(
     site: &str,
     heat_label: &str,
     floor: &Floor,
     model: &DoseModel,
     heat: &[f64],
-    starts: &[[f64; 2]],
+    start: [f64; 2],
+    split_starts: &[[f64; 2]],
     variants: bool,
 ) -> Result<BenchReport, PlanError> {
-    let start = starts.first().copied().ok_or(PlanError::NoVariant)?;
     let need = demand(floor, model, heat)?;
     let timed = |f: &dyn Fn() -> Result<Plan, PlanError>| -> Result<(Plan, f64), PlanError> {
         let t = Instant::now();
@@ -103,23 +112,15 @@ pub fn bench(
         .collect();
     let base = &plans[0].0.cost;
     let pct = |new: f64, old: f64| if old > 0.0 { 100.0 * (1.0 - new / old) } else { 0.0 };
-    let savings_pct = plans[1..4]
+    let savings = plans[1..4]
         .iter()
-        .map(|(p, _)| {
-            (
-                p.label.clone(),
-                pct(p.cost.time_s, base.time_s),
-                pct(p.cost.liquid_l, base.liquid_l),
-            )
+        .map(|(p, _)| Saving {
+            planner: p.label.clone(),
+            time_pct: pct(p.cost.time_s, base.time_s),
+            liquid_pct: pct(p.cost.liquid_l, base.liquid_l),
         })
         .collect();
-    let cleaners: Vec<Cleaner> = starts
-        .iter()
-        .map(|&pos_map_m| Cleaner {
-            pos_map_m,
-            model: *model,
-        })
-        .collect();
+    let cleaners: Vec<Cleaner> = split_starts.iter().map(|&pos_map_m| Cleaner { pos_map_m, model: *model }).collect();
     let t = Instant::now();
     let s = split(floor, &need, &cleaners)?;
     let split_ms = t.elapsed().as_secs_f64() * 1e3;
@@ -131,10 +132,10 @@ pub fn bench(
         unreachable_free_cells: floor.unreachable_free_cells(),
         needy_cells: need.iter().filter(|n| **n > 0.0).count(),
         rows,
-        savings_pct,
+        savings,
         split: SplitReport {
             cleaners: cleaners.len(),
-            starts_m: starts.to_vec(),
+            starts_m: split_starts.to_vec(),
             makespans_min: s.makespans_s().iter().map(|t| t / 60.0).collect(),
             liquid_l: s.plans.iter().map(|p| p.cost.liquid_l).collect(),
             cells_sprayed: s.plans.iter().map(|p| p.cost.cells_sprayed).collect(),
@@ -189,8 +190,12 @@ impl BenchReport {
                 r.planner, r.time_min, r.liquid_l, r.travel_m, r.turns, r.cells_sprayed, r.steps, routes, r.plan_ms
             );
         }
-        for (p, t, l) in &self.savings_pct {
-            let _ = writeln!(s, "saved vs uniform by {p:<22} time {t:5.1}%   liquid {l:5.1}%");
+        for v in &self.savings {
+            let _ = writeln!(
+                s,
+                "saved vs uniform by {:<34} time {:5.1}%   liquid {:5.1}%",
+                v.planner, v.time_pct, v.liquid_pct
+            );
         }
         let sp = &self.split;
         let spans: Vec<String> = sp.makespans_min.iter().map(|t| format!("{t:.2}")).collect();

@@ -76,20 +76,14 @@ impl DoseModel {
                 return Err(PlanError::BadModel { name, value: v });
             }
         }
-        let non_negative = [
-            ("spray_l_per_s", self.spray_l_per_s),
-            ("turn_s_per_90", self.turn_s_per_90),
-        ];
+        let non_negative = [("spray_l_per_s", self.spray_l_per_s), ("turn_s_per_90", self.turn_s_per_90)];
         for (name, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(PlanError::BadModel { name, value: v });
             }
         }
         if !(0.0..=1.0).contains(&self.min_heat_fraction) {
-            return Err(PlanError::BadModel {
-                name: "min_heat_fraction",
-                value: self.min_heat_fraction,
-            });
+            return Err(PlanError::BadModel { name: "min_heat_fraction", value: self.min_heat_fraction });
         }
         Ok(())
     }
@@ -161,11 +155,7 @@ mod tests {
     use super::*;
 
     fn base(max_speed_mps: f64, accel_mps2: f64) -> DoseModel {
-        DoseModel {
-            max_speed_mps,
-            accel_mps2,
-            ..DoseModel::default()
-        }
+        DoseModel { max_speed_mps, accel_mps2, ..DoseModel::default() }
     }
 
     #[test]
@@ -206,21 +196,18 @@ mod tests {
 
     #[test]
     fn the_paper_rule_scales_with_heat_and_cuts_the_cold() {
-        let m = DoseModel {
-            min_heat_fraction: 0.1,
-            ..DoseModel::default()
-        };
+        let m = DoseModel { min_heat_fraction: 0.1, ..DoseModel::default() };
         // (heat, max heat, spray seconds)
         let cases = [
-            (8.0, 8.0, 0.12),      // the hottest cell gets the uniform time
-            (4.0, 8.0, 0.06),      // half the heat, half the time
+            (8.0, 8.0, 0.12), // the hottest cell gets the uniform time
+            (4.0, 8.0, 0.06), // half the heat, half the time
             (2.0, 8.0, 0.03),
-            (0.8, 8.0, 0.012),     // exactly at the cut still needs spraying
-            (0.79, 8.0, 0.0),      // below the cut needs nothing
+            (0.8, 8.0, 0.012), // exactly at the cut still needs spraying
+            (0.79, 8.0, 0.0),  // below the cut needs nothing
             (0.0, 8.0, 0.0),
             (-1.0, 8.0, 0.0),
-            (9.0, 8.0, 0.12),      // above the reference is capped at the uniform time
-            (1.0, 0.0, 0.0),       // no heat anywhere: nothing to do
+            (9.0, 8.0, 0.12), // above the reference is capped at the uniform time
+            (1.0, 0.0, 0.0),  // no heat anywhere: nothing to do
         ];
         for (heat, max, want) in cases {
             let got = m.required_s(heat, max);
@@ -243,22 +230,10 @@ mod tests {
     #[test]
     fn bad_models_are_refused() {
         let cases = [
-            DoseModel {
-                max_speed_mps: 0.0,
-                ..DoseModel::default()
-            },
-            DoseModel {
-                accel_mps2: f64::NAN,
-                ..DoseModel::default()
-            },
-            DoseModel {
-                min_heat_fraction: 1.5,
-                ..DoseModel::default()
-            },
-            DoseModel {
-                turn_s_per_90: -1.0,
-                ..DoseModel::default()
-            },
+            DoseModel { max_speed_mps: 0.0, ..DoseModel::default() },
+            DoseModel { accel_mps2: f64::NAN, ..DoseModel::default() },
+            DoseModel { min_heat_fraction: 1.5, ..DoseModel::default() },
+            DoseModel { turn_s_per_90: -1.0, ..DoseModel::default() },
         ];
         for m in cases {
             assert!(m.check().is_err(), "{m:?}");

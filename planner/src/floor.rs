@@ -1,14 +1,9 @@
 //! The floor a cleaner may use: the free heat cells of the site's main area, an exact
 //! test that a straight move stays on them, and transit routes around obstacles.
 //!
-//! Routes are 8-connected A* over the free cells without cutting corners, then string
-//! pulled with the exact segment test, so every leg provably stays on free floor. (The
-//! shared `nav::NavGrid` plans for bodies on an inflated grid and snaps its ends to the
-//! nearest walkable cell with an unchecked leg; tried first on the demo site, 85% of its
-//! paths between needy cells left the free cells or were not found at all.)
+//! Routes (in `route.rs`) are checked leg by leg with the segment test here.
 
-use std::cmp::Ordering;
-use std::collections::{BinaryHeap, VecDeque};
+use std::collections::VecDeque;
 
 use site::{GridGeometry, OccupancyMap, Site};
 
@@ -82,11 +77,7 @@ impl Floor {
 
     /// Free cells that are cut off from the main area, so no plan reaches them.
     pub fn unreachable_free_cells(&self) -> usize {
-        self.free
-            .iter()
-            .zip(&self.floor)
-            .filter(|(f, r)| **f && !**r)
-            .count()
+        self.free.iter().zip(&self.floor).filter(|(f, r)| **f && !**r).count()
     }
 
     pub(crate) fn cell_of(&self, p: [f64; 2]) -> Option<(u32, u32)> {
@@ -127,16 +118,9 @@ impl Floor {
     /// through a cell corner needs all four cells there.
     pub fn segment_clear(&self, p: [f64; 2], q: [f64; 2]) -> bool {
         let g = &self.grid;
-        let to_grid = |p: [f64; 2]| {
-            [
-                (p[0] - g.origin_m[0]) / g.resolution_m,
-                (p[1] - g.origin_m[1]) / g.resolution_m,
-            ]
-        };
+        let to_grid = |p: [f64; 2]| [(p[0] - g.origin_m[0]) / g.resolution_m, (p[1] - g.origin_m[1]) / g.resolution_m];
         let (a, b) = (to_grid(p), to_grid(q));
-        let inside = |x: f64, y: f64| {
-            x >= 0.0 && y >= 0.0 && x < f64::from(g.width) && y < f64::from(g.height)
-        };
+        let inside = |x: f64, y: f64| x >= 0.0 && y >= 0.0 && x < f64::from(g.width) && y < f64::from(g.height);
         if !(inside(a[0], a[1]) && inside(b[0], b[1])) {
             return false;
         }
@@ -191,128 +175,6 @@ impl Floor {
         }
         false
     }
-
-    /// A transit from `from` to `to` on the floor: the waypoints after `from`, ending
-    /// exactly at `to`. `None` when either end is off the floor or they are not connected.
-    pub fn route(&self, from: [f64; 2], to: [f64; 2]) -> Option<(Vec<[f64; 2]>, RouteKind)> {
-        if self.segment_clear(from, to) {
-            return Some((vec![to], RouteKind::Direct));
-        }
-        self.grid_route(from, to).map(|p| (p, RouteKind::Around))
-    }
-
-    /// 8-connected A* over floor cells without cutting corners, then string pulling with
-    /// the exact segment test.
-    fn grid_route(&self, from: [f64; 2], to: [f64; 2]) -> Option<Vec<[f64; 2]>> {
-        let (si, sj) = self.cell_of(from).filter(|&(i, j)| self.is_floor(i, j))?;
-        let (gi, gj) = self.cell_of(to).filter(|&(i, j)| self.is_floor(i, j))?;
-        let g = &self.grid;
-        let (s, goal) = (g.index(si, sj), g.index(gi, gj));
-        let w = i64::from(g.width);
-        let h = i64::from(g.height);
-        let heuristic = |k: usize| {
-            let (di, dj) = ((k as i64 % w - i64::from(gi)).abs(), (k as i64 / w - i64::from(gj)).abs());
-            let (lo, hi) = (di.min(dj) as f64, di.max(dj) as f64);
-            hi - lo + lo * std::f64::consts::SQRT_2
-        };
-        let mut cost = vec![f64::INFINITY; g.len()];
-        let mut came = vec![usize::MAX; g.len()];
-        let mut open = BinaryHeap::new();
-        cost[s] = 0.0;
-        open.push(Open { f: heuristic(s), k: s });
-        let mut found = false;
-        while let Some(Open { f, k }) = open.pop() {
-            if k == goal {
-                found = true;
-                break;
-            }
-            if f > cost[k] + heuristic(k) + 1e-9 {
-                continue;
-            }
-            let (i, j) = (k as i64 % w, k as i64 / w);
-            for (di, dj) in NEIGHBOURS {
-                let (ni, nj) = (i + di, j + dj);
-                if ni < 0 || nj < 0 || ni >= w || nj >= h {
-                    continue;
-                }
-                let n = (nj * w + ni) as usize;
-                if !self.floor[n] {
-                    continue;
-                }
-                let diagonal = di != 0 && dj != 0;
-                if diagonal && !(self.floor[(j * w + ni) as usize] && self.floor[(nj * w + i) as usize]) {
-                    continue;
-                }
-                let c = cost[k] + if diagonal { std::f64::consts::SQRT_2 } else { 1.0 };
-                if c < cost[n] {
-                    cost[n] = c;
-                    came[n] = k;
-                    open.push(Open { f: c + heuristic(n), k: n });
-                }
-            }
-        }
-        if !found {
-            return None;
-        }
-        let mut cells = vec![goal];
-        let mut c = goal;
-        while c != s {
-            c = came[c];
-            cells.push(c);
-        }
-        cells.reverse();
-        let wu = g.width as usize;
-        let mut pts = Vec::with_capacity(cells.len() + 1);
-        pts.push(from);
-        let inner = cells.len().saturating_sub(1);
-        pts.extend(cells[1..inner.max(1)].iter().map(|&k| g.centre((k % wu) as u32, (k / wu) as u32)));
-        pts.push(to);
-        // Keep going while the next point is in sight from the last kept one.
-        let mut out = Vec::new();
-        let mut a = 0;
-        while a + 1 < pts.len() {
-            let mut b = a + 1;
-            while b + 1 < pts.len() && self.segment_clear(pts[a], pts[b + 1]) {
-                b += 1;
-            }
-            out.push(pts[b]);
-            a = b;
-        }
-        Some(out)
-    }
-}
-
-const NEIGHBOURS: [(i64, i64); 8] = [
-    (1, 0),
-    (-1, 0),
-    (0, 1),
-    (0, -1),
-    (1, 1),
-    (1, -1),
-    (-1, 1),
-    (-1, -1),
-];
-
-/// An open-list entry: lowest `f` first, ties by lowest cell index, so the search never
-/// depends on anything but the grid.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Open {
-    f: f64,
-    k: usize,
-}
-
-impl Eq for Open {}
-
-impl Ord for Open {
-    fn cmp(&self, other: &Self) -> Ordering {
-        other.f.total_cmp(&self.f).then_with(|| other.k.cmp(&self.k))
-    }
-}
-
-impl PartialOrd for Open {
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
-    }
 }
 
 /// The largest 4-connected area of `free` (ties: the one found first).
@@ -365,12 +227,7 @@ pub(crate) mod tests {
         let rows: Vec<&str> = art.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
         let height = rows.len() as u32;
         let width = rows[0].len() as u32;
-        let grid = GridGeometry {
-            origin_m: [0.0, 0.0],
-            resolution_m: 0.1,
-            width,
-            height,
-        };
+        let grid = GridGeometry { origin_m: [0.0, 0.0], resolution_m: 0.1, width, height };
         let mut free = vec![false; grid.len()];
         for (r, row) in rows.iter().enumerate() {
             let j = height - 1 - r as u32;
@@ -394,12 +251,12 @@ pub(crate) mod tests {
         let c = |i: u32, j: u32| f.centre(i, j);
         // (from, to, clear)
         let cases = [
-            (c(0, 1), c(4, 1), true),   // the row under the block
-            (c(0, 2), c(4, 2), false),  // through the block at (2, 2)
-            (c(1, 1), c(3, 3), false),  // exactly through the block's corner
+            (c(0, 1), c(4, 1), true),  // the row under the block
+            (c(0, 2), c(4, 2), false), // through the block at (2, 2)
+            (c(1, 1), c(3, 3), false), // exactly through the block's corner
             (c(1, 3), c(3, 3), true),
-            (c(0, 1), c(1, 0), false),  // through the corner of (0, 0)
-            (c(1, 0), c(4, 3), false),  // diagonal past the block's corner at (3, 2)
+            (c(0, 1), c(1, 0), false), // through the corner of (0, 0)
+            (c(1, 0), c(4, 3), false), // diagonal past the block's corner at (3, 2)
             (c(4, 0), c(4, 3), true),
             ([-0.1, 0.05], c(1, 0), false), // off the grid
         ];
@@ -407,28 +264,5 @@ pub(crate) mod tests {
             assert_eq!(f.segment_clear(p, q), want, "{p:?} -> {q:?}");
             assert_eq!(f.segment_clear(q, p), want, "{q:?} -> {p:?}");
         }
-    }
-
-    #[test]
-    fn grid_routes_go_around_obstacles() {
-        let f = floor_from_art(
-            "
-            ......
-            .####.
-            .#....
-            .#.##.
-            ......
-            ",
-        );
-        let (from, to) = (f.centre(2, 2), f.centre(0, 4));
-        let (path, kind) = f.route(from, to).expect("connected");
-        assert_eq!(kind, RouteKind::Around);
-        assert_eq!(path.last(), Some(&to));
-        let mut prev = from;
-        for p in path {
-            assert!(f.segment_clear(prev, p), "{prev:?} -> {p:?}");
-            prev = p;
-        }
-        assert_eq!(f.unreachable_free_cells(), 0);
     }
 }

@@ -14,30 +14,14 @@ use crate::PlanError;
 pub fn demand(floor: &Floor, model: &DoseModel, heat: &[f64]) -> Result<Vec<f64>, PlanError> {
     let g = floor.grid();
     if heat.len() != g.len() {
-        return Err(PlanError::HeatSize {
-            got: heat.len(),
-            want: g.len(),
-        });
+        return Err(PlanError::HeatSize { got: heat.len(), want: g.len() });
     }
-    if let Some((index, &value)) = heat
-        .iter()
-        .enumerate()
-        .find(|(_, h)| !(h.is_finite() && **h >= 0.0))
-    {
+    if let Some((index, &value)) = heat.iter().enumerate().find(|(_, h)| !(h.is_finite() && **h >= 0.0)) {
         return Err(PlanError::BadHeat { index, value });
     }
     let mask = floor.mask();
-    let max = heat
-        .iter()
-        .zip(mask)
-        .filter(|(_, f)| **f)
-        .map(|(h, _)| *h)
-        .fold(0.0, f64::max);
-    Ok(heat
-        .iter()
-        .zip(mask)
-        .map(|(&h, &f)| if f { model.required_s(h, max) } else { 0.0 })
-        .collect())
+    let max = heat.iter().zip(mask).filter(|(_, f)| **f).map(|(h, _)| *h).fold(0.0, f64::max);
+    Ok(heat.iter().zip(mask).map(|(&h, &f)| if f { model.required_s(h, max) } else { 0.0 }).collect())
 }
 
 #[derive(serde::Deserialize)]
@@ -52,8 +36,7 @@ struct HeatmapJson {
 /// Reads the hub's heatmap JSON (`origin_m`, `resolution_m`, `width`, `height`,
 /// `cells` row by row from the south); its geometry must be `grid`'s.
 pub fn heat_from_json(text: &str, grid: &GridGeometry) -> Result<Vec<f64>, PlanError> {
-    let h: HeatmapJson =
-        serde_json::from_str(text).map_err(|e| PlanError::HeatJson(e.to_string()))?;
+    let h: HeatmapJson = serde_json::from_str(text).map_err(|e| PlanError::HeatJson(e.to_string()))?;
     let same = (h.origin_m[0] - grid.origin_m[0]).abs() < 1e-6
         && (h.origin_m[1] - grid.origin_m[1]).abs() < 1e-6
         && (h.resolution_m - grid.resolution_m).abs() < 1e-9
@@ -62,21 +45,11 @@ pub fn heat_from_json(text: &str, grid: &GridGeometry) -> Result<Vec<f64>, PlanE
     if !same {
         return Err(PlanError::HeatJson(format!(
             "geometry {}x{} at {:?} by {} m is not the site grid's {}x{} at {:?} by {} m",
-            h.width,
-            h.height,
-            h.origin_m,
-            h.resolution_m,
-            grid.width,
-            grid.height,
-            grid.origin_m,
-            grid.resolution_m
+            h.width, h.height, h.origin_m, h.resolution_m, grid.width, grid.height, grid.origin_m, grid.resolution_m
         )));
     }
     if h.cells.len() != grid.len() {
-        return Err(PlanError::HeatSize {
-            got: h.cells.len(),
-            want: grid.len(),
-        });
+        return Err(PlanError::HeatSize { got: h.cells.len(), want: grid.len() });
     }
     Ok(h.cells)
 }
@@ -125,10 +98,7 @@ mod tests {
     #[test]
     fn demand_follows_the_hottest_floor_cell() {
         let f = crate::floor::tests::floor_from_art("....#");
-        let m = DoseModel {
-            min_heat_fraction: 0.25,
-            ..DoseModel::default()
-        };
+        let m = DoseModel { min_heat_fraction: 0.25, ..DoseModel::default() };
         // The obstacle's heat (100) is no reference: the hottest floor cell is 8.
         let heat = [8.0, 4.0, 1.0, 2.0, 100.0];
         let got = demand(&f, &m, &heat).expect("valid heat");
@@ -149,12 +119,7 @@ mod tests {
 
     #[test]
     fn heatmap_json_must_match_the_grid() {
-        let g = GridGeometry {
-            origin_m: [0.0, 0.0],
-            resolution_m: 0.1,
-            width: 2,
-            height: 1,
-        };
+        let g = GridGeometry { origin_m: [0.0, 0.0], resolution_m: 0.1, width: 2, height: 1 };
         let ok = r#"{"origin_m":[0,0],"resolution_m":0.1,"width":2,"height":1,"cells":[1,2.5],"window":"all"}"#;
         assert_eq!(heat_from_json(ok, &g).expect("valid"), vec![1.0, 2.5]);
         let bad = [

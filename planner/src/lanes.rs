@@ -1,10 +1,7 @@
-//! Lanes (straight runs of cells along one axis) and the orders a cleaner visits them in:
-//! boustrophedon regions chained nearest-first, or lanes chained greedily one by one.
+//! Lanes (straight runs of cells along one axis), the connected areas they come from,
+//! and their grouping into boustrophedon regions.
 
 use site::GridGeometry;
-
-use crate::dose::DoseModel;
-use crate::sim::dist;
 
 /// Which way lanes run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -24,7 +21,8 @@ impl Axis {
         }
     }
 
-    fn unit(self, forward: bool) -> [f64; 2] {
+    /// The unit vector of driving along a lane, forward or back.
+    pub(crate) fn unit(self, forward: bool) -> [f64; 2] {
         let s = if forward { 1.0 } else { -1.0 };
         match self {
             Axis::X => [s, 0.0],
@@ -64,12 +62,7 @@ pub(crate) struct Bounds {
 
 impl Bounds {
     pub(crate) fn all(g: &GridGeometry) -> Bounds {
-        Bounds {
-            i0: 0,
-            j0: 0,
-            i1: g.width.saturating_sub(1),
-            j1: g.height.saturating_sub(1),
-        }
+        Bounds { i0: 0, j0: 0, i1: g.width.saturating_sub(1), j1: g.height.saturating_sub(1) }
     }
 }
 
@@ -107,12 +100,7 @@ pub(crate) fn lanes(
             match (hit, start) {
                 (true, None) => start = Some(at),
                 (false, Some(lo)) => {
-                    let run = Lane {
-                        axis,
-                        line,
-                        lo,
-                        hi: at - 1,
-                    };
+                    let run = Lane { axis, line, lo, hi: at - 1 };
                     let merged = out[first..].last_mut().filter(|prev| {
                         run.lo - prev.hi - 1 <= max_gap
                             && (prev.hi + 1..run.lo).all(|k| {
@@ -135,11 +123,7 @@ pub(crate) fn lanes(
 
 /// Where a visit starts and ends, as cells.
 pub(crate) fn ends(lane: &Lane, forward: bool) -> ((u32, u32), (u32, u32)) {
-    let (a, b) = if forward {
-        (lane.lo, lane.hi)
-    } else {
-        (lane.hi, lane.lo)
-    };
+    let (a, b) = if forward { (lane.lo, lane.hi) } else { (lane.hi, lane.lo) };
     (lane.axis.cell(lane.line, a), lane.axis.cell(lane.line, b))
 }
 
@@ -155,12 +139,7 @@ pub(crate) fn areas(g: &GridGeometry, want: impl Fn(u32, u32) -> bool) -> (Vec<u
             continue;
         }
         let id = boxes.len();
-        let mut b = Bounds {
-            i0: si,
-            j0: sj,
-            i1: si,
-            j1: sj,
-        };
+        let mut b = Bounds { i0: si, j0: sj, i1: si, j1: sj };
         label[start] = id;
         let mut stack = vec![start];
         while let Some(k) = stack.pop() {
@@ -188,33 +167,6 @@ pub(crate) fn areas(g: &GridGeometry, want: impl Fn(u32, u32) -> bool) -> (Vec<u
     (label, boxes)
 }
 
-/// Estimated seconds to get from `from` (heading `heading`) to `to` and set off along
-/// `dir`: straight-line travel at top speed, the turns, and a stop's lost time per turn.
-fn transfer_s(
-    model: &DoseModel,
-    from: [f64; 2],
-    heading: Option<[f64; 2]>,
-    to: [f64; 2],
-    dir: [f64; 2],
-) -> f64 {
-    let stop_s = model.top_speed() / model.accel();
-    let turn = |a: Option<[f64; 2]>, b: [f64; 2]| -> f64 {
-        let Some(a) = a else { return 0.0 };
-        let angle = (a[0] * b[0] + a[1] * b[1]).clamp(-1.0, 1.0).acos();
-        if angle > 1e-3 {
-            model.turn_time_s(angle) + stop_s
-        } else {
-            0.0
-        }
-    };
-    let d = dist(from, to);
-    if d < 1e-9 {
-        return turn(heading, dir);
-    }
-    let u = [(to[0] - from[0]) / d, (to[1] - from[1]) / d];
-    d / model.top_speed() + turn(heading, u) + turn(Some(u), dir)
-}
-
 /// Lanes (of one axis, sorted by line) grouped into boustrophedon regions: stacks of
 /// lanes on consecutive lines, one per line, where neither neighbour line splits or
 /// merges.
@@ -232,17 +184,11 @@ pub(crate) fn regions(lanes: &[Lane]) -> Vec<Vec<usize>> {
     line_start.push(lanes.len());
     for w in 0..line_start.len() - 1 {
         let cur = line_start[w]..line_start[w + 1];
-        let prev = if w > 0 {
-            line_start[w - 1]..line_start[w]
-        } else {
-            0..0
-        };
+        let prev = if w > 0 { line_start[w - 1]..line_start[w] } else { 0..0 };
         for c in cur.clone() {
             let l = &lanes[c];
-            let below: Vec<usize> = prev
-                .clone()
-                .filter(|&p| lanes[p].line + 1 == l.line && overlaps(&lanes[p], l))
-                .collect();
+            let below: Vec<usize> =
+                prev.clone().filter(|&p| lanes[p].line + 1 == l.line && overlaps(&lanes[p], l)).collect();
             let joined = match below.as_slice() {
                 [p] => {
                     let above = cur.clone().filter(|&q| overlaps(&lanes[*p], &lanes[q])).count();
@@ -265,114 +211,12 @@ pub(crate) fn regions(lanes: &[Lane]) -> Vec<Vec<usize>> {
     regions
 }
 
-/// Zig-zag through each region, regions chained nearest-first: from wherever the robot
-/// is, the region and entry corner (bottom or top, either end) cheapest to reach.
-pub(crate) fn order_regions(
-    g: &GridGeometry,
-    lanes: &[Lane],
-    regions: &[Vec<usize>],
-    model: &DoseModel,
-    start: [f64; 2],
-) -> Vec<Visit> {
-    let centre = |c: (u32, u32)| g.centre(c.0, c.1);
-    let tour = |r: &[usize], from_bottom: bool, first_forward: bool| -> Vec<Visit> {
-        let mut idx: Vec<usize> = r.to_vec();
-        if !from_bottom {
-            idx.reverse();
-        }
-        idx.into_iter()
-            .enumerate()
-            .map(|(k, lane)| Visit {
-                lane,
-                forward: first_forward == (k % 2 == 0),
-            })
-            .collect()
-    };
-    let mut done = vec![false; regions.len()];
-    let mut out = Vec::new();
-    let (mut pos, mut heading) = (start, None);
-    for _ in 0..regions.len() {
-        let mut best: Option<(f64, usize, bool, bool)> = None;
-        for (r, reg) in regions.iter().enumerate() {
-            if done[r] {
-                continue;
-            }
-            for from_bottom in [true, false] {
-                for first_forward in [true, false] {
-                    let lane = if from_bottom { reg[0] } else { reg[reg.len() - 1] };
-                    let l = &lanes[lane];
-                    let (entry, _) = ends(l, first_forward);
-                    let est = transfer_s(model, pos, heading, centre(entry), l.axis.unit(first_forward));
-                    if best.is_none_or(|b| est < b.0) {
-                        best = Some((est, r, from_bottom, first_forward));
-                    }
-                }
-            }
-        }
-        let Some((_, r, from_bottom, first_forward)) = best else {
-            break;
-        };
-        done[r] = true;
-        let visits = tour(&regions[r], from_bottom, first_forward);
-        if let Some(last) = visits.last() {
-            let l = &lanes[last.lane];
-            let (_, exit) = ends(l, last.forward);
-            pos = centre(exit);
-            heading = Some(l.axis.unit(last.forward));
-        }
-        out.extend(visits);
-    }
-    out
-}
-
-/// Lanes chained one at a time: from wherever the robot is, the lane and direction
-/// cheapest to reach and start.
-pub(crate) fn order_greedy(
-    g: &GridGeometry,
-    lanes: &[Lane],
-    model: &DoseModel,
-    start: [f64; 2],
-) -> Vec<Visit> {
-    let centre = |c: (u32, u32)| g.centre(c.0, c.1);
-    let mut done = vec![false; lanes.len()];
-    let mut out = Vec::with_capacity(lanes.len());
-    let (mut pos, mut heading) = (start, None);
-    for _ in 0..lanes.len() {
-        let mut best: Option<(f64, Visit)> = None;
-        for (k, lane) in lanes.iter().enumerate() {
-            if done[k] {
-                continue;
-            }
-            for forward in [true, false] {
-                let (entry, _) = ends(lane, forward);
-                let est = transfer_s(model, pos, heading, centre(entry), lane.axis.unit(forward));
-                if best.is_none_or(|b| est < b.0) {
-                    best = Some((est, Visit { lane: k, forward }));
-                }
-            }
-        }
-        let Some((_, v)) = best else { break };
-        done[v.lane] = true;
-        let l = &lanes[v.lane];
-        let (_, exit) = ends(l, v.forward);
-        pos = centre(exit);
-        heading = Some(l.axis.unit(v.forward));
-        out.push(v);
-    }
-    out
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn grid(width: u32, height: u32) -> GridGeometry {
-        GridGeometry {
-            origin_m: [0.0, 0.0],
-            resolution_m: 0.1,
-            width,
-            height,
-        }
+        GridGeometry { origin_m: [0.0, 0.0], resolution_m: 0.1, width, height }
     }
 
     /// Cells drawn as text, bottom row LAST (as on a map): `x` wanted, `.` bridgeable,
@@ -392,7 +236,8 @@ mod tests {
     #[test]
     fn lanes_bridge_short_free_gaps_only() {
         // (rows, axis, max gap, lanes as (line, lo, hi))
-        let cases: [(&[&str], Axis, u32, Vec<(u32, u32, u32)>); 4] = [
+        type Case<'a> = (&'a [&'a str], Axis, u32, Vec<(u32, u32, u32)>);
+        let cases: [Case; 4] = [
             (&["xx..xx#x"], Axis::X, 0, vec![(0, 0, 1), (0, 4, 5), (0, 7, 7)]),
             (&["xx..xx#x"], Axis::X, 2, vec![(0, 0, 5), (0, 7, 7)]),
             (&["xx..xx#x"], Axis::X, 1, vec![(0, 0, 1), (0, 4, 5), (0, 7, 7)]),
@@ -421,25 +266,8 @@ mod tests {
         let (g, cells) = art(&rows);
         let ls = lanes(Bounds::all(&g), Axis::X, |i, j| cells[g.index(i, j)] == 'x', |_, _| false, 0);
         let regs = regions(&ls);
-        let shape: Vec<Vec<(u32, u32)>> = regs
-            .iter()
-            .map(|r| r.iter().map(|&k| (ls[k].line, ls[k].lo)).collect())
-            .collect();
-        assert_eq!(
-            shape,
-            vec![
-                vec![(0, 0)],
-                vec![(1, 0), (2, 0)],
-                vec![(1, 4), (2, 4)],
-                vec![(3, 0)],
-            ]
-        );
-        // A zig-zag over one region alternates direction.
-        let order = order_regions(&g, &ls, &regs, &DoseModel::default(), g.centre(0, 0));
-        assert_eq!(order.len(), ls.len());
-        assert!(order.windows(2).any(|w| w[0].forward != w[1].forward));
-        let mut seen: Vec<usize> = order.iter().map(|v| v.lane).collect();
-        seen.sort_unstable();
-        assert_eq!(seen, (0..ls.len()).collect::<Vec<_>>());
+        let shape: Vec<Vec<(u32, u32)>> =
+            regs.iter().map(|r| r.iter().map(|&k| (ls[k].line, ls[k].lo)).collect()).collect();
+        assert_eq!(shape, vec![vec![(0, 0)], vec![(1, 0), (2, 0)], vec![(1, 4), (2, 4)], vec![(3, 0)],]);
     }
 }

@@ -20,20 +20,21 @@ mod dose;
 mod floor;
 mod heat;
 mod lanes;
+mod order;
 mod plans;
+mod route;
 mod sim;
 mod split;
 
 #[cfg(test)]
 mod tests;
 
-pub use bench::{bench, extra_starts, BenchReport, BenchRow, SplitReport};
+pub use bench::{bench, extra_starts, BenchReport, BenchRow, Saving, SplitReport};
 pub use dose::DoseModel;
 pub use floor::{Floor, RouteKind, RouteStats, SNAP_RADIUS_M};
 pub use heat::{demand, heat_from_json, synthetic_heat};
 pub use plans::{
-    paper, paper_valved, proxemap, proxemap_for, proxemap_variant, uniform, Lanes, Order, Plan,
-    Variant, VARIANTS,
+    paper, paper_valved, proxemap, proxemap_for, proxemap_variant, uniform, Lanes, Order, Plan, Variant, VARIANTS,
 };
 pub use sim::{simulate, PlanCost, Simulation, Step};
 pub use split::{split, Cleaner, Split};

@@ -5,7 +5,9 @@
 use crate::dose::DoseModel;
 use crate::floor::{Floor, RouteStats};
 use crate::heat::demand;
-use crate::lanes::{areas, ends, lanes, order_greedy, order_regions, regions, Axis, Bounds, Lane, Visit};
+use crate::lanes::{areas, ends, lanes, regions, Axis, Bounds, Lane, Visit};
+use crate::order::{order_greedy, order_regions};
+use crate::route::Scratch;
 use crate::sim::{simulate, PlanCost, Step};
 use crate::PlanError;
 
@@ -18,7 +20,7 @@ pub struct Plan {
     pub steps: Vec<Step>,
     /// As measured by [`crate::simulate`].
     pub cost: PlanCost,
-    #[serde(skip)]
+    /// How its transits were routed.
     pub routes: RouteStats,
 }
 
@@ -83,11 +85,7 @@ impl Variant {
         for order in [Order::Regions, Order::Greedy] {
             for lanes in [Lanes::X, Lanes::Y, Lanes::PerArea] {
                 for max_gap_cells in [0, 4, 8, 15, 30] {
-                    out.push(Variant {
-                        lanes,
-                        order,
-                        max_gap_cells,
-                    });
+                    out.push(Variant { lanes, order, max_gap_cells });
                 }
             }
         }
@@ -96,25 +94,15 @@ impl Variant {
 }
 
 /// The variants `proxemap` tries; it keeps the fastest. Chosen by measurement on the
-/// demo site (`plan-bench --variants`): regions beat greedy chaining by a quarter or
-/// more, bridging gaps of 8-15 cells beats shorter ones by 2-4%, and which lane
-/// direction wins depends on the heat, so all three are tried.
+/// demo site (`plan-bench --variants`, synthetic and recorded heat, both bases):
+/// bridging gaps of 8-30 cells beats not bridging by 5-15%, the best lane direction
+/// depends on the heat, and greedy chaining comes within 1% of regions (either side)
+/// at two to four times the planning time, so only regions are tried.
 pub const VARIANTS: [Variant; 6] = {
     const fn v(lanes: Lanes, max_gap_cells: u32) -> Variant {
-        Variant {
-            lanes,
-            order: Order::Regions,
-            max_gap_cells,
-        }
+        Variant { lanes, order: Order::Regions, max_gap_cells }
     }
-    [
-        v(Lanes::X, 8),
-        v(Lanes::Y, 8),
-        v(Lanes::PerArea, 8),
-        v(Lanes::X, 15),
-        v(Lanes::Y, 15),
-        v(Lanes::PerArea, 15),
-    ]
+    [v(Lanes::X, 8), v(Lanes::Y, 8), v(Lanes::PerArea, 8), v(Lanes::X, 15), v(Lanes::Y, 15), v(Lanes::PerArea, 15)]
 };
 
 /// The baseline: a zig-zag over every floor cell, each sprayed for `uniform_cell_s`
@@ -123,31 +111,22 @@ pub fn uniform(floor: &Floor, model: &DoseModel, start: [f64; 2]) -> Result<Plan
     model.check()?;
     let c = floor.grid().resolution_m;
     let speed = model.crossing_speed_mps(model.uniform_cell_s, c);
-    zigzag(floor, model, start, "uniform", |_, _| Step {
-        dwell_s: c / speed,
-        speed_mps: speed,
-        spray: true,
-        ..blank()
-    })
+    zigzag(floor, model, start, "uniform", |_, _| Step { dwell_s: c / speed, speed_mps: speed, spray: true, ..blank() })
 }
 
 /// The robot paper's selective cleaning: the same zig-zag, each cell crossed at the
-/// speed that sprays it for its needed time (capped at the top speed). Its sprayer has
-/// no valve per cell: it sprays the whole way, so cells needing nothing get what the
-/// top speed gives them. (Table 1's liquid per minute, 0.038 vs 0.040 L/min for
-/// regular and selective, shows the paper's robot spraying throughout.)
+/// speed that sprays it for its needed time (capped at the top speed), so a cell's
+/// dwell is the longer of its need and a crossing at top speed. Its sprayer has no
+/// valve per cell and sprays the whole way, cells needing nothing included: Table 1's
+/// litres per minute are the same for regular and selective cleaning within 5% on all
+/// three maps (map 3: 0.038 and 0.040), so its liquid follows its time.
 pub fn paper(floor: &Floor, model: &DoseModel, heat: &[f64], start: [f64; 2]) -> Result<Plan, PlanError> {
     paper_with(floor, model, heat, start, true)
 }
 
 /// `paper` with a valve: closed over cells needing nothing. Not the paper's robot; it
 /// shows how much of `proxemap`'s saving the valve alone would give.
-pub fn paper_valved(
-    floor: &Floor,
-    model: &DoseModel,
-    heat: &[f64],
-    start: [f64; 2],
-) -> Result<Plan, PlanError> {
+pub fn paper_valved(floor: &Floor, model: &DoseModel, heat: &[f64], start: [f64; 2]) -> Result<Plan, PlanError> {
     paper_with(floor, model, heat, start, false)
 }
 
@@ -167,12 +146,7 @@ fn paper_with(
         let need = need[g.index(i, j)];
         let speed = model.crossing_speed_mps(need, c);
         let spray = spray_cold || need > 0.0;
-        Step {
-            dwell_s: if spray { c / speed } else { 0.0 },
-            speed_mps: speed,
-            spray,
-            ..blank()
-        }
+        Step { dwell_s: if spray { c / speed } else { 0.0 }, speed_mps: speed, spray, ..blank() }
     })
 }
 
@@ -188,12 +162,7 @@ pub fn proxemap(floor: &Floor, model: &DoseModel, heat: &[f64], start: [f64; 2])
 
 /// `proxemap` over a demand map (spray seconds per cell, as [`crate::demand`] makes;
 /// 0 = nothing), e.g. the cells still outstanding.
-pub fn proxemap_for(
-    floor: &Floor,
-    model: &DoseModel,
-    need: &[f64],
-    start: [f64; 2],
-) -> Result<Plan, PlanError> {
+pub fn proxemap_for(floor: &Floor, model: &DoseModel, need: &[f64], start: [f64; 2]) -> Result<Plan, PlanError> {
     let mut best: Option<Plan> = None;
     for v in VARIANTS {
         let p = proxemap_variant(floor, model, need, start, v)?;
@@ -215,10 +184,7 @@ pub fn proxemap_variant(
     model.check()?;
     let g = *floor.grid();
     if need.len() != g.len() {
-        return Err(PlanError::HeatSize {
-            got: need.len(),
-            want: g.len(),
-        });
+        return Err(PlanError::HeatSize { got: need.len(), want: g.len() });
     }
     let c = g.resolution_m;
     let needy = |i: u32, j: u32| floor.is_floor(i, j) && need[g.index(i, j)] > 0.0;
@@ -248,19 +214,14 @@ pub fn proxemap_variant(
     }
     let start = snapped(floor, start)?;
     let order = match variant.order {
-        Order::Regions => order_regions(&g, &ls, &regs, model, start),
-        Order::Greedy => order_greedy(&g, &ls, model, start),
+        Order::Regions => order_regions(floor, &ls, &regs, model, start),
+        Order::Greedy => order_greedy(floor, &ls, model, start),
     };
     let label = format!("proxemap/{}", variant.label());
     build(floor, model, start, &label, &ls, &order, |i, j| {
         let need = need[g.index(i, j)];
         let speed = model.crossing_speed_mps(need, c);
-        Step {
-            dwell_s: if need > 0.0 { c / speed } else { 0.0 },
-            speed_mps: speed,
-            spray: need > 0.0,
-            ..blank()
-        }
+        Step { dwell_s: if need > 0.0 { c / speed } else { 0.0 }, speed_mps: speed, spray: need > 0.0, ..blank() }
     })
 }
 
@@ -276,31 +237,21 @@ fn zigzag(
     let ls = lanes(Bounds::all(&g), Axis::X, |i, j| floor.is_floor(i, j), |_, _| false, 0);
     let start = snapped(floor, start)?;
     let regs = regions(&ls);
-    let order = order_regions(&g, &ls, &regs, model, start);
+    let order = order_regions(floor, &ls, &regs, model, start);
     build(floor, model, start, label, &ls, &order, step)
 }
 
 /// Where a plan starts: `start` itself on the floor, else refused when too far from it.
 fn snapped(floor: &Floor, start: [f64; 2]) -> Result<[f64; 2], PlanError> {
-    floor
-        .snap(start)
-        .map(|_| start)
-        .ok_or(PlanError::StartOffFloor { x: start[0], y: start[1] })
+    floor.snap(start).map(|_| start).ok_or(PlanError::StartOffFloor { x: start[0], y: start[1] })
 }
 
 fn blank() -> Step {
-    Step {
-        cell: [0, 0],
-        pos_map_m: [0.0, 0.0],
-        dwell_s: 0.0,
-        speed_mps: 0.0,
-        spray: false,
-    }
+    Step { cell: [0, 0], pos_map_m: [0.0, 0.0], dwell_s: 0.0, speed_mps: 0.0, spray: false }
 }
 
 /// Lays the visits out as steps, with transits between lanes that are not adjacent, and
 /// costs the result.
-#[allow(clippy::too_many_arguments)]
 fn build(
     floor: &Floor,
     model: &DoseModel,
@@ -313,21 +264,14 @@ fn build(
     let top = model.top_speed();
     let mut steps: Vec<Step> = Vec::new();
     let mut routes = RouteStats::default();
+    let mut scratch = Scratch::new(floor.grid().len());
     let mut pos = start;
     let mut at: Option<(u32, u32)> = None;
     // A start beside the floor (a robot pressed against furniture) first steps onto it.
-    if let Some((i, j)) = floor.snap(start).filter(|_| {
-        floor
-            .cell_of(start)
-            .is_none_or(|(i, j)| !floor.is_floor(i, j))
-    }) {
+    let on_floor = floor.cell_of(start).is_some_and(|(i, j)| floor.is_floor(i, j));
+    if let Some((i, j)) = floor.snap(start).filter(|_| !on_floor) {
         pos = floor.centre(i, j);
-        steps.push(Step {
-            cell: [i, j],
-            pos_map_m: pos,
-            speed_mps: top,
-            ..blank()
-        });
+        steps.push(Step { cell: [i, j], pos_map_m: pos, speed_mps: top, ..blank() });
         at = Some((i, j));
     }
     for v in order {
@@ -336,37 +280,22 @@ fn build(
         let adjacent = at.is_some_and(|(i, j)| i.abs_diff(entry.0) + j.abs_diff(entry.1) <= 1);
         if !adjacent {
             let target = floor.centre(entry.0, entry.1);
-            let (path, kind) = floor.route(pos, target).ok_or(PlanError::Unreachable {
-                cell: [entry.0, entry.1],
-            })?;
+            let (path, kind) = floor
+                .route_with(&mut scratch, pos, target, f64::INFINITY)
+                .ok_or(PlanError::Unreachable { cell: [entry.0, entry.1] })?;
             routes.add(kind);
             for &wp in &path[..path.len().saturating_sub(1)] {
                 let (i, j) = floor.cell_of(wp).unwrap_or(entry);
-                steps.push(Step {
-                    cell: [i, j],
-                    pos_map_m: wp,
-                    speed_mps: top,
-                    ..blank()
-                });
+                steps.push(Step { cell: [i, j], pos_map_m: wp, speed_mps: top, ..blank() });
             }
         }
         for (i, j) in lane.cells(v.forward) {
             let centre = floor.centre(i, j);
-            steps.push(Step {
-                cell: [i, j],
-                pos_map_m: centre,
-                ..step(i, j)
-            });
+            steps.push(Step { cell: [i, j], pos_map_m: centre, ..step(i, j) });
             pos = centre;
             at = Some((i, j));
         }
     }
     let cost = simulate(model, floor.grid().resolution_m, start, &steps).cost;
-    Ok(Plan {
-        label: label.to_string(),
-        start_m: start,
-        steps,
-        cost,
-        routes,
-    })
+    Ok(Plan { label: label.to_string(), start_m: start, steps, cost, routes })
 }

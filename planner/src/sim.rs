@@ -98,12 +98,7 @@ pub fn simulate(model: &DoseModel, cell_m: f64, start: [f64; 2], steps: &[Step])
         before + after
     };
     let stop: Vec<bool> = (0..=n)
-        .map(|v| {
-            v == 0
-                || v == n
-                || turn_rad[v] > STRAIGHT_RAD
-                || (steps[v - 1].spray && covered(v) < cell_m - 1e-9)
-        })
+        .map(|v| v == 0 || v == n || turn_rad[v] > STRAIGHT_RAD || (steps[v - 1].spray && covered(v) < cell_m - 1e-9))
         .collect();
     // Three stretches per piece: the start vertex's half cell, the open middle, and the
     // end vertex's half cell. `limit[b]` bounds the speed at boundary b.
@@ -126,13 +121,9 @@ pub fn simulate(model: &DoseModel, cell_m: f64, start: [f64; 2], steps: &[Step])
     for b in (0..seg_len.len()).rev() {
         v[b] = v[b].min((v[b + 1] * v[b + 1] + 2.0 * a * seg_len[b]).sqrt());
     }
-    let seg_t: Vec<f64> = (0..seg_len.len())
-        .map(|b| segment_time_s(seg_len[b], v[b], v[b + 1], seg_cap[b], a))
-        .collect();
-    let mut cost = PlanCost {
-        travel_m: lens.iter().sum(),
-        ..PlanCost::default()
-    };
+    let seg_t: Vec<f64> =
+        (0..seg_len.len()).map(|b| segment_time_s(seg_len[b], v[b], v[b + 1], seg_cap[b], a)).collect();
+    let mut cost = PlanCost { travel_m: lens.iter().sum(), ..PlanCost::default() };
     let mut moving_s: f64 = seg_t.iter().sum();
     let mut dose_s = vec![0.0; n];
     for k in 0..n {
@@ -153,7 +144,7 @@ pub fn simulate(model: &DoseModel, cell_m: f64, start: [f64; 2], steps: &[Step])
         let rest = (s.dwell_s - d).max(0.0);
         debug_assert!(rest <= 1e-9 || stop[vtx], "short dose at a moving step {k}");
         moving_s += rest;
-        dose_s[k] = (d + rest).min(s.dwell_s.max(0.0));
+        dose_s[k] = s.dwell_s.max(0.0);
     }
     cost.spray_s = dose_s.iter().sum();
     cost.liquid_l = model.spray_l_per_s * cost.spray_s;
@@ -197,12 +188,7 @@ mod tests {
     }
 
     fn pass(i: u32, j: u32) -> Step {
-        Step {
-            dwell_s: 0.0,
-            speed_mps: 0.5,
-            spray: false,
-            ..spray(i, j, 1.0)
-        }
+        Step { dwell_s: 0.0, speed_mps: 0.5, spray: false, ..spray(i, j, 1.0) }
     }
 
     struct Case {

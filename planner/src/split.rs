@@ -28,7 +28,7 @@ pub struct Cleaner {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Split {
     pub plans: Vec<Plan>,
-    /// Plans made while balancing, the final ones included.
+    /// Rounds of planning it took to balance.
     pub rounds: u32,
 }
 
@@ -39,11 +39,7 @@ impl Split {
 
     /// Longest over shortest makespan among cleaners with work; 1 when at most one has.
     pub fn balance(&self) -> f64 {
-        let busy: Vec<f64> = self
-            .makespans_s()
-            .into_iter()
-            .filter(|&t| t > 0.0)
-            .collect();
+        let busy: Vec<f64> = self.makespans_s().into_iter().filter(|&t| t > 0.0).collect();
         let max = busy.iter().copied().fold(0.0, f64::max);
         let min = busy.iter().copied().fold(f64::INFINITY, f64::min);
         if busy.len() < 2 {
@@ -59,31 +55,21 @@ impl Split {
 pub fn split(floor: &Floor, need: &[f64], cleaners: &[Cleaner]) -> Result<Split, PlanError> {
     let g = *floor.grid();
     if need.len() != g.len() {
-        return Err(PlanError::HeatSize {
-            got: need.len(),
-            want: g.len(),
-        });
+        return Err(PlanError::HeatSize { got: need.len(), want: g.len() });
     }
     for c in cleaners {
         c.model.check()?;
     }
     let w = g.width as usize;
-    let cells: Vec<usize> = (0..need.len())
-        .filter(|&k| floor.mask()[k] && need[k] > 0.0)
-        .collect();
+    let cells: Vec<usize> = (0..need.len()).filter(|&k| floor.mask()[k] && need[k] > 0.0).collect();
     let pos = |k: usize| g.centre((k % w) as u32, (k / w) as u32);
     if cleaners.len() <= 1 || cells.is_empty() {
-        let plans = cleaners
-            .iter()
-            .map(|c| proxemap_for(floor, &c.model, need, c.pos_map_m))
-            .collect::<Result<Vec<_>, _>>()?;
+        let plans =
+            cleaners.iter().map(|c| proxemap_for(floor, &c.model, need, c.pos_map_m)).collect::<Result<Vec<_>, _>>()?;
         return Ok(Split { plans, rounds: 1 });
     }
     let pts: Vec<[f64; 2]> = cleaners.iter().map(|c| c.pos_map_m).collect();
-    let spread = pts
-        .iter()
-        .flat_map(|a| pts.iter().map(move |b| crate::sim::dist(*a, *b)))
-        .fold(0.0, f64::max);
+    let spread = pts.iter().flat_map(|a| pts.iter().map(move |b| crate::sim::dist(*a, *b))).fold(0.0, f64::max);
     let axis = if spread > 1.0 {
         principal_axis(&pts)
     } else {
@@ -96,10 +82,7 @@ pub fn split(floor: &Floor, need: &[f64], cleaners: &[Cleaner]) -> Result<Split,
     who.sort_by(|&a, &b| along(pts[a]).total_cmp(&along(pts[b])).then(a.cmp(&b)));
     // Work estimate per cell: its spray time or the time to cross it, whichever is longer.
     let mean_top = cleaners.iter().map(|c| c.model.top_speed()).sum::<f64>() / cleaners.len() as f64;
-    let work: Vec<f64> = sorted
-        .iter()
-        .map(|&k| need[k].max(g.resolution_m / mean_top))
-        .collect();
+    let work: Vec<f64> = sorted.iter().map(|&k| need[k].max(g.resolution_m / mean_top)).collect();
     let total: f64 = work.iter().sum();
     // Shares in band order (the cleaners sorted along the axis); faster bases take more.
     let mut share: Vec<f64> = who.iter().map(|&c| cleaners[c].model.top_speed()).collect();
@@ -124,11 +107,8 @@ pub fn split(floor: &Floor, need: &[f64], cleaners: &[Cleaner]) -> Result<Split,
                 part[k] = need[k];
             }
             let cl = &cleaners[c];
-            plans[c] = Some(if to > from {
-                proxemap_for(floor, &cl.model, &part, cl.pos_map_m)?
-            } else {
-                idle(cl.pos_map_m)
-            });
+            plans[c] =
+                Some(if to > from { proxemap_for(floor, &cl.model, &part, cl.pos_map_m)? } else { idle(cl.pos_map_m) });
             from = to;
         }
         let plans: Vec<Plan> = plans.into_iter().flatten().collect();
@@ -143,7 +123,8 @@ pub fn split(floor: &Floor, need: &[f64], cleaners: &[Cleaner]) -> Result<Split,
         }
         let mean = times.iter().sum::<f64>() / times.len() as f64;
         for (band, &c) in who.iter().enumerate() {
-            // An idle cleaner's makespan is 0: give it a band the size of an average one.
+            // Scale each band by how far its makespan is from the mean; at most fourfold a
+            // round, since an idle cleaner's makespan is 0.
             share[band] *= (mean / times[c].max(mean * 0.1)).min(4.0);
         }
     }

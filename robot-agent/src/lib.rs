@@ -13,9 +13,8 @@ use crowd_sim::{Scenario, VirtualRgbd, World};
 use nalgebra::Vector3;
 use node::{Health, Role, SimClock};
 use patrol::Base;
-use perception::body;
-use perception::track::{Detection, Tracker};
-use proto::{keys, DetectionFrame, Format, MaskState, Person, Pose2, RobotPose, Source, SourceKind};
+use perception::track::Tracker;
+use proto::{keys, DetectionFrame, Format, Person, Pose2, RobotPose, Source, SourceKind};
 use site::Site;
 use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
@@ -76,90 +75,27 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         .await
         .map_err(|e| anyhow::anyhow!("declaring publisher {pose_key}: {e}"))?;
 
-    let grid = nav::NavGrid::new(&site.map, ROBOT_CLEARANCE_M, ROBOT_CLEARANCE_M - 0.1);
-    let lateral = 2.0 * rc.range_m * (rc.hfov_rad / 2.0).tan();
-    let spacing = (0.7 * lateral).clamp(1.0, 2.0 * rc.range_m);
-    let waypoints = patrol::zigzag_waypoints(&grid, spacing);
-    anyhow::ensure!(!waypoints.is_empty(), "no free floor to patrol");
-    tracing::info!(robot = %config.id, lanes_spacing_m = spacing, waypoints = waypoints.len(), "Patrol planned");
-
-    let fx = f64::from(CAM_W) / 2.0 / (rc.hfov_rad / 2.0).tan();
+    let mut patrol = Patrol::new(&site, &rc)?;
+    tracing::info!(robot = %config.id, waypoints = patrol.waypoints.len(), "Patrol planned");
     let seed = config.seed.unwrap_or(site.config.sim.seed);
     let mut world = World::new(&site, config.scenario.clone(), seed);
-    let mut eye = VirtualRgbd::new(
-        CAM_W,
-        CAM_H,
-        fx,
-        fx,
-        f64::from(CAM_W) / 2.0,
-        f64::from(CAM_H) / 2.0,
-        0.02,
-        rc.range_m,
-        seed ^ 0x5eed_0b07,
-    );
-    let mut base = Base {
-        pos: [rc.start[0], rc.start[1]],
-        yaw: rc.start[2],
-        speed: 0.0,
-        max_speed: rc.max_speed_mps,
-        accel: rc.accel_mps2,
-        yaw_rate: 1.5,
-    };
+    let mut eye = head_camera(&rc, seed);
     let mut tracker = Tracker::new(1.0, 1.5);
     let source = Source { kind: SourceKind::Robot, id: config.id.clone() };
     let frame_every = ((1.0 / rc.fps.max(0.1)) / STEP_S).round().max(1.0) as u64;
-    let (mut next_wp, mut path): (usize, Vec<[f64; 2]>) = (0, Vec::new());
     let mut t = (config.clock.sim_now_s() / STEP_S).ceil() * STEP_S;
     let (mut step_n, mut seq, mut odo_m) = (0u64, 0u64, 0.0f64);
     let work = async {
         loop {
             config.clock.sleep_until(t).await;
-            if path.is_empty() {
-                let goal = waypoints[next_wp % waypoints.len()];
-                next_wp += 1;
-                match grid.plan(base.pos, goal) {
-                    Some(p) => path = p,
-                    None => health.add("unreachable_waypoints", 1),
-                }
-            }
-            odo_m += base.step(&mut path, STEP_S);
+            odo_m += patrol.step(STEP_S, || health.add("unreachable_waypoints", 1));
             step_n += 1;
             if step_n % frame_every == 0 {
                 world.advance_to(t);
-                let cam_pose = site::camera_pose(
-                    Vector3::new(base.pos[0], base.pos[1], rc.camera_height_m),
-                    base.yaw,
-                    CAM_PITCH_RAD,
-                );
-                let model = eye.model_at(&cam_pose);
-                let dets: Vec<Detection<see::Seen3d>> = eye
-                    .observe(&world, &cam_pose)
-                    .iter()
-                    .filter_map(|o| see::see(&see::joints_in_map(&model, &cam_pose, &o.keypoints), &o.keypoints))
-                    .map(|s| Detection { pos_m: s.pos_m, data: s })
-                    .collect();
-                let people = tracker
-                    .update(t, dets)
-                    .into_iter()
-                    .map(|tr| {
-                        let s = tr.data;
-                        let speed = tr.vel_mps[0].hypot(tr.vel_mps[1]);
-                        Person {
-                            track: tr.id,
-                            pos_map_m: [tr.pos_m[0] as f32, tr.pos_m[1] as f32],
-                            facing_rad: s.facing_rad as f32,
-                            facing_conf: s.facing_conf.clamp(0.0, 1.0) as f32,
-                            height_m: s.height_m.map(|v| v as f32),
-                            shoulder_m: s.shoulder_m.map(|v| v as f32),
-                            hip_m: s.hip_m.map(|v| v as f32),
-                            posture: body::posture(s.nose_height_m, body::REFERENCE_STATURE_M, speed),
-                            mask: MaskState::Unknown,
-                            conf: s.conf.clamp(0.0, 1.0) as f32,
-                        }
-                    })
-                    .collect();
-                let pose =
-                    Pose2 { pos_map_m: [base.pos[0] as f32, base.pos[1] as f32], yaw_rad: wrap(base.yaw) as f32 };
+                let cam_pose = patrol.camera_pose(rc.camera_height_m);
+                let seen = eye.observe(&world, &cam_pose);
+                let people = perceive(&mut tracker, t, &eye.model_at(&cam_pose), &cam_pose, &seen);
+                let pose = patrol.pose();
                 seq += 1;
                 let frame = DetectionFrame {
                     version: proto::VERSION,
@@ -181,13 +117,13 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                     robot: config.id.clone(),
                     stamp_ns: config.clock.stamp_ns(t),
                     pose,
-                    speed_mps: base.speed as f32,
+                    speed_mps: patrol.base.speed as f32,
                 };
                 if let Err(error) = pose_pub.put(proto::encode(&rp, Format::Postcard)).await {
                     tracing::debug!(%error, "Pose not published");
                 }
                 health.set("odometry_cm", (odo_m * 100.0) as u64);
-                health.set("waypoints_done", next_wp as u64);
+                health.set("waypoints_done", patrol.next_wp as u64);
             }
             t += STEP_S;
             // Falling far behind simulated time: jump rather than drift, and count it.
@@ -205,6 +141,90 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     }
     session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
+}
+
+/// The robot's simulated head camera: its intrinsics follow from the site's field of view.
+pub fn head_camera(rc: &site::RobotConfig, seed: u64) -> VirtualRgbd {
+    let fx = f64::from(CAM_W) / 2.0 / (rc.hfov_rad / 2.0).tan();
+    VirtualRgbd::new(
+        CAM_W,
+        CAM_H,
+        fx,
+        fx,
+        f64::from(CAM_W) / 2.0,
+        f64::from(CAM_H) / 2.0,
+        0.02,
+        rc.range_m,
+        seed ^ 0x5eed_0b07,
+    )
+}
+
+/// A robot on patrol: the zig-zag waypoints, the path to the next one, and the base.
+pub struct Patrol {
+    grid: nav::NavGrid,
+    pub waypoints: Vec<[f64; 2]>,
+    pub next_wp: usize,
+    path: Vec<[f64; 2]>,
+    pub base: Base,
+}
+
+impl Patrol {
+    /// Lanes spaced by what the head camera sees across (70 % of its width at range).
+    pub fn new(site: &Site, rc: &site::RobotConfig) -> anyhow::Result<Patrol> {
+        let grid = nav::NavGrid::new(&site.map, ROBOT_CLEARANCE_M, ROBOT_CLEARANCE_M - 0.1);
+        let lateral = 2.0 * rc.range_m * (rc.hfov_rad / 2.0).tan();
+        let spacing = (0.7 * lateral).clamp(1.0, 2.0 * rc.range_m);
+        let waypoints = patrol::zigzag_waypoints(&grid, spacing);
+        anyhow::ensure!(!waypoints.is_empty(), "no free floor to patrol");
+        let base = Base {
+            pos: [rc.start[0], rc.start[1]],
+            yaw: rc.start[2],
+            speed: 0.0,
+            max_speed: rc.max_speed_mps,
+            accel: rc.accel_mps2,
+            yaw_rate: 1.5,
+        };
+        Ok(Patrol { grid, waypoints, next_wp: 0, path: Vec::new(), base })
+    }
+
+    /// Drives for `dt_s`; returns the distance covered. `unreachable` hears of skipped
+    /// waypoints.
+    pub fn step(&mut self, dt_s: f64, mut unreachable: impl FnMut()) -> f64 {
+        if self.path.is_empty() {
+            let goal = self.waypoints[self.next_wp % self.waypoints.len()];
+            self.next_wp += 1;
+            match self.grid.plan(self.base.pos, goal) {
+                Some(p) => self.path = p,
+                None => unreachable(),
+            }
+        }
+        self.base.step(&mut self.path, dt_s)
+    }
+
+    pub fn pose(&self) -> Pose2 {
+        Pose2 { pos_map_m: [self.base.pos[0] as f32, self.base.pos[1] as f32], yaw_rad: wrap(self.base.yaw) as f32 }
+    }
+
+    /// The head camera's pose in the map.
+    pub fn camera_pose(&self, height_m: f64) -> nalgebra::Isometry3<f64> {
+        site::camera_pose(Vector3::new(self.base.pos[0], self.base.pos[1], height_m), self.base.yaw, CAM_PITCH_RAD)
+    }
+}
+
+/// RGB-D keypoints seen from `cam_pose` at time `t_s` to tracked map-frame people: the
+/// per-frame work of a robot, whatever the keypoints' origin.
+pub fn perceive(
+    tracker: &mut Tracker,
+    t_s: f64,
+    model: &site::CameraModel,
+    cam_pose: &nalgebra::Isometry3<f64>,
+    seen: &[crowd_sim::Observed3d],
+) -> Vec<Person> {
+    let found = seen
+        .iter()
+        .filter_map(|o| see::see(&see::joints_in_map(model, cam_pose, &o.keypoints), &o.keypoints))
+        .collect();
+    perception::estimate::track_people(tracker, t_s, found)
 }
 
 fn wrap(a: f64) -> f64 {

@@ -10,17 +10,8 @@ use site::CameraModel;
 
 pub const MIN_SCORE: f32 = 0.3;
 
-#[derive(Debug, Clone, PartialEq)]
-pub struct Seen3d {
-    pub pos_m: [f64; 2],
-    pub facing_rad: f64,
-    pub facing_conf: f64,
-    pub nose_height_m: Option<f64>,
-    pub height_m: Option<f64>,
-    pub shoulder_m: Option<f64>,
-    pub hip_m: Option<f64>,
-    pub conf: f64,
-}
+/// A person seen in 3D, before tracking.
+pub type Seen3d = perception::estimate::Estimate;
 
 /// Map-frame 3D joints (None where unseen or without depth).
 pub fn joints_in_map(

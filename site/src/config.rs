@@ -68,6 +68,9 @@ pub struct HubConfig {
     /// How the `heatmap` family accumulates: `replot` (the robot paper's rule) or `dwell`.
     /// The soiling map that cleaning follows is always `dwell`.
     pub heatmap_mode: HeatMode,
+    /// The re-plot rule counts a move to another cell only once the person is also this
+    /// far from where they were last plotted (estimates jitter; 0 is the paper's rule).
+    pub replot_min_move_m: f64,
     /// Personal-space kernel widths for a reference-size person (the paper's Fig. 7).
     pub sigma_head_m: f64,
     pub sigma_side_m: f64,
@@ -112,6 +115,7 @@ impl Default for HubConfig {
         HubConfig {
             windows_s: vec![1, 5, 10],
             heatmap_mode: HeatMode::Replot,
+            replot_min_move_m: 0.3,
             sigma_head_m: 2.0,
             sigma_side_m: 4.0 / 3.0,
             sigma_rear_m: 1.0,

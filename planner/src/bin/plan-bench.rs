@@ -57,7 +57,8 @@ fn main() -> anyhow::Result<()> {
     let floor = Floor::of_site(&site);
     let configured: Vec<[f64; 2]> = site.config.cleaners.iter().map(|c| c.start).collect();
     let starts = extra_starts(&floor, &configured, args.cleaners.max(1));
-    let report = bench(site.id(), &label, &floor, &model, &heat, &starts, args.variants)?;
+    let start = *starts.first().context("no start position")?;
+    let report = bench(site.id(), &label, &floor, &model, &heat, start, &starts, args.variants)?;
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {

@@ -1,0 +1,233 @@
+//! Accuracy against the simulator's ground truth. The whole pipeline runs in one process
+//! on one simulated clock: the crowd, every site camera's virtual view through the real
+//! edge-camera pipeline, the patrol robot's RGB-D view through the real robot-agent
+//! perception, and the real hub state fusing them. A second hub state is fed the truth
+//! itself (true positions, facings and sizes, as a perfect source), so the heatmaps are
+//! compared kernel for kernel.
+
+use std::path::Path;
+
+use crowd_sim::{Scenario, VirtualCamera, World};
+use fusion_hub::state::{Family, HubState};
+use fusion_hub::ClockMode;
+use proto::{DetectionFrame, Person, Source, SourceKind};
+use site::{CameraModel, Site};
+
+/// The figures the hub issue asks for.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Figures {
+    pub minutes: f64,
+    pub sources: usize,
+    /// Per 10 s window, |mean fused count − mean true count| / mean true count, in %.
+    pub count_err_pct_median: f64,
+    pub count_err_pct_max: f64,
+    pub true_people_mean: f64,
+    pub fused_people_mean: f64,
+    /// Distance from each true person to the fused track matched to them, metres.
+    pub pos_err_median_m: f64,
+    pub pos_err_p90_m: f64,
+    /// Share of true person-seconds with two or more fused tracks on them, in %.
+    pub double_count_pct: f64,
+    /// Share of true person-seconds with no fused track within 1 m, in %.
+    pub missed_pct: f64,
+    /// Pearson correlation of the fused `all` heatmap with the truth-fed one.
+    pub heat_corr: f64,
+}
+
+const DT: f64 = 0.1;
+const S: u64 = 1_000_000_000;
+const EPOCH_NS: u64 = 1_800_000_000 * S;
+
+fn frame(kind: SourceKind, id: &str, seq: u64, t_s: f64, people: Vec<Person>) -> DetectionFrame {
+    DetectionFrame {
+        version: proto::VERSION,
+        source: Source { kind, id: id.to_string() },
+        seq,
+        stamp_ns: EPOCH_NS + (t_s * 1e9).round() as u64,
+        robot_pose: None,
+        people,
+    }
+}
+
+fn truth_people(world: &World) -> Vec<Person> {
+    world
+        .people()
+        .iter()
+        .map(|p| Person {
+            track: p.id,
+            pos_map_m: [p.pos_m[0] as f32, p.pos_m[1] as f32],
+            facing_rad: p.facing_rad as f32,
+            facing_conf: 1.0,
+            height_m: Some(p.height_m as f32),
+            shoulder_m: Some(p.shoulder_m as f32),
+            hip_m: Some(p.hip_m as f32),
+            posture: p.posture,
+            mask: p.mask,
+            conf: 1.0,
+        })
+        .collect()
+}
+
+fn pearson(a: &[f32], b: &[f32]) -> f64 {
+    let n = a.len() as f64;
+    let (ma, mb) = (a.iter().map(|v| f64::from(*v)).sum::<f64>() / n, b.iter().map(|v| f64::from(*v)).sum::<f64>() / n);
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in a.iter().zip(b) {
+        let (dx, dy) = (f64::from(*x) - ma, f64::from(*y) - mb);
+        sab += dx * dy;
+        saa += dx * dx;
+        sbb += dy * dy;
+    }
+    if saa <= 0.0 || sbb <= 0.0 {
+        0.0
+    } else {
+        sab / (saa * sbb).sqrt()
+    }
+}
+
+fn quantile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Runs `minutes` of `scenario` and measures.
+pub fn evaluate(
+    site_dir: &Path,
+    minutes: f64,
+    seed: u64,
+    scenario: Scenario,
+    with_robot: bool,
+) -> anyhow::Result<Figures> {
+    let site = Site::load(site_dir)?;
+    let mut world = World::new(&site, scenario.clone(), seed);
+    let mut hub = HubState::new(&site, ClockMode::Source);
+    let mut truth = HubState::new(&site, ClockMode::Source);
+    let mut cams: Vec<(String, u32, VirtualCamera, edge_camera::Pipeline)> = site
+        .config
+        .cameras
+        .iter()
+        .map(|c| {
+            let model = CameraModel::from_config(c);
+            let every = (1.0 / c.fps.max(0.1) / DT).round().max(1.0) as u32;
+            let eye = VirtualCamera::new(model.clone(), 1.5, seed ^ edge_camera::fnv(&c.id));
+            (c.id.clone(), every, eye, edge_camera::Pipeline::new(model))
+        })
+        .collect();
+    let mut robot = match (with_robot, site.config.robots.first()) {
+        (true, Some(rc)) => Some((
+            rc.clone(),
+            robot_agent::Patrol::new(&site, rc)?,
+            robot_agent::head_camera(rc, seed),
+            perception::track::Tracker::new(1.0, 1.5),
+        )),
+        _ => None,
+    };
+    let mut seqs = vec![0u64; cams.len() + 2];
+    let steps = (minutes * 60.0 / DT).round() as u64;
+    let (mut true_counts, mut fused_counts) = (Vec::new(), Vec::new());
+    let (mut errors, mut doubled, mut missed, mut person_s) = (Vec::new(), 0u64, 0u64, 0u64);
+    for n in 1..=steps {
+        let t = n as f64 * DT;
+        world.advance_to(t);
+        for (k, (id, every, eye, pipe)) in cams.iter_mut().enumerate() {
+            if n % u64::from(*every) == 0 {
+                let obs = eye.observe(&world);
+                let people = pipe.process(t, obs.iter().map(|o| &o.keypoints), |_| {});
+                seqs[k] += 1;
+                let f = frame(SourceKind::Camera, id, seqs[k], t, people);
+                let src = f.source.clone();
+                hub.ingest(&f, &src, 0).map_err(|e| anyhow::anyhow!("camera frame refused: {e}"))?;
+            }
+        }
+        if let Some((rc, patrol, eye, tracker)) = &mut robot {
+            patrol.step(DT, || {});
+            let every = (1.0 / rc.fps.max(0.1) / DT).round().max(1.0) as u64;
+            if n % every == 0 {
+                let pose = patrol.camera_pose(rc.camera_height_m);
+                let seen = eye.observe(&world, &pose);
+                let people = robot_agent::perceive(tracker, t, &eye.model_at(&pose), &pose, &seen);
+                let k = cams.len();
+                seqs[k] += 1;
+                let mut f = frame(SourceKind::Robot, &rc.id, seqs[k], t, people);
+                f.robot_pose = Some(patrol.pose());
+                let src = f.source.clone();
+                hub.ingest(&f, &src, 0).map_err(|e| anyhow::anyhow!("robot frame refused: {e}"))?;
+            }
+        }
+        let k = cams.len() + 1;
+        seqs[k] += 1;
+        let f = frame(SourceKind::Camera, "truth", seqs[k], t, truth_people(&world));
+        let src = f.source.clone();
+        truth.ingest(&f, &src, 0).map_err(|e| anyhow::anyhow!("truth frame refused: {e}"))?;
+        // Once a second, compare who the hub thinks is there with who is.
+        if n % 10 == 0 && t >= 5.0 {
+            let now = EPOCH_NS + (t * 1e9).round() as u64;
+            let fused: Vec<[f64; 2]> = hub.fusion.present(now).map(|tr| tr.pos_m).collect();
+            let people = world.people();
+            true_counts.push(people.len() as f64);
+            fused_counts.push(fused.len() as f64);
+            // One-to-one: nearest pairs first, within 1 m. A true person left without a
+            // track is missed; a fused track left over next to a true person counts them
+            // twice.
+            let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+            for (fi, f) in fused.iter().enumerate() {
+                for (ti, p) in people.iter().enumerate() {
+                    let d = (p.pos_m[0] - f[0]).hypot(p.pos_m[1] - f[1]);
+                    if d <= 1.0 {
+                        pairs.push((d, fi, ti));
+                    }
+                }
+            }
+            pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let (mut f_used, mut t_used) = (vec![false; fused.len()], vec![false; people.len()]);
+            for (d, fi, ti) in pairs {
+                if !f_used[fi] && !t_used[ti] {
+                    f_used[fi] = true;
+                    t_used[ti] = true;
+                    errors.push(d);
+                }
+            }
+            let mut twice = vec![false; people.len()];
+            for (_, f) in fused.iter().enumerate().filter(|(fi, _)| !f_used[*fi]) {
+                let near = people
+                    .iter()
+                    .enumerate()
+                    .map(|(i, p)| (i, (p.pos_m[0] - f[0]).hypot(p.pos_m[1] - f[1])))
+                    .filter(|(_, d)| *d <= 1.0)
+                    .min_by(|a, b| a.1.total_cmp(&b.1));
+                if let Some((i, _)) = near {
+                    twice[i] = true;
+                }
+            }
+            person_s += people.len() as u64;
+            missed += t_used.iter().filter(|u| !**u).count() as u64;
+            doubled += twice.iter().filter(|d| **d).count() as u64;
+        }
+    }
+    let mut window_errs: Vec<f64> = true_counts
+        .chunks(10)
+        .zip(fused_counts.chunks(10))
+        .filter(|(t, _)| t.iter().sum::<f64>() > 0.0)
+        .map(|(t, f)| (f.iter().sum::<f64>() - t.iter().sum::<f64>()).abs() / t.iter().sum::<f64>() * 100.0)
+        .collect();
+    let heat = hub.grid(Family::Heat, "all").unwrap_or_default();
+    let truth_heat = truth.grid(Family::Heat, "all").unwrap_or_default();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let pct = |a: u64| a as f64 / person_s.max(1) as f64 * 100.0;
+    Ok(Figures {
+        minutes,
+        sources: cams.len() + usize::from(robot.is_some()),
+        count_err_pct_median: quantile(&mut window_errs.clone(), 0.5),
+        count_err_pct_max: window_errs.iter_mut().map(|v| *v).fold(0.0, f64::max),
+        true_people_mean: mean(&true_counts),
+        fused_people_mean: mean(&fused_counts),
+        pos_err_median_m: quantile(&mut errors.clone(), 0.5),
+        pos_err_p90_m: quantile(&mut errors, 0.9),
+        double_count_pct: pct(doubled),
+        missed_pct: pct(missed),
+        heat_corr: pearson(&heat, &truth_heat),
+    })
+}
