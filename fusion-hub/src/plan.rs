@@ -63,8 +63,10 @@ impl Planner {
         let max_soil = state.soil.iter().zip(&state.free).filter(|(_, f)| **f).map(|(s, _)| *s).fold(0.0f32, f32::max);
         let dwell = |k: usize| -> Option<f32> {
             let s = state.soil[k];
-            let needy =
-                state.free[k] && max_soil > 0.0 && s > 0.0 && f64::from(s / max_soil) >= self.cfg.min_heat_fraction;
+            let needy = state.free[k]
+                && max_soil > 0.0
+                && f64::from(s) >= self.cfg.min_soil
+                && f64::from(s / max_soil) >= self.cfg.min_heat_fraction;
             needy.then(|| (self.cfg.uniform_cell_s as f32) * s / max_soil)
         };
         // Work per row: spray time plus the time to cross the cell.
@@ -102,8 +104,10 @@ impl Planner {
         }
         let mut left_to_right = (pos[0] - g.centre(0, 0)[0]).abs() <= (pos[0] - g.centre(g.width - 1, 0)[0]).abs();
         let until_ns = now + (self.cfg.lease_s * 1e9) as u64;
-        let mut steps = Vec::new();
-        for j in order {
+        let mut steps: Vec<PlanStep> = Vec::new();
+        // Plans are kept short so that the next pull follows the soiling as it is then.
+        let (mut plan_s, mut at) = (0.0f64, pos);
+        'rows: for j in order {
             let cols: Vec<u32> = if left_to_right { (0..g.width).collect() } else { (0..g.width).rev().collect() };
             let before = steps.len();
             for i in cols {
@@ -113,6 +117,11 @@ impl Planner {
                 }
                 if let Some(d) = dwell(k) {
                     let [x, y] = g.centre(i, j);
+                    plan_s += (x - at[0]).hypot(y - at[1]) / speed_mps.max(1e-3) + f64::from(d);
+                    at = [x, y];
+                    if plan_s > self.cfg.max_plan_s && !steps.is_empty() {
+                        break 'rows;
+                    }
                     steps.push(PlanStep {
                         cell: [i, j],
                         pos_map_m: [x as f32, y as f32],

@@ -248,9 +248,15 @@ async fn live_cleaners_split_the_work_and_no_cell_goes_to_two() {
     let mean_y =
         |p: &proto::CleaningPlan| p.steps.iter().map(|s| f64::from(s.pos_map_m[1])).sum::<f64>() / p.steps.len() as f64;
     assert!(mean_y(&pa) + 3.0 < mean_y(&pb), "{} {}", mean_y(&pa), mean_y(&pb));
-    // Nothing is left to give while both leases hold.
+    // Plans hold at most `max_plan_s` of work; a third cleaner gets only what is left,
+    // never a cell the first two hold.
+    let work = |p: &proto::CleaningPlan| p.steps.iter().map(|s| f64::from(s.dwell_s)).sum::<f64>();
+    assert!(work(&pa) <= 300.0 && work(&pb) <= 300.0);
     let pc = ask("cc", [8.0, 5.0]).await;
-    assert!(pc.steps.is_empty(), "{} cells given a third time", pc.steps.len());
+    assert!(
+        pc.steps.iter().all(|s| !cells_a.contains(&s.cell) && !pb.steps.iter().any(|b| b.cell == s.cell)),
+        "a cell leased twice"
+    );
     stop.send(()).expect("hub still running");
     tokio::time::timeout(Duration::from_secs(10), hub).await.expect("hub stops").expect("join").expect("run ok");
     std::fs::remove_dir_all(&out).ok();

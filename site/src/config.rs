@@ -170,13 +170,25 @@ pub struct CleaningConfig {
     pub spray_l_per_s: f64,
     /// Cells whose heat is below this fraction of the hottest are passed without spraying.
     pub min_heat_fraction: f64,
+    /// Cells with less soiling than this (person-seconds under the unit-peak kernel) are
+    /// not worth a visit yet.
+    pub min_soil: f64,
+    /// A plan holds at most about this many seconds of work, so cleaners re-plan often.
+    pub max_plan_s: f64,
     /// A plan is a lease for this long.
     pub lease_s: f64,
 }
 
 impl Default for CleaningConfig {
     fn default() -> Self {
-        CleaningConfig { uniform_cell_s: 0.12, spray_l_per_s: 0.00066, min_heat_fraction: 0.01, lease_s: 600.0 }
+        CleaningConfig {
+            uniform_cell_s: 0.12,
+            spray_l_per_s: 0.00066,
+            min_heat_fraction: 0.01,
+            min_soil: 5.0,
+            max_plan_s: 300.0,
+            lease_s: 600.0,
+        }
     }
 }
 
