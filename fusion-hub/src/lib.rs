@@ -3,6 +3,7 @@
 
 pub mod alerts;
 pub mod analytics;
+pub mod bench;
 pub mod fusion;
 pub mod grid;
 pub mod kernel;

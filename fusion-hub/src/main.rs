@@ -1,4 +1,5 @@
-//! The `fusion-hub` binary: parses flags, sets up tracing, calls `fusion_hub::run`.
+//! The `fusion-hub` binary: parses flags, sets up tracing, calls `fusion_hub::run` (or
+//! one of the `render` and `bench` commands).
 
 use std::path::PathBuf;
 
@@ -8,9 +9,9 @@ use clap::Parser;
 #[command(version, about = "Proxemap fusion hub: shared heatmap, statistics and cleaning plans")]
 struct Args {
     /// The site directory holding site.toml and its map.
-    #[arg(long, default_value = "deploy/sites/foodcourt")]
+    #[arg(long, default_value = "deploy/sites/foodcourt", global = true)]
     site: PathBuf,
-    /// Write heatmap_all.png, heatmap_all.json and report.json here at shutdown.
+    /// Write heatmap_all.png, risk_all.png, heatmap_all.json and report.json here at shutdown.
     #[arg(long)]
     out: Option<PathBuf>,
     /// The clock the time windows run on.
@@ -18,12 +19,55 @@ struct Args {
     clock: fusion_hub::ClockMode,
     #[command(flatten)]
     zenoh: node::ZenohArgs,
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum Command {
+    /// Draws a heatmap JSON (as the queryables answer it) over the site's map as a PNG.
+    Render {
+        #[arg(long)]
+        heatmap: PathBuf,
+        #[arg(long = "png")]
+        png: PathBuf,
+        /// Fix the colour scale's ends (default: the map's own min to max).
+        #[arg(long)]
+        min: Option<f32>,
+        #[arg(long)]
+        max: Option<f32>,
+    },
+    /// Measures splat throughput, its memory-bound ceiling and loopback latency.
+    Bench {
+        #[arg(long, default_value_t = 20_000)]
+        observations: usize,
+        #[arg(long, default_value_t = 200)]
+        samples: usize,
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     node::init_tracing();
     let a = Args::parse();
-    let config = fusion_hub::Config { site_dir: a.site, zenoh: a.zenoh, out: a.out, clock: a.clock };
-    fusion_hub::run(config, node::shutdown_signal()).await
+    match a.command {
+        None => {
+            let config = fusion_hub::Config { site_dir: a.site, zenoh: a.zenoh, out: a.out, clock: a.clock };
+            fusion_hub::run(config, node::shutdown_signal()).await
+        }
+        Some(Command::Render { heatmap, png, min, max }) => {
+            fusion_hub::render::render_file(&a.site, &heatmap, &png, min, max)
+        }
+        Some(Command::Bench { observations, samples, json }) => {
+            let r = fusion_hub::bench::bench(&a.site, observations, samples).await?;
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!("{r:#?}");
+            }
+            Ok(())
+        }
+    }
 }

@@ -134,3 +134,34 @@ fn encode_png(w: u32, h: u32, rgb: &[u8]) -> Vec<u8> {
     }
     out
 }
+
+/// `fusion-hub render`: reads a heatmap JSON file, checks it against the site's grid and
+/// writes the PNG.
+pub fn render_file(
+    site_dir: &std::path::Path,
+    heatmap: &std::path::Path,
+    png: &std::path::Path,
+    min: Option<f32>,
+    max: Option<f32>,
+) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let site = site::Site::load(site_dir)?;
+    let bytes = std::fs::read(heatmap).with_context(|| format!("reading {}", heatmap.display()))?;
+    let map: proto::Heatmap =
+        proto::decode(&bytes, proto::Format::Json).with_context(|| format!("{}", heatmap.display()))?;
+    let g = site.grid;
+    anyhow::ensure!(
+        map.width == g.width && map.height == g.height && (map.resolution_m - g.resolution_m).abs() < 1e-9,
+        "{}: a {}x{} grid at {} m does not fit site `{}` ({}x{} at {} m)",
+        heatmap.display(),
+        map.width,
+        map.height,
+        map.resolution_m,
+        site.id(),
+        g.width,
+        g.height,
+        g.resolution_m
+    );
+    std::fs::write(png, render_png(&site.map, &g, &map.cells, Scale { min, max }))
+        .with_context(|| format!("writing {}", png.display()))
+}

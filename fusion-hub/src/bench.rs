@@ -1,0 +1,183 @@
+//! `fusion-hub bench`: splat throughput with the full personal-space kernel at the site's
+//! resolution, the memory-bound ceiling of the same work measured in the same run, and
+//! detection-to-queryable latency through an in-process hub on loopback.
+
+use std::time::{Duration, Instant};
+
+use proto::{keys, DetectionFrame, Format, MaskState, Person, Posture, Source, SourceKind};
+use rand::{Rng, SeedableRng};
+use site::Site;
+
+use crate::kernel::{size_factor, Sigmas, StencilCache};
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct BenchReport {
+    pub site: String,
+    pub cells: usize,
+    pub mean_stencil_cells: f64,
+    pub observations_per_s: f64,
+    pub bound_observations_per_s: f64,
+    pub memory_gb_per_s: f64,
+    pub latency_p50_ms: f64,
+    pub latency_p99_ms: f64,
+    pub latency_samples: usize,
+}
+
+/// Splats `n` random people (facings, sizes, positions on the floor) into one slab.
+fn splat_rate(site: &Site, n: usize) -> (f64, f64) {
+    let hub = &site.config.hub;
+    let g = site.grid;
+    let mut cache = StencilCache::new(
+        g.resolution_m,
+        Sigmas { head_m: hub.sigma_head_m, side_m: hub.sigma_side_m, rear_m: hub.sigma_rear_m },
+        hub.size_factor_min,
+        hub.size_factor_max,
+    );
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let people: Vec<(u32, u32, f64, f64)> = (0..n)
+        .map(|_| {
+            let (i, j) = (rng.gen_range(0..g.width), rng.gen_range(0..g.height));
+            let f = size_factor(
+                Some(rng.gen_range(1.5..1.9)),
+                Some(rng.gen_range(0.36..0.48)),
+                Some(rng.gen_range(0.28..0.38)),
+                0.5,
+                2.0,
+            );
+            (i, j, rng.gen_range(-3.14..3.14), f)
+        })
+        .collect();
+    // Warm the cache: stencils are made once per (facing, size) and then reused.
+    let stencils: Vec<_> = people.iter().map(|p| cache.get(p.2, p.3, false)).collect();
+    let mut slab = vec![0.0f32; g.len()];
+    let t = Instant::now();
+    for (p, st) in people.iter().zip(&stencils) {
+        st.add_to(&g, p.0, p.1, 1.0, &mut slab);
+    }
+    let secs = t.elapsed().as_secs_f64();
+    let cells = stencils.iter().map(|s| s.len()).sum::<usize>() as f64 / n as f64;
+    std::hint::black_box(&slab);
+    (n as f64 / secs, cells)
+}
+
+/// Streaming `dst += k * src` over arrays far larger than the caches: what one core's
+/// memory moves for exactly the splat's access pattern (read stencil, read and write grid).
+fn memory_gb_per_s() -> f64 {
+    let n = 16 << 20;
+    let src = vec![1.0f32; n];
+    let mut dst = vec![0.0f32; n];
+    let mut best = 0.0f64;
+    for _ in 0..5 {
+        let t = Instant::now();
+        for (d, s) in dst.iter_mut().zip(&src) {
+            *d += s * 1.0001;
+        }
+        let secs = t.elapsed().as_secs_f64();
+        best = best.max((n * 12) as f64 / secs / 1e9);
+    }
+    std::hint::black_box(&dst);
+    best
+}
+
+/// Puts frames with a fresh person into an in-process hub and times until `tracks` shows them.
+async fn latency(site_dir: &std::path::Path, samples: usize) -> anyhow::Result<Vec<f64>> {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"peer\"").map_err(|e| anyhow::anyhow!("{e}"))?;
+    c.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]").map_err(|e| anyhow::anyhow!("{e}"))?;
+    c.insert_json5("scouting/multicast/enabled", "false").map_err(|e| anyhow::anyhow!("{e}"))?;
+    let s = zenoh::open(c).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    let locator =
+        s.info().locators().await.first().map(|l| l.to_string()).ok_or_else(|| anyhow::anyhow!("no locator"))?;
+    let config = crate::Config {
+        site_dir: site_dir.to_path_buf(),
+        zenoh: node::ZenohArgs { connect: vec![locator], listen: vec!["tcp/127.0.0.1:0".into()], ..Default::default() },
+        out: None,
+        clock: crate::ClockMode::Wall,
+    };
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let hub = tokio::spawn(crate::run(config, async move {
+        let _ = stopped.await;
+    }));
+    let key = keys::detections("foodcourt", SourceKind::Camera, "bench");
+    let tracks_key = keys::tracks("foodcourt");
+    let mut out = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let mut seq = 0u64;
+    while out.len() < samples && Instant::now() < deadline {
+        seq += 1;
+        // A new person somewhere new each time, so the hub must make a new fused track.
+        let x = 1.0 + (seq % 140) as f32 * 0.1;
+        let frame = DetectionFrame {
+            version: 1,
+            source: Source { kind: SourceKind::Camera, id: "bench".into() },
+            seq,
+            stamp_ns: node::now_ns(),
+            robot_pose: None,
+            people: vec![Person {
+                track: seq,
+                pos_map_m: [x, 6.0 + (seq % 3) as f32],
+                facing_rad: 0.5,
+                facing_conf: 0.9,
+                height_m: Some(1.7),
+                shoulder_m: Some(0.42),
+                hip_m: Some(0.33),
+                posture: Posture::Standing,
+                mask: MaskState::Masked,
+                conf: 0.9,
+            }],
+        };
+        let t = Instant::now();
+        s.put(&key, proto::encode(&frame, Format::Postcard))
+            .encoding(zenoh::bytes::Encoding::from(Format::POSTCARD_MIME))
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        loop {
+            let replies = s.get(&tracks_key).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+            let mut seen = false;
+            while let Ok(r) = replies.recv_async().await {
+                if let Ok(sample) = r.result() {
+                    let tracks: proto::Tracks =
+                        proto::decode(&sample.payload().to_bytes(), node::format_of(sample.encoding()))?;
+                    seen = tracks
+                        .tracks
+                        .iter()
+                        .any(|tr| (tr.pos_map_m[0] - x).abs() < 0.05 && tr.last_seen_ns >= frame.stamp_ns);
+                }
+            }
+            if seen {
+                // The first query after start-up waits for routes; skip the warm-up.
+                if seq > 5 {
+                    out.push(t.elapsed().as_secs_f64() * 1e3);
+                }
+                break;
+            }
+            if t.elapsed() > Duration::from_secs(5) {
+                break;
+            }
+        }
+    }
+    let _ = stop.send(());
+    let _ = tokio::time::timeout(Duration::from_secs(10), hub).await;
+    Ok(out)
+}
+
+pub async fn bench(site_dir: &std::path::Path, observations: usize, samples: usize) -> anyhow::Result<BenchReport> {
+    let site = Site::load(site_dir)?;
+    let (rate, cells) = splat_rate(&site, observations);
+    let gbps = memory_gb_per_s();
+    let bound = gbps * 1e9 / (cells * 12.0);
+    let mut lat = latency(site_dir, samples).await?;
+    lat.sort_by(f64::total_cmp);
+    let q = |p: f64| if lat.is_empty() { f64::NAN } else { lat[((lat.len() - 1) as f64 * p).round() as usize] };
+    Ok(BenchReport {
+        site: site.id().to_string(),
+        cells: site.grid.len(),
+        mean_stencil_cells: cells,
+        observations_per_s: rate,
+        bound_observations_per_s: bound,
+        memory_gb_per_s: gbps,
+        latency_p50_ms: q(0.5),
+        latency_p99_ms: q(0.99),
+        latency_samples: lat.len(),
+    })
+}
