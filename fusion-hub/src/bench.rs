@@ -44,7 +44,7 @@ fn splat_rate(site: &Site, n: usize) -> (f64, f64) {
                 0.5,
                 2.0,
             );
-            (i, j, rng.gen_range(-3.14..3.14), f)
+            (i, j, rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI), f)
         })
         .collect();
     // Warm the cache: stencils are made once per (facing, size) and then reused.
