@@ -13,7 +13,6 @@ use node::{Health, Role, SimClock};
 use perception::track::Tracker;
 use proto::{keys, DetectionFrame, Format, Person, Source, SourceKind};
 use site::{CameraModel, Site};
-use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
 
 /// Where keypoints come from.
@@ -52,12 +51,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let health = Health::new(keys::camera_process(&config.id));
     let _token = node::serve_health(&session, &site_id, health.clone()).await?;
     let key = keys::detections(&site_id, SourceKind::Camera, &config.id);
-    let publisher = session
-        .declare_publisher(key.clone())
-        .encoding(Encoding::from(Format::POSTCARD_MIME))
-        .congestion_control(CongestionControl::Block)
-        .await
-        .map_err(|e| anyhow::anyhow!("declaring publisher {key}: {e}"))?;
+    let publisher = node::publisher(&session, &key, CongestionControl::Block).await?;
     let seed = config.seed.unwrap_or(site.config.sim.seed);
     let mut world = World::new(&site, config.scenario.clone(), seed);
     let mut eye = VirtualCamera::new(model.clone(), config.noise_px, seed ^ fnv(&config.id));
@@ -71,12 +65,9 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         loop {
             config.clock.sleep_until(t).await;
             // A process that falls behind skips frames rather than drifting: counted.
-            let now = config.clock.sim_now_s();
-            if now - t > 1.0 {
-                let skip = ((now - t) / period_s).floor();
-                health.dropped(skip as u64);
-                t += skip * period_s;
-            }
+            let (caught_up, skipped) = config.clock.catch_up(t, period_s);
+            health.dropped(skipped);
+            t = caught_up;
             world.advance_to(t);
             let people = pipeline
                 .process(t, eye.observe(&world).iter().map(|o| &o.keypoints), |why| health.add(why.reason(), 1));

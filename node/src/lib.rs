@@ -9,7 +9,7 @@ mod wire;
 pub use args::{Role, SimArgs, ZenohArgs};
 pub use health::{serve_health, Health};
 pub use time::{now_ns, shutdown_signal, Clock, SimClock, WallClock};
-pub use wire::{decode_bytes, format_of, publish, query_format, reply};
+pub use wire::{decode_bytes, format_of, publish, publisher, query_format, reply};
 
 /// Sets up `tracing` from `RUST_LOG` (default `info`), logging to stderr.
 pub fn init_tracing() {

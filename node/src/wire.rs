@@ -42,3 +42,19 @@ pub async fn reply<T: Serialize>(query: &zenoh::query::Query, key: &str, msg: &T
         tracing::debug!(%key, %error, "Reply not sent");
     }
 }
+
+/// Declares a postcard publisher on `key` with the congestion control the key needs:
+/// `Block` for what must not be lost (detections, progress), `Drop` for state streams
+/// where only the latest matters (poses).
+pub async fn publisher(
+    session: &zenoh::Session,
+    key: &str,
+    congestion: zenoh::qos::CongestionControl,
+) -> anyhow::Result<zenoh::pubsub::Publisher<'static>> {
+    session
+        .declare_publisher(key.to_string())
+        .encoding(Encoding::from(Format::POSTCARD_MIME))
+        .congestion_control(congestion)
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring publisher {key}: {e}"))
+}

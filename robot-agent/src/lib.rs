@@ -16,7 +16,6 @@ use patrol::Base;
 use perception::track::Tracker;
 use proto::{keys, DetectionFrame, Format, Person, Pose2, RobotPose, Source, SourceKind};
 use site::Site;
-use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -61,19 +60,9 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let _token = node::serve_health(&session, &site_id, health.clone()).await?;
     let det_key = keys::detections(&site_id, SourceKind::Robot, &config.id);
     let pose_key = keys::robot_pose(&site_id, &config.id);
-    let det_pub = session
-        .declare_publisher(det_key.clone())
-        .encoding(Encoding::from(Format::POSTCARD_MIME))
-        .congestion_control(CongestionControl::Block)
-        .await
-        .map_err(|e| anyhow::anyhow!("declaring publisher {det_key}: {e}"))?;
+    let det_pub = node::publisher(&session, &det_key, CongestionControl::Block).await?;
     // Poses are a state stream: a late one is worthless, so they may be dropped.
-    let pose_pub = session
-        .declare_publisher(pose_key.clone())
-        .encoding(Encoding::from(Format::POSTCARD_MIME))
-        .congestion_control(CongestionControl::Drop)
-        .await
-        .map_err(|e| anyhow::anyhow!("declaring publisher {pose_key}: {e}"))?;
+    let pose_pub = node::publisher(&session, &pose_key, CongestionControl::Drop).await?;
 
     let mut patrol = Patrol::new(&site, &rc)?;
     tracing::info!(robot = %config.id, waypoints = patrol.waypoints.len(), "Patrol planned");
@@ -127,12 +116,9 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
             }
             t += STEP_S;
             // Falling far behind simulated time: jump rather than drift, and count it.
-            let now = config.clock.sim_now_s();
-            if now - t > 1.0 {
-                let skip = ((now - t) / STEP_S).floor();
-                health.dropped(skip as u64);
-                t += skip * STEP_S;
-            }
+            let (caught_up, skipped) = config.clock.catch_up(t, STEP_S);
+            health.dropped(skipped);
+            t = caught_up;
         }
     };
     tokio::select! {
