@@ -102,10 +102,28 @@ impl Fusion {
             let hit = self.tracks.iter().position(|t| t.links.get(source).is_some_and(|l| l.track == p.track));
             if let Some(ti) = hit {
                 let pos = [f64::from(p.pos_map_m[0]), f64::from(p.pos_map_m[1])];
-                // A link that jumps far is broken (the source reused an id).
-                if dist(Self::predict(&self.tracks[ti], at_ns), pos) <= 3.0 * self.cfg.gate_m && !taken[ti] {
+                // A link is broken when it jumps far (the source reused an id) or when the
+                // other sources' fresh views of this track are elsewhere: two people who
+                // were fused while close, each seen by one source, have parted.
+                let t = &self.tracks[ti];
+                let fresh_ns = (self.cfg.fresh_s * 1e9) as u64;
+                let others: Vec<[f64; 2]> = t
+                    .links
+                    .iter()
+                    .filter(|(s, l)| *s != source && at_ns.saturating_sub(l.at_ns) <= fresh_ns)
+                    .map(|(_, l)| l.pos_m)
+                    .collect();
+                let n = others.len() as f64;
+                let agrees = others.is_empty() || {
+                    let m =
+                        [others.iter().map(|q| q[0]).sum::<f64>() / n, others.iter().map(|q| q[1]).sum::<f64>() / n];
+                    dist(m, pos) <= self.cfg.gate_m
+                };
+                if agrees && dist(Self::predict(t, at_ns), pos) <= 2.0 * self.cfg.gate_m && !taken[ti] {
                     assigned[pi] = Some(ti);
                     taken[ti] = true;
+                } else if !agrees {
+                    self.tracks[ti].links.remove(source);
                 }
             }
         }
@@ -332,6 +350,25 @@ mod tests {
         let r = f.update(&cam("b"), 10 * S + S / 10, &[p(9, 5.6, 5.0)]);
         assert_eq!(f.tracks().len(), 1);
         assert_eq!((r, f.tracks()[0].id, f.tracks()[0].links.len()), (vec![0], 1, 2));
+    }
+
+    #[test]
+    fn two_people_fused_while_close_are_split_when_they_part() {
+        let mut f = Fusion::new(FusionConfig::default());
+        // Camera a sees only P (its 1), camera b only Q (its 9), walking side by side.
+        f.update(&cam("a"), 10 * S, &[p(1, 5.0, 5.0)]);
+        f.update(&cam("b"), 10 * S, &[p(9, 5.3, 5.0)]);
+        assert_eq!(f.tracks().len(), 1);
+        // They walk apart, 0.4 m more per step, until they are 3 m apart.
+        for k in 1..=7u64 {
+            let d = 0.2 * k as f32;
+            f.update(&cam("a"), 10 * S + k * S / 10, &[p(1, 5.0 - d, 5.0)]);
+            f.update(&cam("b"), 10 * S + k * S / 10, &[p(9, 5.3 + d, 5.0)]);
+        }
+        assert_eq!(f.tracks().len(), 2, "{:?}", f.tracks().iter().map(|t| t.pos_m).collect::<Vec<_>>());
+        for t in f.tracks() {
+            assert_eq!(t.links.len(), 1);
+        }
     }
 
     #[test]
