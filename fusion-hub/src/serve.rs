@@ -33,7 +33,6 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let site_id = site.id().to_string();
     let session = config.zenoh.open(Role::Hub).await?;
     let health = Health::new(keys::HUB_PROCESS);
-    let _token = node::serve_health(&session, &site_id, health.clone()).await?;
     let hub: Shared = Arc::new(Mutex::new(Hub {
         state: HubState::new(&site, config.clock),
         planner: Planner::new(site.config.cleaning.clone()),
@@ -139,6 +138,10 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
             async move { answer_plan(&query, &hub, &site, &health, &session, &limits).await }
         }
     });
+
+    // Health and the liveliness token come last: once they answer, every subscriber and
+    // queryable above is declared, so a peer that waits for health loses nothing.
+    let _token = node::serve_health(&session, &site_id, health.clone()).await?;
 
     // The wall clock moves windows even when no frame arrives; a status line every 5 s.
     let ticker = {

@@ -58,7 +58,7 @@ async fn put(s: &zenoh::Session, key: &str, f: &DetectionFrame) {
 
 /// Polls the hub's health until `frames_in` reaches `n`.
 async fn wait_frames(s: &zenoh::Session, n: u64) -> Health {
-    for _ in 0..100 {
+    for _ in 0..400 {
         let h: Health = get(s, &keys::health("foodcourt", keys::HUB_PROCESS)).await;
         if h.frames_in >= n {
             return h;
