@@ -113,7 +113,7 @@ pub fn evaluate(
             let model = CameraModel::from_config(c);
             let every = (1.0 / c.fps.max(0.1) / DT).round().max(1.0) as u32;
             let eye = VirtualCamera::new(model.clone(), 1.5, seed ^ edge_camera::fnv(&c.id));
-            (c.id.clone(), every, eye, edge_camera::Pipeline::new(model))
+            (c.id.clone(), every, eye, edge_camera::Pipeline::new(model).within(site.grid))
         })
         .collect();
     let mut robot = match (with_robot, site.config.robots.first()) {

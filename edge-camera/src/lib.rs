@@ -4,15 +4,18 @@
 
 pub mod locate;
 
+use std::collections::HashMap;
 use std::future::Future;
 use std::path::PathBuf;
 
 use anyhow::Context;
 use crowd_sim::{Scenario, VirtualCamera, World};
+use locate::SeatHint;
 use node::{Health, Role, SimClock};
-use perception::track::Tracker;
-use proto::{keys, DetectionFrame, Format, Person, Source, SourceKind};
-use site::{CameraModel, Site};
+use perception::estimate::to_person;
+use perception::track::{Detection, Tracked, Tracker};
+use proto::{keys, DetectionFrame, Format, Person, Posture, Source, SourceKind};
+use site::{CameraModel, GridGeometry, Site};
 use zenoh::qos::CongestionControl;
 
 /// Where keypoints come from.
@@ -55,7 +58,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let seed = config.seed.unwrap_or(site.config.sim.seed);
     let mut world = World::new(&site, config.scenario.clone(), seed);
     let mut eye = VirtualCamera::new(model.clone(), config.noise_px, seed ^ fnv(&config.id));
-    let mut pipeline = Pipeline::new(model.clone());
+    let mut pipeline = Pipeline::new(model.clone()).within(site.grid);
     let period_s = 1.0 / cam_cfg.fps.max(0.1);
     let source = Source { kind: SourceKind::Camera, id: config.id.clone() };
     let mut seq = 0u64;
@@ -103,11 +106,59 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
 pub struct Pipeline {
     model: CameraModel,
     tracker: Tracker,
+    seats: HashMap<u64, Seat>,
+    /// The site's grid: people placed off it are not published (the hub would refuse
+    /// the whole frame).
+    floor: Option<GridGeometry>,
+}
+
+/// Whether a track sits, smoothed over frames: one frame's nose height is noisy near the
+/// seated threshold, and a person who flipped between feet and seat every frame would jump
+/// half a metre, break their track and be counted twice across cameras.
+#[derive(Debug, Clone, Copy)]
+struct Seat {
+    /// Running share of recent frames that said seated.
+    score: f64,
+    seated: bool,
+    /// Smoothed hips-minus-feet offset while seated.
+    offset_m: Option<[f64; 2]>,
+    last_s: f64,
+}
+
+impl Seat {
+    /// Weight of the newest frame in the running share.
+    const ALPHA: f64 = 0.25;
+    /// Hysteresis: sits above `UP`, stands below `DOWN`.
+    const UP: f64 = 0.6;
+    const DOWN: f64 = 0.4;
+
+    fn new(hint: SeatHint, t_s: f64) -> Seat {
+        let score = if hint.seated { 1.0 } else { 0.0 };
+        Seat { score, seated: hint.seated, offset_m: hint.seat_offset_m, last_s: t_s }
+    }
+
+    fn update(&mut self, hint: SeatHint, t_s: f64) {
+        self.score += Self::ALPHA * (f64::from(u8::from(hint.seated)) - self.score);
+        self.seated = if self.seated { self.score >= Self::DOWN } else { self.score > Self::UP };
+        if let Some(o) = hint.seat_offset_m {
+            self.offset_m = Some(match self.offset_m {
+                Some(m) => [m[0] + 0.3 * (o[0] - m[0]), m[1] + 0.3 * (o[1] - m[1])],
+                None => o,
+            });
+        }
+        self.last_s = t_s;
+    }
 }
 
 impl Pipeline {
     pub fn new(model: CameraModel) -> Pipeline {
-        Pipeline { model, tracker: Tracker::new(1.0, 1.0) }
+        Pipeline { model, tracker: Tracker::new(1.0, 1.0), seats: HashMap::new(), floor: None }
+    }
+
+    /// Drops people placed off `floor`, reporting them as `off_map`.
+    pub fn within(mut self, floor: GridGeometry) -> Pipeline {
+        self.floor = Some(floor);
+        self
     }
 
     /// One frame at time `t_s`; people that cannot be placed are reported to `unplaced`.
@@ -120,15 +171,120 @@ impl Pipeline {
         let mut found = Vec::new();
         for k in keypoints {
             match locate::locate(&self.model, k) {
-                Ok(l) => found.push(l),
+                Ok((l, hint)) => found.push(Detection { pos_m: l.pos_m, data: (l, hint) }),
                 Err(why) => unplaced(why),
             }
         }
-        perception::estimate::track_people(&mut self.tracker, t_s, found)
+        let tracked = self.tracker.update(t_s, found);
+        let mut people = Vec::with_capacity(tracked.len());
+        for tr in tracked {
+            let (estimate, hint) = tr.data;
+            let seat =
+                *self.seats.entry(tr.id).and_modify(|s| s.update(hint, t_s)).or_insert_with(|| Seat::new(hint, t_s));
+            let mut person = to_person(Tracked { id: tr.id, pos_m: tr.pos_m, vel_mps: tr.vel_mps, data: estimate });
+            match (seat.seated, seat.offset_m) {
+                (true, offset) => {
+                    person.posture = Posture::Sitting;
+                    if let Some(o) = offset {
+                        person.pos_map_m = [(tr.pos_m[0] + o[0]) as f32, (tr.pos_m[1] + o[1]) as f32];
+                    }
+                }
+                (false, _) if person.posture == Posture::Sitting => {
+                    let speed = tr.vel_mps[0].hypot(tr.vel_mps[1]);
+                    person.posture = if speed > 0.3 { Posture::Walking } else { Posture::Standing };
+                }
+                (false, _) => {}
+            }
+            let [x, y] = person.pos_map_m;
+            if self.floor.is_some_and(|g| g.cell_of(f64::from(x), f64::from(y)).is_none()) {
+                unplaced(locate::Unplaced::OffMap);
+                continue;
+            }
+            people.push(person);
+        }
+        // Tracks the tracker has let go of (ids never come back).
+        self.seats.retain(|_, s| t_s - s.last_s <= 5.0);
+        people
     }
 }
 
 /// A stable 64-bit hash of an id, to give each virtual sensor its own noise stream.
 pub fn fnv(s: &str) -> u64 {
     s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crowd_sim::{skeleton, SimPerson};
+    use proto::MaskState;
+
+    fn cam1() -> (CameraModel, GridGeometry) {
+        let site = Site::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/sites/foodcourt")).expect("site");
+        (CameraModel::from_config(&site.config.cameras[0]), site.grid)
+    }
+
+    /// The keypoints cam-1 sees of `p`, with a deterministic +-1.5 px wobble per frame.
+    fn seen(model: &CameraModel, p: &SimPerson, n: u32) -> [[f32; 3]; 17] {
+        let mut k = [[0.0f32; 3]; 17];
+        for (j, pt) in skeleton(p).iter().enumerate() {
+            let (u, v, _) = model.project(pt).expect("in front of the camera");
+            let w = f64::from((n * 7 + j as u32 * 13) % 7) / 2.0 - 1.5;
+            k[j] = [(u + w) as f32, (v - w) as f32, 0.9];
+        }
+        k
+    }
+
+    fn person(posture: Posture) -> SimPerson {
+        SimPerson {
+            id: 1,
+            pos_m: [6.0, 5.0],
+            facing_rad: std::f64::consts::PI,
+            speed_mps: 0.0,
+            height_m: 1.7,
+            shoulder_m: 0.4,
+            hip_m: 0.3,
+            posture,
+            mask: MaskState::Unknown,
+        }
+    }
+
+    /// Seated, a person is placed at their seat, not at their feet half a metre ahead, and
+    /// stays seated from frame to frame; standing, at their feet.
+    #[test]
+    fn seated_people_are_placed_on_their_seat() {
+        let (model, grid) = cam1();
+        for (posture, want) in [(Posture::Sitting, Posture::Sitting), (Posture::Standing, Posture::Standing)] {
+            let p = person(posture);
+            let mut pipe = Pipeline::new(model.clone()).within(grid);
+            for n in 0..30 {
+                let k = seen(&model, &p, n);
+                let out = pipe.process(f64::from(n) * 0.1, std::iter::once(&k), |why| panic!("unplaced: {why:?}"));
+                assert_eq!(out.len(), 1);
+                let q = &out[0];
+                let err = (f64::from(q.pos_map_m[0]) - p.pos_m[0]).hypot(f64::from(q.pos_map_m[1]) - p.pos_m[1]);
+                assert!(err < 0.15, "{posture:?} frame {n}: placed {err:.2} m from the truth");
+                assert_eq!(q.posture, want, "frame {n}");
+                assert_eq!(q.track, out[0].track);
+            }
+            // The feet alone would be wrong for the seated person.
+            let (feet, hint) = locate::locate(&model, &seen(&model, &p, 0)).expect("placed");
+            let off = (feet.pos_m[0] - p.pos_m[0]).hypot(feet.pos_m[1] - p.pos_m[1]);
+            assert_eq!(hint.seated, posture == Posture::Sitting);
+            assert_eq!(off > 0.3, posture == Posture::Sitting, "feet {off:.2} m from the seat");
+        }
+    }
+
+    /// Someone the calibration places off the site's map is not published, and is counted.
+    #[test]
+    fn people_off_the_map_are_dropped_and_counted() {
+        let (model, grid) = cam1();
+        let mut p = person(Posture::Standing);
+        p.pos_m = [-0.5, 5.0];
+        let mut pipe = Pipeline::new(model.clone()).within(grid);
+        let mut why = Vec::new();
+        let out = pipe.process(0.0, std::iter::once(&seen(&model, &p, 0)), |w| why.push(w));
+        assert!(out.is_empty());
+        assert_eq!(why, vec![locate::Unplaced::OffMap]);
+    }
 }

@@ -19,6 +19,8 @@ pub type Located = perception::estimate::Estimate;
 pub enum Unplaced {
     NoFeet,
     OffFloor,
+    /// Placed, but outside the site's map.
+    OffMap,
 }
 
 impl Unplaced {
@@ -26,6 +28,7 @@ impl Unplaced {
         match self {
             Unplaced::NoFeet => "no_feet",
             Unplaced::OffFloor => "off_floor",
+            Unplaced::OffMap => "off_map",
         }
     }
 }
@@ -44,7 +47,20 @@ fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
 }
 
-pub fn locate(cam: &CameraModel, k: &[[f32; 3]; 17]) -> Result<Located, Unplaced> {
+/// What one frame says about whether a person sits, and where their seat is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SeatHint {
+    /// This frame's nose height says seated.
+    pub seated: bool,
+    /// Seated, the hips on the seat plane minus the feet: the feet are half a metre ahead
+    /// of the chair, and the person is where they sit (the simulator's truth and the robot's
+    /// neck agree on that). `None` when the hips are unseen or the frame says upright.
+    pub seat_offset_m: Option<[f64; 2]>,
+}
+
+/// Places one person: the feet on the floor (the position the tracker follows, stable
+/// whatever the posture), and the seat hint the pipeline smooths per track.
+pub fn locate(cam: &CameraModel, k: &[[f32; 3]; 17]) -> Result<(Located, SeatHint), Unplaced> {
     let feet: Vec<(f64, f64)> = [coco::L_ANKLE, coco::R_ANKLE].iter().filter_map(|&i| seen(k, i)).collect();
     if feet.is_empty() {
         return Err(Unplaced::NoFeet);
@@ -73,7 +89,10 @@ pub fn locate(cam: &CameraModel, k: &[[f32; 3]; 17]) -> Result<Located, Unplaced
     let hip_m = hips.map(|(l, r)| dist(l, r)).filter(|w| (0.15..0.6).contains(w));
     let scores: Vec<f64> = k.iter().filter(|j| j[2] >= MIN_SCORE).map(|j| f64::from(j[2])).collect();
     let conf = if scores.is_empty() { 0.0 } else { scores.iter().sum::<f64>() / scores.len() as f64 };
-    Ok(Located {
+    let seat_offset_m =
+        hips.filter(|_| seated).map(|(l, r)| [(l[0] + r[0]) / 2.0 - foot.x, (l[1] + r[1]) / 2.0 - foot.y]);
+    let seat_offset_m = seat_offset_m.filter(|o| o[0].hypot(o[1]) < 1.0);
+    let located = Located {
         pos_m: [foot.x, foot.y],
         facing_rad,
         facing_conf: facing_conf * 0.9,
@@ -82,5 +101,6 @@ pub fn locate(cam: &CameraModel, k: &[[f32; 3]; 17]) -> Result<Located, Unplaced
         shoulder_m,
         hip_m,
         conf,
-    })
+    };
+    Ok((located, SeatHint { seated, seat_offset_m }))
 }

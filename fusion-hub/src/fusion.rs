@@ -24,6 +24,10 @@ pub struct FusedTrack {
     /// Where and in which cell the heatmap last plotted this track (the re-plot rule).
     pub plotted_cell: Option<(u32, u32)>,
     pub plotted_at_m: [f64; 2],
+    /// The position low-passed over `settle_s`: what the re-plot rule looks at, so that a
+    /// still person's estimation noise is not taken for moves (a walker's settled position
+    /// trails them but crosses as many cells).
+    pub settled_m: [f64; 2],
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -38,15 +42,21 @@ pub struct Link {
 pub struct FusionConfig {
     /// Observations farther than this from a track's prediction are someone else.
     pub gate_m: f64,
-    /// A track unseen this long is gone.
+    /// A moving track unseen this long is gone.
     pub max_age_s: f64,
+    /// A still track (a seated or standing person) unseen this long is gone: people who
+    /// sit are hidden behind passers-by for seconds at a time and are still there, and a
+    /// track that comes back under its old id is not a new person to plot.
+    pub still_age_s: f64,
     /// Sources' observations younger than this are averaged into the position.
     pub fresh_s: f64,
+    /// Time constant of the settled position, seconds.
+    pub settle_s: f64,
 }
 
 impl Default for FusionConfig {
     fn default() -> Self {
-        FusionConfig { gate_m: 1.0, max_age_s: 2.0, fresh_s: 0.5 }
+        FusionConfig { gate_m: 1.0, max_age_s: 2.0, still_age_s: 10.0, fresh_s: 0.5, settle_s: 1.0 }
     }
 }
 
@@ -56,6 +66,9 @@ pub struct Fusion {
     tracks: Vec<FusedTrack>,
     next_id: u64,
 }
+
+/// Slower than this, a track is still.
+const STILL_MPS: f64 = 0.2;
 
 fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
@@ -80,10 +93,14 @@ impl Fusion {
         self.tracks.iter().filter(move |t| now_ns.saturating_sub(t.last_ns) <= fresh)
     }
 
-    /// Drops tracks unseen for `max_age_s`.
+    /// Drops moving tracks unseen for `max_age_s`, still ones unseen for `still_age_s`.
     pub fn expire(&mut self, now_ns: u64) {
-        let age = (self.cfg.max_age_s * 1e9) as u64;
-        self.tracks.retain(|t| now_ns.saturating_sub(t.last_ns) <= age);
+        let (moving, still) =
+            ((self.cfg.max_age_s * 1e9) as u64, (self.cfg.still_age_s.max(self.cfg.max_age_s) * 1e9) as u64);
+        self.tracks.retain(|t| {
+            let age = if t.vel_mps[0].hypot(t.vel_mps[1]) < STILL_MPS { still } else { moving };
+            now_ns.saturating_sub(t.last_ns) <= age
+        });
     }
 
     fn predict(t: &FusedTrack, at_ns: u64) -> [f64; 2] {
@@ -189,6 +206,11 @@ impl Fusion {
                     }
                     // A light filter: estimates jitter by decimetres from frame to frame.
                     t.pos_m = [pred[0] + 0.6 * (new[0] - pred[0]), pred[1] + 0.6 * (new[1] - pred[1])];
+                    let a = if self.cfg.settle_s > 0.0 { 1.0 - (-dt.max(0.0) / self.cfg.settle_s).exp() } else { 1.0 };
+                    t.settled_m = [
+                        t.settled_m[0] + a * (t.pos_m[0] - t.settled_m[0]),
+                        t.settled_m[1] + a * (t.pos_m[1] - t.settled_m[1]),
+                    ];
                     t.last_ns = t.last_ns.max(at_ns);
                     if p.conf >= t.person.conf * 0.8 || at_ns.saturating_sub(t.last_ns) > fresh_ns {
                         t.person = p.clone();
@@ -208,6 +230,7 @@ impl Fusion {
                         links,
                         plotted_cell: None,
                         plotted_at_m: pos,
+                        settled_m: pos,
                     });
                     self.next_id += 1;
                     taken.push(true);

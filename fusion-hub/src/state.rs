@@ -151,7 +151,9 @@ impl HubState {
             fusion: Fusion::new(FusionConfig {
                 gate_m: hub.fusion_gate_m,
                 max_age_s: hub.track_max_age_s,
+                still_age_s: hub.track_still_age_s,
                 fresh_s: 0.5,
+                settle_s: hub.replot_settle_s,
             }),
             risk_cfg: RiskConfig {
                 tau_dist: hub.tau_dist,
@@ -337,11 +339,12 @@ impl HubState {
             let g = self.geom;
             for ti in idx {
                 let t = self.fusion.tracks()[ti].clone();
-                let Some(cell) = g.cell_of(t.pos_m[0], t.pos_m[1]) else { continue };
+                let at = t.settled_m;
+                let Some(cell) = g.cell_of(at[0], at[1]) else { continue };
                 // The paper's rule: same id in the same cell is not plotted again.
                 // With noisy estimates a standing person's cell flickers: a move counts
                 // once the track is also `replot_min_move_m` from where it was plotted.
-                let moved = (t.pos_m[0] - t.plotted_at_m[0]).hypot(t.pos_m[1] - t.plotted_at_m[1]);
+                let moved = (at[0] - t.plotted_at_m[0]).hypot(at[1] - t.plotted_at_m[1]);
                 if t.plotted_cell.is_some() && (t.plotted_cell == Some(cell) || moved < self.cfg.replot_min_move_m) {
                     continue;
                 }
@@ -351,7 +354,7 @@ impl HubState {
                 }
                 let tm = &mut self.fusion.tracks_mut()[ti];
                 tm.plotted_cell = Some(cell);
-                tm.plotted_at_m = tm.pos_m;
+                tm.plotted_at_m = at;
             }
         }
         Ok(())
@@ -607,6 +610,7 @@ impl HubState {
 mod tests {
     use super::*;
     use proto::{MaskState, Person, Posture, SourceKind};
+    use rand::{Rng, SeedableRng};
 
     fn site() -> Site {
         Site::load(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt")).expect("site")
@@ -674,6 +678,8 @@ mod tests {
     fn replot_rule_and_window_expiry_on_the_source_clock() {
         let site = site();
         let mut h = HubState::new(&site, ClockMode::Source);
+        // The paper's rule on the raw track (settling has its own test below).
+        h.fusion.cfg.settle_s = 0.0;
         let src = Source { kind: SourceKind::Camera, id: "c".into() };
         let g = h.geom;
         // (seq, t, track, x, expected 10s at 5.05, expected all at 5.05)
@@ -697,5 +703,37 @@ mod tests {
                 at(&all, &g, 5.05, 5.05)
             );
         }
+    }
+
+    /// A still person whose estimate jitters by +-0.3 m is plotted once with the settled
+    /// position, and again and again without it; a walker is re-plotted either way.
+    #[test]
+    fn settling_keeps_estimation_noise_from_replotting() {
+        let site = site();
+        let src = Source { kind: SourceKind::Camera, id: "c".into() };
+        let plots = |settle_s: f64, speed_mps: f64| {
+            let mut h = HubState::new(&site, ClockMode::Source);
+            h.fusion.cfg.settle_s = settle_s;
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+            let (mut plots, mut last) = (0, None);
+            for n in 0..100u64 {
+                let t = n as f64 * 0.1;
+                let x = 4.0 + speed_mps * t + rng.gen_range(-0.3..0.3);
+                let y = 5.0 + rng.gen_range(-0.3..0.3);
+                h.ingest(&frame(n + 1, t, 1, x as f32, y as f32), &src, 0).expect("accepted");
+                let tr = &h.fusion.tracks()[0];
+                let now = tr.plotted_cell.map(|c| (c, tr.plotted_at_m));
+                if now != last {
+                    plots += 1;
+                    last = now;
+                }
+            }
+            plots
+        };
+        let (still_settled, still_raw) = (plots(1.0, 0.0), plots(0.0, 0.0));
+        assert!(still_settled <= 2, "a still person plotted {still_settled} times");
+        assert!(still_raw > 10, "without settling the noise replots: {still_raw}");
+        let walker = plots(1.0, 0.5);
+        assert!(walker >= 10, "a walker 5 m in 10 s is re-plotted as they go: {walker}");
     }
 }

@@ -174,15 +174,17 @@ async fn windows_stats_and_rejects_through_the_wire() {
     assert_eq!(got, want);
     let all2: Heatmap = get(&s, &keys::heatmap("foodcourt", "all")).await;
     assert_eq!(all2.cells, all.cells, "a rejected frame changed the map");
-    // The same person walks on 0.6 m: the filtered track reaches 12.05 + 0.6 * 0.6 =
-    // 12.41, another cell and 0.36 m from the last plot, so it is plotted at that cell's
-    // centre, 12.45, 0.4 m from 12.05.
-    put(&s, &key, &frame("cam-1", 4, 13.0, vec![person(2, 12.65, 5.05)])).await;
-    wait_frames(&s, 10).await;
+    // The same person walks on 1 m and stays: once their settled position (1 s low-pass)
+    // is 0.3 m and a cell from the last plot, they are plotted again, near the new place.
+    // (The exact arithmetic of the rule is in state.rs's unit tests.)
+    for (n, t) in [13.0, 13.5, 14.0, 14.5, 15.0].into_iter().enumerate() {
+        put(&s, &key, &frame("cam-1", 4 + n as u64, t, vec![person(2, 13.05, 5.05)])).await;
+    }
+    wait_frames(&s, 14).await;
     let all3: Heatmap = get(&s, &keys::heatmap("foodcourt", "all")).await;
-    let want = 1.0 + (-0.16f64 / (2.0 * 1.3333f64 * 1.3333)).exp() as f32;
-    assert!((at(&all3, 12.05, 5.05) - want).abs() < 1e-3, "{} != {want}", at(&all3, 12.05, 5.05));
-
+    let second = at(&all3, 12.05, 5.05) - at(&all2, 12.05, 5.05);
+    // Settling in over a metre takes two such steps, not one per frame (five would be ~4.5).
+    assert!(second > 1.6 && second < 2.0, "two more plots within a metre of 12.05: +{second}");
     // JSON on request.
     let replies = s.get(format!("{}?format=json", keys::tracks("foodcourt"))).await.expect("get");
     let r = tokio::time::timeout(Duration::from_secs(5), replies.recv_async()).await.expect("in time").expect("reply");
@@ -195,7 +197,7 @@ async fn windows_stats_and_rejects_through_the_wire() {
     tokio::time::timeout(Duration::from_secs(10), hub).await.expect("hub stops").expect("join").expect("run ok");
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("report.json")).expect("report")).expect("json");
-    assert_eq!(report["frames_accepted"], 4);
+    assert_eq!(report["frames_accepted"], 8);
     assert_eq!(report["people_seen"]["fused_tracks"], 2);
     assert!(std::fs::metadata(out.join("heatmap_all.png")).expect("png").len() > 1000);
     std::fs::remove_dir_all(&out).ok();

@@ -26,7 +26,8 @@ pub fn track_people(tracker: &mut Tracker, t_s: f64, estimates: Vec<Estimate>) -
     tracker.update(t_s, dets).into_iter().map(to_person).collect()
 }
 
-fn to_person(tr: Tracked<Estimate>) -> Person {
+/// A tracked estimate as a wire person; posture from head height and tracked speed.
+pub fn to_person(tr: Tracked<Estimate>) -> Person {
     let e = tr.data;
     let speed = tr.vel_mps[0].hypot(tr.vel_mps[1]);
     Person {

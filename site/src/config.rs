@@ -71,6 +71,9 @@ pub struct HubConfig {
     /// The re-plot rule counts a move to another cell only once the person is also this
     /// far from where they were last plotted (estimates jitter; 0 is the paper's rule).
     pub replot_min_move_m: f64,
+    /// The re-plot rule follows each track's position low-passed with this time constant,
+    /// so estimation noise on a still person is not taken for moves.
+    pub replot_settle_s: f64,
     /// Personal-space kernel widths for a reference-size person (the paper's Fig. 7).
     pub sigma_head_m: f64,
     pub sigma_side_m: f64,
@@ -78,9 +81,11 @@ pub struct HubConfig {
     /// Clamp of the eq. 3 size factor.
     pub size_factor_min: f64,
     pub size_factor_max: f64,
-    /// Cross-source association gate and track lifetime.
+    /// Cross-source association gate and track lifetime: a moving track unseen for
+    /// `track_max_age_s` is gone, a still one (seated, queueing) after `track_still_age_s`.
     pub fusion_gate_m: f64,
     pub track_max_age_s: f64,
+    pub track_still_age_s: f64,
     /// The CCTV paper's distance violation, DBSCAN and risk factors.
     pub violation_m: f64,
     pub dbscan_eps_m: f64,
@@ -116,6 +121,7 @@ impl Default for HubConfig {
             windows_s: vec![1, 5, 10],
             heatmap_mode: HeatMode::Replot,
             replot_min_move_m: 0.3,
+            replot_settle_s: 1.0,
             sigma_head_m: 2.0,
             sigma_side_m: 4.0 / 3.0,
             sigma_rear_m: 1.0,
@@ -123,6 +129,7 @@ impl Default for HubConfig {
             size_factor_max: 2.0,
             fusion_gate_m: 1.0,
             track_max_age_s: 2.0,
+            track_still_age_s: 10.0,
             violation_m: 1.6,
             dbscan_eps_m: 1.0,
             dbscan_min_samples: 2,
