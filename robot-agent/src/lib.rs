@@ -2,6 +2,7 @@
 //! a simulated base, sees people with its RGB-D head camera, places them in the map frame,
 //! tracks them, and publishes its pose and detection frames (with its own pose in them).
 
+pub mod alarm;
 pub mod patrol;
 pub mod see;
 
@@ -63,6 +64,17 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let det_pub = node::publisher(&session, &det_key, CongestionControl::Block).await?;
     // Poses are a state stream: a late one is worthless, so they may be dropped.
     let pose_pub = node::publisher(&session, &pose_key, CongestionControl::Drop).await?;
+    // Alerts: the hub's are heard, the robot's own alarms go out on the same key.
+    let alert_key = keys::alerts(&site_id);
+    let alert_sub = session.declare_subscriber(&alert_key).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    let alert_pub = node::publisher(&session, &alert_key, CongestionControl::Block).await?;
+    let mut alarms = alarm::Alarms::new(
+        &site.config,
+        keys::robot_process(&config.id),
+        alarm::AlarmConfig::default(),
+        node::now_ns() / 1_000,
+    );
+    let limits = proto::Limits::default();
 
     let mut patrol = Patrol::new(&site, &rc)?;
     tracing::info!(robot = %config.id, waypoints = patrol.waypoints.len(), "Patrol planned");
@@ -85,6 +97,33 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                 let seen = eye.observe(&world, &cam_pose);
                 let people = perceive(&mut tracker, t, &eye.model_at(&cam_pose), &cam_pose, &seen);
                 let pose = patrol.pose();
+                let mut events = Vec::new();
+                while let Ok(Some(sample)) = alert_sub.try_recv() {
+                    match node::decode_bytes::<proto::Alert>(sample.payload(), sample.encoding(), &limits) {
+                        Ok(a) => events.extend(alarms.heard(a)),
+                        Err(e) => health.reject(e.reason()),
+                    }
+                }
+                let here = [patrol.base.pos[0], patrol.base.pos[1]];
+                let ids: Vec<u64> = people.iter().map(|p| p.track).collect();
+                events.extend(alarms.step(t, here, &ids));
+                for mut ev in events {
+                    ev.stamp_ns = config.clock.stamp_ns(t);
+                    match ev.state {
+                        proto::AlertState::Raised => {
+                            tracing::warn!(id = ev.id, "{}", ev.message);
+                            if alarm::speak(&ev.message) {
+                                health.add("alarms_spoken", 1);
+                            }
+                            health.add("alarms_raised", 1);
+                        }
+                        proto::AlertState::Cleared => tracing::info!(id = ev.id, "{}", ev.message),
+                    }
+                    if let Err(error) = alert_pub.put(proto::encode(&ev, Format::Postcard)).await {
+                        health.dropped(1);
+                        tracing::warn!(%error, "Alarm not published");
+                    }
+                }
                 seq += 1;
                 let frame = DetectionFrame {
                     version: proto::VERSION,
