@@ -30,6 +30,11 @@ pub struct ZenohArgs {
     /// A Zenoh JSON5 configuration file; the flags above override it.
     #[arg(long = "config", value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// Sets one Zenoh configuration key, as zenohd's `--cfg`: `KEY:VALUE` with VALUE in
+    /// JSON5, e.g. `transport/link/tls/connect_certificate:"/etc/proxemap/certs/device.pem"`
+    /// (repeatable; applied last, over the file and the flags above).
+    #[arg(long = "cfg", value_name = "KEY:VALUE")]
+    pub cfg: Vec<String>,
 }
 
 impl ZenohArgs {
@@ -77,6 +82,12 @@ impl ZenohArgs {
             set(&mut c, "connect/retry", "{ period_init_ms: 250, period_max_ms: 4000, period_increase_factor: 2 }")?;
             set(&mut c, "listen/exit_on_failure", "true")?;
         }
+        for item in &self.cfg {
+            let (key, value) = item
+                .split_once(':')
+                .ok_or_else(|| anyhow::anyhow!("--cfg wants KEY:VALUE (VALUE in JSON5), not `{item}`"))?;
+            set(&mut c, key, value)?;
+        }
         Ok(c)
     }
 
@@ -114,6 +125,16 @@ mod tests {
         assert!(s.contains("9000") && s.contains("Client"), "{s}");
         let bad = ZenohArgs { mode: Some("boss".into()), ..Default::default() };
         assert!(bad.to_config(Role::Node).is_err());
+        let cfg = ZenohArgs {
+            cfg: vec!["transport/link/tls/root_ca_certificate:\"/tmp/ca.pem\"".into()],
+            ..Default::default()
+        };
+        let s = format!("{:?}", cfg.to_config(Role::Node).expect("--cfg config"));
+        assert!(s.contains("/tmp/ca.pem"), "{s}");
+        for bad in ["no-colon", "mode:\"boss\"", "no/such/key:1"] {
+            let a = ZenohArgs { cfg: vec![bad.into()], ..Default::default() };
+            assert!(a.to_config(Role::Node).is_err(), "{bad} accepted");
+        }
     }
 }
 

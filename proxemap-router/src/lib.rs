@@ -1,0 +1,57 @@
+//! proxemap-router: a Zenoh router in a binary of the project. It reads the same JSON5
+//! configuration file as `zenohd` (listeners, TLS, `access_control`, `downsampling`, links
+//! to other routers), forces router mode, and routes until shutdown.
+
+use std::future::Future;
+
+use node::{Role, ZenohArgs};
+
+/// Opens a router-mode session from `zenoh` and keeps it until `shutdown` resolves.
+pub async fn run(zenoh: ZenohArgs, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
+    let config = router_config(&zenoh)?;
+    let session = zenoh::open(config).await.map_err(|e| anyhow::anyhow!("opening the router: {e}"))?;
+    let locators: Vec<String> = session.info().locators().await.iter().map(|l| l.to_string()).collect();
+    tracing::info!(zid = %session.zid(), ?locators, "Router up");
+    shutdown.await;
+    tracing::info!("Router stopping");
+    session.close().await.map_err(|e| anyhow::anyhow!("closing the router: {e}"))?;
+    Ok(())
+}
+
+/// The configuration `zenoh` describes, in router mode whatever the file says.
+///
+/// Without a file it is the embedded default's hub side (listening on
+/// `tcp/127.0.0.1:7447`), as a router.
+pub fn router_config(zenoh: &ZenohArgs) -> anyhow::Result<zenoh::Config> {
+    if let Some(mode) = &zenoh.mode {
+        anyhow::ensure!(mode == "router", "proxemap-router only runs in router mode, not `{mode}`");
+    }
+    let mut config = zenoh.to_config(Role::Hub)?;
+    config.insert_json5("mode", "\"router\"").map_err(|e| anyhow::anyhow!("setting router mode: {e}"))?;
+    Ok(config)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_deploy_router_config_loads_in_router_mode() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/zenoh");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).expect("deploy/zenoh") {
+            let path = entry.expect("entry").path();
+            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_string();
+            if !name.ends_with(".json5") {
+                continue;
+            }
+            let args = ZenohArgs { config: Some(path.clone()), ..Default::default() };
+            let c = router_config(&args).unwrap_or_else(|e| panic!("{name}: {e:#}"));
+            assert!(format!("{c:?}").contains("Router"), "{name}");
+            n += 1;
+        }
+        assert!(n >= 4, "only {n} configs in {}", dir.display());
+        let peer = ZenohArgs { mode: Some("peer".into()), ..Default::default() };
+        assert!(router_config(&peer).is_err());
+    }
+}

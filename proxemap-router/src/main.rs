@@ -1,0 +1,17 @@
+//! The `proxemap-router` binary: parses flags, sets up tracing, calls `proxemap_router::run`.
+
+use clap::Parser;
+
+#[derive(Debug, Parser)]
+#[command(version, about = "Proxemap's Zenoh router: a router-mode session from a zenohd-style JSON5 file")]
+struct Args {
+    #[command(flatten)]
+    zenoh: node::ZenohArgs,
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    node::init_tracing();
+    let a = Args::parse();
+    proxemap_router::run(a.zenoh, node::shutdown_signal()).await
+}
