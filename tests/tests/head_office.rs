@@ -1,0 +1,123 @@
+//! A site bridged to head office with the deploy configurations: the site router
+//! (`site-router.json5`) connects to the head-office router (`head-office-router.json5`)
+//! over mutual TLS, and head office receives aggregates (stats, heat maps) but never a
+//! detection, a track or a health report, while the site's own operator sees detections.
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use proto::{keys, Heatmap, Stats};
+use tests::tls::{open_within, start_router, Certs};
+use tests::{free_port, get, Proc};
+
+const SITE: &str = "foodcourt";
+
+/// Keys of every sample a subscriber on `key` receives.
+async fn record(s: &zenoh::Session, key: &str) -> (zenoh::pubsub::Subscriber<()>, Arc<Mutex<Vec<String>>>) {
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let sink = seen.clone();
+    let sub = s
+        .declare_subscriber(key.to_string())
+        .callback(move |sample| {
+            if let Ok(mut v) = sink.lock() {
+                v.push(sample.key_expr().to_string());
+            }
+        })
+        .await
+        .expect("subscriber");
+    (sub, seen)
+}
+
+/// How many replies `selector` gets within 3 s.
+async fn replies(s: &zenoh::Session, selector: &str) -> usize {
+    let r = s.get(selector).timeout(Duration::from_secs(3)).await.expect("get is sent");
+    let mut n = 0;
+    while let Ok(reply) = r.recv_async().await {
+        n += usize::from(reply.result().is_ok());
+    }
+    n
+}
+
+fn detections(keys: &[String]) -> usize {
+    keys.iter().filter(|k| k.contains("/detections/")).count()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn head_office_gets_aggregates_and_never_a_detection() {
+    let certs = Certs::make(
+        "head-office",
+        &["router-foodcourt", "head-office", "fusion-hub", "edge-camera-cam-1", "operator", "operator-head-office"],
+    );
+    let ho_ep = format!("tls/127.0.0.1:{}", free_port());
+    let site_ep = format!("tls/127.0.0.1:{}", free_port());
+    let site_dir = tests::foodcourt();
+    let site_s = site_dir.to_str().expect("utf-8 path");
+    let epoch = node::now_ns().to_string();
+
+    let mut ho = start_router("head-office-router.json5", &certs, "head-office", &ho_ep, None);
+    let mut site = start_router("site-router.json5", &certs, "router-foodcourt", &site_ep, Some(&ho_ep));
+    let mut hub_args: Vec<String> = vec!["--site".into(), site_s.into()];
+    hub_args.extend(certs.device_flags("fusion-hub", &site_ep));
+    let hub = Proc::start("fusion-hub", &hub_args.iter().map(String::as_str).collect::<Vec<_>>());
+    let mut cam_args: Vec<String> =
+        ["--id", "cam-1", "--site", site_s, "--scenario", "walk:4.5,1.2;12.5,1.2@1.2", "--sim-epoch-ns", &epoch]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+    cam_args.extend(certs.device_flags("edge-camera-cam-1", &site_ep));
+    let cam = Proc::start("edge-camera", &cam_args.iter().map(String::as_str).collect::<Vec<_>>());
+
+    let op = open_within(certs.device_config(Some("operator"), &site_ep), Duration::from_secs(30))
+        .await
+        .expect("the site operator connects");
+    let head = open_within(certs.device_config(Some("operator-head-office"), &ho_ep), Duration::from_secs(30))
+        .await
+        .expect("the head-office operator connects");
+    // The head-office router's own peer: what the site router lets through to head office
+    // even if the head-office router had no rules of its own.
+    let ho_direct = open_within(certs.device_config(Some("head-office"), &site_ep), Duration::from_secs(30))
+        .await
+        .expect("a head-office-certified client connects to the site router");
+
+    // A site operator may subscribe under its site only; head office to everything.
+    let (_site_sub, site_seen) = record(&op, &keys::site_all(SITE)).await;
+    let (_head_sub, head_seen) = record(&head, "proxemap/**").await;
+    let (_direct_sub, direct_seen) = record(&ho_direct, "proxemap/**").await;
+
+    // Aggregates cross the bridge: a heat map and window stats, asked from head office.
+    let map: Heatmap = get(&head, &keys::heatmap(SITE, "all"), None, Duration::from_secs(60)).await;
+    assert_eq!(map.window, "all");
+    let stats: Stats = get(&head, &keys::stats(SITE, "10s"), None, Duration::from_secs(30)).await;
+    assert_eq!(stats.window, "10s");
+    let stats: Stats = get(&ho_direct, &keys::stats(SITE, "10s"), None, Duration::from_secs(30)).await;
+    assert_eq!(stats.window, "10s");
+
+    // Everything else stays on the site, whoever asks from head office.
+    for (who, s) in [("head office", &head), ("the head-office link", &ho_direct)] {
+        for selector in [
+            keys::tracks(SITE),
+            keys::health(SITE, keys::HUB_PROCESS),
+            keys::plan(SITE, "cleaner-1"),
+            keys::site_all(SITE),
+        ] {
+            assert_eq!(replies(s, &selector).await, 0, "{who} got a reply to {selector}");
+        }
+    }
+
+    // Ten seconds of a camera at 10 fps: the site operator sees its detections; head office none.
+    tokio::time::sleep(Duration::from_secs(10)).await;
+    let site_n = detections(&site_seen.lock().expect("lock"));
+    // Alerts are aggregates and may cross; nothing else may.
+    let not_alert = |v: &Mutex<Vec<String>>| -> Vec<String> {
+        v.lock().expect("lock").iter().filter(|k| **k != keys::alerts(SITE)).cloned().collect()
+    };
+    let head_keys = not_alert(&head_seen);
+    let direct_keys = not_alert(&direct_seen);
+    assert!(site_n >= 20, "the site operator saw only {site_n} detections");
+    assert!(head_keys.is_empty(), "head office received {:?}", &head_keys[..head_keys.len().min(5)]);
+    assert!(direct_keys.is_empty(), "the head-office link received {:?}", &direct_keys[..direct_keys.len().min(5)]);
+
+    assert!(ho.is_running() && site.is_running(), "a router died");
+    assert!(cam.stop(), "edge-camera did not exit cleanly");
+    assert!(hub.stop(), "fusion-hub did not exit cleanly");
+}
