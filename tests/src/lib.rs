@@ -1,7 +1,7 @@
 //! Helpers for the cross-process tests: built binaries started as child processes that
 //! die with the test, free loopback ports, a client session, and queries with timeouts.
 
-pub mod tls;
+pub mod deploy;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};

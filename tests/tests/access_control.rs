@@ -7,7 +7,7 @@
 use std::time::Duration;
 
 use proto::{keys, CleaningPlan, Format, Health, PlanRequest, SourceKind};
-use tests::tls::{fail_fast, open_within, start_router, Certs};
+use tests::deploy::{fail_fast, open_within, start_router, Certs};
 use tests::{free_port, get, Proc};
 use zenoh::bytes::Encoding;
 

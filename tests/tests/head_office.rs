@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use proto::{keys, Heatmap, Stats};
-use tests::tls::{open_within, start_router, Certs};
+use tests::deploy::{open_within, start_router, Certs};
 use tests::{free_port, get, Proc};
 
 const SITE: &str = "foodcourt";

@@ -143,3 +143,11 @@ pub fn fail_fast(config: &mut zenoh::Config, ms: u64) {
 fn set(c: &mut zenoh::Config, key: &str, value: &str) {
     c.insert_json5(key, value).unwrap_or_else(|e| panic!("setting {key} to {value}: {e}"));
 }
+
+/// Starts the real `proxemap-router` from `deploy/zenoh/site-router-plain.json5` (plain
+/// TCP, no access control) listening on `listen`, e.g. `tcp/127.0.0.1:<free_port()>`; its
+/// clients use `deploy/zenoh/device-plain.json5` with `--connect` the same endpoint.
+pub fn start_plain_router(listen: &str) -> Proc {
+    let config = deploy_config("site-router-plain.json5");
+    Proc::start("proxemap-router", &["--config", &config.to_string_lossy(), "--listen", listen])
+}
