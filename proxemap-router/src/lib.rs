@@ -51,6 +51,26 @@ mod tests {
             n += 1;
         }
         assert!(n >= 4, "only {n} configs in {}", dir.display());
+        // The committed router configs are what the generator writes from the sites.
+        for (args, file) in [
+            (vec!["site", "deploy/sites/foodcourt"], "site-router.json5"),
+            (vec!["head-office", "foodcourt", "mall"], "head-office-router.json5"),
+        ] {
+            let root = dir.join("../..");
+            let out = std::process::Command::new("python3")
+                .arg(dir.join("make-router-config"))
+                .args(&args)
+                .current_dir(&root)
+                .output()
+                .expect("running make-router-config");
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            let committed = std::fs::read_to_string(dir.join(file)).expect("committed config");
+            assert!(
+                String::from_utf8_lossy(&out.stdout) == committed,
+                "deploy/zenoh/{file} differs from `make-router-config {}`: regenerate it",
+                args.join(" ")
+            );
+        }
         let peer = ZenohArgs { mode: Some("peer".into()), ..Default::default() };
         assert!(router_config(&peer).is_err());
     }

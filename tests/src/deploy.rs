@@ -77,7 +77,11 @@ impl Certs {
         set(&mut c, "transport/link/tls/root_ca_certificate", &format!("{:?}", self.path("ca.pem")));
         match cn {
             Some(cn) => {
-                set(&mut c, "transport/link/tls/connect_certificate", &format!("{:?}", self.path(&format!("{cn}.pem"))));
+                set(
+                    &mut c,
+                    "transport/link/tls/connect_certificate",
+                    &format!("{:?}", self.path(&format!("{cn}.pem"))),
+                );
                 set(
                     &mut c,
                     "transport/link/tls/connect_private_key",
@@ -108,12 +112,8 @@ pub fn deploy_config(name: &str) -> PathBuf {
 /// Starts the real `proxemap-router` from `deploy/zenoh/<config>` as `cn`, listening on
 /// `listen` (and connecting to `connect`, when given).
 pub fn start_router(config: &str, certs: &Certs, cn: &str, listen: &str, connect: Option<&str>) -> Proc {
-    let mut args: Vec<String> = vec![
-        "--config".into(),
-        deploy_config(config).to_string_lossy().into_owned(),
-        "--listen".into(),
-        listen.into(),
-    ];
+    let mut args: Vec<String> =
+        vec!["--config".into(), deploy_config(config).to_string_lossy().into_owned(), "--listen".into(), listen.into()];
     if let Some(c) = connect {
         args.push("--connect".into());
         args.push(c.into());

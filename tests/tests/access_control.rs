@@ -65,7 +65,8 @@ async fn plan_replies(s: &zenoh::Session, selector: &str, cleaner: &str) -> Vec<
     let mut plans = Vec::new();
     while let Ok(r) = replies.recv_async().await {
         if let Ok(sample) = r.result() {
-            plans.push(proto::decode(&sample.payload().to_bytes(), node::format_of(sample.encoding())).expect("a plan"));
+            plans
+                .push(proto::decode(&sample.payload().to_bytes(), node::format_of(sample.encoding())).expect("a plan"));
         }
     }
     plans
@@ -136,10 +137,7 @@ async fn the_site_router_lets_each_certificate_touch_only_its_own_keys() {
     assert!(open_within(none, Duration::from_secs(20)).await.is_none(), "a client with no certificate got in");
     let mut forged = certs.device_config(Some("edge-camera-cam-1"), &ep);
     forged
-        .insert_json5(
-            "transport/link/tls/connect_certificate",
-            &format!("{:?}", foreign.path("edge-camera-cam-1.pem")),
-        )
+        .insert_json5("transport/link/tls/connect_certificate", &format!("{:?}", foreign.path("edge-camera-cam-1.pem")))
         .expect("cert path");
     forged
         .insert_json5(
