@@ -182,6 +182,27 @@ async fn the_site_router_lets_each_certificate_touch_only_its_own_keys() {
         assert_eq!(settled, before + 1, "{what}: the hub got {} of the 3 forged samples", settled - before - 1);
     }
 
+    // Alerts: a robot may sound one (its alarms go on `alerts`), a camera may not.
+    let heard = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let count = heard.clone();
+    let alerts = op
+        .declare_subscriber(keys::alerts(SITE))
+        .callback(move |_| {
+            count.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        })
+        .await
+        .expect("operator subscribes to alerts");
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    put_garbage(&cam2, &keys::alerts(SITE), 3).await;
+    put_garbage(&hsr, &keys::alerts(SITE), 1).await;
+    let until = std::time::Instant::now() + Duration::from_secs(20);
+    while heard.load(std::sync::atomic::Ordering::Relaxed) == 0 && std::time::Instant::now() < until {
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    assert_eq!(heard.load(std::sync::atomic::Ordering::Relaxed), 1, "alerts heard: the robot's one, none of cam-2's");
+    alerts.undeclare().await.expect("undeclare");
+
     // An operator cannot publish: nothing it puts reaches the hub (checked with a later
     // marker from cam-2, after the operator's puts had time to arrive).
     let before = rejected(&op).await;
