@@ -129,7 +129,9 @@ pub fn evaluate(
     let steps = (minutes * 60.0 / DT).round() as u64;
     let (mut true_counts, mut fused_counts) = (Vec::new(), Vec::new());
     let (mut errors, mut doubled, mut missed, mut person_s) = (Vec::new(), 0u64, 0u64, 0u64);
+    let bar = progress_bar::bar(Some(steps), "accuracy");
     for n in 1..=steps {
+        bar.inc(1);
         let t = n as f64 * DT;
         world.advance_to(t);
         for (k, (id, every, eye, pipe)) in cams.iter_mut().enumerate() {
@@ -217,6 +219,7 @@ pub fn evaluate(
     let truth_heat = truth.grid(Family::Heat, "all").unwrap_or_default();
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     let pct = |a: u64| a as f64 / person_s.max(1) as f64 * 100.0;
+    bar.finish_and_clear();
     Ok(Figures {
         minutes,
         sources: cams.len() + usize::from(robot.is_some()),

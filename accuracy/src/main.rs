@@ -26,6 +26,7 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     let a = Args::parse();
+    progress_bar::enable();
     let scenario = crowd_sim::Scenario::parse(&a.scenario)?;
     let f = accuracy::evaluate(&a.site, a.minutes, a.seed, scenario, !a.no_robot)?;
     if a.json {

@@ -28,6 +28,7 @@ struct Args {
 }
 
 fn main() -> anyhow::Result<()> {
+    progress_bar::enable();
     let args = Args::parse();
     let config = RunConfig {
         site_dir: args.site,

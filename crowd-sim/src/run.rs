@@ -73,7 +73,9 @@ pub fn run(config: &RunConfig, report: &mut dyn Write) -> Result<Summary, RunErr
     let steps = (config.minutes * 60.0 / DT_S - 1e-9).ceil().max(0.0) as u64;
     let steps_per_min = (60.0 / DT_S).round() as u64;
     let (mut peak, mut present_sum) = (0usize, 0u64);
+    let bar = progress_bar::bar(Some(steps), "crowd-sim");
     for k in 1..=steps {
+        bar.inc(1);
         world.step();
         let n = world.people().len();
         peak = peak.max(n);
@@ -92,6 +94,7 @@ pub fn run(config: &RunConfig, report: &mut dyn Write) -> Result<Summary, RunErr
             .map_err(RunError::Report)?;
         }
     }
+    bar.finish_and_clear();
     let summary = Summary {
         minutes: config.minutes,
         people_total: world.people_total(),

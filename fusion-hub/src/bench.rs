@@ -93,6 +93,7 @@ async fn latency(site_dir: &std::path::Path, samples: usize) -> anyhow::Result<V
         zenoh: node::ZenohArgs { connect: vec![locator], listen: vec!["tcp/127.0.0.1:0".into()], ..Default::default() },
         out: None,
         clock: crate::ClockMode::Wall,
+        record: None,
     };
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let hub = tokio::spawn(crate::run(config, async move {
@@ -103,7 +104,9 @@ async fn latency(site_dir: &std::path::Path, samples: usize) -> anyhow::Result<V
     let mut out = Vec::new();
     let deadline = Instant::now() + Duration::from_secs(60);
     let mut seq = 0u64;
+    let bar = progress_bar::bar(Some(samples as u64), "bench");
     while out.len() < samples && Instant::now() < deadline {
+        bar.set_position(out.len() as u64);
         seq += 1;
         // A new person somewhere new each time, so the hub must make a new fused track.
         let x = 1.0 + (seq % 140) as f32 * 0.1;
@@ -156,6 +159,7 @@ async fn latency(site_dir: &std::path::Path, samples: usize) -> anyhow::Result<V
             }
         }
     }
+    bar.finish_and_clear();
     let _ = stop.send(());
     let _ = tokio::time::timeout(Duration::from_secs(10), hub).await;
     Ok(out)

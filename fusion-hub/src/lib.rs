@@ -4,11 +4,15 @@
 pub mod alerts;
 pub mod analytics;
 pub mod bench;
+pub mod foxglove;
 pub mod fusion;
 pub mod grid;
+pub mod input;
 pub mod kernel;
 pub mod plan;
+pub mod record;
 pub mod render;
+pub mod replay;
 mod serve;
 pub mod state;
 pub mod stats;
@@ -35,4 +39,6 @@ pub struct Config {
     /// Where to write `heatmap_all.png`, `heatmap_all.json` and `report.json` at shutdown.
     pub out: Option<PathBuf>,
     pub clock: ClockMode,
+    /// Record every input, output and bus message to this MCAP file (`record.rs`).
+    pub record: Option<PathBuf>,
 }

@@ -12,11 +12,14 @@ struct Args {
     #[arg(long, default_value = "deploy/sites/foodcourt", global = true)]
     site: PathBuf,
     /// Write heatmap_all.png, risk_all.png, heatmap_all.json and report.json here at shutdown.
-    #[arg(long)]
+    #[arg(long, global = true)]
     out: Option<PathBuf>,
     /// The clock the time windows run on.
     #[arg(long, value_enum, default_value = "wall")]
     clock: fusion_hub::ClockMode,
+    /// Record what the hub consumes and makes to this MCAP file (Foxglove opens it).
+    #[arg(long)]
+    record: Option<PathBuf>,
     #[command(flatten)]
     zenoh: node::ZenohArgs,
     #[command(subcommand)]
@@ -46,19 +49,30 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Runs a recording's inputs through the hub on its own clock, as fast as possible,
+    /// and writes every window's heat and risk maps and statistics to `--out`.
+    Replay { file: PathBuf },
 }
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     node::init_tracing();
+    progress_bar::enable();
     let a = Args::parse();
     match a.command {
         None => {
-            let config = fusion_hub::Config { site_dir: a.site, zenoh: a.zenoh, out: a.out, clock: a.clock };
+            let config =
+                fusion_hub::Config { site_dir: a.site, zenoh: a.zenoh, out: a.out, clock: a.clock, record: a.record };
             fusion_hub::run(config, node::shutdown_signal()).await
         }
         Some(Command::Render { heatmap, png, min, max }) => {
             fusion_hub::render::render_file(&a.site, &heatmap, &png, min, max)
+        }
+        Some(Command::Replay { file }) => {
+            let out = a.out.ok_or_else(|| anyhow::anyhow!("replay needs --out DIR"))?;
+            let r = fusion_hub::replay::replay(&a.site, &file, &out)?;
+            println!("{}", serde_json::to_string(&r)?);
+            Ok(())
         }
         Some(Command::Bench { observations, samples, json }) => {
             let r = fusion_hub::bench::bench(&a.site, observations, samples).await?;

@@ -6,19 +6,22 @@ use std::time::Duration;
 
 use anyhow::Context;
 use node::{Health, Role};
-use proto::{keys, DetectionFrame, Format, Limits, PlanRequest, Progress, Source};
+use proto::{keys, Format, Limits, PlanRequest};
 use site::Site;
 use zenoh::bytes::Encoding;
 use zenoh::key_expr::KeyExpr;
 use zenoh::query::Query;
 
 use crate::plan::Planner;
+use crate::record::{Event, Recorder};
 use crate::state::{Family, HubState};
 use crate::{ClockMode, Config};
 
 struct Hub {
     state: HubState,
     planner: Planner,
+    /// Every input is recorded while this lock is held, so the file has the state's order.
+    rec: Arc<Recorder>,
 }
 
 type Shared = Arc<Mutex<Hub>>;
@@ -33,23 +36,34 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let site_id = site.id().to_string();
     let session = config.zenoh.open(Role::Hub).await?;
     let health = Health::new(keys::HUB_PROCESS);
+    let rec = match &config.record {
+        Some(path) => Recorder::create(path, &site_id, config.clock)?,
+        None => Recorder::off(),
+    };
     let hub: Shared = Arc::new(Mutex::new(Hub {
         state: HubState::new(&site, config.clock),
         planner: Planner::new(site.config.cleaning.clone()),
+        rec: rec.clone(),
     }));
     let limits = Limits::default();
     let clock = config.clock;
     if clock == ClockMode::Wall {
-        lock(&hub).state.tick(node::now_ns());
+        let now_ns = node::now_ns();
+        let mut h = lock(&hub);
+        h.rec.send(Event::Tick { now_ns });
+        h.state.tick(now_ns);
+    }
+    if rec.is_on() {
+        crate::record::record_poses(&session, &site_id, rec.clone()).await?;
     }
 
     let detections =
         session.declare_subscriber(keys::detections_any(&site_id)).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     {
-        let (hub, health, site_id) = (hub.clone(), health.clone(), site_id.clone());
+        let (hub, health) = (hub.clone(), health.clone());
         tokio::spawn(async move {
             while let Ok(sample) = detections.recv_async().await {
-                let outcome = take_detection(&hub, &site_id, &sample, clock, &limits);
+                let outcome = take_detection(&hub, &sample, clock, &limits);
                 // Counted once handled, so a reader of health sees its effect too.
                 if let Err((error, reason)) = outcome {
                     tracing::warn!(key = %sample.key_expr(), %error, "Rejected detection frame");
@@ -63,26 +77,32 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let progress =
         session.declare_subscriber(keys::progress_any(&site_id)).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     {
-        let (hub, health, site_id) = (hub.clone(), health.clone(), site_id.clone());
+        let (hub, health) = (hub.clone(), health.clone());
         tokio::spawn(async move {
             while let Ok(sample) = progress.recv_async().await {
                 let key = sample.key_expr().as_str();
-                let p: Progress = match node::decode_bytes(sample.payload(), sample.encoding(), &limits) {
-                    Ok(p) => p,
-                    Err(error) => {
-                        tracing::warn!(%key, %error, "Rejected progress");
-                        health.reject(error.reason());
-                        continue;
+                let (payload, format) = (sample.payload().to_bytes(), node::format_of(sample.encoding()));
+                let outcome = {
+                    let mut h = lock(&hub);
+                    let Hub { state, planner, rec } = &mut *h;
+                    if rec.is_on() {
+                        let arrival_ns = node::now_ns();
+                        rec.send(Event::Progress {
+                            key: key.to_string(),
+                            format,
+                            payload: payload.to_vec(),
+                            arrival_ns,
+                        });
                     }
+                    crate::input::progress(state, planner, key, &payload, format, &limits)
                 };
-                if keys::parse_progress(&site_id, key).as_deref() != Some(p.cleaner.as_str()) {
-                    health.reject("source_mismatch");
-                    continue;
+                match outcome {
+                    Ok(()) => health.add("progress_in", 1),
+                    Err((error, reason)) => {
+                        tracing::warn!(%key, %error, "Rejected progress");
+                        health.reject(reason);
+                    }
                 }
-                let mut h = lock(&hub);
-                let Hub { state, planner } = &mut *h;
-                planner.progress(state, &p);
-                health.add("progress_in", 1);
             }
         });
     }
@@ -154,12 +174,18 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                 let (h, alerts) = {
                     let mut h = lock(&hub);
                     if clock == ClockMode::Wall {
-                        h.state.tick(node::now_ns());
+                        let now_ns = node::now_ns();
+                        h.rec.send(Event::Tick { now_ns });
+                        h.state.tick(now_ns);
                     }
+                    h.rec.views(&h.state);
                     health.set("fused_tracks_opened", h.state.fusion.opened());
                     health.set("late_frames", h.state.late_frames);
                     health.set("max_clock_skew_ms", (h.state.max_skew_s() * 1e3) as u64);
                     let alerts = std::mem::take(&mut h.state.outbox);
+                    for alert in &alerts {
+                        h.rec.send(Event::Alert { key: alert_key.clone(), alert: alert.clone() });
+                    }
                     ((h.state.frames, h.state.people_now(), h.planner.totals()), alerts)
                 };
                 for alert in alerts {
@@ -185,9 +211,19 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
 
     shutdown.await;
     ticker.abort();
-    if let Some(out) = &config.out {
-        write_outputs(out, &site, &lock(&hub), &health)
-            .with_context(|| format!("writing outputs to {}", out.display()))?;
+    {
+        // The outputs and the end of the recording are taken under one lock, so a replay
+        // of the file ends in exactly the state the outputs show.
+        let h = lock(&hub);
+        if let Some(out) = &config.out {
+            write_outputs(out, &site, &h, &health).with_context(|| format!("writing outputs to {}", out.display()))?;
+        }
+        h.rec.maps(&h.state);
+        h.rec.close();
+    }
+    if let Some(path) = &config.record {
+        let n = rec.finish().with_context(|| format!("recording to {}", path.display()))?;
+        tracing::info!(file = %path.display(), messages = n, "Recording finished");
     }
     session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
@@ -261,8 +297,10 @@ async fn answer_plan(
     let speed = site.config.cleaners.iter().find(|c| c.id == cleaner).map(|c| c.max_speed_mps).unwrap_or(0.5);
     let plan = {
         let mut h = lock(hub);
-        let Hub { state, planner } = &mut *h;
-        planner.plan(state, &req, &live, speed)
+        let Hub { state, planner, rec } = &mut *h;
+        let plan = planner.plan(state, &req, &live, speed);
+        rec.send(Event::Plan { key: keys::plan(site_id, &cleaner), plan: plan.clone() });
+        plan
     };
     health.add("plans_out", 1);
     tracing::info!(%cleaner, plan = plan.plan_id, cells = plan.steps.len(), live = live.len(), "Plan handed out");
@@ -331,20 +369,19 @@ async fn answer_map(query: &Query, hub: &Shared, site: &Site, family: Family) {
 }
 
 /// Decodes, validates and ingests one detection sample; the error names the counter.
+/// One arrival time serves both the clock and the frame, and it is what gets recorded.
 fn take_detection(
     hub: &Shared,
-    site_id: &str,
     sample: &zenoh::sample::Sample,
     clock: ClockMode,
     limits: &Limits,
 ) -> Result<(), (String, &'static str)> {
     let key = sample.key_expr().as_str();
-    let (kind, id) = keys::parse_detections(site_id, key).ok_or_else(|| (format!("bad key {key}"), "bad_key"))?;
-    let frame: DetectionFrame =
-        node::decode_bytes(sample.payload(), sample.encoding(), limits).map_err(|e| (e.to_string(), e.reason()))?;
+    let (payload, format) = (sample.payload().to_bytes(), node::format_of(sample.encoding()));
     let mut h = lock(hub);
-    if clock == ClockMode::Wall {
-        h.state.tick(node::now_ns());
+    let arrival_ns = node::now_ns();
+    if h.rec.is_on() {
+        h.rec.send(Event::Detection { key: key.to_string(), format, payload: payload.to_vec(), arrival_ns });
     }
-    h.state.ingest(&frame, &Source { kind, id }, node::now_ns()).map_err(|e| (e.to_string(), e.reason()))
+    crate::input::detection(&mut h.state, key, &payload, format, clock, arrival_ns, limits)
 }

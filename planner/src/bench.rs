@@ -77,9 +77,11 @@ pub fn bench(
     variants: bool,
 ) -> Result<BenchReport, PlanError> {
     let need = demand(floor, model, heat)?;
+    let bar = progress_bar::bar(Some(4 + if variants { Variant::all().len() as u64 } else { 0 }), "plan-bench");
     let timed = |f: &dyn Fn() -> Result<Plan, PlanError>| -> Result<(Plan, f64), PlanError> {
         let t = Instant::now();
         let p = f()?;
+        bar.inc(1);
         Ok((p, t.elapsed().as_secs_f64() * 1e3))
     };
     let mut plans = vec![
@@ -96,6 +98,7 @@ pub fn bench(
             plans.push(timed(&|| proxemap_variant(floor, model, &need, start, v))?);
         }
     }
+    bar.finish_and_clear();
     let rows: Vec<BenchRow> = plans
         .iter()
         .map(|(p, ms)| BenchRow {

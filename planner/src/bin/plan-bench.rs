@@ -40,6 +40,7 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
+    progress_bar::enable();
     let site = Site::load(&args.site).with_context(|| format!("loading {}", args.site.display()))?;
     let (heat, label) = match &args.heat {
         Some(path) => {

@@ -1,0 +1,50 @@
+//! The hub's inputs as bytes: one detection or progress payload applied to the state.
+//! The live hub (`serve.rs`) and `replay` both go through these functions, so a replay
+//! runs exactly the code the live hub ran.
+
+use proto::{keys, DetectionFrame, Format, Limits, Progress, Source};
+
+use crate::plan::Planner;
+use crate::state::HubState;
+use crate::ClockMode;
+
+/// Why an input changed nothing: a message, and the health counter it counts under.
+pub type Refused = (String, &'static str);
+
+/// Decodes, validates and ingests one detection payload that arrived on `key` at
+/// `arrival_ns` (hub time). On the wall clock the arrival also moves the hub clock first.
+pub fn detection(
+    state: &mut HubState,
+    key: &str,
+    payload: &[u8],
+    format: Format,
+    clock: ClockMode,
+    arrival_ns: u64,
+    limits: &Limits,
+) -> Result<(), Refused> {
+    let (kind, id) =
+        keys::parse_detections(&state.site_id, key).ok_or_else(|| (format!("bad key {key}"), "bad_key"))?;
+    let frame: DetectionFrame = proto::decode_with(payload, format, limits).map_err(|e| (e.to_string(), e.reason()))?;
+    if clock == ClockMode::Wall {
+        state.tick(arrival_ns);
+    }
+    state.ingest(&frame, &Source { kind, id }, arrival_ns).map_err(|e| (e.to_string(), e.reason()))
+}
+
+/// Decodes one cleaner progress payload from `key` and applies it (cleaned cells lose
+/// their soiling).
+pub fn progress(
+    state: &mut HubState,
+    planner: &mut Planner,
+    key: &str,
+    payload: &[u8],
+    format: Format,
+    limits: &Limits,
+) -> Result<(), Refused> {
+    let p: Progress = proto::decode_with(payload, format, limits).map_err(|e| (e.to_string(), e.reason()))?;
+    if keys::parse_progress(&state.site_id, key).as_deref() != Some(p.cleaner.as_str()) {
+        return Err((format!("progress of {:?} on key {key}", p.cleaner), "source_mismatch"));
+    }
+    planner.progress(state, &p);
+    Ok(())
+}

@@ -1,0 +1,441 @@
+//! `--record FILE.mcap`: the hub writes what it consumed and what it made to an MCAP file.
+//!
+//! The recorder lives in the hub rather than in a separate process subscribing to
+//! `proxemap/**` because a replay must see the inputs exactly as the hub consumed them:
+//! in the hub's order, with the arrival times the hub used and the clock ticks it applied.
+//! A second subscriber would see its own order and its own times. Every hub input is
+//! handed to the recorder while the hub's lock is held, so the file order is the order
+//! the state saw. The writer runs on its own thread behind a bounded channel; when the
+//! disk falls behind, the hub waits (an input is never dropped from a recording).
+//!
+//! Channels: every raw wire message on a channel named by its Zenoh key, in its own
+//! encoding (`postcard`, or `json` when a peer sent JSON), metadata `proxemap.type` and
+//! `proxemap.role` (`hub_input` for what replay feeds back); `/hub/clock` (the hub's
+//! ticks) and `/hub/session`; and Foxglove's views: `/people`, `/plans`
+//! (`foxglove.SceneUpdate`), `/tf` (`foxglove.FrameTransform`), `/robots/<id>/pose` and
+//! `/cleaners/<id>/pose` (`foxglove.PoseInFrame`), `/heatmap/<window>` and
+//! `/risk/<window>` (`foxglove.Grid`), `/alerts` (`foxglove.Log`).
+//!
+//! Crash safety: chunks are small (`CHUNK_BYTES`), built in memory and written whole, and
+//! the open chunk is closed and flushed to the OS at least every `FLUSH_EVERY`, so a recorder killed with SIGKILL
+//! leaves every message written up to the last flush readable by a linear reader; a
+//! clean stop adds the summary and chunk indexes.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use proto::{Alert, CleaningPlan, DetectionFrame, Format, Heatmap, Limits, Progress, RobotPose, Tracks};
+use serde_json::{json, Value};
+
+use crate::foxglove as fx;
+use crate::state::{Family, HubState};
+use crate::ClockMode;
+
+/// Target size of one chunk, uncompressed.
+pub const CHUNK_BYTES: u64 = 256 * 1024;
+/// The longest a written message waits in memory before it is on disk.
+pub const FLUSH_EVERY: Duration = Duration::from_millis(500);
+/// Heat and risk grids are recorded once every this many hub seconds (a grid of the demo
+/// site is 80 KB; every window every second would be most of the file).
+pub const GRID_EVERY_S: u64 = 5;
+/// Events waiting for the writer thread before the hub waits for it.
+const QUEUE: usize = 8192;
+
+/// `proxemap.role` of the channels replay reads back.
+pub const ROLE_INPUT: &str = "hub_input";
+/// The topic of the hub's clock ticks (JSON `{"now_ns": u64}`).
+pub const CLOCK_TOPIC: &str = "/hub/clock";
+/// The topic of the session header (JSON `{"site", "clock"}`), the first message.
+pub const SESSION_TOPIC: &str = "/hub/session";
+
+/// Something to record.
+#[derive(Debug)]
+pub enum Event {
+    /// A detection payload the hub consumed (accepted or not), as it came.
+    Detection {
+        key: String,
+        format: Format,
+        payload: Vec<u8>,
+        arrival_ns: u64,
+    },
+    /// A progress payload the hub consumed.
+    Progress {
+        key: String,
+        format: Format,
+        payload: Vec<u8>,
+        arrival_ns: u64,
+    },
+    /// The hub clock moved to `now_ns` (wall clock only; on the source clock frames move it).
+    Tick {
+        now_ns: u64,
+    },
+    /// A robot pose seen on the bus (not a hub input).
+    RobotPose {
+        key: String,
+        format: Format,
+        payload: Vec<u8>,
+        arrival_ns: u64,
+    },
+    Alert {
+        key: String,
+        alert: Alert,
+    },
+    Plan {
+        key: String,
+        plan: CleaningPlan,
+    },
+    Tracks(Tracks),
+    Map {
+        family: Family,
+        map: Heatmap,
+    },
+}
+
+/// A handle on the recording; `off()` records nothing.
+#[derive(Debug, Default)]
+pub struct Recorder {
+    tx: Mutex<Option<SyncSender<Event>>>,
+    thread: Mutex<Option<JoinHandle<anyhow::Result<u64>>>>,
+    /// The hub seconds of the last people and the last grids recorded.
+    last_view_sec: Mutex<(u64, u64)>,
+}
+
+impl Recorder {
+    pub fn off() -> Arc<Recorder> {
+        Arc::new(Recorder::default())
+    }
+
+    /// Creates `path` and starts the writer thread.
+    pub fn create(path: &Path, site_id: &str, clock: ClockMode) -> anyhow::Result<Arc<Recorder>> {
+        let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
+        let mut w = McapOut::new(BufWriter::new(file), path.to_path_buf())?;
+        w.session(site_id, clock)?;
+        w.flush()?;
+        let (tx, rx) = mpsc::sync_channel(QUEUE);
+        let thread = std::thread::Builder::new()
+            .name("mcap-recorder".into())
+            .spawn(move || writer_loop(w, rx))
+            .context("starting the recorder thread")?;
+        Ok(Arc::new(Recorder {
+            tx: Mutex::new(Some(tx)),
+            thread: Mutex::new(Some(thread)),
+            last_view_sec: Mutex::new((0, 0)),
+        }))
+    }
+
+    pub fn is_on(&self) -> bool {
+        self.tx.lock().unwrap_or_else(|p| p.into_inner()).is_some()
+    }
+
+    /// Hands `ev` to the writer, waiting while its queue is full. After the writer failed
+    /// (its error is logged when it ends) or the recording was closed, does nothing.
+    pub fn send(&self, ev: Event) {
+        let mut tx = self.tx.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(t) = tx.as_ref() {
+            if t.send(ev).is_err() {
+                tracing::error!("The recorder stopped; recording ends here");
+                *tx = None;
+            }
+        }
+    }
+
+    /// Records the hub's views once its clock has reached a new second: the fused people
+    /// every second, the heat and risk grids every `GRID_EVERY_S`.
+    pub fn views(&self, state: &HubState) {
+        if !self.is_on() {
+            return;
+        }
+        let sec = state.now_ns / 1_000_000_000;
+        let grids = {
+            let mut last = self.last_view_sec.lock().unwrap_or_else(|p| p.into_inner());
+            if sec <= last.0 {
+                return;
+            }
+            last.0 = sec;
+            let due = sec >= last.1 + GRID_EVERY_S;
+            if due {
+                last.1 = sec;
+            }
+            due
+        };
+        self.send(Event::Tracks(state.tracks()));
+        if grids {
+            self.maps(state);
+        }
+    }
+
+    /// Records every window of both families as it is now.
+    pub fn maps(&self, state: &HubState) {
+        for family in [Family::Heat, Family::Risk] {
+            for w in state.window_names() {
+                if let Some(map) = state.map(family, &w) {
+                    self.send(Event::Map { family, map });
+                }
+            }
+        }
+    }
+
+    /// Stops taking events; what was sent is still written. Call `finish` to wait for it.
+    pub fn close(&self) {
+        self.tx.lock().unwrap_or_else(|p| p.into_inner()).take();
+    }
+
+    /// Closes the recording, writes its summary and returns how many messages it holds.
+    pub fn finish(&self) -> anyhow::Result<u64> {
+        self.close();
+        let thread = self.thread.lock().unwrap_or_else(|p| p.into_inner()).take();
+        match thread {
+            None => Ok(0),
+            Some(t) => t.join().map_err(|_| anyhow::anyhow!("the recorder thread panicked"))?,
+        }
+    }
+}
+
+fn writer_loop(mut w: McapOut, rx: Receiver<Event>) -> anyhow::Result<u64> {
+    let mut flushed = Instant::now();
+    loop {
+        match rx.recv_timeout(FLUSH_EVERY) {
+            Ok(ev) => {
+                if let Err(error) = w.event(ev) {
+                    tracing::error!(file = %w.path.display(), %error, "Recording failed");
+                    return Err(error);
+                }
+            }
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => break,
+        }
+        if flushed.elapsed() >= FLUSH_EVERY {
+            w.flush()?;
+            flushed = Instant::now();
+        }
+    }
+    let n = w.messages;
+    w.finish()?;
+    Ok(n)
+}
+
+/// The MCAP writer with its schema and channel tables.
+struct McapOut {
+    w: mcap::Writer<BufWriter<File>>,
+    path: PathBuf,
+    schemas: HashMap<String, u16>,
+    channels: HashMap<(String, String), u16>,
+    messages: u64,
+    limits: Limits,
+}
+
+impl McapOut {
+    fn new(out: BufWriter<File>, path: PathBuf) -> anyhow::Result<McapOut> {
+        let w = mcap::WriteOptions::new()
+            .compression(None)
+            .chunk_size(Some(CHUNK_BYTES))
+            // Chunks are built in memory and written whole: a seeking writer streams a chunk
+            // to the file under a placeholder length it patches at the end, which a crash
+            // would leave behind as a chunk "of 2^64 bytes" that no reader gets past.
+            .disable_seeking(true)
+            .profile("")
+            .library(concat!("proxemap fusion-hub ", env!("CARGO_PKG_VERSION")))
+            .create(out)?;
+        Ok(McapOut {
+            w,
+            path,
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            messages: 0,
+            limits: Limits::default(),
+        })
+    }
+
+    fn flush(&mut self) -> anyhow::Result<()> {
+        self.w.flush().with_context(|| format!("flushing {}", self.path.display()))
+    }
+
+    fn finish(&mut self) -> anyhow::Result<()> {
+        self.w.finish().with_context(|| format!("finishing {}", self.path.display()))?;
+        Ok(())
+    }
+
+    fn schema(&mut self, name: &str) -> anyhow::Result<u16> {
+        if let Some(&id) = self.schemas.get(name) {
+            return Ok(id);
+        }
+        let body = fx::schema(name).unwrap_or_else(|| proxemap_schema(name));
+        let id = self.w.add_schema(name, "jsonschema", &serde_json::to_vec(&body)?)?;
+        self.schemas.insert(name.to_string(), id);
+        Ok(id)
+    }
+
+    /// The channel of `topic` in `encoding`: JSON channels carry the schema `schema`,
+    /// raw wire channels none (postcard has no schema language), only metadata.
+    fn channel(
+        &mut self,
+        topic: &str,
+        encoding: &str,
+        schema: Option<&str>,
+        meta: &[(&str, &str)],
+    ) -> anyhow::Result<u16> {
+        if let Some(&id) = self.channels.get(&(topic.to_string(), encoding.to_string())) {
+            return Ok(id);
+        }
+        let schema_id = match schema {
+            Some(s) => self.schema(s)?,
+            None => 0,
+        };
+        let meta: BTreeMap<String, String> = meta.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        let id = self.w.add_channel(schema_id, topic, encoding, &meta)?;
+        self.channels.insert((topic.to_string(), encoding.to_string()), id);
+        Ok(id)
+    }
+
+    fn put(&mut self, channel_id: u16, log_ns: u64, publish_ns: u64, data: &[u8]) -> anyhow::Result<()> {
+        let header = mcap::records::MessageHeader {
+            channel_id,
+            sequence: self.messages as u32,
+            log_time: log_ns,
+            publish_time: publish_ns,
+        };
+        self.w.write_to_known_channel(&header, data)?;
+        self.messages += 1;
+        Ok(())
+    }
+
+    fn json(&mut self, topic: &str, schema: &str, log_ns: u64, v: &Value) -> anyhow::Result<()> {
+        let ch = self.channel(topic, "json", Some(schema), &[])?;
+        self.put(ch, log_ns, log_ns, &serde_json::to_vec(v)?)
+    }
+
+    fn raw(
+        &mut self,
+        key: &str,
+        format: Format,
+        ty: &str,
+        role: &str,
+        log_ns: u64,
+        payload: &[u8],
+    ) -> anyhow::Result<()> {
+        let enc = encoding_name(format);
+        let ch = self.channel(key, enc, None, &[("proxemap.type", ty), ("proxemap.role", role)])?;
+        self.put(ch, log_ns, log_ns, payload)
+    }
+
+    fn session(&mut self, site_id: &str, clock: ClockMode) -> anyhow::Result<()> {
+        let clock = clock_name(clock);
+        let v = json!({"site": site_id, "clock": clock, "version": proto::VERSION});
+        self.json(SESSION_TOPIC, "proxemap.Session", 0, &v)?;
+        let metadata = [("site".to_string(), site_id.to_string()), ("clock".to_string(), clock.to_string())];
+        self.w.write_metadata(&mcap::records::Metadata { name: "proxemap".into(), metadata: metadata.into() })?;
+        Ok(())
+    }
+
+    fn event(&mut self, ev: Event) -> anyhow::Result<()> {
+        match ev {
+            Event::Detection { key, format, payload, arrival_ns } => {
+                self.raw(&key, format, "DetectionFrame", ROLE_INPUT, arrival_ns, &payload)?;
+                // A robot's frames carry its pose: the robot shows in the scene too.
+                if let Ok(f) = proto::decode_with::<DetectionFrame>(&payload, format, &self.limits) {
+                    if let Some(p) = f.robot_pose {
+                        let id = format!("robot/{}", f.source.id);
+                        self.place(&id, f.stamp_ns, p.pos_map_m[0].into(), p.pos_map_m[1].into(), p.yaw_rad.into())?;
+                    }
+                }
+            }
+            Event::Progress { key, format, payload, arrival_ns } => {
+                self.raw(&key, format, "Progress", ROLE_INPUT, arrival_ns, &payload)?;
+                if let Ok(p) = proto::decode_with::<Progress>(&payload, format, &self.limits) {
+                    let id = format!("cleaner/{}", p.cleaner);
+                    let [x, y] = p.pos_map_m;
+                    self.place(&id, arrival_ns, f64::from(x), f64::from(y), 0.0)?;
+                }
+            }
+            Event::Tick { now_ns } => {
+                let ch = self.channel(CLOCK_TOPIC, "json", Some("proxemap.Clock"), &[("proxemap.role", ROLE_INPUT)])?;
+                self.put(ch, now_ns, now_ns, &serde_json::to_vec(&json!({"now_ns": now_ns}))?)?;
+            }
+            Event::RobotPose { key, format, payload, arrival_ns } => {
+                self.raw(&key, format, "RobotPose", "traffic", arrival_ns, &payload)?;
+                if let Ok(p) = proto::decode_with::<RobotPose>(&payload, format, &self.limits) {
+                    let id = format!("robot/{}", p.robot);
+                    let q = p.pose;
+                    self.place(&id, p.stamp_ns, q.pos_map_m[0].into(), q.pos_map_m[1].into(), q.yaw_rad.into())?;
+                }
+            }
+            Event::Alert { key, alert } => {
+                let bytes = proto::encode(&alert, Format::Postcard);
+                self.raw(&key, Format::Postcard, "Alert", "output", alert.stamp_ns, &bytes)?;
+                self.json("/alerts", fx::LOG, alert.stamp_ns, &fx::log(&alert))?;
+            }
+            Event::Plan { key, plan } => {
+                let bytes = proto::encode(&plan, Format::Postcard);
+                self.raw(&key, Format::Postcard, "CleaningPlan", "output", plan.stamp_ns, &bytes)?;
+                self.json("/plans", fx::SCENE_UPDATE, plan.stamp_ns, &fx::plan(&plan))?;
+            }
+            Event::Tracks(t) => self.json("/people", fx::SCENE_UPDATE, t.stamp_ns, &fx::people(&t))?,
+            Event::Map { family, map } => {
+                let topic = format!("/{}/{}", family.name(), map.window);
+                self.json(&topic, fx::GRID, map.stamp_ns, &fx::grid(&map))?;
+            }
+        }
+        Ok(())
+    }
+
+    /// A robot or cleaner (`id` = `robot/<id>` or `cleaner/<id>`) at a map pose: its
+    /// transform on `/tf` and its pose on `/<kind>s/<id>/pose`.
+    fn place(&mut self, id: &str, ns: u64, x: f64, y: f64, theta: f64) -> anyhow::Result<()> {
+        self.json("/tf", fx::FRAME_TRANSFORM, ns, &fx::frame_transform(ns, id, x, y, theta))?;
+        let (kind, name) = id.split_once('/').unwrap_or(("robot", id));
+        let topic = format!("/{kind}s/{name}/pose");
+        self.json(&topic, fx::POSE_IN_FRAME, ns, &fx::pose_in_frame(ns, x, y, theta))
+    }
+}
+
+/// The JSON schemas of the hub's own JSON channels.
+fn proxemap_schema(name: &str) -> Value {
+    let int = json!({"type": "integer"});
+    let s = json!({"type": "string"});
+    let props = match name {
+        "proxemap.Clock" => json!({"now_ns": int}),
+        _ => json!({"site": s, "clock": s, "version": int}),
+    };
+    json!({"title": name, "type": "object", "properties": props})
+}
+
+/// The MCAP message encoding of a wire format.
+pub fn encoding_name(f: Format) -> &'static str {
+    match f {
+        Format::Postcard => "postcard",
+        Format::Json => "json",
+    }
+}
+
+pub fn clock_name(c: ClockMode) -> &'static str {
+    match c {
+        ClockMode::Wall => "wall",
+        ClockMode::Source => "source",
+    }
+}
+
+/// Records every robot pose on the bus (the hub itself does not consume them).
+pub async fn record_poses(session: &zenoh::Session, site_id: &str, rec: Arc<Recorder>) -> anyhow::Result<()> {
+    let sub = session
+        .declare_subscriber(proto::keys::robot_pose_any(site_id))
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to robot poses: {e}"))?;
+    tokio::spawn(async move {
+        while let Ok(sample) = sub.recv_async().await {
+            rec.send(Event::RobotPose {
+                key: sample.key_expr().as_str().to_string(),
+                format: node::format_of(sample.encoding()),
+                payload: sample.payload().to_bytes().to_vec(),
+                arrival_ns: node::now_ns(),
+            });
+        }
+    });
+    Ok(())
+}
