@@ -421,20 +421,39 @@ pub fn clock_name(c: ClockMode) -> &'static str {
     }
 }
 
-/// Records every robot pose on the bus (the hub itself does not consume them).
-pub async fn record_poses(session: &zenoh::Session, site_id: &str, rec: Arc<Recorder>) -> anyhow::Result<()> {
-    let sub = session
+/// Records the bus traffic the hub itself does not consume: every robot pose, and the
+/// alerts other processes raise (robots' alarms; the hub's own come from its outbox).
+pub async fn record_bus(session: &zenoh::Session, site_id: &str, rec: Arc<Recorder>) -> anyhow::Result<()> {
+    let poses = session
         .declare_subscriber(proto::keys::robot_pose_any(site_id))
         .await
         .map_err(|e| anyhow::anyhow!("subscribing to robot poses: {e}"))?;
+    let r = rec.clone();
     tokio::spawn(async move {
-        while let Ok(sample) = sub.recv_async().await {
-            rec.send(Event::RobotPose {
+        while let Ok(sample) = poses.recv_async().await {
+            r.send(Event::RobotPose {
                 key: sample.key_expr().as_str().to_string(),
                 format: node::format_of(sample.encoding()),
                 payload: sample.payload().to_bytes().to_vec(),
                 arrival_ns: node::now_ns(),
             });
+        }
+    });
+    let alerts = session
+        .declare_subscriber(proto::keys::alerts(site_id))
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to alerts: {e}"))?;
+    tokio::spawn(async move {
+        let limits = Limits::default();
+        while let Ok(sample) = alerts.recv_async().await {
+            let format = node::format_of(sample.encoding());
+            match proto::decode_with::<Alert>(&sample.payload().to_bytes(), format, &limits) {
+                Ok(alert) if alert.raised_by != proto::keys::HUB_PROCESS => {
+                    rec.send(Event::Alert { key: sample.key_expr().as_str().to_string(), alert });
+                }
+                Ok(_) => {}
+                Err(error) => tracing::debug!(%error, "Unreadable alert not recorded"),
+            }
         }
     });
     Ok(())

@@ -54,7 +54,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         h.state.tick(now_ns);
     }
     if rec.is_on() {
-        crate::record::record_poses(&session, &site_id, rec.clone()).await?;
+        crate::record::record_bus(&session, &site_id, rec.clone()).await?;
     }
 
     let detections =
