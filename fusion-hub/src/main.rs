@@ -79,7 +79,7 @@ async fn main() -> anyhow::Result<()> {
             if json {
                 println!("{}", serde_json::to_string(&r)?);
             } else {
-                println!("{r:#?}");
+                print!("{}", r.table());
             }
             Ok(())
         }
