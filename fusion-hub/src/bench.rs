@@ -93,6 +93,7 @@ async fn latency(site_dir: &std::path::Path, samples: usize) -> anyhow::Result<V
         zenoh: node::ZenohArgs { connect: vec![locator], listen: vec!["tcp/127.0.0.1:0".into()], ..Default::default() },
         out: None,
         clock: crate::ClockMode::Wall,
+        http: None,
     };
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let hub = tokio::spawn(crate::run(config, async move {

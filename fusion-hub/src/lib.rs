@@ -6,12 +6,14 @@ pub mod analytics;
 pub mod bench;
 pub mod fusion;
 pub mod grid;
+pub mod http;
 pub mod kernel;
 pub mod plan;
 pub mod render;
 mod serve;
 pub mod state;
 pub mod stats;
+pub mod views;
 pub mod windows;
 
 use std::path::PathBuf;
@@ -35,4 +37,6 @@ pub struct Config {
     /// Where to write `heatmap_all.png`, `heatmap_all.json` and `report.json` at shutdown.
     pub out: Option<PathBuf>,
     pub clock: ClockMode,
+    /// Serve the dashboard and `/metrics` on this address (`--http`); off when `None`.
+    pub http: Option<std::net::SocketAddr>,
 }

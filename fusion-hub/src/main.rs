@@ -17,6 +17,9 @@ struct Args {
     /// The clock the time windows run on.
     #[arg(long, value_enum, default_value = "wall")]
     clock: fusion_hub::ClockMode,
+    /// Serve the live dashboard and `/metrics` over HTTP here (e.g. 127.0.0.1:8080).
+    #[arg(long)]
+    http: Option<std::net::SocketAddr>,
     #[command(flatten)]
     zenoh: node::ZenohArgs,
     #[command(subcommand)]
@@ -54,7 +57,8 @@ async fn main() -> anyhow::Result<()> {
     let a = Args::parse();
     match a.command {
         None => {
-            let config = fusion_hub::Config { site_dir: a.site, zenoh: a.zenoh, out: a.out, clock: a.clock };
+            let config =
+                fusion_hub::Config { site_dir: a.site, zenoh: a.zenoh, out: a.out, clock: a.clock, http: a.http };
             fusion_hub::run(config, node::shutdown_signal()).await
         }
         Some(Command::Render { heatmap, png, min, max }) => {

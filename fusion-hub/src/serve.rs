@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use node::{Health, Role};
-use proto::{keys, DetectionFrame, Format, Limits, PlanRequest, Progress, Source};
+use proto::{keys, CleaningPlan, DetectionFrame, Format, Limits, PlanRequest, Progress, Source};
 use site::Site;
 use zenoh::bytes::Encoding;
 use zenoh::key_expr::KeyExpr;
@@ -51,11 +51,21 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
             while let Ok(sample) = detections.recv_async().await {
                 let outcome = take_detection(&hub, &site_id, &sample, clock, &limits);
                 // Counted once handled, so a reader of health sees its effect too.
-                if let Err((error, reason)) = outcome {
-                    tracing::warn!(key = %sample.key_expr(), %error, "Rejected detection frame");
-                    health.reject(reason);
+                match outcome {
+                    Err((error, reason)) => {
+                        tracing::warn!(key = %sample.key_expr(), %error, "Rejected detection frame");
+                        health.reject(reason);
+                    }
+                    // Stamp to arrival means something only when stamps are wall time.
+                    Ok(stamp_ns) if clock == ClockMode::Wall => {
+                        health.latency(Duration::from_nanos(node::now_ns().saturating_sub(stamp_ns)))
+                    }
+                    Ok(_) => {}
                 }
-                health.frame_in();
+                match keys::parse_detections(&site_id, sample.key_expr().as_str()) {
+                    Some((kind, id)) => health.frame_in_from(&format!("{}/{id}", kind.as_str())),
+                    None => health.frame_in(),
+                }
             }
         });
     }
@@ -130,18 +140,28 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         }
     });
 
+    let views = crate::views::serve(&session, &site_id, health.clone()).await?;
     let plan_q = declare(&session, &keys::plan(&site_id, "*")).await?;
     spawn_queries(plan_q, {
-        let (hub, site, health, session) = (hub.clone(), site.clone(), health.clone(), session.clone());
+        let (hub, site, health, session, views) =
+            (hub.clone(), site.clone(), health.clone(), session.clone(), views.clone());
         move |query: Query| {
-            let (hub, site, health, session) = (hub.clone(), site.clone(), health.clone(), session.clone());
-            async move { answer_plan(&query, &hub, &site, &health, &session, &limits).await }
+            let (hub, site, health, session, views) =
+                (hub.clone(), site.clone(), health.clone(), session.clone(), views.clone());
+            async move {
+                if let Some(plan) = answer_plan(&query, &hub, &site, &health, &session, &limits).await {
+                    views.plan(&plan);
+                }
+            }
         }
     });
 
     // Health and the liveliness token come last: once they answer, every subscriber and
     // queryable above is declared, so a peer that waits for health loses nothing.
     let _token = node::serve_health(&session, &site_id, health.clone()).await?;
+    if let Some(addr) = config.http {
+        crate::http::spawn(addr, session.clone(), &site, health.clone(), views.clone()).await?;
+    }
 
     // The wall clock moves windows even when no frame arrives; a status line every 5 s.
     let ticker = {
@@ -159,6 +179,10 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                     health.set("fused_tracks_opened", h.state.fusion.opened());
                     health.set("late_frames", h.state.late_frames);
                     health.set("max_clock_skew_ms", (h.state.max_skew_s() * 1e3) as u64);
+                    let totals = h.planner.totals();
+                    health.set("people_now", u64::from(h.state.people_now()));
+                    health.set("cells_cleaned", totals.cells_cleaned);
+                    health.set("cleaning_time_ms", (totals.cleaning_time_s * 1e3) as u64);
                     let alerts = std::mem::take(&mut h.state.outbox);
                     ((h.state.frames, h.state.people_now(), h.planner.totals()), alerts)
                 };
@@ -224,12 +248,12 @@ async fn answer_plan(
     health: &Health,
     session: &zenoh::Session,
     limits: &Limits,
-) {
+) -> Option<CleaningPlan> {
     let site_id = site.id();
     let cleaner = keys::last_chunk(query.key_expr().as_str()).to_string();
     if !proto::valid_id(&cleaner) {
         health.reject("bad_key");
-        return;
+        return None;
     }
     let req: PlanRequest = match (query.payload(), query.encoding()) {
         (Some(payload), Some(enc)) if !payload.is_empty() => match node::decode_bytes(payload, enc, limits) {
@@ -237,14 +261,14 @@ async fn answer_plan(
             Err(error) => {
                 tracing::warn!(%cleaner, %error, "Rejected plan request");
                 health.reject(error.reason());
-                return;
+                return None;
             }
         },
         _ => PlanRequest { version: proto::VERSION, cleaner: cleaner.clone(), pos_map_m: None },
     };
     if req.cleaner != cleaner {
         health.reject("source_mismatch");
-        return;
+        return None;
     }
     let mut live = Vec::new();
     if let Ok(replies) =
@@ -267,6 +291,7 @@ async fn answer_plan(
     health.add("plans_out", 1);
     tracing::info!(%cleaner, plan = plan.plan_id, cells = plan.steps.len(), live = live.len(), "Plan handed out");
     node::reply(query, &keys::plan(site_id, &cleaner), &plan).await;
+    Some(plan)
 }
 
 fn write_outputs(out: &std::path::Path, site: &Site, hub: &Hub, health: &Health) -> anyhow::Result<()> {
@@ -330,14 +355,15 @@ async fn answer_map(query: &Query, hub: &Shared, site: &Site, family: Family) {
     }
 }
 
-/// Decodes, validates and ingests one detection sample; the error names the counter.
+/// Decodes, validates and ingests one detection sample, giving its stamp; the error
+/// names the counter.
 fn take_detection(
     hub: &Shared,
     site_id: &str,
     sample: &zenoh::sample::Sample,
     clock: ClockMode,
     limits: &Limits,
-) -> Result<(), (String, &'static str)> {
+) -> Result<u64, (String, &'static str)> {
     let key = sample.key_expr().as_str();
     let (kind, id) = keys::parse_detections(site_id, key).ok_or_else(|| (format!("bad key {key}"), "bad_key"))?;
     let frame: DetectionFrame =
@@ -346,5 +372,6 @@ fn take_detection(
     if clock == ClockMode::Wall {
         h.state.tick(node::now_ns());
     }
-    h.state.ingest(&frame, &Source { kind, id }, node::now_ns()).map_err(|e| (e.to_string(), e.reason()))
+    h.state.ingest(&frame, &Source { kind, id }, node::now_ns()).map_err(|e| (e.to_string(), e.reason()))?;
+    Ok(frame.stamp_ns)
 }

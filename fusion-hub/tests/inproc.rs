@@ -90,6 +90,7 @@ async fn start_hub(tag: &str) -> Running {
         zenoh: node::ZenohArgs { connect: vec![locator], listen: vec!["tcp/127.0.0.1:0".into()], ..Default::default() },
         out: Some(out.clone()),
         clock: fusion_hub::ClockMode::Source,
+        http: None,
     };
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let hub = tokio::spawn(fusion_hub::run(config, async move {

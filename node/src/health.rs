@@ -4,9 +4,18 @@
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use proto::keys;
+
+/// Upper bounds (milliseconds) of the latency histogram's buckets, as Prometheus `le`.
+pub const LATENCY_BUCKETS_MS: [u64; 12] = [1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000];
+/// Counter-name prefix of the per-source frame counts.
+pub const FRAMES_IN_PREFIX: &str = "frames_in.";
+/// Counter-name prefix of the latency histogram's cumulative buckets.
+pub const LATENCY_BUCKET_PREFIX: &str = "latency_ms_le.";
+pub const LATENCY_COUNT: &str = "latency_ms_count";
+pub const LATENCY_SUM_US: &str = "latency_us_sum";
 
 /// Shared, cheap-to-update counters of one process.
 #[derive(Debug)]
@@ -39,6 +48,25 @@ impl Health {
 
     pub fn frame_in(&self) {
         self.frames_in.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Counts one frame received from `source` (`camera/cam-1`): in `frames_in` and in
+    /// the per-source counter `frames_in.<source>`.
+    pub fn frame_in_from(&self, source: &str) {
+        self.frame_in();
+        self.add(&format!("{FRAMES_IN_PREFIX}{source}"), 1);
+    }
+
+    /// Adds one latency observation to the histogram kept in the counters
+    /// (`latency_ms_le.<bound>` cumulative buckets, `latency_ms_count`, `latency_us_sum`).
+    pub fn latency(&self, d: Duration) {
+        let ms = d.as_secs_f64() * 1e3;
+        let mut m = self.counters.lock().unwrap_or_else(|p| p.into_inner());
+        for b in LATENCY_BUCKETS_MS.iter().filter(|&&b| ms <= b as f64) {
+            *m.entry(format!("{LATENCY_BUCKET_PREFIX}{b}")).or_default() += 1;
+        }
+        *m.entry(LATENCY_COUNT.to_string()).or_default() += 1;
+        *m.entry(LATENCY_SUM_US.to_string()).or_default() += d.as_micros() as u64;
     }
 
     pub fn frame_out(&self) {

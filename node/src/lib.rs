@@ -3,11 +3,13 @@
 
 mod args;
 mod health;
+mod metrics;
 mod time;
 mod wire;
 
 pub use args::{Role, SimArgs, ZenohArgs};
-pub use health::{serve_health, Health};
+pub use health::{serve_health, Health, LATENCY_BUCKETS_MS};
+pub use metrics::prometheus_text;
 pub use time::{now_ns, shutdown_signal, Clock, SimClock, WallClock};
 pub use wire::{decode_bytes, format_of, publish, publisher, query_format, reply};
 

@@ -86,6 +86,18 @@ pub fn alerts(site: &str) -> String {
     format!("{ROOT}/{site}/alerts")
 }
 
+/// Queryable (hub), one reply per alert raised and not yet cleared, payload `Alert`, on
+/// `proxemap/<site>/alerts/active/<raised_by>/<id>`; `alerts_active(site, "**")` selects all.
+pub fn alerts_active(site: &str, rest: &str) -> String {
+    format!("{ROOT}/{site}/alerts/active/{rest}")
+}
+
+/// Queryable (hub), read-only, reply payload `CleaningPlan`: the plan last handed to
+/// `cleaner` (asking `plan` itself hands out a new lease).
+pub fn plan_current(site: &str, cleaner: &str) -> String {
+    format!("{ROOT}/{site}/plan/{cleaner}/current")
+}
+
 /// Queryable, reply payload `Heatmap`: the person-density map over `window`.
 pub fn heatmap(site: &str, window: &str) -> String {
     format!("{ROOT}/{site}/heatmap/{window}")
@@ -154,6 +166,8 @@ mod tests {
             (stats("foodcourt", "10s"), "proxemap/foodcourt/stats/10s"),
             (tracks("foodcourt"), "proxemap/foodcourt/tracks"),
             (plan("foodcourt", "cleaner-1"), "proxemap/foodcourt/plan/cleaner-1"),
+            (plan_current("foodcourt", "cleaner-1"), "proxemap/foodcourt/plan/cleaner-1/current"),
+            (alerts_active("foodcourt", "fusion-hub/3"), "proxemap/foodcourt/alerts/active/fusion-hub/3"),
             (health("foodcourt", HUB_PROCESS), "proxemap/foodcourt/health/fusion-hub"),
         ];
         for (got, want) in cases {

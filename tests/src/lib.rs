@@ -7,6 +7,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
+pub mod scene;
+
 use proto::{Format, Limits, Validate};
 use serde::de::DeserializeOwned;
 
@@ -38,13 +40,22 @@ pub struct Proc {
 impl Proc {
     /// Starts `name` with `args`; its stderr goes to `$TMPDIR/proxemap-test-<name>-<pid>.log`.
     pub fn start(name: &str, args: &[&str]) -> Proc {
+        Proc::spawn(name, &bin(name), args)
+    }
+
+    /// Starts a program found on PATH (a third-party tool), logging the same way.
+    pub fn start_external(program: &str, args: &[&str]) -> Proc {
+        Proc::spawn(program, Path::new(program), args)
+    }
+
+    fn spawn(name: &str, program: &Path, args: &[&str]) -> Proc {
         let log = std::env::temp_dir().join(format!(
             "proxemap-test-{name}-{}-{}.log",
             std::process::id(),
             args.join("_").len()
         ));
         let err = std::fs::File::create(&log).expect("log file");
-        let child = Command::new(bin(name))
+        let child = Command::new(program)
             .args(args)
             .current_dir(root())
             .stdout(Stdio::null())

@@ -1,0 +1,417 @@
+//! The hub's optional HTTP side (`--http ADDR`): the live dashboard (static files from
+//! `dashboard/`, embedded), its server-sent event stream, and `/metrics` in Prometheus text.
+//!
+//! The dashboard reads the hub the way any operator does: through the hub's own Zenoh
+//! queryables and the published keys (robot poses, cleaner progress, alerts), on the
+//! hub's session. So what the page shows is what the public interface answers.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
+
+use axum::extract::{Query, State};
+use axum::http::{header, StatusCode};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use axum::Router;
+use base64::Engine;
+use node::Health;
+use proto::{keys, Alert, Heatmap, Limits, Progress, RobotPose, Stats, Tracks};
+use serde::Serialize;
+use serde_json::{json, Value};
+use site::Site;
+use tokio::sync::watch;
+
+use crate::views::Views;
+
+const INDEX_HTML: &str = include_str!("../dashboard/index.html");
+const APP_JS: &str = include_str!("../dashboard/app.js");
+const STYLE_CSS: &str = include_str!("../dashboard/style.css");
+
+/// How often the dashboard's view of the hub is refreshed and pushed to browsers.
+const REFRESH: Duration = Duration::from_millis(500);
+/// Points kept per robot or cleaner trail, and per-second samples kept for the plots.
+const TRAIL_LEN: usize = 600;
+const HISTORY_LEN: usize = 300;
+const ALERT_LOG_LEN: usize = 20;
+
+/// Binds `addr` and serves the dashboard and `/metrics` until the session closes.
+/// Returns the bound address (the port is chosen by the system for port 0).
+pub async fn spawn(
+    addr: SocketAddr,
+    session: zenoh::Session,
+    site: &Site,
+    health: Arc<Health>,
+    views: Arc<Views>,
+) -> anyhow::Result<SocketAddr> {
+    let listener = tokio::net::TcpListener::bind(addr)
+        .await
+        .map_err(|e| anyhow::anyhow!("binding the dashboard's HTTP port {addr}: {e}"))?;
+    let bound = listener.local_addr()?;
+    let (tx, rx) = watch::channel(Arc::new(BTreeMap::new()));
+    let app = Arc::new(App {
+        board: Mutex::new(Board::default()),
+        site_json: site_json(site),
+        site_id: site.id().to_string(),
+        windows: window_names(site),
+        health,
+        alerts: views,
+        views: rx,
+    });
+    watch_published(&session, &app).await?;
+    tokio::spawn(refresh_loop(session.clone(), app.clone(), tx));
+    let router = Router::new()
+        .route("/", get(|| async { page(INDEX_HTML, "text/html; charset=utf-8") }))
+        .route("/app.js", get(|| async { page(APP_JS, "text/javascript; charset=utf-8") }))
+        .route("/style.css", get(|| async { page(STYLE_CSS, "text/css; charset=utf-8") }))
+        .route("/api/site", get(|State(app): State<Arc<App>>| async move { json_response(app.site_json.to_string()) }))
+        .route("/api/view", get(view))
+        .route("/events", get(events))
+        .route("/metrics", get(metrics))
+        .with_state(app);
+    tokio::spawn(async move {
+        let closed = async move {
+            while !session.is_closed() {
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
+        };
+        if let Err(error) = axum::serve(listener, router).with_graceful_shutdown(closed).await {
+            tracing::warn!(%error, "Dashboard HTTP server stopped");
+        }
+    });
+    tracing::info!(addr = %bound, "Dashboard on http://{bound}/");
+    Ok(bound)
+}
+
+struct App {
+    board: Mutex<Board>,
+    site_json: Value,
+    site_id: String,
+    windows: Vec<String>,
+    health: Arc<Health>,
+    /// Active alerts (and plans handed out), kept by the hub whether or not HTTP is on.
+    alerts: Arc<Views>,
+    /// The latest view of each window, as the JSON an event carries.
+    views: watch::Receiver<Arc<BTreeMap<String, String>>>,
+}
+
+impl App {
+    fn board(&self) -> MutexGuard<'_, Board> {
+        self.board.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+/// What the published keys told: robots, cleaners, alerts, and the plots' history.
+#[derive(Default)]
+struct Board {
+    robots: BTreeMap<String, Mover>,
+    cleaners: BTreeMap<String, Mover>,
+    /// The latest alert events, raised or cleared.
+    log: VecDeque<Alert>,
+    history: VecDeque<Value>,
+    last_history_sec: u64,
+}
+
+/// A robot or cleaner: where it is, where it went, and (cleaners) its plan's progress.
+#[derive(Default, Serialize)]
+struct Mover {
+    pos_map_m: [f32; 2],
+    yaw_rad: Option<f32>,
+    trail: VecDeque<[f32; 2]>,
+    state: Option<String>,
+    plan_id: Option<u64>,
+    cells_done: u32,
+    cells_total: u32,
+    litres_used: f32,
+    stamp_ns: u64,
+}
+
+impl Mover {
+    fn moved(&mut self, pos: [f32; 2], stamp_ns: u64) {
+        let far = self.trail.back().is_none_or(|p| (p[0] - pos[0]).hypot(p[1] - pos[1]) >= 0.05);
+        if far {
+            if self.trail.len() == TRAIL_LEN {
+                self.trail.pop_front();
+            }
+            self.trail.push_back(pos);
+        }
+        self.pos_map_m = pos;
+        self.stamp_ns = stamp_ns;
+    }
+}
+
+fn page(body: &'static str, mime: &'static str) -> Response {
+    ([(header::CONTENT_TYPE, mime), (header::CACHE_CONTROL, "no-cache")], body).into_response()
+}
+
+fn json_response(body: String) -> Response {
+    ([(header::CONTENT_TYPE, "application/json")], body).into_response()
+}
+
+#[derive(serde::Deserialize)]
+struct WindowParam {
+    window: Option<String>,
+}
+
+impl App {
+    fn window(&self, p: &WindowParam) -> Result<String, Response> {
+        let w = p.window.clone().unwrap_or_else(|| "all".to_string());
+        if self.windows.contains(&w) {
+            Ok(w)
+        } else {
+            Err((StatusCode::BAD_REQUEST, format!("unknown window {w:?}; one of {:?}", self.windows)).into_response())
+        }
+    }
+}
+
+/// The latest view of one window as JSON (what each event carries).
+async fn view(State(app): State<Arc<App>>, Query(p): Query<WindowParam>) -> Response {
+    let w = match app.window(&p) {
+        Ok(w) => w,
+        Err(r) => return r,
+    };
+    let body = app.views.borrow().get(&w).cloned();
+    match body {
+        Some(b) => json_response(b),
+        None => (StatusCode::SERVICE_UNAVAILABLE, "no view yet").into_response(),
+    }
+}
+
+/// Server-sent events: one `view` event per refresh for the chosen window.
+async fn events(State(app): State<Arc<App>>, Query(p): Query<WindowParam>) -> Response {
+    let w = match app.window(&p) {
+        Ok(w) => w,
+        Err(r) => return r,
+    };
+    let mut rx = app.views.clone();
+    rx.mark_changed();
+    let stream = futures_util::stream::unfold((rx, w), |(mut rx, w)| async move {
+        loop {
+            rx.changed().await.ok()?;
+            let body = rx.borrow_and_update().get(&w).cloned();
+            if let Some(body) = body {
+                let event = Event::default().event("view").data(body);
+                return Some((Ok::<_, std::convert::Infallible>(event), (rx, w)));
+            }
+        }
+    });
+    Sse::new(stream).keep_alive(KeepAlive::default()).into_response()
+}
+
+/// The hub's health counters in Prometheus text, plus what the dashboard sees published:
+/// active and raised alerts, and each cleaner's plan progress.
+async fn metrics(State(app): State<Arc<App>>) -> Response {
+    let mut text = node::prometheus_text(&app.health.snapshot());
+    {
+        let b = app.board();
+        text.push_str(&format!(
+            "# HELP proxemap_alerts_active Alerts raised and not yet cleared.\n# TYPE proxemap_alerts_active gauge\n\
+             proxemap_alerts_active {}\n\
+             # HELP proxemap_alerts_raised_total Alerts raised, seen on the alerts key.\n\
+             # TYPE proxemap_alerts_raised_total counter\nproxemap_alerts_raised_total {}\n",
+            app.alerts.active().len(),
+            app.alerts.raised_total()
+        ));
+        text.push_str(
+            "# HELP proxemap_cleaner_cells_done Cells done of the cleaner's current plan.\n\
+             # TYPE proxemap_cleaner_cells_done gauge\n",
+        );
+        for (id, c) in &b.cleaners {
+            text.push_str(&format!("proxemap_cleaner_cells_done{{cleaner=\"{}\"}} {}\n", label(id), c.cells_done));
+        }
+        text.push_str(
+            "# HELP proxemap_cleaner_cells_total Cells of the cleaner's current plan.\n\
+             # TYPE proxemap_cleaner_cells_total gauge\n",
+        );
+        for (id, c) in &b.cleaners {
+            text.push_str(&format!("proxemap_cleaner_cells_total{{cleaner=\"{}\"}} {}\n", label(id), c.cells_total));
+        }
+    }
+    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")], text).into_response()
+}
+
+fn label(s: &str) -> String {
+    s.replace('\\', "\\\\").replace('"', "\\\"").replace('\n', "\\n")
+}
+
+/// Subscribes to robot poses, cleaner progress and alerts; each updates the board.
+async fn watch_published(session: &zenoh::Session, app: &Arc<App>) -> anyhow::Result<()> {
+    let limits = Limits::default();
+    let sub = |key: String| {
+        let session = session.clone();
+        async move {
+            session.declare_subscriber(key.clone()).await.map_err(|e| anyhow::anyhow!("subscribing to {key}: {e}"))
+        }
+    };
+    let poses = sub(keys::robot_pose_any(&app.site_id)).await?;
+    let a = app.clone();
+    tokio::spawn(async move {
+        while let Ok(s) = poses.recv_async().await {
+            match node::decode_bytes::<RobotPose>(s.payload(), s.encoding(), &limits) {
+                Ok(p) => {
+                    let mut b = a.board();
+                    let r = b.robots.entry(p.robot.clone()).or_default();
+                    r.yaw_rad = Some(p.pose.yaw_rad);
+                    r.moved(p.pose.pos_map_m, p.stamp_ns);
+                }
+                Err(error) => tracing::debug!(key = %s.key_expr(), %error, "Dashboard skipped a robot pose"),
+            }
+        }
+    });
+    let progress = sub(keys::progress_any(&app.site_id)).await?;
+    let a = app.clone();
+    tokio::spawn(async move {
+        while let Ok(s) = progress.recv_async().await {
+            match node::decode_bytes::<Progress>(s.payload(), s.encoding(), &limits) {
+                Ok(p) => {
+                    let mut b = a.board();
+                    let c = b.cleaners.entry(p.cleaner.clone()).or_default();
+                    c.state = serde_json::to_value(p.state).ok().and_then(|v| v.as_str().map(str::to_string));
+                    c.plan_id = Some(p.plan_id);
+                    c.cells_done = p.cells_done;
+                    c.cells_total = p.cells_total;
+                    c.litres_used = p.litres_used;
+                    c.moved(p.pos_map_m, p.stamp_ns);
+                }
+                Err(error) => tracing::debug!(key = %s.key_expr(), %error, "Dashboard skipped a progress message"),
+            }
+        }
+    });
+    let alerts = sub(keys::alerts(&app.site_id)).await?;
+    let a = app.clone();
+    tokio::spawn(async move {
+        while let Ok(s) = alerts.recv_async().await {
+            match node::decode_bytes::<Alert>(s.payload(), s.encoding(), &limits) {
+                Ok(alert) => {
+                    let mut b = a.board();
+                    if b.log.len() == ALERT_LOG_LEN {
+                        b.log.pop_front();
+                    }
+                    b.log.push_back(alert);
+                }
+                Err(error) => tracing::debug!(key = %s.key_expr(), %error, "Dashboard skipped an alert"),
+            }
+        }
+    });
+    Ok(())
+}
+
+/// Every `REFRESH`, asks the hub's queryables for every window's maps and statistics and
+/// the tracks, and publishes one view per window to the browsers.
+async fn refresh_loop(session: zenoh::Session, app: Arc<App>, tx: watch::Sender<Arc<BTreeMap<String, String>>>) {
+    let site = app.site_id.clone();
+    while !session.is_closed() {
+        let heat: BTreeMap<String, Heatmap> = get_all(&session, &keys::heatmap(&site, "*")).await;
+        let risk: BTreeMap<String, Heatmap> = get_all(&session, &keys::risk(&site, "*")).await;
+        let stats: BTreeMap<String, Stats> = get_all(&session, &keys::stats(&site, "*")).await;
+        let tracks: Option<Tracks> = get_all(&session, &keys::tracks(&site)).await.into_values().next();
+        let health = app.health.snapshot();
+        let mut views = BTreeMap::new();
+        {
+            let mut b = app.board();
+            if let Some(s) = stats.get(app.windows.first().map(String::as_str).unwrap_or("1s")) {
+                b.sample(s);
+            }
+            let shared = json!({
+                "tracks": tracks.as_ref().map(|t| &t.tracks),
+                "robots": &b.robots,
+                "cleaners": &b.cleaners,
+                "alerts_active": app.alerts.active(),
+                "alerts_log": &b.log,
+                "history": &b.history,
+                "health": {"frames_in": health.frames_in, "rejected": health.rejected, "drops": health.drops,
+                           "uptime_s": health.uptime_s},
+            });
+            for w in &app.windows {
+                let mut v = shared.clone();
+                v["window"] = json!(w);
+                v["stamp_ns"] = json!(stats.get(w).map(|s| s.stamp_ns));
+                v["heat"] = heat.get(w).map(grid_json).unwrap_or(Value::Null);
+                v["risk"] = risk.get(w).map(grid_json).unwrap_or(Value::Null);
+                v["stats"] = stats.get(w).map(|s| json!(s)).unwrap_or(Value::Null);
+                views.insert(w.clone(), v.to_string());
+            }
+        }
+        if !views.is_empty() {
+            tx.send_replace(Arc::new(views));
+        }
+        tokio::time::sleep(REFRESH).await;
+    }
+}
+
+impl Board {
+    /// One point of the plots per second of hub time.
+    fn sample(&mut self, s: &Stats) {
+        let sec = s.stamp_ns / 1_000_000_000;
+        if sec == self.last_history_sec {
+            return;
+        }
+        self.last_history_sec = sec;
+        if self.history.len() == HISTORY_LEN {
+            self.history.pop_front();
+        }
+        self.history.push_back(json!({
+            "t_s": sec,
+            "people": s.people_now,
+            "violators": s.violators_now,
+            "groups": s.groups_now.len(),
+            "masked_share": s.mask_share.masked,
+        }));
+    }
+}
+
+/// Every good reply to `selector`, by the last chunk of its key (the window).
+async fn get_all<T: serde::de::DeserializeOwned + proto::Validate>(
+    session: &zenoh::Session,
+    selector: &str,
+) -> BTreeMap<String, T> {
+    let mut out = BTreeMap::new();
+    let Ok(replies) = session.get(selector).timeout(Duration::from_secs(2)).await else { return out };
+    while let Ok(reply) = replies.recv_async().await {
+        let Ok(sample) = reply.result() else { continue };
+        match node::decode_bytes::<T>(sample.payload(), sample.encoding(), &Limits::default()) {
+            Ok(v) => {
+                out.insert(keys::last_chunk(sample.key_expr().as_str()).to_string(), v);
+            }
+            Err(error) => tracing::warn!(key = %sample.key_expr(), %error, "Dashboard got a bad reply"),
+        }
+    }
+    out
+}
+
+/// A map for the browser: cells scaled to 0..=255 of the map's maximum (any positive
+/// cell at least 1, so faint heat still shows), base64.
+fn grid_json(m: &Heatmap) -> Value {
+    let max = m.cells.iter().copied().fold(0.0f32, f32::max);
+    let bytes: Vec<u8> = m
+        .cells
+        .iter()
+        .map(|&c| if max > 0.0 && c > 0.0 { ((c / max) * 255.0).round().clamp(1.0, 255.0) as u8 } else { 0 })
+        .collect();
+    json!({
+        "window": m.window, "max": max, "width": m.width, "height": m.height,
+        "cells_b64": base64::engine::general_purpose::STANDARD.encode(bytes),
+    })
+}
+
+/// The window names the hub serves: `<n>s` for each configured window, then `all`.
+fn window_names(site: &Site) -> Vec<String> {
+    let mut v: Vec<String> = site.config.hub.windows_s.iter().map(|s| format!("{s}s")).collect();
+    v.push("all".to_string());
+    v
+}
+
+/// What the page needs once: the grid over the map, free cells, zones, sources.
+fn site_json(site: &Site) -> Value {
+    let g = site.grid;
+    let free: Vec<u8> = g.free_cells(&site.map).iter().map(|&f| u8::from(f)).collect();
+    json!({
+        "site": site.id(),
+        "origin_m": g.origin_m, "resolution_m": g.resolution_m, "width": g.width, "height": g.height,
+        "free_b64": base64::engine::general_purpose::STANDARD.encode(free),
+        "zones": site.config.zones.iter().map(|z| json!({"id": z.id, "polygon": z.polygon})).collect::<Vec<_>>(),
+        "windows": window_names(site),
+    })
+}

@@ -1,0 +1,243 @@
+//! The live dashboard in a real headless Chromium (Debian's `chromium`, installed by
+//! `deploy/setup-chromium`), driven over the DevTools protocol: a real hub with `--http`,
+//! a scene injected over Zenoh; the page loads, the heatmap canvas shows heat where the
+//! group sits and none far from it, switching the window to 1 s changes that, the risk
+//! alert appears in the page, the cleaner's progress is listed, and `/metrics` counts the
+//! frames. The screenshot it takes is the README's (`docs/img/dashboard.png`).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use base64::Engine;
+use futures_util::{SinkExt, StreamExt};
+use serde_json::{json, Value};
+use tests::scene::{self, GROUP_AT};
+use tests::{client, free_port, root, Proc};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio_tungstenite::tungstenite::Message;
+
+/// A DevTools connection to one page.
+struct Page {
+    ws: tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>,
+    next_id: u64,
+}
+
+impl Page {
+    /// Sends one command and waits for its answer (events in between are skipped).
+    async fn call(&mut self, method: &str, params: Value) -> Value {
+        self.next_id += 1;
+        let id = self.next_id;
+        let msg = json!({"id": id, "method": method, "params": params}).to_string();
+        self.ws.send(Message::Text(msg)).await.expect("CDP send");
+        let until = Instant::now() + Duration::from_secs(30);
+        loop {
+            let left = until.saturating_duration_since(Instant::now());
+            let m = tokio::time::timeout(left, self.ws.next()).await.expect("CDP answer in time");
+            let m = m.expect("CDP socket open").expect("CDP message");
+            if let Message::Text(t) = m {
+                let v: Value = serde_json::from_str(&t).expect("CDP JSON");
+                if v["id"] == id {
+                    assert!(v.get("error").is_none(), "{method} failed: {v}");
+                    return v["result"].clone();
+                }
+            }
+        }
+    }
+
+    /// Evaluates `expr` in the page and returns its value.
+    async fn eval(&mut self, expr: &str) -> Value {
+        let r = self.call("Runtime.evaluate", json!({"expression": expr, "returnByValue": true})).await;
+        assert!(r.get("exceptionDetails").is_none(), "{expr} threw: {r}");
+        r["result"]["value"].clone()
+    }
+
+    /// Evaluates `expr` until it is true, or fails after `deadline` naming `what`.
+    async fn wait_for(&mut self, expr: &str, deadline: Duration, what: &str) {
+        let until = Instant::now() + deadline;
+        while self.eval(expr).await != json!(true) {
+            assert!(Instant::now() < until, "{what}: not seen within {deadline:?}");
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    }
+
+    /// The heat canvas's colour where map point `p` is drawn.
+    async fn heat_rgb(&mut self, p: [f32; 2]) -> [i64; 3] {
+        let v = self
+            .eval(&format!(
+                "(() => {{ const [x, y] = dashboard.toPixel({}, {}); \
+                 const d = document.getElementById('heat').getContext('2d')\
+                 .getImageData(Math.floor(x), Math.floor(y), 1, 1).data; return [d[0], d[1], d[2]]; }})()",
+                p[0], p[1]
+            ))
+            .await;
+        let c: Vec<i64> = v.as_array().expect("rgb").iter().map(|x| x.as_i64().expect("byte")).collect();
+        [c[0], c[1], c[2]]
+    }
+}
+
+/// Floor is drawn grey (r = g = b); heat in the saturated colours of the ramp.
+fn is_heat(c: [i64; 3]) -> bool {
+    c.iter().max().unwrap_or(&0) - c.iter().min().unwrap_or(&0) > 60
+}
+
+/// One HTTP/1.1 GET on loopback: the status line and the body (read up to its
+/// Content-Length, or until the server closes; each read under a timeout).
+async fn http_get_raw(port: u16, path: &str) -> Option<(String, String)> {
+    let mut s = tokio::net::TcpStream::connect(("127.0.0.1", port)).await.ok()?;
+    let req = format!("GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nConnection: close\r\n\r\n");
+    s.write_all(req.as_bytes()).await.ok()?;
+    let mut buf = Vec::new();
+    loop {
+        let mut chunk = [0u8; 65536];
+        let n = match tokio::time::timeout(Duration::from_secs(5), s.read(&mut chunk)).await {
+            Ok(Ok(n)) => n,
+            _ => 0,
+        };
+        buf.extend_from_slice(&chunk[..n]);
+        let text = String::from_utf8_lossy(&buf).to_string();
+        if let Some((head, body)) = text.split_once("\r\n\r\n") {
+            let len = head.lines().find_map(|l| {
+                let (k, v) = l.split_once(':')?;
+                k.eq_ignore_ascii_case("content-length").then(|| v.trim().parse::<usize>().ok()).flatten()
+            });
+            if n == 0 || len.is_some_and(|len| body.len() >= len) {
+                return Some((head.lines().next().unwrap_or("").to_string(), body.to_string()));
+            }
+        } else if n == 0 {
+            return None;
+        }
+    }
+}
+
+/// A GET that must answer 200; the body.
+async fn http_get(port: u16, path: &str) -> String {
+    let (status, body) = http_get_raw(port, path).await.unwrap_or_else(|| panic!("GET {path}: no answer"));
+    assert!(status.contains(" 200"), "GET {path}: {status}\n{body}");
+    body
+}
+
+/// Launches headless Chromium on `url` and connects to its page over DevTools.
+async fn open_browser(url: &str) -> (Proc, Page) {
+    let cdp_port = free_port();
+    let profile = std::env::temp_dir().join(format!("proxemap-chromium-{}", std::process::id()));
+    let chromium = Proc::start_external(
+        "chromium",
+        &[
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-dev-shm-usage",
+            "--no-first-run",
+            "--hide-scrollbars",
+            "--remote-allow-origins=*",
+            "--window-size=1680,1060",
+            &format!("--remote-debugging-port={cdp_port}"),
+            &format!("--user-data-dir={}", profile.display()),
+            url,
+        ],
+    );
+    let until = Instant::now() + Duration::from_secs(60);
+    let ws_url = loop {
+        if let Some((_, body)) = http_get_raw(cdp_port, "/json/list").await {
+            let list: Value = serde_json::from_str(&body).unwrap_or(Value::Null);
+            let page = list.as_array().and_then(|l| l.iter().find(|t| t["type"] == "page").cloned());
+            if let Some(u) = page.and_then(|p| p["webSocketDebuggerUrl"].as_str().map(str::to_string)) {
+                break u;
+            }
+        }
+        assert!(Instant::now() < until, "chromium's DevTools port did not answer (deploy/setup-chromium installs it)");
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    };
+    let ws_url = ws_url.replace("ws://localhost:", "ws://127.0.0.1:");
+    let (ws, _) = tokio_tungstenite::connect_async(ws_url.as_str()).await.expect("DevTools websocket");
+    (chromium, Page { ws, next_id: 0 })
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dashboard_shows_live_heat_windows_and_alerts_in_chromium() {
+    let (zport, hport) = (free_port(), free_port());
+    let ep = format!("tcp/127.0.0.1:{zport}");
+    let site = tests::foodcourt();
+    let hub = Proc::start(
+        "fusion-hub",
+        &["--site", site.to_str().expect("utf-8"), "--listen", &ep, "--http", &format!("127.0.0.1:{hport}")],
+    );
+    let s = client(&ep).await;
+    let _: proto::Health =
+        tests::get(&s, &proto::keys::health("foodcourt", "fusion-hub"), None, Duration::from_secs(30)).await;
+
+    let (_chromium, mut page) = open_browser(&format!("http://127.0.0.1:{hport}/")).await;
+    page.wait_for("typeof dashboard === 'object' && dashboard.views > 0", Duration::from_secs(30), "first view").await;
+    assert_eq!(page.eval("document.title").await, json!("Proxemap dashboard"));
+    assert!(!is_heat(page.heat_rgb(GROUP_AT).await), "heat before any frame");
+
+    let (group, stop) = (Arc::new(AtomicBool::new(true)), Arc::new(AtomicBool::new(false)));
+    let player = tokio::spawn(scene::play(s.clone(), "foodcourt", group.clone(), stop.clone()));
+
+    // Window `all`: heat where the group sits, none on free floor far from anyone.
+    let until = Instant::now() + Duration::from_secs(30);
+    while !is_heat(page.heat_rgb(GROUP_AT).await) {
+        assert!(Instant::now() < until, "no heat drawn at the group: {:?}", page.heat_rgb(GROUP_AT).await);
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let far = [3.0, 3.0];
+    assert!(!is_heat(page.heat_rgb(far).await), "heat drawn far from anyone: {:?}", page.heat_rgb(far).await);
+
+    // The risk alert of the packed, seated, unmasked group appears in the page.
+    page.wait_for(
+        "[...document.querySelectorAll('#alerts li.alert')].some(l => l.textContent.includes('seating'))",
+        Duration::from_secs(30),
+        "risk alert for the seating zone",
+    )
+    .await;
+    page.wait_for(
+        "document.getElementById('movers').textContent.includes('cleaner-1')",
+        Duration::from_secs(10),
+        "cleaner progress",
+    )
+    .await;
+    // People dots, the group ring and the robot trail are drawn; then the README's picture.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let shot = page.call("Page.captureScreenshot", json!({"format": "png"})).await;
+    let png = base64::engine::general_purpose::STANDARD.decode(shot["data"].as_str().expect("data")).expect("base64");
+    assert!(png.starts_with(b"\x89PNG"), "screenshot is not a PNG");
+    let dir = root().join("docs/img");
+    std::fs::create_dir_all(&dir).expect("docs/img");
+    std::fs::write(dir.join("dashboard.png"), &png).expect("screenshot written");
+
+    // The group sits still, so it was plotted once, more than a second ago: the 1 s
+    // window has no heat there, while `all` keeps it.
+    page.eval("document.querySelector('#windows button[data-window=\"1s\"]').click()").await;
+    page.wait_for("dashboard.window === '1s'", Duration::from_secs(10), "window 1s shown").await;
+    let until = Instant::now() + Duration::from_secs(10);
+    while is_heat(page.heat_rgb(GROUP_AT).await) {
+        assert!(Instant::now() < until, "window 1s still shows the group's old plot");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    page.eval("document.querySelector('#windows button[data-window=\"all\"]').click()").await;
+    page.wait_for("dashboard.window === 'all'", Duration::from_secs(10), "window all shown").await;
+    let until = Instant::now() + Duration::from_secs(10);
+    while !is_heat(page.heat_rgb(GROUP_AT).await) {
+        assert!(Instant::now() < until, "window all lost the group's heat");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+
+    // `/metrics` on the same port: the frames by source, the alert, the latency histogram.
+    let metrics = http_get(hport, "/metrics").await;
+    let value = |prefix: &str| -> f64 {
+        metrics
+            .lines()
+            .find_map(|l| l.strip_prefix(prefix).and_then(|v| v.trim().parse().ok()))
+            .unwrap_or_else(|| panic!("no {prefix} in /metrics:\n{metrics}"))
+    };
+    assert!(value("proxemap_frames_in_by_source_total{process=\"fusion-hub\",source=\"camera/cam-1\"}") >= 10.0);
+    assert!(value("proxemap_alerts_active") >= 1.0);
+    assert!(value("proxemap_latency_seconds_count{process=\"fusion-hub\"}") >= 10.0);
+    assert_eq!(value("proxemap_cleaner_cells_total{cleaner=\"cleaner-1\"}"), 40.0);
+
+    stop.store(true, Ordering::Relaxed);
+    player.await.expect("scene player");
+    group.store(false, Ordering::Relaxed);
+    assert!(hub.stop(), "fusion-hub did not exit cleanly");
+}

@@ -1,0 +1,153 @@
+//! The README's operator commands, run as written with the `zenoh` command-line tool
+//! (`zenoh-cli` from PyPI, installed by `deploy/setup-python`) against a live hub on a
+//! free port (the README's endpoint is the only thing replaced), while a scene plays over
+//! Zenoh. Every live key family must have a command there, and each command's output must
+//! be the JSON (or PNG) its key documents, showing the scene.
+
+use std::process::Command;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use proto::{keys, Alert, CleaningPlan, Format, PlanRequest};
+use serde_json::Value;
+use tests::scene::{self, GROUP_SIZE};
+use tests::{client, free_port, root, Proc};
+
+/// The README's endpoint, replaced by the test's.
+const README_ENDPOINT: &str = "tcp/127.0.0.1:7447";
+
+/// The `Z=` line and the `$Z ...` commands of the README's Zenoh command-line section.
+fn readme_commands() -> (String, Vec<String>) {
+    let readme = std::fs::read_to_string(root().join("README.md")).expect("README.md");
+    let section = readme.split("## Querying a live hub").nth(1).expect("README has the Zenoh CLI section");
+    let block = section.split("```sh").nth(1).and_then(|b| b.split("```").next()).expect("a sh block");
+    let z = block.lines().find(|l| l.starts_with("Z=")).expect("a Z= line").to_string();
+    // A command ends where its aligned comment (`  # ...`) starts.
+    let cmds = block
+        .lines()
+        .filter(|l| l.starts_with("$Z "))
+        .map(|l| l.split("  #").next().unwrap_or(l).trim_end().to_string())
+        .collect();
+    (z, cmds)
+}
+
+/// Every non-empty line of a command's output, as JSON.
+fn json_lines(cmd: &str, out: &str) -> Vec<Value> {
+    let v: Vec<Value> = out
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("`{cmd}` printed non-JSON ({e}): {l:.200}")))
+        .collect();
+    assert!(!v.is_empty(), "`{cmd}` printed nothing");
+    v
+}
+
+fn check_map(cmd: &str, v: &Value, window: &str) {
+    assert_eq!(v["window"], window, "`{cmd}`");
+    let cells = v["cells"].as_array().expect("cells");
+    let (w, h) = (v["width"].as_u64().expect("width"), v["height"].as_u64().expect("height"));
+    assert_eq!(cells.len() as u64, w * h, "`{cmd}`: cells vs width x height");
+    let max = cells.iter().filter_map(Value::as_f64).fold(0.0, f64::max);
+    assert!(max > 0.0, "`{cmd}`: no heat although the scene is playing");
+}
+
+/// Checks one command's output by the key its selector names; returns the key family.
+fn check(cmd: &str, stdout: &str, dir: &std::path::Path) -> &'static str {
+    let sel = cmd.split('\'').nth(1).unwrap_or_else(|| panic!("`{cmd}` has no quoted selector"));
+    if sel.contains("format=png") {
+        let file = cmd.rsplit('>').next().expect("a redirect").trim();
+        let png = std::fs::read(dir.join(file)).expect("the PNG file");
+        assert!(png.starts_with(b"\x89PNG\r\n\x1a\n"), "`{cmd}` did not write a PNG");
+        return "heatmap-png";
+    }
+    let lines = json_lines(cmd, stdout);
+    let v = &lines[0];
+    let window = |family: &str| sel.split(&format!("/{family}/")).nth(1).and_then(|r| r.split('?').next());
+    if let Some(w) = window("heatmap") {
+        check_map(cmd, v, w);
+        "heatmap"
+    } else if let Some(w) = window("risk") {
+        check_map(cmd, v, w);
+        "risk"
+    } else if let Some(w) = window("stats") {
+        assert_eq!(v["window"], w, "`{cmd}`");
+        assert!(v["people_now"].as_u64() >= Some(GROUP_SIZE), "`{cmd}`: people_now {}", v["people_now"]);
+        assert!(v["violators_now"].as_u64() >= Some(GROUP_SIZE), "`{cmd}`: violators {}", v["violators_now"]);
+        assert!(!v["groups_now"].as_array().expect("groups_now").is_empty(), "`{cmd}`: no group");
+        assert!(v["zones"].as_array().is_some_and(|z| !z.is_empty()), "`{cmd}`: no zones");
+        "stats"
+    } else if sel.contains("/tracks") {
+        let n = v["tracks"].as_array().expect("tracks").len() as u64;
+        assert!(n > GROUP_SIZE, "`{cmd}`: {n} tracks, the scene has {}", GROUP_SIZE + 1);
+        "tracks"
+    } else if sel.contains("/alerts") {
+        let a: Vec<Alert> = lines.iter().map(|l| serde_json::from_value(l.clone()).expect("an Alert")).collect();
+        assert!(
+            a.iter().any(|a| a.zone.as_deref() == Some("seating") && a.family == "risk"),
+            "`{cmd}`: no seating risk alert in {a:?}"
+        );
+        "alerts"
+    } else if sel.contains("/plan/") {
+        let p: CleaningPlan = serde_json::from_value(v.clone()).expect("a CleaningPlan");
+        assert_eq!(p.cleaner, "cleaner-1", "`{cmd}`");
+        "plan"
+    } else if sel.contains("/health/") {
+        let processes: Vec<&str> = lines.iter().filter_map(|l| l["process"].as_str()).collect();
+        assert!(processes.contains(&"fusion-hub"), "`{cmd}`: {processes:?}");
+        let hub = lines.iter().find(|l| l["process"] == "fusion-hub").expect("hub health");
+        assert!(hub["frames_in"].as_u64() > Some(0), "`{cmd}`: no frames counted");
+        assert!(hub["counters"]["frames_in.camera/cam-1"].as_u64() > Some(0), "`{cmd}`: no per-source count");
+        "health"
+    } else {
+        panic!("`{cmd}`: no check for selector {sel}")
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_readme_zenoh_cli_commands_read_every_live_key() {
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let site = tests::foodcourt();
+    let hub = Proc::start("fusion-hub", &["--site", site.to_str().expect("utf-8"), "--listen", &ep]);
+    let s = client(&ep).await;
+    let _: proto::Health = tests::get(&s, &keys::health("foodcourt", "fusion-hub"), None, Duration::from_secs(30)).await;
+    let (group, stop) = (Arc::new(AtomicBool::new(true)), Arc::new(AtomicBool::new(false)));
+    let player = tokio::spawn(scene::play(s.clone(), "foodcourt", group, stop.clone()));
+    // A cleaner pulls a plan, as cleaner-agent does; the operator then reads it back.
+    let req = PlanRequest { version: proto::VERSION, cleaner: "cleaner-1".into(), pos_map_m: Some([1.0, 1.0]) };
+    let _: CleaningPlan = tests::get(
+        &s,
+        &keys::plan("foodcourt", "cleaner-1"),
+        Some(proto::encode(&req, Format::Postcard)),
+        Duration::from_secs(20),
+    )
+    .await;
+    // The group's risk alert is raised within seconds.
+    let _: Alert = tests::get(&s, &keys::alerts_active("foodcourt", "**"), None, Duration::from_secs(30)).await;
+
+    let (z, cmds) = readme_commands();
+    assert!(z.contains(README_ENDPOINT), "the README's Z= line names {README_ENDPOINT}: {z}");
+    let z = z.replace(README_ENDPOINT, &ep);
+    let dir = std::env::temp_dir().join(format!("proxemap-zenoh-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("work dir");
+    let mut seen = Vec::new();
+    for cmd in &cmds {
+        let out = Command::new("bash")
+            .arg("-c")
+            .arg(format!("set -euo pipefail\n{z}\n{cmd}"))
+            .current_dir(&dir)
+            .output()
+            .expect("bash runs (deploy/setup-python installs zenoh-cli)");
+        let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+        assert!(out.status.success(), "`{cmd}` failed:\n{stdout}\n{stderr}");
+        seen.push(check(cmd, &stdout, &dir));
+    }
+    for family in ["heatmap", "risk", "stats", "tracks", "alerts", "plan", "health", "heatmap-png"] {
+        assert!(seen.contains(&family), "the README has no zenoh command for {family} (has {seen:?})");
+    }
+    stop.store(true, Ordering::Relaxed);
+    player.await.expect("scene player");
+    let _ = std::fs::remove_dir_all(&dir);
+    assert!(hub.stop(), "fusion-hub did not exit cleanly");
+}
