@@ -54,7 +54,13 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let mut robot = Robot { pos: start, limits, spray_l_per_s: site.config.cleaning.spray_l_per_s, seq: 0 };
     let work = async {
         loop {
-            match fetch_plan(&session, &site_id, &config.id, robot.pos).await {
+            // Latency here is the plan's round trip to the hub.
+            let asked = Instant::now();
+            let fetched = fetch_plan(&session, &site_id, &config.id, robot.pos).await;
+            if let Ok(Some(_)) = &fetched {
+                health.latency(asked.elapsed());
+            }
+            match fetched {
                 Ok(Some(plan)) if !plan.steps.is_empty() => {
                     health.add("plans", 1);
                     tracing::info!(plan = plan.plan_id, cells = plan.steps.len(), "Executing plan");

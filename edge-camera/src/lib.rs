@@ -70,6 +70,8 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
             // A process that falls behind skips frames rather than drifting: counted.
             let (caught_up, skipped) = config.clock.catch_up(t, period_s);
             health.dropped(skipped);
+            // Latency here is the frame's work: simulate, perceive, encode and publish.
+            let started = std::time::Instant::now();
             t = caught_up;
             world.advance_to(t);
             let people = pipeline
@@ -84,7 +86,10 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                 people,
             };
             match publisher.put(proto::encode(&frame, Format::Postcard)).await {
-                Ok(()) => health.frame_out(),
+                Ok(()) => {
+                    health.frame_out();
+                    health.latency(started.elapsed());
+                }
                 Err(error) => {
                     health.dropped(1);
                     tracing::warn!(%error, "Frame not published");

@@ -92,6 +92,8 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
             odo_m += patrol.step(STEP_S, || health.add("unreachable_waypoints", 1));
             step_n += 1;
             if step_n % frame_every == 0 {
+                // Latency here is the frame's work: simulate, perceive, encode and publish.
+                let started = std::time::Instant::now();
                 world.advance_to(t);
                 let cam_pose = patrol.camera_pose(rc.camera_height_m);
                 let seen = eye.observe(&world, &cam_pose);
@@ -134,7 +136,10 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                     people,
                 };
                 match det_pub.put(proto::encode(&frame, Format::Postcard)).await {
-                    Ok(()) => health.frame_out(),
+                    Ok(()) => {
+                        health.frame_out();
+                        health.latency(started.elapsed());
+                    }
                     Err(error) => {
                         health.dropped(1);
                         tracing::warn!(%error, "Frame not published");

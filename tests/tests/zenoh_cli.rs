@@ -89,8 +89,9 @@ fn check(cmd: &str, stdout: &str, dir: &std::path::Path) -> &'static str {
         );
         "alerts"
     } else if sel.contains("/plan/") {
-        let p: CleaningPlan = serde_json::from_value(v.clone()).expect("a CleaningPlan");
-        assert_eq!(p.cleaner, "cleaner-1", "`{cmd}`");
+        let plans: Vec<CleaningPlan> =
+            lines.iter().map(|l| serde_json::from_value(l.clone()).expect("a CleaningPlan")).collect();
+        assert!(plans.iter().any(|p| p.cleaner == "cleaner-1"), "`{cmd}`: no plan of cleaner-1 in {plans:?}");
         "plan"
     } else if sel.contains("/health/") {
         let processes: Vec<&str> = lines.iter().filter_map(|l| l["process"].as_str()).collect();
@@ -98,6 +99,16 @@ fn check(cmd: &str, stdout: &str, dir: &std::path::Path) -> &'static str {
         let hub = lines.iter().find(|l| l["process"] == "fusion-hub").expect("hub health");
         assert!(hub["frames_in"].as_u64() > Some(0), "`{cmd}`: no frames counted");
         assert!(hub["counters"]["frames_in.camera/cam-1"].as_u64() > Some(0), "`{cmd}`: no per-source count");
+        assert!(hub["counters"]["latency_ms_count"].as_u64() > Some(0), "`{cmd}`: no hub latency");
+        // Every process carries the same counters, so `/metrics` renders any of them.
+        for l in &lines {
+            let h: proto::Health = serde_json::from_value(l.clone()).expect("a Health");
+            let text = node::prometheus_text(&h);
+            let count = format!("proxemap_latency_seconds_count{{process=\"{}\"}}", h.process);
+            assert!(text.contains(&count), "`{cmd}`: {} renders no latency histogram", h.process);
+        }
+        let cleaner = lines.iter().find(|l| l["process"] == "cleaner-agent-cleaner-2").expect("cleaner health");
+        assert!(cleaner["counters"]["latency_ms_count"].as_u64() > Some(0), "`{cmd}`: no cleaner latency");
         "health"
     } else {
         panic!("`{cmd}`: no check for selector {sel}")
@@ -111,7 +122,8 @@ async fn the_readme_zenoh_cli_commands_read_every_live_key() {
     let site = tests::foodcourt();
     let hub = Proc::start("fusion-hub", &["--site", site.to_str().expect("utf-8"), "--listen", &ep]);
     let s = client(&ep).await;
-    let _: proto::Health = tests::get(&s, &keys::health("foodcourt", "fusion-hub"), None, Duration::from_secs(30)).await;
+    let _: proto::Health =
+        tests::get(&s, &keys::health("foodcourt", "fusion-hub"), None, Duration::from_secs(30)).await;
     let (group, stop) = (Arc::new(AtomicBool::new(true)), Arc::new(AtomicBool::new(false)));
     let player = tokio::spawn(scene::play(s.clone(), "foodcourt", group, stop.clone()));
     // A cleaner pulls a plan, as cleaner-agent does; the operator then reads it back.
@@ -123,6 +135,20 @@ async fn the_readme_zenoh_cli_commands_read_every_live_key() {
         Duration::from_secs(20),
     )
     .await;
+    // Another process on the health keys: a real cleaner agent, whose plan round trips
+    // fill the same latency histogram the hub keeps for frames.
+    let cleaner =
+        Proc::start("cleaner-agent", &["--id", "cleaner-2", "--site", site.to_str().expect("utf-8"), "--connect", &ep]);
+    let until = std::time::Instant::now() + Duration::from_secs(30);
+    loop {
+        let h: proto::Health =
+            tests::get(&s, &keys::health("foodcourt", "cleaner-agent-cleaner-2"), None, Duration::from_secs(30)).await;
+        if h.counters.get("latency_ms_count").is_some_and(|n| *n > 0) {
+            break;
+        }
+        assert!(std::time::Instant::now() < until, "cleaner-agent counted no plan round trip: {h:?}");
+        tokio::time::sleep(Duration::from_millis(300)).await;
+    }
     // The group's risk alert is raised within seconds.
     let _: Alert = tests::get(&s, &keys::alerts_active("foodcourt", "**"), None, Duration::from_secs(30)).await;
 
@@ -149,5 +175,6 @@ async fn the_readme_zenoh_cli_commands_read_every_live_key() {
     stop.store(true, Ordering::Relaxed);
     player.await.expect("scene player");
     let _ = std::fs::remove_dir_all(&dir);
+    assert!(cleaner.stop(), "cleaner-agent did not exit cleanly");
     assert!(hub.stop(), "fusion-hub did not exit cleanly");
 }
