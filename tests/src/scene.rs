@@ -78,7 +78,7 @@ pub async fn play(session: zenoh::Session, site: &str, group: Arc<AtomicBool>, s
             speed_mps: 0.4,
         };
         let _ = node::publish(&session, &pose_key, &pose, Format::Postcard).await;
-        if seq % 5 == 0 {
+        if seq.is_multiple_of(5) {
             let done = ((t * 2.0) as u32).min(40);
             let progress = Progress {
                 version: proto::VERSION,
