@@ -21,14 +21,15 @@ pub fn detection(
     clock: ClockMode,
     arrival_ns: u64,
     limits: &Limits,
-) -> Result<(), Refused> {
+) -> Result<u64, Refused> {
     let (kind, id) =
         keys::parse_detections(&state.site_id, key).ok_or_else(|| (format!("bad key {key}"), "bad_key"))?;
     let frame: DetectionFrame = proto::decode_with(payload, format, limits).map_err(|e| (e.to_string(), e.reason()))?;
     if clock == ClockMode::Wall {
         state.tick(arrival_ns);
     }
-    state.ingest(&frame, &Source { kind, id }, arrival_ns).map_err(|e| (e.to_string(), e.reason()))
+    state.ingest(&frame, &Source { kind, id }, arrival_ns).map_err(|e| (e.to_string(), e.reason()))?;
+    Ok(frame.stamp_ns)
 }
 
 /// Decodes one cleaner progress payload from `key` and applies it (cleaned cells lose

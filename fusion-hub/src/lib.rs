@@ -7,6 +7,7 @@ pub mod bench;
 pub mod foxglove;
 pub mod fusion;
 pub mod grid;
+pub mod http;
 pub mod input;
 pub mod kernel;
 pub mod plan;
@@ -16,6 +17,7 @@ pub mod replay;
 mod serve;
 pub mod state;
 pub mod stats;
+pub mod views;
 pub mod windows;
 
 use std::path::PathBuf;
@@ -41,4 +43,6 @@ pub struct Config {
     pub clock: ClockMode,
     /// Record every input, output and bus message to this MCAP file (`record.rs`).
     pub record: Option<PathBuf>,
+    /// Serve the dashboard and `/metrics` on this address (`--http`); off when `None`.
+    pub http: Option<std::net::SocketAddr>,
 }

@@ -20,6 +20,9 @@ struct Args {
     /// Record what the hub consumes and makes to this MCAP file (Foxglove opens it).
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Serve the live dashboard and `/metrics` over HTTP here (e.g. 127.0.0.1:8080).
+    #[arg(long)]
+    http: Option<std::net::SocketAddr>,
     #[command(flatten)]
     zenoh: node::ZenohArgs,
     #[command(subcommand)]
@@ -62,7 +65,7 @@ async fn main() -> anyhow::Result<()> {
     match a.command {
         None => {
             let config =
-                fusion_hub::Config { site_dir: a.site, zenoh: a.zenoh, out: a.out, clock: a.clock, record: a.record };
+                fusion_hub::Config { site_dir: a.site, zenoh: a.zenoh, out: a.out, clock: a.clock, record: a.record, http: a.http };
             fusion_hub::run(config, node::shutdown_signal()).await
         }
         Some(Command::Render { heatmap, png, min, max }) => {

@@ -106,7 +106,7 @@ pub fn replay(site_dir: &Path, file: &Path, out: &Path) -> anyhow::Result<Replay
                     report.detections += 1;
                     let r = input::detection(&mut state, &ch.topic, &m.data, format, clock, m.log_time, &limits);
                     report.accepted += u64::from(r.is_ok());
-                    r
+                    r.map(|_| ())
                 }
                 Some("Progress") => {
                     report.progress += 1;
