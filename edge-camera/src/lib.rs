@@ -3,6 +3,7 @@
 //! height, tracked, and published as a `DetectionFrame`. No image leaves the process.
 
 pub mod locate;
+pub mod video;
 
 use std::collections::HashMap;
 use std::future::Future;
