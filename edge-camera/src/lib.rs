@@ -2,7 +2,9 @@
 //! the camera's calibration to the floor, facing from the shoulder line, posture from head
 //! height, tracked, and published as a `DetectionFrame`. No image leaves the process.
 
+pub mod calibrate;
 pub mod locate;
+pub mod pose;
 pub mod video;
 
 use std::collections::HashMap;

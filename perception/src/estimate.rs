@@ -22,7 +22,7 @@ pub struct Estimate {
 /// Tracks one frame's estimates at time `t_s` and turns them into wire people: ids from
 /// the tracker, posture from head height and tracked speed.
 pub fn track_people(tracker: &mut Tracker, t_s: f64, estimates: Vec<Estimate>) -> Vec<Person> {
-    let dets = estimates.into_iter().map(|e| Detection { pos_m: e.pos_m, data: e }).collect();
+    let dets = estimates.into_iter().map(|e| Detection { pos_m: e.pos_m, score: e.conf, data: e }).collect();
     tracker.update(t_s, dets).into_iter().map(to_person).collect()
 }
 

@@ -1,6 +1,7 @@
 //! Perception shared by `edge-camera` and `robot-agent`: COCO-17 keypoint conventions,
 //! body geometry (facing from the shoulder line, posture), and a map-frame tracker.
 
+pub mod assign;
 pub mod body;
 pub mod estimate;
 pub mod track;

@@ -1,28 +1,83 @@
-//! A map-frame tracker: constant-velocity prediction, greedy nearest-neighbour assignment
-//! inside a gate, tracks dropped after a short absence. Ids are ephemeral and only grow.
+//! A ByteTrack-style tracker on the floor (map frame, metres): each track is a
+//! constant-velocity Kalman filter; detections are assigned to predicted tracks by the
+//! Hungarian method inside a distance gate, confident detections first, then the
+//! low-scored ones (a half-occluded person) to the tracks still unmatched, which keeps
+//! those tracks alive without letting weak detections start tracks of their own. Tracks
+//! unseen for `max_age_s` end. Ids are ephemeral: they only grow and say nothing about who
+//! anyone is.
 
-/// One detection to track: map-frame position plus what the caller wants carried along.
+use crate::assign::assign;
+
+/// One detection to track: map-frame position, detector confidence, and what the caller
+/// wants carried along.
 #[derive(Debug, Clone)]
 pub struct Detection<T> {
     pub pos_m: [f64; 2],
+    /// 0..1; decides the pass a detection is matched in (see `Tracker::with_scores`).
+    pub score: f64,
     pub data: T,
 }
 
-/// A live track after an update.
+/// A live track after an update: the filtered position and velocity.
 #[derive(Debug, Clone)]
 pub struct Tracked<T> {
     pub id: u64,
     pub pos_m: [f64; 2],
     pub vel_mps: [f64; 2],
+    /// Updates this track has had, this one included.
+    pub hits: u32,
     pub data: T,
+}
+
+/// Per axis: position and velocity, with their 2x2 covariance. The two floor axes are
+/// independent under an isotropic model, so two 2-state filters equal one 4-state one.
+#[derive(Debug, Clone, Copy)]
+struct Axis {
+    x: f64,
+    v: f64,
+    p: [[f64; 2]; 2],
+}
+
+impl Axis {
+    fn new(x: f64, pos_var: f64, vel_var: f64) -> Axis {
+        Axis { x, v: 0.0, p: [[pos_var, 0.0], [0.0, vel_var]] }
+    }
+
+    /// Constant velocity over `dt` with white acceleration of spectral density `q`.
+    fn predict(&mut self, dt: f64, q: f64) {
+        self.x += self.v * dt;
+        let [[a, b], [_, d]] = self.p;
+        let (dt2, dt3) = (dt * dt, dt * dt * dt);
+        let p00 = a + 2.0 * dt * b + dt2 * d + q * dt3 / 3.0;
+        let p01 = b + dt * d + q * dt2 / 2.0;
+        let p11 = d + q * dt;
+        self.p = [[p00, p01], [p01, p11]];
+    }
+
+    fn update(&mut self, z: f64, r: f64) {
+        let s = self.p[0][0] + r;
+        let (k0, k1) = (self.p[0][0] / s, self.p[1][0] / s);
+        let y = z - self.x;
+        self.x += k0 * y;
+        self.v += k1 * y;
+        let [[a, b], [_, d]] = self.p;
+        self.p = [[(1.0 - k0) * a, (1.0 - k0) * b], [(1.0 - k0) * b, d - k1 * b]];
+    }
 }
 
 #[derive(Debug, Clone)]
 struct Track {
     id: u64,
-    pos: [f64; 2],
-    vel: [f64; 2],
+    axes: [Axis; 2],
     last_s: f64,
+    predicted_s: f64,
+    hits: u32,
+}
+
+impl Track {
+    fn pos(&self) -> [f64; 2] {
+        [self.axes[0].x, self.axes[1].x]
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -31,70 +86,139 @@ pub struct Tracker {
     next_id: u64,
     gate_m: f64,
     max_age_s: f64,
+    high_score: f64,
+    low_score: f64,
+    /// Measurement noise (m) and acceleration noise (m/s^2) of the filters.
+    meas_sigma_m: f64,
+    accel_sigma: f64,
 }
 
 impl Tracker {
+    /// Detections farther than `gate_m` from a track's prediction never join it; a track
+    /// unseen for more than `max_age_s` ends.
     pub fn new(gate_m: f64, max_age_s: f64) -> Tracker {
-        Tracker { tracks: Vec::new(), next_id: 1, gate_m, max_age_s }
+        Tracker {
+            tracks: Vec::new(),
+            next_id: 1,
+            gate_m,
+            max_age_s,
+            high_score: 0.5,
+            low_score: 0.1,
+            meas_sigma_m: 0.15,
+            accel_sigma: 2.0,
+        }
     }
 
-    /// Assigns this instant's detections to tracks; returns one `Tracked` per detection.
+    /// Detections scored at least `high` are matched first and may start tracks; those
+    /// from `low` up to `high` only continue tracks left unmatched; below `low` ignored.
+    pub fn with_scores(mut self, high: f64, low: f64) -> Tracker {
+        self.high_score = high;
+        self.low_score = low.min(high);
+        self
+    }
+
+    /// Measurement noise of a position (m) and the acceleration noise of walking (m/s^2).
+    pub fn with_noise(mut self, meas_sigma_m: f64, accel_sigma: f64) -> Tracker {
+        self.meas_sigma_m = meas_sigma_m.max(1e-3);
+        self.accel_sigma = accel_sigma.max(1e-3);
+        self
+    }
+
+    pub fn live_tracks(&self) -> usize {
+        self.tracks.len()
+    }
+
+    /// Tracks this instant's detections; returns the detections that joined or started a
+    /// track (low-scored ones that matched nothing are left out), in input order.
     pub fn update<T>(&mut self, t_s: f64, dets: Vec<Detection<T>>) -> Vec<Tracked<T>> {
         self.tracks.retain(|tr| t_s - tr.last_s <= self.max_age_s);
-        let predicted: Vec<[f64; 2]> = self
-            .tracks
-            .iter()
-            .map(|tr| {
-                let dt = (t_s - tr.last_s).max(0.0);
-                [tr.pos[0] + tr.vel[0] * dt, tr.pos[1] + tr.vel[1] * dt]
-            })
-            .collect();
-        // All (distance, track, detection) pairs inside the gate, closest first.
-        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
-        for (ti, p) in predicted.iter().enumerate() {
-            for (di, d) in dets.iter().enumerate() {
-                let dist = ((p[0] - d.pos_m[0]).powi(2) + (p[1] - d.pos_m[1]).powi(2)).sqrt();
-                if dist <= self.gate_m {
-                    pairs.push((dist, ti, di));
-                }
+        let q = self.accel_sigma * self.accel_sigma;
+        for tr in &mut self.tracks {
+            let dt = (t_s - tr.predicted_s).max(0.0);
+            for a in &mut tr.axes {
+                a.predict(dt, q);
             }
+            tr.predicted_s = tr.predicted_s.max(t_s);
         }
-        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let high: Vec<usize> = (0..dets.len()).filter(|&i| dets[i].score >= self.high_score).collect();
+        let low: Vec<usize> =
+            (0..dets.len()).filter(|&i| dets[i].score >= self.low_score && dets[i].score < self.high_score).collect();
         let mut track_of: Vec<Option<usize>> = vec![None; dets.len()];
-        let mut used = vec![false; self.tracks.len()];
-        for (_, ti, di) in pairs {
-            if !used[ti] && track_of[di].is_none() {
-                used[ti] = true;
-                track_of[di] = Some(ti);
-            }
-        }
+        let all: Vec<usize> = (0..self.tracks.len()).collect();
+        let left = self.match_pass(&all, &high, &dets, &mut track_of);
+        self.match_pass(&left, &low, &dets, &mut track_of);
+
+        let r = self.meas_sigma_m * self.meas_sigma_m;
         let mut out = Vec::with_capacity(dets.len());
         for (di, det) in dets.into_iter().enumerate() {
             let ti = match track_of[di] {
                 Some(ti) => {
                     let tr = &mut self.tracks[ti];
-                    let dt = t_s - tr.last_s;
-                    if dt > 1e-6 {
-                        // Smoothed velocity: noisy positions must not make it jump.
-                        for k in 0..2 {
-                            let v = (det.pos_m[k] - tr.pos[k]) / dt;
-                            tr.vel[k] = 0.7 * tr.vel[k] + 0.3 * v;
-                        }
+                    for (k, a) in tr.axes.iter_mut().enumerate() {
+                        a.update(det.pos_m[k], r);
                     }
-                    tr.pos = det.pos_m;
                     tr.last_s = t_s;
+                    tr.hits += 1;
                     ti
                 }
-                None => {
-                    self.tracks.push(Track { id: self.next_id, pos: det.pos_m, vel: [0.0; 2], last_s: t_s });
+                None if det.score >= self.high_score => {
+                    // Unknown speed: a walker's, about 1.5 m/s, as the velocity's spread.
+                    let axes = [Axis::new(det.pos_m[0], r, 2.25), Axis::new(det.pos_m[1], r, 2.25)];
+                    self.tracks.push(Track { id: self.next_id, axes, last_s: t_s, predicted_s: t_s, hits: 1 });
                     self.next_id += 1;
                     self.tracks.len() - 1
                 }
+                None => continue,
             };
             let tr = &self.tracks[ti];
-            out.push(Tracked { id: tr.id, pos_m: tr.pos, vel_mps: tr.vel, data: det.data });
+            out.push(Tracked {
+                id: tr.id,
+                pos_m: tr.pos(),
+                vel_mps: [tr.axes[0].v, tr.axes[1].v],
+                hits: tr.hits,
+                data: det.data,
+            });
         }
         out
+    }
+
+    /// Assigns `cand` detections to `tracks` (indices) by least total distance inside the
+    /// gate; records matches in `track_of` and returns the tracks left unmatched.
+    fn match_pass<T>(
+        &self,
+        tracks: &[usize],
+        cand: &[usize],
+        dets: &[Detection<T>],
+        track_of: &mut [Option<usize>],
+    ) -> Vec<usize> {
+        if tracks.is_empty() || cand.is_empty() {
+            return tracks.to_vec();
+        }
+        let cost: Vec<Vec<f64>> = tracks
+            .iter()
+            .map(|&ti| {
+                let p = self.tracks[ti].pos();
+                cand.iter()
+                    .map(|&di| {
+                        let d = &dets[di].pos_m;
+                        let dist = (p[0] - d[0]).hypot(p[1] - d[1]);
+                        if dist <= self.gate_m {
+                            dist
+                        } else {
+                            f64::INFINITY
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut left = Vec::new();
+        for (row, col) in assign(&cost).into_iter().enumerate() {
+            match col {
+                Some(c) => track_of[cand[c]] = Some(tracks[row]),
+                None => left.push(tracks[row]),
+            }
+        }
+        left
     }
 }
 
@@ -103,23 +227,94 @@ mod tests {
     use super::*;
 
     fn det(x: f64, y: f64) -> Detection<()> {
-        Detection { pos_m: [x, y], data: () }
+        Detection { pos_m: [x, y], score: 0.9, data: () }
+    }
+
+    fn ids<T>(v: &[Tracked<T>]) -> Vec<u64> {
+        v.iter().map(|x| x.id).collect()
     }
 
     #[test]
     fn ids_follow_people_and_new_people_get_new_ids() {
         let mut t = Tracker::new(0.8, 1.0);
-        let a = t.update(0.0, vec![det(0.0, 0.0), det(5.0, 0.0)]);
-        let ids0: Vec<u64> = a.iter().map(|x| x.id).collect();
-        assert_eq!(ids0, vec![1, 2]);
+        assert_eq!(ids(&t.update(0.0, vec![det(0.0, 0.0), det(5.0, 0.0)])), vec![1, 2]);
         // Both move 0.1 m; order of detections swapped.
-        let b = t.update(0.1, vec![det(5.1, 0.0), det(0.1, 0.0)]);
-        assert_eq!(b.iter().map(|x| x.id).collect::<Vec<_>>(), vec![2, 1]);
+        assert_eq!(ids(&t.update(0.1, vec![det(5.1, 0.0), det(0.1, 0.0)])), vec![2, 1]);
         // Someone far from both is new.
-        let c = t.update(0.2, vec![det(0.2, 0.0), det(2.5, 3.0)]);
-        assert_eq!(c.iter().map(|x| x.id).collect::<Vec<_>>(), vec![1, 3]);
+        assert_eq!(ids(&t.update(0.2, vec![det(0.2, 0.0), det(2.5, 3.0)])), vec![1, 3]);
         // After a long absence an id is not reused.
-        let d = t.update(5.0, vec![det(0.2, 0.0)]);
-        assert_eq!(d[0].id, 4);
+        assert_eq!(ids(&t.update(5.0, vec![det(0.2, 0.0)])), vec![4]);
+    }
+
+    /// Deterministic pseudo-noise in [-1, 1].
+    fn noise(i: u64) -> f64 {
+        let h = (i.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 11) as f64 / (1u64 << 53) as f64;
+        2.0 * h - 1.0
+    }
+
+    #[test]
+    fn identities_survive_crossing_paths() {
+        // Two people walk 1.2 m/s on lines crossing at the origin at 40 degrees, measured
+        // with 10 cm noise at 10 Hz; a third walks alongside one of them 0.7 m away.
+        let mut t = Tracker::new(1.0, 1.0);
+        let mut first: Option<Vec<u64>> = None;
+        for k in 0..80u64 {
+            let s = k as f64 * 0.1;
+            let d = -4.0 + 1.2 * s;
+            let a = 0.35f64;
+            let p = [
+                [d * a.cos(), d * a.sin()],
+                [d * a.cos(), -d * a.sin()],
+                [d * a.cos(), d * a.sin() + 0.7],
+            ];
+            let dets: Vec<Detection<usize>> = (0..3)
+                .map(|i| Detection {
+                    pos_m: [p[i][0] + 0.1 * noise(k * 7 + i as u64), p[i][1] + 0.1 * noise(k * 13 + i as u64 + 99)],
+                    score: 0.9,
+                    data: i,
+                })
+                .collect();
+            let out = t.update(s, dets);
+            assert_eq!(out.len(), 3);
+            let now: Vec<u64> = out.iter().map(|o| o.id).collect();
+            match &first {
+                None => first = Some(now),
+                Some(f) => assert_eq!(&now, f, "identity swapped at t={s:.1}"),
+            }
+        }
+    }
+
+    #[test]
+    fn a_low_score_detection_keeps_a_track_but_never_starts_one() {
+        let mut t = Tracker::new(1.0, 1.0);
+        let at = |x: f64, score: f64| Detection { pos_m: [x, 0.0], score, data: () };
+        assert_eq!(ids(&t.update(0.0, vec![at(0.0, 0.9)])), vec![1]);
+        assert_eq!(ids(&t.update(0.1, vec![at(0.1, 0.9)])), vec![1]);
+        // Half occluded: weak, but it continues the track (second pass)...
+        assert_eq!(ids(&t.update(0.2, vec![at(0.2, 0.3)])), vec![1]);
+        // ...while a weak detection far from any track is dropped, not a new track.
+        assert_eq!(ids(&t.update(0.3, vec![at(0.3, 0.9), at(6.0, 0.3)])), vec![1]);
+        assert_eq!(t.live_tracks(), 1);
+        // A confident detection beats a weak one for the same track.
+        let out = t.update(0.4, vec![Detection { pos_m: [0.42, 0.0], score: 0.3, data: 'w' }, Detection {
+            pos_m: [0.45, 0.05],
+            score: 0.9,
+            data: 's',
+        }]);
+        assert_eq!(out.iter().map(|o| (o.id, o.data)).collect::<Vec<_>>(), vec![(1, 's')]);
+    }
+
+    #[test]
+    fn the_filter_learns_velocity_and_smooths_noise() {
+        let mut t = Tracker::new(1.0, 1.0);
+        let mut last = None;
+        for k in 0..50u64 {
+            let s = k as f64 * 0.1;
+            let out = t.update(s, vec![det(1.0 * s + 0.1 * noise(k), 0.1 * noise(k + 1000))]);
+            last = Some(out[0].clone());
+        }
+        let l = last.expect("tracked");
+        assert!((l.vel_mps[0] - 1.0).abs() < 0.25 && l.vel_mps[1].abs() < 0.25, "{:?}", l.vel_mps);
+        assert!((l.pos_m[0] - 4.9).abs() < 0.1, "{:?}", l.pos_m);
     }
 }
