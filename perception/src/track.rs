@@ -105,7 +105,7 @@ impl Tracker {
             high_score: 0.5,
             low_score: 0.1,
             meas_sigma_m: 0.15,
-            accel_sigma: 2.0,
+            accel_sigma: 1.0,
         }
     }
 
@@ -254,19 +254,19 @@ mod tests {
 
     #[test]
     fn identities_survive_crossing_paths() {
-        // Two people walk 1.2 m/s on lines crossing at the origin at 40 degrees, measured
-        // with 10 cm noise at 10 Hz; a third walks alongside one of them 0.7 m away.
+        // Two people walk 1.2 m/s on paths crossing at the origin at 40 degrees, B 0.6 s
+        // behind A; C walks beside A, 0.7 m to its left, so B crosses C's path too. The
+        // closest they come: A-B 0.68 m, B-C 0.44 m. Measured with 10 cm noise at 10 Hz.
         let mut t = Tracker::new(1.0, 1.0);
         let mut first: Option<Vec<u64>> = None;
+        let a = 0.35f64;
+        let mut closest = f64::INFINITY;
         for k in 0..80u64 {
             let s = k as f64 * 0.1;
-            let d = -4.0 + 1.2 * s;
-            let a = 0.35f64;
-            let p = [
-                [d * a.cos(), d * a.sin()],
-                [d * a.cos(), -d * a.sin()],
-                [d * a.cos(), d * a.sin() + 0.7],
-            ];
+            let (da, db) = (-4.0 + 1.2 * s, -4.0 + 1.2 * (s - 0.6));
+            let pa = [da * a.cos(), da * a.sin()];
+            let p = [pa, [db * a.cos(), -db * a.sin()], [pa[0] - 0.7 * a.sin(), pa[1] + 0.7 * a.cos()]];
+            closest = closest.min((p[1][0] - p[2][0]).hypot(p[1][1] - p[2][1]));
             let dets: Vec<Detection<usize>> = (0..3)
                 .map(|i| Detection {
                     pos_m: [p[i][0] + 0.1 * noise(k * 7 + i as u64), p[i][1] + 0.1 * noise(k * 13 + i as u64 + 99)],
@@ -282,6 +282,7 @@ mod tests {
                 Some(f) => assert_eq!(&now, f, "identity swapped at t={s:.1}"),
             }
         }
+        assert!(closest < 0.5, "the paths must really come close: {closest}");
     }
 
     #[test]
