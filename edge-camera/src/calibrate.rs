@@ -399,7 +399,8 @@ fn dlt(pairs: &[([f64; 2], [f64; 2])]) -> Result<[[f64; 3]; 3], CalibError> {
     // The null vector of A: the eigenvector of A^T A with the least eigenvalue.
     let ata = a.transpose() * &a;
     let eig = nalgebra::SymmetricEigen::new(ata);
-    let (imin, _) = eig.eigenvalues.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).ok_or(CalibError::Degenerate)?;
+    let (imin, _) =
+        eig.eigenvalues.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1)).ok_or(CalibError::Degenerate)?;
     let mut sorted: Vec<f64> = eig.eigenvalues.iter().copied().collect();
     sorted.sort_by(f64::total_cmp);
     if sorted.len() > 1 && sorted[1] < 1e-10 * sorted[sorted.len() - 1].max(1e-300) {

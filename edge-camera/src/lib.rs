@@ -5,6 +5,7 @@
 pub mod calibrate;
 pub mod locate;
 pub mod pose;
+pub mod tools;
 pub mod video;
 
 use std::collections::HashMap;
@@ -26,6 +27,8 @@ use zenoh::qos::CongestionControl;
 pub enum SourceMode {
     /// The crowd simulator's virtual camera, at this camera's pose and intrinsics.
     Sim,
+    /// Real video (`--video`, else site.toml's `source`): ffmpeg, pose, the calibration.
+    Video,
 }
 
 #[derive(Debug, Clone)]
@@ -40,6 +43,13 @@ pub struct Config {
     pub seed: Option<u64>,
     /// Pixel noise of the virtual camera.
     pub noise_px: f64,
+    /// Video source overriding site.toml's `source` (file, image folder, rtsp:// URL).
+    pub video: Option<String>,
+    /// Calibration file (from `edge-camera calibrate`); without one a video camera
+    /// calibrates itself from its first frames (files and folders only).
+    pub calibration: Option<PathBuf>,
+    /// How frames are cut for the pose model (`pose::PoseConfig::parse`).
+    pub pose: pose::PoseConfig,
 }
 
 pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
@@ -52,6 +62,9 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         .find(|c| c.id == config.id)
         .with_context(|| format!("camera `{}` is not in {}", config.id, config.site_dir.display()))?
         .clone();
+    if config.source == SourceMode::Video {
+        return run_video(config, site, cam_cfg, shutdown).await;
+    }
     let model = CameraModel::from_config(&cam_cfg);
     let session = config.zenoh.open(Role::Node).await?;
     let health = Health::new(keys::camera_process(&config.id));
@@ -102,6 +115,147 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     }
     session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
+}
+
+/// One pose result handed from the video thread to the publishing side.
+struct PoseFrame {
+    stamp_ns: u64,
+    t_s: f64,
+    keypoints: Vec<[[f32; 3]; 17]>,
+}
+
+/// The real-video camera: a thread reads frames (ffmpeg) and runs pose; this task places,
+/// tracks and publishes. Frames the thread cannot keep up with are dropped and counted.
+async fn run_video(
+    config: Config,
+    site: Site,
+    cam_cfg: site::CameraConfig,
+    shutdown: impl Future<Output = ()>,
+) -> anyhow::Result<()> {
+    let site_id = site.id().to_string();
+    let src = config.video.clone().unwrap_or_else(|| cam_cfg.source.clone());
+    if src == "sim" {
+        anyhow::bail!("camera `{}` has source \"sim\": give --video FILE|DIR|rtsp://..", config.id);
+    }
+    let input = video::VideoInput::parse(&src);
+    let cal = match &config.calibration {
+        Some(p) => tools::load_calibration(p)?,
+        None if !input.is_stream() => {
+            let out = std::env::temp_dir().join(format!("proxemap-{}-calibration.json", config.id));
+            let from = tools::CalibrateFrom::Video { path: PathBuf::from(&src), frames: 300, pose: config.pose };
+            tokio::task::block_in_place(|| tools::calibrate(from, body_stature(), &out))?
+        }
+        None => anyhow::bail!("a stream needs --calibration FILE (edge-camera calibrate)"),
+    };
+    tracing::info!(focal_px = cal.focal_px, tilt_rad = cal.tilt_rad, height_m = cal.height_m, "Calibration");
+    let mut cam_at = cam_cfg.clone();
+    (cam_at.width, cam_at.height) = (cal.width, cal.height);
+    let model = cal.camera_model(&cam_at);
+    let session = config.zenoh.open(Role::Node).await?;
+    let health = Health::new(keys::camera_process(&config.id));
+    let _token = node::serve_health(&session, &site_id, health.clone()).await?;
+    let key = keys::detections(&site_id, SourceKind::Camera, &config.id);
+    let publisher = node::publisher(&session, &key, CongestionControl::Block).await?;
+    let opts = video::VideoOptions {
+        size: Some((cal.width, cal.height)),
+        realtime: !input.is_stream(),
+        loop_file: !input.is_stream(),
+        ..video::VideoOptions::default()
+    };
+    let mut reader = video::VideoReader::new(input, opts);
+    let stats = reader.stats();
+    let stop = reader.stop_flag();
+    let (tx, mut rx) = tokio::sync::mpsc::channel::<Result<PoseFrame, String>>(2);
+    let pose_cfg = config.pose;
+    let skipped = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let skipped_w = skipped.clone();
+    std::thread::spawn(move || {
+        let mut model = match pose::PoseModel::from_env(2) {
+            Ok(m) => m,
+            Err(e) => {
+                let _ = tx.blocking_send(Err(e.to_string()));
+                return;
+            }
+        };
+        let (mut opening, mut anchor) = (0u64, (0u64, 0.0f64));
+        loop {
+            let f = match reader.next_frame() {
+                Ok(Some(f)) => f,
+                Ok(None) => break,
+                Err(e) => {
+                    let _ = tx.blocking_send(Err(e.to_string()));
+                    break;
+                }
+            };
+            // Stream time, anchored to the wall clock at each opening's first frame.
+            if f.opening != opening {
+                (opening, anchor) = (f.opening, (node::now_ns(), f.pts_s));
+            }
+            let stamp_ns = anchor.0 + ((f.pts_s - anchor.1).max(0.0) * 1e9) as u64;
+            let keypoints = match model.detect(&f.rgb, f.width, f.height, &pose_cfg) {
+                Ok(found) => found.into_iter().map(|d| d.keypoints).collect(),
+                Err(e) => {
+                    tracing::warn!(error = %e, "Pose failed on a frame");
+                    continue;
+                }
+            };
+            let t_s = stamp_ns as f64 / 1e9;
+            match tx.try_send(Ok(PoseFrame { stamp_ns, t_s, keypoints })) {
+                Ok(()) => {}
+                Err(tokio::sync::mpsc::error::TrySendError::Full(_)) => {
+                    skipped_w.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                }
+                Err(_) => break,
+            }
+        }
+    });
+    // MoveNet's keypoint scores run lower than the simulator's: a lower bar for confident.
+    let mut pipeline = Pipeline { model, tracker: Tracker::new(1.0, 1.0).with_scores(0.35, 0.15) };
+    let source = Source { kind: SourceKind::Camera, id: config.id.clone() };
+    let mut seq = 0u64;
+    tracing::info!(camera = %config.id, %key, source = %src, "Video camera running");
+    let work = async {
+        while let Some(item) = rx.recv().await {
+            let pf = match item {
+                Ok(pf) => pf,
+                Err(e) => return Err(anyhow::anyhow!(e)),
+            };
+            let ord = std::sync::atomic::Ordering::Relaxed;
+            health.set("video_frames", stats.frames.load(ord));
+            health.set("video_lost", stats.lost.load(ord));
+            health.set("video_reopened", stats.reopened.load(ord));
+            health.set("frames_skipped", skipped.load(ord));
+            let people = pipeline.process(pf.t_s, pf.keypoints.iter(), |why| health.add(why.reason(), 1));
+            seq += 1;
+            let frame = DetectionFrame {
+                version: proto::VERSION,
+                source: source.clone(),
+                seq,
+                stamp_ns: pf.stamp_ns,
+                robot_pose: None,
+                people,
+            };
+            match publisher.put(proto::encode(&frame, Format::Postcard)).await {
+                Ok(()) => health.frame_out(),
+                Err(error) => {
+                    health.dropped(1);
+                    tracing::warn!(%error, "Frame not published");
+                }
+            }
+        }
+        Ok(())
+    };
+    let result = tokio::select! {
+        _ = shutdown => Ok(()),
+        r = work => r,
+    };
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    result
+}
+
+fn body_stature() -> f64 {
+    perception::body::REFERENCE_STATURE_M
 }
 
 /// Keypoints to tracked map-frame people: the per-frame work of a camera, whatever the

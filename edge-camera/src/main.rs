@@ -1,15 +1,20 @@
-//! The `edge-camera` binary: parses flags, sets up tracing, calls `edge_camera::run`.
+//! The `edge-camera` binary: parses flags, sets up tracing, calls `edge_camera::run` (or
+//! one of the local commands in `edge_camera::tools`).
 
 use std::path::PathBuf;
 
-use clap::Parser;
+use clap::{Parser, Subcommand};
+use edge_camera::pose::PoseConfig;
+use edge_camera::tools::{self, CalibrateFrom};
 
 #[derive(Debug, Parser)]
 #[command(version, about = "Proxemap edge camera: keypoints to map-frame people")]
 struct Args {
+    #[command(subcommand)]
+    cmd: Option<Cmd>,
     /// This camera's id, as in site.toml.
     #[arg(long)]
-    id: String,
+    id: Option<String>,
     #[arg(long, default_value = "deploy/sites/foodcourt")]
     site: PathBuf,
     #[arg(long, value_enum, default_value = "sim")]
@@ -19,24 +24,127 @@ struct Args {
     /// Pixel noise of the simulated camera.
     #[arg(long, default_value_t = 1.5)]
     noise_px: f64,
+    /// With --source video: a file, image folder, rtsp:// or rtsp-listen:// URL (else site.toml's).
+    #[arg(long)]
+    video: Option<String>,
+    /// With --source video: the calibration file (else it calibrates itself at start).
+    #[arg(long)]
+    calibration: Option<PathBuf>,
+    #[arg(long, default_value = "full=256,tiles=2x1,tile=256")]
+    pose: String,
     #[command(flatten)]
     zenoh: node::ZenohArgs,
+}
+
+#[derive(Debug, Subcommand)]
+enum Cmd {
+    /// Calibrates from standing people (a video, or head/feet points) or from pixel/floor pairs.
+    Calibrate {
+        #[arg(long, conflicts_with_all = ["points", "pairs"])]
+        video: Option<PathBuf>,
+        /// CSV `frame,track,head_u,head_v,feet_u,feet_v` (top of head, ground between the feet).
+        #[arg(long, conflicts_with = "pairs", requires = "image_size")]
+        points: Option<PathBuf>,
+        /// CSV `u,v,x_m,y_m`: four or more pixels and their floor points (manual calibration).
+        #[arg(long, requires = "image_size")]
+        pairs: Option<PathBuf>,
+        #[arg(long)]
+        image_size: Option<String>,
+        /// Assumed standing height of people, metres.
+        #[arg(long, default_value_t = 1.70)]
+        stature_m: f64,
+        /// Video frames read (about every other one is used).
+        #[arg(long, default_value_t = 400)]
+        frames: usize,
+        #[arg(long, default_value = "full=512")]
+        pose: String,
+        /// The calibration file written (the camera reads it with --calibration).
+        #[arg(long, default_value = "calibration.json")]
+        out: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Runs pose on one image.
+    Detect {
+        #[arg(long)]
+        image: PathBuf,
+        #[arg(long, default_value = "full=512")]
+        pose: String,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Measures the per-frame pipeline on a video.
+    Bench {
+        #[arg(long)]
+        video: PathBuf,
+        #[arg(long, default_value_t = 200)]
+        frames: u64,
+        #[arg(long, default_value = "full=256,tiles=2x1,tile=256")]
+        pose: String,
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn pose(s: &str) -> anyhow::Result<PoseConfig> {
+    PoseConfig::parse(s).map_err(|e| anyhow::anyhow!("--pose: {e}"))
 }
 
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     node::init_tracing();
     let a = Args::parse();
-    let scenario = crowd_sim::Scenario::parse(&a.sim.scenario)?;
-    let config = edge_camera::Config {
-        site_dir: a.site,
-        id: a.id,
-        zenoh: a.zenoh,
-        source: a.source,
-        clock: a.sim.clock(),
-        scenario,
-        seed: a.sim.seed,
-        noise_px: a.noise_px,
-    };
-    edge_camera::run(config, node::shutdown_signal()).await
+    match a.cmd {
+        Some(Cmd::Calibrate { video, points, pairs, image_size, stature_m, frames, pose: p, out, json }) => {
+            let size = image_size.as_deref().map(tools::parse_size).transpose()?;
+            let from = match (video, points, pairs, size) {
+                (Some(path), _, _, _) => CalibrateFrom::Video { path, frames, pose: pose(&p)? },
+                (_, Some(csv), _, Some(size)) => CalibrateFrom::Points { csv, size },
+                (_, _, Some(csv), Some(size)) => CalibrateFrom::Pairs { csv, size },
+                _ => anyhow::bail!("calibrate needs --video FILE, or --points/--pairs FILE.csv with --image-size WxH"),
+            };
+            let cal = tools::calibrate(from, stature_m, &out)?;
+            if json {
+                println!("{}", serde_json::to_string(&cal.printed())?);
+            } else {
+                println!(
+                    "focal {:.1} px, tilt {:.4} rad, height {:.3} m from {} samples (residual {:.3}); wrote {}",
+                    cal.focal_px,
+                    cal.tilt_rad,
+                    cal.height_m,
+                    cal.samples,
+                    cal.residual,
+                    out.display()
+                );
+            }
+        }
+        Some(Cmd::Detect { image, pose: p, json: _ }) => {
+            println!("{}", serde_json::to_string(&tools::detect(&image, &pose(&p)?)?)?);
+        }
+        Some(Cmd::Bench { video, frames, pose: p, calibration, json: _ }) => {
+            let cal = calibration.as_deref().map(tools::load_calibration).transpose()?;
+            println!("{}", serde_json::to_string(&tools::bench(&video, frames, &pose(&p)?, cal.as_ref())?)?);
+        }
+        None => {
+            let id = a.id.ok_or_else(|| anyhow::anyhow!("--id is required to run a camera"))?;
+            let scenario = crowd_sim::Scenario::parse(&a.sim.scenario)?;
+            let config = edge_camera::Config {
+                site_dir: a.site,
+                id,
+                zenoh: a.zenoh,
+                source: a.source,
+                clock: a.sim.clock(),
+                scenario,
+                seed: a.sim.seed,
+                noise_px: a.noise_px,
+                video: a.video,
+                calibration: a.calibration,
+                pose: pose(&a.pose)?,
+            };
+            edge_camera::run(config, node::shutdown_signal()).await?;
+        }
+    }
+    Ok(())
 }

@@ -109,11 +109,7 @@ static ENV: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::
 
 fn environment(lib: &Path) -> Result<&'static ort::environment::Environment, PoseError> {
     ENV.get_or_init(|| {
-        ort::init_from(lib)
-            .map_err(|e| e.to_string())?
-            .with_name("proxemap")
-            .build()
-            .map_err(|e| e.to_string())
+        ort::init_from(lib).map_err(|e| e.to_string())?.with_name("proxemap").build().map_err(|e| e.to_string())
     })
     .as_ref()
     .map_err(|e| PoseError::Ort(e.clone()))
@@ -293,7 +289,9 @@ fn merge(mut found: Vec<Detected>) -> Vec<Detected> {
     let mut kept: Vec<Detected> = Vec::new();
     for d in found {
         let dup = kept.iter().any(|k| {
-            iou(&k.bbox, &d.bbox) > SAME_IOU || inside(&d.bbox, &k.bbox) > SAME_INSIDE || inside(&k.bbox, &d.bbox) > SAME_INSIDE
+            iou(&k.bbox, &d.bbox) > SAME_IOU
+                || inside(&d.bbox, &k.bbox) > SAME_INSIDE
+                || inside(&k.bbox, &d.bbox) > SAME_INSIDE
         });
         if !dup {
             kept.push(d);

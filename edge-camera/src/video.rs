@@ -21,7 +21,10 @@ pub enum VideoInput {
     Folder(PathBuf),
     /// An RTSP stream. `listen`: ffmpeg waits for a camera or encoder to push to the URL
     /// (`-rtsp_flags listen`) instead of pulling from a server.
-    Rtsp { url: String, listen: bool },
+    Rtsp {
+        url: String,
+        listen: bool,
+    },
 }
 
 impl VideoInput {
@@ -142,15 +145,7 @@ impl Drop for Open {
 impl VideoReader {
     pub fn new(input: VideoInput, opts: VideoOptions) -> VideoReader {
         let backoff = opts.backoff_min;
-        VideoReader {
-            input,
-            opts,
-            stats: Arc::default(),
-            stop: Arc::default(),
-            open: None,
-            openings: 0,
-            backoff,
-        }
+        VideoReader { input, opts, stats: Arc::default(), stop: Arc::default(), open: None, openings: 0, backoff }
     }
 
     pub fn stats(&self) -> Arc<VideoStats> {
@@ -220,10 +215,7 @@ impl VideoReader {
                         tracing::warn!(%detail, "Video stream lost; reopening");
                         self.lost_and_wait();
                     } else if !got_frames {
-                        return Err(VideoError::Decode {
-                            input: self.describe(),
-                            detail,
-                        });
+                        return Err(VideoError::Decode { input: self.describe(), detail });
                     } else if self.opts.loop_file {
                         continue;
                     } else {
@@ -283,7 +275,18 @@ impl VideoReader {
         }
         filters.push("format=rgb24".into());
         filters.push("showinfo".into());
-        cmd.args(["-an", "-vf", &filters.join(","), "-fps_mode", "passthrough", "-f", "rawvideo", "-pix_fmt", "rgb24", "-"]);
+        cmd.args([
+            "-an",
+            "-vf",
+            &filters.join(","),
+            "-fps_mode",
+            "passthrough",
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "rgb24",
+            "-",
+        ]);
         cmd.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped());
         let mut child = cmd.spawn().map_err(VideoError::Spawn)?;
         let (Some(stdout), Some(stderr)) = (child.stdout.take(), child.stderr.take()) else {

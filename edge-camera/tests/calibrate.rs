@@ -17,7 +17,9 @@ fn site() -> Site {
 
 /// Deterministic noise, roughly normal (sum of uniforms), sd `sd`.
 fn noise(i: u64, sd: f64) -> f64 {
-    let u = |k: u64| ((i.wrapping_mul(6364136223846793005).wrapping_add(k * 1442695040888963407)) >> 11) as f64 / (1u64 << 53) as f64;
+    let u = |k: u64| {
+        ((i.wrapping_mul(6364136223846793005).wrapping_add(k * 1442695040888963407)) >> 11) as f64 / (1u64 << 53) as f64
+    };
     (u(1) + u(2) + u(3) + u(4) - 2.0) * sd * 3f64.sqrt()
 }
 

@@ -27,7 +27,8 @@ fn onnx_output_matches_the_tfjs_reference() {
         let (w, h) = (r["width"].as_u64().expect("w") as u32, r["height"].as_u64().expect("h") as u32);
         let rgb = std::fs::read(dir.join(r["frame"].as_str().expect("frame"))).expect("frame bytes");
         let out = m.infer(&rgb, w, h).expect("runs");
-        let want: Vec<f32> = r["data"].as_array().expect("data").iter().map(|v| v.as_f64().expect("num") as f32).collect();
+        let want: Vec<f32> =
+            r["data"].as_array().expect("data").iter().map(|v| v.as_f64().expect("num") as f32).collect();
         assert_eq!(out.len(), want.len());
         let diff = out.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
         assert!(diff < 1e-4, "{w}x{h}: max diff {diff}");
@@ -41,7 +42,8 @@ fn people_on_a_real_frame_match_a_hand_count() {
     let dir = reference_dir();
     let rgb = std::fs::read(dir.join("vtest-f660-384x512.rgb")).expect("frame");
     let mut m = model();
-    let at = |m: &mut PoseModel, cfg: &str| m.detect(&rgb, 512, 384, &PoseConfig::parse(cfg).expect("cfg")).expect("runs");
+    let at =
+        |m: &mut PoseModel, cfg: &str| m.detect(&rgb, 512, 384, &PoseConfig::parse(cfg).expect("cfg")).expect("runs");
     let full = at(&mut m, "full=512");
     assert_eq!(full.len(), 6, "{full:?}");
     // Each is a person-shaped box inside the frame with its keypoints inside its box.
@@ -49,7 +51,8 @@ fn people_on_a_real_frame_match_a_hand_count() {
         let [x0, y0, x1, y1] = p.bbox;
         assert!(0.0 <= x0 && x0 < x1 && x1 <= 512.0 && 0.0 <= y0 && y0 < y1 && y1 <= 384.0, "{p:?}");
         assert!(y1 - y0 > x1 - x0, "upright people are taller than wide: {p:?}");
-        let inside = p.keypoints.iter().filter(|k| k[0] >= x0 - 4.0 && k[0] <= x1 + 4.0 && k[1] >= y0 - 4.0 && k[1] <= y1 + 4.0);
+        let inside =
+            p.keypoints.iter().filter(|k| k[0] >= x0 - 4.0 && k[0] <= x1 + 4.0 && k[1] >= y0 - 4.0 && k[1] <= y1 + 4.0);
         assert!(inside.count() >= 15, "{p:?}");
     }
     // The 256 px whole-frame input alone misses small people; tiles find them again.

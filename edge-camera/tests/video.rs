@@ -23,7 +23,17 @@ fn ffmpeg(args: &[&str]) {
 /// A 2 s, 10 fps synthetic clip (moving test pattern) at 160x120.
 fn clip(dir: &Path) -> PathBuf {
     let p = dir.join("clip.mp4");
-    ffmpeg(&["-f", "lavfi", "-i", "testsrc=size=160x120:rate=10", "-t", "2", "-pix_fmt", "yuv420p", p.to_str().expect("utf8")]);
+    ffmpeg(&[
+        "-f",
+        "lavfi",
+        "-i",
+        "testsrc=size=160x120:rate=10",
+        "-t",
+        "2",
+        "-pix_fmt",
+        "yuv420p",
+        p.to_str().expect("utf8"),
+    ]);
     p
 }
 

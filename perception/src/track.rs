@@ -297,11 +297,13 @@ mod tests {
         assert_eq!(ids(&t.update(0.3, vec![at(0.3, 0.9), at(6.0, 0.3)])), vec![1]);
         assert_eq!(t.live_tracks(), 1);
         // A confident detection beats a weak one for the same track.
-        let out = t.update(0.4, vec![Detection { pos_m: [0.42, 0.0], score: 0.3, data: 'w' }, Detection {
-            pos_m: [0.45, 0.05],
-            score: 0.9,
-            data: 's',
-        }]);
+        let out = t.update(
+            0.4,
+            vec![
+                Detection { pos_m: [0.42, 0.0], score: 0.3, data: 'w' },
+                Detection { pos_m: [0.45, 0.05], score: 0.9, data: 's' },
+            ],
+        );
         assert_eq!(out.iter().map(|o| (o.id, o.data)).collect::<Vec<_>>(), vec![(1, 's')]);
     }
 

@@ -1,0 +1,230 @@
+//! The camera's local commands: `calibrate`, `detect` and `bench`. They read video or
+//! images on this machine and print numbers; nothing is published.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use perception::body::{ANKLE_HEIGHT_M, NOSE_OVER_STATURE};
+use perception::coco;
+use perception::track::{Detection, Tracker};
+use serde::Serialize;
+
+use crate::calibrate::{self, AutoOptions, Calibration, HeadFeet};
+use crate::pose::{Detected, PoseConfig, PoseModel};
+use crate::video::{VideoInput, VideoOptions, VideoReader};
+
+/// Keypoints below this score are not used for calibration.
+const KEYPOINT_MIN: f32 = 0.3;
+
+/// Parses `WxH`.
+pub fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
+    let (w, h) = s.split_once('x').with_context(|| format!("`{s}`: expected WxH"))?;
+    let (w, h): (u32, u32) = (w.parse().context("width")?, h.parse().context("height")?);
+    if w == 0 || h == 0 {
+        bail!("`{s}`: empty image size");
+    }
+    Ok((w, h))
+}
+
+pub enum CalibrateFrom {
+    Video { path: PathBuf, frames: usize, pose: PoseConfig },
+    Points { csv: PathBuf, size: (u32, u32) },
+    Pairs { csv: PathBuf, size: (u32, u32) },
+}
+
+/// Runs a calibration and writes it to `out`; returns it.
+pub fn calibrate(from: CalibrateFrom, stature_m: f64, out: &Path) -> anyhow::Result<Calibration> {
+    let cal = match from {
+        CalibrateFrom::Points { csv, size } => {
+            let text = std::fs::read_to_string(&csv).with_context(|| format!("reading {}", csv.display()))?;
+            let pts = calibrate::read_points_csv(&text).map_err(|e| anyhow::anyhow!("{}: {e}", csv.display()))?;
+            let o = AutoOptions { head_height_m: stature_m, ..AutoOptions::default() };
+            calibrate::auto(&pts, size.0, size.1, &o)?
+        }
+        CalibrateFrom::Pairs { csv, size } => {
+            let text = std::fs::read_to_string(&csv).with_context(|| format!("reading {}", csv.display()))?;
+            let pairs = calibrate::read_pairs_csv(&text).map_err(|e| anyhow::anyhow!("{}: {e}", csv.display()))?;
+            calibrate::manual(&pairs, size.0, size.1)?
+        }
+        CalibrateFrom::Video { path, frames, pose } => {
+            let (pts, w, h) = head_feet_from_video(&path, frames, &pose)?;
+            // The nose stands in for the head and the ankles for the feet (no keypoint
+            // marks the top of the head): nose over ankle is stature x 0.93 - 0.08 m.
+            let o =
+                AutoOptions { head_height_m: stature_m * NOSE_OVER_STATURE - ANKLE_HEIGHT_M, ..AutoOptions::default() };
+            calibrate::auto(&pts, w, h, &o)?
+        }
+    };
+    let json = serde_json::to_string_pretty(&cal)?;
+    std::fs::write(out, json + "\n").with_context(|| format!("writing {}", out.display()))?;
+    Ok(cal)
+}
+
+pub fn load_calibration(path: &Path) -> anyhow::Result<Calibration> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not a calibration file", path.display()))
+}
+
+/// Upright, whole people: nose and both ankles seen, the body taller than wide.
+fn head_feet(d: &Detected) -> Option<HeadFeet> {
+    let k = &d.keypoints;
+    let [n, la, ra] = [k[coco::NOSE], k[coco::L_ANKLE], k[coco::R_ANKLE]];
+    if n[2] < KEYPOINT_MIN || la[2] < KEYPOINT_MIN || ra[2] < KEYPOINT_MIN {
+        return None;
+    }
+    let feet = [f64::from(la[0] + ra[0]) / 2.0, f64::from(la[1] + ra[1]) / 2.0];
+    let head = [f64::from(n[0]), f64::from(n[1])];
+    let tall = feet[1] - head[1];
+    let wide = f64::from(d.bbox[2] - d.bbox[0]);
+    (tall > 2.0 * wide.max(1.0) && tall > 20.0).then_some(HeadFeet { head, feet })
+}
+
+fn head_feet_from_video(path: &Path, frames: usize, cfg: &PoseConfig) -> anyhow::Result<(Vec<HeadFeet>, u32, u32)> {
+    let mut model = PoseModel::from_env(2)?;
+    let mut reader = VideoReader::new(VideoInput::parse(&path.to_string_lossy()), VideoOptions::default());
+    let mut pts = Vec::new();
+    let (mut w, mut h) = (0, 0);
+    let mut n = 0;
+    while let Some(f) = reader.next_frame()? {
+        n += 1;
+        if n > frames {
+            break;
+        }
+        // Every other frame: people move little in 0.1 s, so neighbours add little.
+        if n % 2 == 0 {
+            continue;
+        }
+        (w, h) = (f.width, f.height);
+        pts.extend(model.detect(&f.rgb, f.width, f.height, cfg)?.iter().filter_map(head_feet));
+    }
+    if w == 0 {
+        bail!("{}: no frames", path.display());
+    }
+    tracing::info!(people = pts.len(), frames = n, "Standing people for calibration");
+    Ok((pts, w, h))
+}
+
+#[derive(Debug, Serialize)]
+pub struct DetectOut {
+    pub width: u32,
+    pub height: u32,
+    pub people: Vec<DetectPerson>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct DetectPerson {
+    pub score: f32,
+    pub bbox: [f32; 4],
+    pub keypoints: Vec<[f32; 3]>,
+}
+
+/// Pose on one image (any format ffmpeg reads).
+pub fn detect(image: &Path, cfg: &PoseConfig) -> anyhow::Result<DetectOut> {
+    let mut reader = VideoReader::new(VideoInput::File(image.to_path_buf()), VideoOptions::default());
+    let f = reader.next_frame()?.with_context(|| format!("{}: no image", image.display()))?;
+    let mut model = PoseModel::from_env(2)?;
+    let people = model
+        .detect(&f.rgb, f.width, f.height, cfg)?
+        .into_iter()
+        .map(|d| DetectPerson { score: d.score, bbox: d.bbox, keypoints: d.keypoints.to_vec() })
+        .collect();
+    Ok(DetectOut { width: f.width, height: f.height, people })
+}
+
+#[derive(Debug, Serialize)]
+pub struct BenchOut {
+    pub frames: u64,
+    pub fps: f64,
+    pub people_per_frame: f64,
+    pub stages_ms: Stages,
+}
+
+#[derive(Debug, Default, Serialize)]
+pub struct Stages {
+    pub decode: f64,
+    pub pose: f64,
+    pub track: f64,
+    pub publish: f64,
+}
+
+/// The whole per-frame path on a video: decode (ffmpeg child), pose, floor placement and
+/// tracking through `cal` (or the image plane scaled to metres-like units without one),
+/// and publishing's share (encoding the frame for the wire). Mean ms per frame per stage.
+pub fn bench(video: &Path, frames: u64, cfg: &PoseConfig, cal: Option<&Calibration>) -> anyhow::Result<BenchOut> {
+    let mut model = PoseModel::from_env(2)?;
+    let mut reader = VideoReader::new(VideoInput::parse(&video.to_string_lossy()), VideoOptions::default());
+    let mut tracker = Tracker::new(1.0, 1.0).with_scores(0.3, 0.15);
+    let (mut st, mut n, mut people) = (Stages::default(), 0u64, 0usize);
+    let start = Instant::now();
+    loop {
+        let t0 = Instant::now();
+        let Some(f) = reader.next_frame()? else { break };
+        let t1 = Instant::now();
+        let found = model.detect(&f.rgb, f.width, f.height, cfg)?;
+        let t2 = Instant::now();
+        let dets: Vec<Detection<f64>> = found
+            .iter()
+            .filter_map(|d| {
+                let k = &d.keypoints;
+                let (la, ra) = (k[coco::L_ANKLE], k[coco::R_ANKLE]);
+                let (u, v) = (f64::from(la[0] + ra[0]) / 2.0, f64::from(la[1] + ra[1]) / 2.0);
+                let pos_m = match cal {
+                    Some(c) => c.to_ground(u, v)?,
+                    None => [u / 100.0, v / 100.0],
+                };
+                Some(Detection { pos_m, score: f64::from(d.score), data: f64::from(d.score) })
+            })
+            .collect();
+        let tracked = tracker.update(f.pts_s, dets);
+        let t3 = Instant::now();
+        let frame = proto::DetectionFrame {
+            version: proto::VERSION,
+            source: proto::Source { kind: proto::SourceKind::Camera, id: "bench".into() },
+            seq: n,
+            stamp_ns: (f.pts_s * 1e9) as u64,
+            robot_pose: None,
+            people: tracked
+                .iter()
+                .map(|t| proto::Person {
+                    track: t.id,
+                    pos_map_m: [t.pos_m[0] as f32, t.pos_m[1] as f32],
+                    facing_rad: 0.0,
+                    facing_conf: 0.0,
+                    height_m: None,
+                    shoulder_m: None,
+                    hip_m: None,
+                    posture: proto::Posture::Unknown,
+                    mask: proto::MaskState::Unknown,
+                    conf: t.data.clamp(0.0, 1.0) as f32,
+                })
+                .collect(),
+        };
+        let bytes = proto::encode(&frame, proto::Format::Postcard);
+        std::hint::black_box(bytes);
+        let t4 = Instant::now();
+        let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
+        st.decode += ms(t0, t1);
+        st.pose += ms(t1, t2);
+        st.track += ms(t2, t3);
+        st.publish += ms(t3, t4);
+        people += found.len();
+        n += 1;
+        if n >= frames {
+            break;
+        }
+    }
+    let secs = start.elapsed().as_secs_f64();
+    let per = |x: f64| if n == 0 { 0.0 } else { x / n as f64 };
+    Ok(BenchOut {
+        frames: n,
+        fps: if secs > 0.0 { n as f64 / secs } else { 0.0 },
+        people_per_frame: per(people as f64),
+        stages_ms: Stages {
+            decode: per(st.decode),
+            pose: per(st.pose),
+            track: per(st.track),
+            publish: per(st.publish),
+        },
+    })
+}
