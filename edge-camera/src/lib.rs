@@ -210,7 +210,8 @@ async fn run_video(
         }
     });
     // MoveNet's keypoint scores run lower than the simulator's: a lower bar for confident.
-    let mut pipeline = Pipeline { model, tracker: Tracker::new(1.0, 1.0).with_scores(0.35, 0.15) };
+    let mut pipeline = Pipeline::new(model).within(site.grid);
+    pipeline.tracker = Tracker::new(1.0, 1.0).with_scores(0.35, 0.15);
     let source = Source { kind: SourceKind::Camera, id: config.id.clone() };
     let mut seq = 0u64;
     tracing::info!(camera = %config.id, %key, source = %src, "Video camera running");
@@ -328,7 +329,7 @@ impl Pipeline {
         let mut found = Vec::new();
         for k in keypoints {
             match locate::locate(&self.model, k) {
-                Ok((l, hint)) => found.push(Detection { pos_m: l.pos_m, data: (l, hint) }),
+                Ok((l, hint)) => found.push(Detection { pos_m: l.pos_m, score: l.conf, data: (l, hint) }),
                 Err(why) => unplaced(why),
             }
         }
@@ -338,7 +339,8 @@ impl Pipeline {
             let (estimate, hint) = tr.data;
             let seat =
                 *self.seats.entry(tr.id).and_modify(|s| s.update(hint, t_s)).or_insert_with(|| Seat::new(hint, t_s));
-            let mut person = to_person(Tracked { id: tr.id, pos_m: tr.pos_m, vel_mps: tr.vel_mps, data: estimate });
+            let mut person =
+                to_person(Tracked { id: tr.id, pos_m: tr.pos_m, vel_mps: tr.vel_mps, hits: tr.hits, data: estimate });
             match (seat.seated, seat.offset_m) {
                 (true, offset) => {
                     person.posture = Posture::Sitting;
