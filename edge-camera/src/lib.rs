@@ -169,7 +169,7 @@ async fn run_video(
     let pose_cfg = config.pose;
     let skipped = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
     let skipped_w = skipped.clone();
-    std::thread::spawn(move || {
+    let pose_thread = std::thread::spawn(move || {
         let mut model = match pose::PoseModel::from_env(2) {
             Ok(m) => m,
             Err(e) => {
@@ -250,7 +250,10 @@ async fn run_video(
         _ = shutdown => Ok(()),
         r = work => r,
     };
+    // The pose thread ends at its next frame; wait for it so no inference runs while the
+    // process tears ONNX Runtime down.
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let _ = tokio::task::spawn_blocking(move || pose_thread.join()).await;
     session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
     result
 }
