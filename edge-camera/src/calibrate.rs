@@ -21,6 +21,9 @@ use nalgebra::{DMatrix, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use site::{CameraConfig, CameraModel};
 
+/// A manual calibration pair: pixel (u, v) and floor (x_m, y_m).
+pub type PixelFloor = ([f64; 2], [f64; 2]);
+
 /// A standing person's top of head and ground point between the feet, pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HeadFeet {
@@ -313,7 +316,7 @@ pub fn auto(points: &[HeadFeet], width: u32, height: u32, o: &AutoOptions) -> Re
 /// A manual calibration from pixel/floor pairs ((u, v), (x_m, y_m)): the homography by
 /// normalised DLT, then focal length, tilt, height and the camera's floor pose from it
 /// (square pixels, principal point at the image centre, no roll).
-pub fn manual(pairs: &[([f64; 2], [f64; 2])], width: u32, height: u32) -> Result<Calibration, CalibError> {
+pub fn manual(pairs: &[PixelFloor], width: u32, height: u32) -> Result<Calibration, CalibError> {
     if pairs.len() < 4 {
         return Err(CalibError::TooFew { need: 4, have: pairs.len(), what: "pixel/floor pairs" });
     }
@@ -423,7 +426,7 @@ pub fn read_points_csv(text: &str) -> Result<Vec<HeadFeet>, String> {
 }
 
 /// Pixel/floor rows of a `u,v,x_m,y_m` CSV.
-pub fn read_pairs_csv(text: &str) -> Result<Vec<([f64; 2], [f64; 2])>, String> {
+pub fn read_pairs_csv(text: &str) -> Result<Vec<PixelFloor>, String> {
     let rows = csv_rows(text, &["u", "v", "x_m", "y_m"])?;
     Ok(rows.into_iter().map(|r| ([r[0], r[1]], [r[2], r[3]])).collect())
 }

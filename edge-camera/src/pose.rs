@@ -82,7 +82,7 @@ impl PoseConfig {
                 _ => return Err(format!("`{k}`: unknown (full, tiles, tile, score)")),
             }
         }
-        if c.input_w % 32 != 0 || c.tile_w % 32 != 0 {
+        if !c.input_w.is_multiple_of(32) || !c.tile_w.is_multiple_of(32) {
             return Err("input widths must be multiples of 32".into());
         }
         Ok(c)

@@ -23,7 +23,7 @@ pub fn assign(cost: &[Vec<f64>]) -> Vec<Option<usize>> {
     };
     // The solver wants rows <= columns: solve the transpose otherwise.
     let pairs: Vec<(usize, usize)> =
-        if n <= m { solve(n, m, &at) } else { solve(m, n, |r, c| at(c, r)).into_iter().map(|(c, r)| (r, c)).collect() };
+        if n <= m { solve(n, m, at) } else { solve(m, n, |r, c| at(c, r)).into_iter().map(|(c, r)| (r, c)).collect() };
     let mut out = vec![None; n];
     for (r, c) in pairs {
         if at(r, c) < FORBIDDEN {
