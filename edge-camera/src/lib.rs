@@ -37,6 +37,8 @@ pub struct Config {
     pub seed: Option<u64>,
     /// Pixel noise of the virtual camera.
     pub noise_px: f64,
+    /// The replay buffer's depth and an optional frame budget.
+    pub replay: node::ReplayArgs,
 }
 
 pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
@@ -54,7 +56,10 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let health = Health::new(keys::camera_process(&config.id));
     let _token = node::serve_health(&session, &site_id, health.clone()).await?;
     let key = keys::detections(&site_id, SourceKind::Camera, &config.id);
-    let publisher = node::publisher(&session, &key, CongestionControl::Block).await?;
+    // Block: a detection is never dropped on the sending side; the replay buffer covers
+    // what a dead link or router loses after it left.
+    let publisher =
+        node::replay_publisher(&session, &key, CongestionControl::Block, config.replay.replay_frames).await?;
     let seed = config.seed.unwrap_or(site.config.sim.seed);
     let mut world = World::new(&site, config.scenario.clone(), seed);
     let mut eye = VirtualCamera::new(model.clone(), config.noise_px, seed ^ fnv(&config.id));
@@ -66,6 +71,10 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     tracing::info!(camera = %config.id, %key, fps = cam_cfg.fps, "Camera running");
     let work = async {
         loop {
+            if config.replay.max_frames.is_some_and(|m| seq >= m) {
+                tracing::info!(frames = seq, "Frame budget spent; serving the replay buffer until stopped");
+                std::future::pending::<()>().await;
+            }
             config.clock.sleep_until(t).await;
             // A process that falls behind skips frames rather than drifting: counted.
             let (caught_up, skipped) = config.clock.catch_up(t, period_s);

@@ -20,6 +20,8 @@ struct Args {
     #[arg(long, default_value_t = 1.5)]
     noise_px: f64,
     #[command(flatten)]
+    replay: node::ReplayArgs,
+    #[command(flatten)]
     zenoh: node::ZenohArgs,
 }
 
@@ -37,6 +39,7 @@ async fn main() -> anyhow::Result<()> {
         scenario,
         seed: a.sim.seed,
         noise_px: a.noise_px,
+        replay: a.replay,
     };
     edge_camera::run(config, node::shutdown_signal()).await
 }

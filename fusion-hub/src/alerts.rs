@@ -11,14 +11,14 @@ pub enum Transition {
     Cleared { id: u64 },
 }
 
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 struct KeyState {
     raised: Option<u64>,
     below_since_ns: Option<u64>,
 }
 
 /// Hysteresis state for any number of keys (zones, hot-spot tiles).
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct AlertBook {
     keys: BTreeMap<String, KeyState>,
     next_id: u64,

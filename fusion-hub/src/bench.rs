@@ -94,6 +94,7 @@ async fn latency(site_dir: &std::path::Path, samples: usize) -> anyhow::Result<V
         out: None,
         clock: crate::ClockMode::Wall,
         record: None,
+        resilience: Default::default(),
     };
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let hub = tokio::spawn(crate::run(config, async move {

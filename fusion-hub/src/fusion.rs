@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use proto::{Person, Source};
 
 /// A person as the hub sees them, across sources.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct FusedTrack {
     pub id: u64,
     pub pos_m: [f64; 2],
@@ -30,7 +30,7 @@ pub struct FusedTrack {
     pub settled_m: [f64; 2],
 }
 
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Link {
     pub track: u64,
     pub at_ns: u64,
@@ -38,7 +38,7 @@ pub struct Link {
 }
 
 /// Association settings.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, serde::Serialize, serde::Deserialize)]
 pub struct FusionConfig {
     /// Observations farther than this from a track's prediction are someone else.
     pub gate_m: f64,
@@ -60,7 +60,7 @@ impl Default for FusionConfig {
     }
 }
 
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct Fusion {
     pub cfg: FusionConfig,
     tracks: Vec<FusedTrack>,

@@ -6,14 +6,18 @@ pub mod analytics;
 pub mod bench;
 pub mod foxglove;
 pub mod fusion;
+pub mod fuzz;
 pub mod grid;
 pub mod input;
+pub mod intake;
 pub mod kernel;
 pub mod plan;
 pub mod record;
 pub mod render;
 pub mod replay;
 mod serve;
+pub mod snapshot;
+pub mod soak;
 pub mod state;
 pub mod stats;
 pub mod windows;
@@ -41,4 +45,19 @@ pub struct Config {
     pub clock: ClockMode,
     /// Record every input, output and bus message to this MCAP file (`record.rs`).
     pub record: Option<PathBuf>,
+    /// Snapshots and per-source intake limits.
+    pub resilience: ResilienceArgs,
+}
+
+/// What keeps the hub's state through crashes and floods.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct ResilienceArgs {
+    /// Snapshot file: restored at start (a corrupt one is reported, counted and set
+    /// aside, and the hub starts clean), rewritten every `--snapshot-every-ms`.
+    #[arg(long)]
+    pub snapshot: Option<PathBuf>,
+    #[arg(long, default_value_t = 1000)]
+    pub snapshot_every_ms: u64,
+    #[command(flatten)]
+    pub intake: intake::IntakeArgs,
 }

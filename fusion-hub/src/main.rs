@@ -21,6 +21,8 @@ struct Args {
     #[arg(long)]
     record: Option<PathBuf>,
     #[command(flatten)]
+    resilience: fusion_hub::ResilienceArgs,
+    #[command(flatten)]
     zenoh: node::ZenohArgs,
     #[command(subcommand)]
     command: Option<Command>,
@@ -39,6 +41,19 @@ enum Command {
         min: Option<f32>,
         #[arg(long)]
         max: Option<f32>,
+    },
+    /// Sends hostile payloads on the detection keys at a live hub (reached through the
+    /// Zenoh flags before the command) and checks it refused and counted every one.
+    Fuzz {
+        #[arg(long, default_value_t = 1_000_000)]
+        count: u64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+    /// Runs the site at twice its load for a while, printing memory and latency.
+    Soak {
+        #[command(flatten)]
+        soak: fusion_hub::soak::SoakArgs,
     },
     /// Measures splat throughput, its memory-bound ceiling and loopback latency.
     Bench {
@@ -61,8 +76,14 @@ async fn main() -> anyhow::Result<()> {
     let a = Args::parse();
     match a.command {
         None => {
-            let config =
-                fusion_hub::Config { site_dir: a.site, zenoh: a.zenoh, out: a.out, clock: a.clock, record: a.record };
+            let config = fusion_hub::Config {
+                site_dir: a.site,
+                zenoh: a.zenoh,
+                out: a.out,
+                clock: a.clock,
+                record: a.record,
+                resilience: a.resilience,
+            };
             fusion_hub::run(config, node::shutdown_signal()).await
         }
         Some(Command::Render { heatmap, png, min, max }) => {
@@ -74,6 +95,15 @@ async fn main() -> anyhow::Result<()> {
             println!("{}", serde_json::to_string(&r)?);
             Ok(())
         }
+        Some(Command::Fuzz { count, seed }) => {
+            let site = site::Site::load(&a.site)?;
+            let session = a.zenoh.open(node::Role::Node).await?;
+            let r = fusion_hub::fuzz::fuzz(&session, &site, count, seed).await?;
+            println!("{}", serde_json::to_string_pretty(&r)?);
+            anyhow::ensure!(r.ok(), "the hub did not refuse and count every payload, or its heat moved");
+            Ok(())
+        }
+        Some(Command::Soak { soak }) => fusion_hub::soak::soak(&a.site, &soak).await.map(|_| ()),
         Some(Command::Bench { observations, samples, json }) => {
             let r = fusion_hub::bench::bench(&a.site, observations, samples).await?;
             if json {

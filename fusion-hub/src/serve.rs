@@ -12,8 +12,10 @@ use zenoh::bytes::Encoding;
 use zenoh::key_expr::KeyExpr;
 use zenoh::query::Query;
 
+use crate::intake::{self, Lanes};
 use crate::plan::Planner;
 use crate::record::{Event, Recorder};
+use crate::snapshot;
 use crate::state::{Family, HubState};
 use crate::{ClockMode, Config};
 
@@ -40,11 +42,10 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         Some(path) => Recorder::create(path, &site_id, config.clock)?,
         None => Recorder::off(),
     };
-    let hub: Shared = Arc::new(Mutex::new(Hub {
-        state: HubState::new(&site, config.clock),
-        planner: Planner::new(site.config.cleaning.clone()),
-        rec: rec.clone(),
-    }));
+    let mut state = HubState::new(&site, config.clock);
+    let restored = config.resilience.snapshot.as_ref().is_some_and(|path| restore_snapshot(path, &mut state, &health));
+    let hub: Shared =
+        Arc::new(Mutex::new(Hub { state, planner: Planner::new(site.config.cleaning.clone()), rec: rec.clone() }));
     let limits = Limits::default();
     let clock = config.clock;
     if clock == ClockMode::Wall {
@@ -57,22 +58,32 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         crate::record::record_bus(&session, &site_id, rec.clone()).await?;
     }
 
-    let detections =
-        session.declare_subscriber(keys::detections_any(&site_id)).await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    {
+    // Detections: replay-buffer recovery, per-source lanes (`intake.rs`).
+    let lanes = Lanes::new(config.resilience.intake.clone(), &site, health.clone());
+    let history = clock == ClockMode::Source || restored;
+    let _detections = intake::subscribe(&session, &site_id, lanes.clone(), health.clone(), history).await?;
+    let drain = {
         let (hub, health) = (hub.clone(), health.clone());
-        tokio::spawn(async move {
-            while let Ok(sample) = detections.recv_async().await {
-                let outcome = take_detection(&hub, &sample, clock, &limits);
-                // Counted once handled, so a reader of health sees its effect too.
-                if let Err((error, reason)) = outcome {
-                    tracing::warn!(key = %sample.key_expr(), %error, "Rejected detection frame");
-                    health.reject(reason);
-                }
-                health.frame_in();
+        tokio::spawn(lanes.clone().drain(move |sample| {
+            let outcome = take_detection(&hub, &sample, clock, &limits);
+            // Counted once handled, so a reader of health sees its effect too.
+            if let Err((error, reason)) = outcome {
+                tracing::debug!(key = %sample.key_expr(), %error, "Rejected detection frame");
+                health.reject(reason);
             }
-        });
-    }
+            health.frame_in();
+        }))
+    };
+    let snapshots = config.resilience.snapshot.clone().map(|path| {
+        let (hub, health) = (hub.clone(), health.clone());
+        let every = Duration::from_millis(config.resilience.snapshot_every_ms.max(50));
+        tokio::spawn(async move {
+            loop {
+                tokio::time::sleep(every).await;
+                write_snapshot(&path, &hub, &health).await;
+            }
+        })
+    });
 
     let progress =
         session.declare_subscriber(keys::progress_any(&site_id)).await.map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -182,6 +193,8 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                     health.set("fused_tracks_opened", h.state.fusion.opened());
                     health.set("late_frames", h.state.late_frames);
                     health.set("max_clock_skew_ms", (h.state.max_skew_s() * 1e3) as u64);
+                    health.set("frames_accepted", h.state.frames);
+                    health.set("intake_queued", lanes.queued());
                     let alerts = std::mem::take(&mut h.state.outbox);
                     for alert in &alerts {
                         h.rec.send(Event::Alert { key: alert_key.clone(), alert: alert.clone() });
@@ -211,6 +224,13 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
 
     shutdown.await;
     ticker.abort();
+    drain.abort();
+    if let Some(task) = snapshots {
+        task.abort();
+        if let Some(path) = &config.resilience.snapshot {
+            write_snapshot(path, &hub, &health).await;
+        }
+    }
     {
         // The outputs and the end of the recording are taken under one lock, so a replay
         // of the file ends in exactly the state the outputs show.
@@ -227,6 +247,51 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     }
     session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
+}
+
+/// Restores `state` from the snapshot at `path`. Anything wrong with the file is logged
+/// and counted, the file is set aside as `<path>.bad`, and the hub starts clean. Returns
+/// whether it restored.
+fn restore_snapshot(path: &std::path::Path, state: &mut HubState, health: &Health) -> bool {
+    let outcome = match snapshot::read(path) {
+        Ok(None) => {
+            tracing::info!(path = %path.display(), "No snapshot yet: starting clean");
+            return false;
+        }
+        Ok(Some(p)) => state.restore(p).map_err(|why| (why, "snapshot_mismatch")),
+        Err(e) => Err((e.to_string(), e.reason())),
+    };
+    match outcome {
+        Ok(()) => {
+            health.add("snapshot_restored", 1);
+            tracing::info!(path = %path.display(), frames = state.frames, sources = ?state.last_seqs(), "Restored from snapshot");
+            true
+        }
+        Err((why, reason)) => {
+            health.reject(reason);
+            let aside = path.with_extension("bad");
+            let moved = std::fs::rename(path, &aside).is_ok();
+            tracing::error!(path = %path.display(), error = %why, set_aside = moved, "Snapshot refused: starting clean");
+            false
+        }
+    }
+}
+
+/// Writes one snapshot of the state (cloned under the lock, written off it).
+async fn write_snapshot(path: &std::path::Path, hub: &Shared, health: &Arc<Health>) {
+    let persisted = lock(hub).state.persisted();
+    let path_w = path.to_path_buf();
+    match tokio::task::spawn_blocking(move || snapshot::write(&path_w, &persisted)).await {
+        Ok(Ok(bytes)) => {
+            health.add("snapshots_written", 1);
+            health.set("snapshot_bytes", bytes as u64);
+        }
+        Ok(Err(error)) => {
+            health.add("snapshot_write_errors", 1);
+            tracing::warn!(path = %path.display(), %error, "Snapshot not written");
+        }
+        Err(error) => tracing::warn!(%error, "Snapshot task failed"),
+    }
 }
 
 async fn declare(

@@ -48,13 +48,33 @@ impl Reject {
     }
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 struct SourceState {
     last_seq: u64,
     last_stamp_ns: u64,
     /// Hub time minus source stamp, at the least-delayed frame seen (learned per source,
     /// so skewed clocks are aligned rather than trusted).
     offset_ns: i128,
+}
+
+/// The part of `HubState` that frames build up: what a snapshot holds.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Persisted {
+    site_id: String,
+    cells: usize,
+    /// Whether the windows ran on the source clock.
+    clock: bool,
+    heat: Windows,
+    risk: Windows,
+    soil: Vec<f32>,
+    fusion: Fusion,
+    sources: BTreeMap<Source, SourceState>,
+    samples: Samples,
+    ticks: u64,
+    book: AlertBook,
+    frames: u64,
+    late_frames: u64,
+    now_ns: u64,
 }
 
 /// Which heat family a map belongs to.
@@ -358,6 +378,55 @@ impl HubState {
             }
         }
         Ok(())
+    }
+
+    /// What frames have built up, for a snapshot (the rest comes from the site file).
+    pub fn persisted(&self) -> Persisted {
+        Persisted {
+            site_id: self.site_id.clone(),
+            cells: self.geom.len(),
+            clock: self.clock == ClockMode::Source,
+            heat: self.heat.clone(),
+            risk: self.risk.clone(),
+            soil: self.soil.clone(),
+            fusion: self.fusion.clone(),
+            sources: self.sources.clone(),
+            samples: self.samples.clone(),
+            ticks: self.ticks,
+            book: self.book.clone(),
+            frames: self.frames,
+            late_frames: self.late_frames,
+            now_ns: self.now_ns,
+        }
+    }
+
+    /// Takes a snapshot's state back; refuses one made for another site, grid or clock.
+    pub fn restore(&mut self, p: Persisted) -> Result<(), String> {
+        if p.site_id != self.site_id || p.cells != self.geom.len() || p.soil.len() != self.geom.len() {
+            return Err(format!("snapshot is of site {} with {} cells, not this site's grid", p.site_id, p.cells));
+        }
+        if p.clock != (self.clock == ClockMode::Source) {
+            return Err("snapshot was taken on the other clock mode".into());
+        }
+        let cfg = self.fusion.cfg;
+        self.heat = p.heat;
+        self.risk = p.risk;
+        self.soil = p.soil;
+        self.fusion = p.fusion;
+        self.fusion.cfg = cfg;
+        self.sources = p.sources;
+        self.samples = p.samples;
+        self.ticks = p.ticks;
+        self.book = p.book;
+        self.frames = p.frames;
+        self.late_frames = p.late_frames;
+        self.now_ns = p.now_ns;
+        Ok(())
+    }
+
+    /// The last accepted sequence number of each source.
+    pub fn last_seqs(&self) -> BTreeMap<Source, u64> {
+        self.sources.iter().map(|(s, st)| (s.clone(), st.last_seq)).collect()
     }
 
     /// Largest clock offset between any source and the hub, seconds (health).

@@ -24,7 +24,7 @@ pub fn parse_posture(s: &str) -> Option<Posture> {
 }
 
 /// What one second looked like.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Sample {
     pub sec: u64,
     pub people: u32,
@@ -51,7 +51,7 @@ impl Sample {
 }
 
 /// Sums of samples: enough to give means, peaks and shares.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Aggregate {
     pub seconds: u32,
     pub people_sum: u64,
@@ -115,7 +115,7 @@ impl Aggregate {
 }
 
 /// Samples of the last `max_len_s` seconds, and the running aggregate of all of them.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct Samples {
     recent: VecDeque<Sample>,
     all: Aggregate,

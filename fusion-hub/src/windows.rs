@@ -9,7 +9,7 @@
 use std::collections::VecDeque;
 
 /// A named window: `1s`, `10s`, ... or `all` (`len_s` = None).
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct WindowSpec {
     pub name: String,
     pub len_s: Option<u32>,
@@ -26,7 +26,7 @@ impl WindowSpec {
 }
 
 /// Grids of `n` cells accumulated over several windows on one clock.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Windows {
     specs: Vec<WindowSpec>,
     /// Per window: the sum of the completed seconds it holds.

@@ -91,6 +91,7 @@ async fn start_hub(tag: &str) -> Running {
         out: Some(out.clone()),
         clock: fusion_hub::ClockMode::Source,
         record: None,
+        resilience: Default::default(),
     };
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let hub = tokio::spawn(fusion_hub::run(config, async move {

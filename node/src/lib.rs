@@ -3,11 +3,13 @@
 
 mod args;
 mod health;
+mod replay;
 mod time;
 mod wire;
 
 pub use args::{Role, SimArgs, ZenohArgs};
 pub use health::{serve_health, Health};
+pub use replay::{replay_publisher, ReplayArgs, HEARTBEAT};
 pub use time::{now_ns, shutdown_signal, Clock, SimClock, WallClock};
 pub use wire::{decode_bytes, format_of, publish, publisher, query_format, reply};
 

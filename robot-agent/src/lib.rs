@@ -34,6 +34,8 @@ pub struct Config {
     pub clock: SimClock,
     pub scenario: Scenario,
     pub seed: Option<u64>,
+    /// The replay buffer's depth and an optional frame budget.
+    pub replay: node::ReplayArgs,
 }
 
 /// The head camera's image size; its focal length follows from the site's field of view.
@@ -61,9 +63,13 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let _token = node::serve_health(&session, &site_id, health.clone()).await?;
     let det_key = keys::detections(&site_id, SourceKind::Robot, &config.id);
     let pose_key = keys::robot_pose(&site_id, &config.id);
-    let det_pub = node::publisher(&session, &det_key, CongestionControl::Block).await?;
+    let depth = config.replay.replay_frames;
+    // Block: detections are never dropped on the sending side; the replay buffer covers
+    // what a dead link or router loses after they left.
+    let det_pub = node::replay_publisher(&session, &det_key, CongestionControl::Block, depth).await?;
     // Poses are a state stream: a late one is worthless, so they may be dropped.
-    let pose_pub = node::publisher(&session, &pose_key, CongestionControl::Drop).await?;
+    // They still go through a replay buffer, so a subscriber can fetch the recent track.
+    let pose_pub = node::replay_publisher(&session, &pose_key, CongestionControl::Drop, depth).await?;
     // Alerts: the hub's are heard, the robot's own alarms go out on the same key.
     let alert_key = keys::alerts(&site_id);
     let alert_sub = session.declare_subscriber(&alert_key).await.map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -88,6 +94,10 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let (mut step_n, mut seq, mut odo_m) = (0u64, 0u64, 0.0f64);
     let work = async {
         loop {
+            if config.replay.max_frames.is_some_and(|m| seq >= m) {
+                tracing::info!(frames = seq, "Frame budget spent; serving the replay buffer until stopped");
+                std::future::pending::<()>().await;
+            }
             config.clock.sleep_until(t).await;
             odo_m += patrol.step(STEP_S, || health.add("unreachable_waypoints", 1));
             step_n += 1;

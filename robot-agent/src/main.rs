@@ -17,6 +17,8 @@ struct Args {
     #[command(flatten)]
     sim: node::SimArgs,
     #[command(flatten)]
+    replay: node::ReplayArgs,
+    #[command(flatten)]
     zenoh: node::ZenohArgs,
 }
 
@@ -33,6 +35,7 @@ async fn main() -> anyhow::Result<()> {
         clock: a.sim.clock(),
         scenario,
         seed: a.sim.seed,
+        replay: a.replay,
     };
     robot_agent::run(config, node::shutdown_signal()).await
 }

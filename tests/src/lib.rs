@@ -7,6 +7,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
+pub mod noloss;
+
 use proto::{Format, Limits, Validate};
 use serde::de::DeserializeOwned;
 
@@ -71,6 +73,30 @@ impl Proc {
     pub fn kill(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
+    }
+
+    /// Kills the process with SIGKILL (no chance to flush anything) and reaps it.
+    pub fn kill9(mut self) {
+        self.kill();
+    }
+
+    /// The process id (for `/proc` and signals).
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Starts `program` (a path, not a workspace binary) with `args`, logged as `name`.
+    pub fn start_cmd(name: &str, program: &str, args: &[&str]) -> Proc {
+        let log = std::env::temp_dir().join(format!("proxemap-test-{name}-{}.log", std::process::id()));
+        let err = std::fs::File::create(&log).expect("log file");
+        let child = Command::new(program)
+            .args(args)
+            .current_dir(root())
+            .stdout(Stdio::null())
+            .stderr(err)
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {name}: {e}"));
+        Proc { name: name.to_string(), child }
     }
 
     pub fn is_running(&mut self) -> bool {

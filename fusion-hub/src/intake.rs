@@ -1,0 +1,183 @@
+//! How detections reach the hub's state without loss and without one source starving
+//! the others.
+//!
+//! - An `AdvancedSubscriber` with history and heartbeat recovery: each source's frames are
+//!   delivered in sequence order, and a gap (a dead router or link) or a late start (a
+//!   restarted hub) is filled from that source's replay buffer (`node::replay_publisher`).
+//!   What cannot be recovered any more is counted as `frames_missed`.
+//! - One lane per source named in the site file, plus one shared lane for every other key:
+//!   each lane has a token-bucket rate limit (`rate_limited`) and a bounded queue
+//!   (`queue_full`), and the ingest task takes one frame from each lane in turn. A source
+//!   flooding its key only fills its own lane. So the number of lanes is bounded by the
+//!   site file, whatever keys a peer invents.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use node::Health;
+use proto::{keys, Source, SourceKind};
+use zenoh::sample::Sample;
+use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig, RecoveryConfig};
+
+/// Per-source limits of the intake.
+#[derive(Debug, Clone, clap::Args)]
+pub struct IntakeArgs {
+    /// Frames per second one source may send on average (its own fps is 5-20).
+    #[arg(long, default_value_t = 100.0)]
+    pub source_rate_hz: f64,
+    /// Frames one source may send in a burst: more than a full replay buffer (1200), so a
+    /// recovery after a cut is never rate-limited.
+    #[arg(long, default_value_t = 3000.0)]
+    pub source_burst: f64,
+    /// Frames waiting per source before more are refused.
+    #[arg(long, default_value_t = 4096)]
+    pub source_queue: usize,
+}
+
+impl Default for IntakeArgs {
+    fn default() -> Self {
+        IntakeArgs { source_rate_hz: 100.0, source_burst: 3000.0, source_queue: 4096 }
+    }
+}
+
+struct Lane {
+    queue: VecDeque<Sample>,
+    tokens: f64,
+    refilled: Instant,
+}
+
+/// The lanes between the subscriber callback and the ingest task.
+pub struct Lanes {
+    args: IntakeArgs,
+    site_id: String,
+    known: Vec<Source>,
+    lanes: Mutex<BTreeMap<String, Lane>>,
+    ready: tokio::sync::Notify,
+    health: Arc<Health>,
+}
+
+const OTHER: &str = "*other*";
+
+impl Lanes {
+    pub fn new(args: IntakeArgs, site: &site::Site, health: Arc<Health>) -> Arc<Lanes> {
+        let mut known: Vec<Source> =
+            site.config.cameras.iter().map(|c| Source { kind: SourceKind::Camera, id: c.id.clone() }).collect();
+        known.extend(site.config.robots.iter().map(|r| Source { kind: SourceKind::Robot, id: r.id.clone() }));
+        Arc::new(Lanes {
+            args,
+            site_id: site.id().to_string(),
+            known,
+            lanes: Mutex::new(BTreeMap::new()),
+            ready: tokio::sync::Notify::new(),
+            health,
+        })
+    }
+
+    fn lane_of(&self, key: &str) -> String {
+        match keys::parse_detections(&self.site_id, key) {
+            Some((kind, id)) if self.known.contains(&Source { kind, id: id.clone() }) => {
+                format!("{}/{id}", kind.as_str())
+            }
+            _ => OTHER.to_string(),
+        }
+    }
+
+    /// Called by the subscriber for every sample: never blocks, refuses what is over the
+    /// lane's rate or queue (counted).
+    pub fn offer(&self, sample: Sample) {
+        let name = self.lane_of(sample.key_expr().as_str());
+        let now = Instant::now();
+        let refused = {
+            let mut lanes = self.lanes.lock().unwrap_or_else(|p| p.into_inner());
+            let lane = lanes.entry(name).or_insert_with(|| Lane {
+                queue: VecDeque::new(),
+                tokens: self.args.source_burst,
+                refilled: now,
+            });
+            let dt = now.duration_since(lane.refilled).as_secs_f64();
+            lane.tokens = (lane.tokens + dt * self.args.source_rate_hz).min(self.args.source_burst);
+            lane.refilled = now;
+            if lane.tokens < 1.0 {
+                Some("rate_limited")
+            } else if lane.queue.len() >= self.args.source_queue {
+                Some("queue_full")
+            } else {
+                lane.tokens -= 1.0;
+                lane.queue.push_back(sample);
+                None
+            }
+        };
+        match refused {
+            Some(reason) => {
+                self.health.reject(reason);
+                self.health.frame_in();
+            }
+            None => self.ready.notify_one(),
+        }
+    }
+
+    /// One frame from each lane that has one, in lane order.
+    fn round(&self) -> Vec<Sample> {
+        let mut lanes = self.lanes.lock().unwrap_or_else(|p| p.into_inner());
+        lanes.values_mut().filter_map(|l| l.queue.pop_front()).collect()
+    }
+
+    /// Feeds `take` every queued frame, one lane after another, until shutdown (the
+    /// caller aborts the task).
+    pub async fn drain(self: Arc<Self>, mut take: impl FnMut(Sample)) {
+        loop {
+            let batch = self.round();
+            if batch.is_empty() {
+                self.ready.notified().await;
+                continue;
+            }
+            for s in batch {
+                take(s);
+            }
+            tokio::task::yield_now().await;
+        }
+    }
+
+    /// Frames waiting in every lane (a health gauge).
+    pub fn queued(&self) -> u64 {
+        let lanes = self.lanes.lock().unwrap_or_else(|p| p.into_inner());
+        lanes.values().map(|l| l.queue.len() as u64).sum()
+    }
+}
+
+/// Declares the detections subscriber: heartbeat recovery of gaps, misses counted, and
+/// with `history` also every source's replay buffer at start (and of sources that appear
+/// later).
+///
+/// History needs the hub to know where a source's old frames go in time: on the source
+/// clock their stamps say so; on the wall clock only a restored snapshot (which holds
+/// each source's clock offset) does. A fresh wall-clock hub would otherwise align a
+/// burst of minutes-old frames to the instant they arrived, so it takes no history.
+pub async fn subscribe(
+    session: &zenoh::Session,
+    site_id: &str,
+    lanes: Arc<Lanes>,
+    health: Arc<Health>,
+    history: bool,
+) -> anyhow::Result<zenoh_ext::AdvancedSubscriber<()>> {
+    let key = keys::detections_any(site_id);
+    let builder = session.declare_subscriber(&key).advanced();
+    let builder = if history { builder.history(HistoryConfig::default().detect_late_publishers()) } else { builder };
+    let sub = builder
+        .recovery(RecoveryConfig::default().heartbeat())
+        .query_timeout(Duration::from_secs(10))
+        .subscriber_detection()
+        .callback(move |s| lanes.offer(s))
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring advanced subscriber {key}: {e}"))?;
+    sub.sample_miss_listener()
+        .callback(move |miss| {
+            tracing::warn!(source = ?miss.source(), missed = miss.nb(), "Frames lost for good (not in the replay buffer)");
+            health.add("frames_missed", u64::from(miss.nb()));
+        })
+        .background()
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring the miss listener: {e}"))?;
+    Ok(sub)
+}

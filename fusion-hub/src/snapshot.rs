@@ -1,0 +1,192 @@
+//! The hub's on-disk snapshot: what frames have built up (`state::Persisted`), written
+//! periodically so a hub killed at any moment restarts where it was, and the sources'
+//! replay buffers fill in the frames since.
+//!
+//! File layout: the magic `PXMSNAP\0`, the format version (u32 LE), the payload's length
+//! (u64 LE) and CRC-32 (u32 LE), then the payload (postcard). It is written to a
+//! temporary file in the same directory, synced, and renamed over the old one, so a crash
+//! mid-write leaves the previous snapshot whole.
+
+use std::io::Write;
+use std::path::Path;
+
+use crate::state::Persisted;
+
+const MAGIC: &[u8; 8] = b"PXMSNAP\0";
+/// Bumped whenever `Persisted` changes shape; an older file is refused, not misread.
+pub const FORMAT_VERSION: u32 = 1;
+const HEADER: usize = 8 + 4 + 8 + 4;
+
+/// Why a snapshot could not be read; `reason()` names its health counter.
+#[derive(Debug, thiserror::Error)]
+pub enum SnapshotError {
+    #[error("reading {path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{0} is not a Proxemap snapshot (bad magic or too short)")]
+    NotASnapshot(String),
+    #[error("{path} has format version {found}, this hub reads {FORMAT_VERSION}")]
+    Version { path: String, found: u32 },
+    #[error("{path} is corrupt: {why}")]
+    Corrupt { path: String, why: String },
+}
+
+impl SnapshotError {
+    pub fn reason(&self) -> &'static str {
+        match self {
+            SnapshotError::Io { .. } => "snapshot_io",
+            SnapshotError::NotASnapshot(_) => "snapshot_not_a_snapshot",
+            SnapshotError::Version { .. } => "snapshot_version",
+            SnapshotError::Corrupt { .. } => "snapshot_corrupt",
+        }
+    }
+}
+
+/// Encodes `p` in the file layout above.
+pub fn encode(p: &Persisted) -> anyhow::Result<Vec<u8>> {
+    let payload = postcard::to_stdvec(p)?;
+    let mut out = Vec::with_capacity(HEADER + payload.len());
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+    out.extend_from_slice(&payload);
+    Ok(out)
+}
+
+/// Decodes a snapshot file's bytes; `path` only names it in errors.
+pub fn decode(bytes: &[u8], path: &str) -> Result<Persisted, SnapshotError> {
+    if bytes.len() < HEADER || &bytes[..8] != MAGIC {
+        return Err(SnapshotError::NotASnapshot(path.into()));
+    }
+    let u32_at = |k: usize| u32::from_le_bytes([bytes[k], bytes[k + 1], bytes[k + 2], bytes[k + 3]]);
+    let found = u32_at(8);
+    if found != FORMAT_VERSION {
+        return Err(SnapshotError::Version { path: path.into(), found });
+    }
+    let mut len = [0u8; 8];
+    len.copy_from_slice(&bytes[12..20]);
+    let len = u64::from_le_bytes(len);
+    let payload = &bytes[HEADER..];
+    let corrupt = |why: String| SnapshotError::Corrupt { path: path.into(), why };
+    if payload.len() as u64 != len {
+        return Err(corrupt(format!("payload is {} bytes, header says {len}", payload.len())));
+    }
+    let (want, got) = (u32_at(20), crc32fast::hash(payload));
+    if want != got {
+        return Err(corrupt(format!("checksum {got:08x}, header says {want:08x}")));
+    }
+    postcard::from_bytes(payload).map_err(|e| corrupt(format!("payload does not decode: {e}")))
+}
+
+/// Writes `p` to `path` atomically (temporary file, fsync, rename).
+pub fn write(path: &Path, p: &Persisted) -> anyhow::Result<usize> {
+    let bytes = encode(p)?;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)?;
+    }
+    let tmp = path.with_extension("tmp");
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(&bytes)?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)?;
+    Ok(bytes.len())
+}
+
+/// Reads the snapshot at `path`: `Ok(None)` when there is none yet.
+pub fn read(path: &Path) -> Result<Option<Persisted>, SnapshotError> {
+    let name = path.display().to_string();
+    match std::fs::read(path) {
+        Ok(bytes) => decode(&bytes, &name).map(Some),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(source) => Err(SnapshotError::Io { path: name, source }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::state::HubState;
+    use crate::ClockMode;
+    use proto::{DetectionFrame, MaskState, Person, Posture, Source, SourceKind};
+
+    fn site() -> site::Site {
+        site::Site::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt")).expect("site")
+    }
+
+    fn frame(seq: u64, x: f32) -> DetectionFrame {
+        DetectionFrame {
+            version: 1,
+            source: Source { kind: SourceKind::Camera, id: "cam-1".into() },
+            seq,
+            stamp_ns: 1_800_000_000_000_000_000 + seq * 100_000_000,
+            robot_pose: None,
+            people: vec![Person {
+                track: 1,
+                pos_map_m: [x, 5.0],
+                facing_rad: 0.3,
+                facing_conf: 0.8,
+                height_m: Some(1.7),
+                shoulder_m: None,
+                hip_m: None,
+                posture: Posture::Standing,
+                mask: MaskState::Unmasked,
+                conf: 0.9,
+            }],
+        }
+    }
+
+    /// A hub that snapshots halfway and is restored from that file ends bit-for-bit where
+    /// one that never stopped ends; every kind of damage to the file is a typed error.
+    #[test]
+    fn restore_continues_exactly_and_damage_is_refused() {
+        let site = site();
+        let src = Source { kind: SourceKind::Camera, id: "cam-1".into() };
+        let frames: Vec<DetectionFrame> = (1..=120).map(|k| frame(k, 3.0 + 0.05 * k as f32)).collect();
+        let mut straight = HubState::new(&site, ClockMode::Source);
+        for f in &frames {
+            straight.ingest(f, &src, 0).expect("accepted");
+        }
+        let mut first = HubState::new(&site, ClockMode::Source);
+        for f in &frames[..57] {
+            first.ingest(f, &src, 0).expect("accepted");
+        }
+        let path = std::env::temp_dir().join(format!("proxemap-snap-unit-{}.snap", std::process::id()));
+        write(&path, &first.persisted()).expect("written");
+        let mut second = HubState::new(&site, ClockMode::Source);
+        second.restore(read(&path).expect("readable").expect("present")).expect("restored");
+        // The replay buffer resends frames the snapshot already holds: refused, not doubled.
+        for f in &frames[50..] {
+            let r = second.ingest(f, &src, 0);
+            assert_eq!(r.is_ok(), f.seq > 57, "seq {}", f.seq);
+        }
+        for w in straight.window_names() {
+            assert_eq!(straight.heatmap(&w), second.heatmap(&w), "window {w}");
+        }
+        assert_eq!(straight.soil, second.soil);
+        assert_eq!(straight.frames, second.frames);
+
+        let good = std::fs::read(&path).expect("bytes");
+        let mut flipped = good.clone();
+        let mid = HEADER + (good.len() - HEADER) / 2;
+        flipped[mid] ^= 0x40;
+        let mut bad_version = good.clone();
+        bad_version[8] = 99;
+        // (bytes, expected reason)
+        let cases: [(&[u8], &str); 5] = [
+            (&flipped, "snapshot_corrupt"),
+            (&good[..good.len() - 3], "snapshot_corrupt"),
+            (&bad_version, "snapshot_version"),
+            (b"PXMSNAP", "snapshot_not_a_snapshot"),
+            (b"{\"json\": true, \"padding\": \"xxxxxxxxxxxx\"}", "snapshot_not_a_snapshot"),
+        ];
+        for (bytes, want) in cases {
+            assert_eq!(decode(bytes, "t").map(|_| ()).map_err(|e| e.reason()), Err(want));
+        }
+        let _ = std::fs::remove_file(&path);
+        // A snapshot of another clock mode is refused by the state itself.
+        let mut wall = HubState::new(&site, ClockMode::Wall);
+        assert!(wall.restore(first.persisted()).is_err());
+    }
+}

@@ -1,0 +1,204 @@
+//! Nothing is lost through faults (issue 8, part 3). Real processes and a real router:
+//! the deterministic simulated camera (cam-1, fixed seed, a fixed number of frames), the
+//! hub on the source clock, and faults made by the test. Each test records every frame
+//! the camera sent and checks that the hub accepted exactly that many (each once: the hub
+//! refuses a sequence number it has, and its count equals the frames sent) and that its
+//! heat equals the same frames replayed in order into a hub that saw no fault.
+
+use std::process::Command;
+use std::time::Duration;
+
+use proto::{keys, SourceKind};
+use tests::noloss::{
+    assert_same_heat, camera_args, counter, hub_health, hub_heatmaps, record, reference, rejected, start_hub,
+    wait_accepted, wait_recorded, SITE,
+};
+use tests::{bin, client, free_port, Proc};
+
+fn router(endpoints: &[String]) -> Proc {
+    let mut args = Vec::new();
+    for e in endpoints {
+        args.push("--listen");
+        args.push(e.as_str());
+    }
+    Proc::start("test-router", &args)
+}
+
+fn camera(router_ep: &str, frames: u64, epoch: &str) -> Proc {
+    let args = camera_args(router_ep, &frames.to_string(), epoch);
+    let a: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
+    Proc::start("edge-camera", &a)
+}
+
+/// The router is SIGKILLed mid-stream and restarted 5 s later on the same endpoint.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn router_killed_and_restarted_loses_no_frame() {
+    const N: u64 = 200; // 20 s at 10 fps
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let r = router(std::slice::from_ref(&ep));
+    let mut hub = start_hub(&ep, &[]);
+    let s = client(&ep).await;
+    hub_health(&s).await;
+    let (_rec_sub, rec) = record(&s, &keys::detections(SITE, SourceKind::Camera, "cam-1")).await;
+    let epoch = node::now_ns().to_string();
+    let mut cam = camera(&ep, N, &epoch);
+    wait_accepted(&s, 40, Duration::from_secs(60)).await;
+    r.kill9();
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    assert!(cam.is_running() && hub.is_running(), "a client exited without its router");
+    // Every client (hub, camera, this test's recorder) reconnects by itself.
+    let _r2 = router(std::slice::from_ref(&ep));
+    let stats = wait_accepted(&s, N, Duration::from_secs(90)).await;
+    wait_recorded(&rec, N, Duration::from_secs(30)).await;
+    // Let anything that would come twice arrive, then count again.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let again = wait_accepted(&s, N, Duration::from_secs(5)).await;
+    assert_eq!((stats.frames, again.frames), (N, N), "frames accepted by the hub");
+    let h = hub_health(&s).await;
+    assert_eq!(counter(&h, "frames_missed"), 0, "{h:?}");
+    let frames = std::mem::take(&mut rec.lock().expect("record").frames);
+    assert_same_heat(&hub_heatmaps(&s).await, &reference(&frames));
+    assert!(cam.stop() && hub.stop(), "processes did not exit cleanly");
+}
+
+/// The hub is SIGKILLed mid-stream and restarted on its snapshot; then it is restarted
+/// on a corrupted snapshot, which it must refuse (counted) and rebuild from the camera's
+/// replay buffer alone. Both times it ends with the fault-free heat.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn hub_sigkilled_restores_snapshot_plus_replay() {
+    const N: u64 = 150;
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let _r = router(std::slice::from_ref(&ep));
+    let snap = std::env::temp_dir().join(format!("proxemap-noloss-{}.snap", std::process::id()));
+    let _ = std::fs::remove_file(&snap);
+    let snap_s = snap.to_str().expect("utf-8").to_string();
+    let hub_args = ["--snapshot", snap_s.as_str(), "--snapshot-every-ms", "500"];
+    let hub = start_hub(&ep, &hub_args);
+    let s = client(&ep).await;
+    hub_health(&s).await;
+    let (_rec_sub, rec) = record(&s, &keys::detections(SITE, SourceKind::Camera, "cam-1")).await;
+    let epoch = node::now_ns().to_string();
+    let cam = camera(&ep, N, &epoch);
+    wait_accepted(&s, 50, Duration::from_secs(60)).await;
+    tokio::time::sleep(Duration::from_millis(700)).await;
+    hub.kill9();
+    assert!(snap.exists(), "no snapshot was written before the kill");
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let hub = start_hub(&ep, &hub_args);
+    let stats = wait_accepted(&s, N, Duration::from_secs(90)).await;
+    wait_recorded(&rec, N, Duration::from_secs(30)).await;
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let h = hub_health(&s).await;
+    assert_eq!(stats.frames, N);
+    assert_eq!(counter(&h, "snapshot_restored"), 1, "the restart did not use the snapshot: {h:?}");
+    // After restoring, the replay buffer resent frames the snapshot already held: each
+    // was refused, not counted twice.
+    assert!(rejected(&h, "stale_seq") > 0, "no replayed frame overlapped the snapshot: {h:?}");
+    assert!(h.frames_in < 2 * N, "the restarted hub saw {} frames for {N}", h.frames_in);
+    let frames = std::mem::take(&mut rec.lock().expect("record").frames);
+    let want = reference(&frames);
+    assert_same_heat(&hub_heatmaps(&s).await, &want);
+
+    // A corrupt snapshot: a clear error, counted, set aside; the hub starts clean and the
+    // replay buffer (1200 frames) still holds all of this camera's frames.
+    assert!(hub.stop(), "hub did not exit cleanly");
+    let mut bytes = std::fs::read(&snap).expect("snapshot");
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0xff;
+    std::fs::write(&snap, &bytes).expect("corrupt it");
+    let hub = start_hub(&ep, &hub_args);
+    wait_accepted(&s, N, Duration::from_secs(60)).await;
+    let h = hub_health(&s).await;
+    assert_eq!(rejected(&h, "snapshot_corrupt"), 1, "{h:?}");
+    assert_eq!(counter(&h, "snapshot_restored"), 0);
+    assert!(snap.with_extension("bad").exists(), "the corrupt snapshot was not set aside");
+    assert_same_heat(&hub_heatmaps(&s).await, &want);
+    assert!(cam.stop() && hub.stop(), "processes did not exit cleanly");
+    let _ = std::fs::remove_file(&snap);
+    let _ = std::fs::remove_file(snap.with_extension("bad"));
+}
+
+/// A network namespace with a veth pair to the root namespace, removed when dropped.
+struct Netns {
+    name: String,
+    host_if: String,
+}
+
+fn ip(args: &[&str]) {
+    let out = Command::new("ip").args(args).output().expect("the `ip` command (iproute2)");
+    assert!(out.status.success(), "ip {}: {}", args.join(" "), String::from_utf8_lossy(&out.stderr));
+}
+
+impl Netns {
+    /// `noloss<tag>` with `10.251.<k>.1` on the host side, `.2` inside.
+    fn new(tag: u32, k: u8) -> Netns {
+        let name = format!("noloss{tag}");
+        let host_if = format!("noloss{tag}h");
+        let ns_if = format!("noloss{tag}c");
+        let _ = Command::new("ip").args(["netns", "del", &name]).status();
+        let _ = Command::new("ip").args(["link", "del", &host_if]).status();
+        ip(&["netns", "add", &name]);
+        ip(&["link", "add", &host_if, "type", "veth", "peer", "name", &ns_if]);
+        ip(&["link", "set", &ns_if, "netns", &name]);
+        ip(&["addr", "add", &format!("10.251.{k}.1/30"), "dev", &host_if]);
+        ip(&["link", "set", &host_if, "up"]);
+        ip(&["netns", "exec", &name, "ip", "addr", "add", &format!("10.251.{k}.2/30"), "dev", &ns_if]);
+        ip(&["netns", "exec", &name, "ip", "link", "set", &ns_if, "up"]);
+        ip(&["netns", "exec", &name, "ip", "link", "set", "lo", "up"]);
+        Netns { name, host_if }
+    }
+
+    fn link(&self, up: bool) {
+        ip(&["link", "set", &self.host_if, if up { "up" } else { "down" }]);
+    }
+}
+
+impl Drop for Netns {
+    fn drop(&mut self) {
+        let _ = Command::new("ip").args(["link", "del", &self.host_if]).status();
+        let _ = Command::new("ip").args(["netns", "del", &self.name]).status();
+    }
+}
+
+/// cam-1 runs in its own network namespace; its link is down for 30 s mid-stream.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn camera_cut_off_30s_then_healed_loses_no_frame() {
+    const N: u64 = 450; // 45 s at 10 fps: 8 s before the cut, 30 s cut, 7 s after
+    let tag = std::process::id() % 100_000;
+    let k = (tag % 200) as u8 + 20;
+    let ns = Netns::new(tag, k);
+    let port = free_port();
+    let local = format!("tcp/127.0.0.1:{port}");
+    let over_veth = format!("tcp/10.251.{k}.1:{port}");
+    let _r = router(&[local.clone(), over_veth.clone()]);
+    let hub = start_hub(&local, &[]);
+    let s = client(&local).await;
+    hub_health(&s).await;
+    let (_rec_sub, rec) = record(&s, &keys::detections(SITE, SourceKind::Camera, "cam-1")).await;
+    let epoch = node::now_ns().to_string();
+    let cam_bin = bin("edge-camera");
+    let mut args = vec!["netns".to_string(), "exec".into(), ns.name.clone(), cam_bin.to_string_lossy().into_owned()];
+    args.extend(camera_args(&over_veth, &N.to_string(), &epoch));
+    let a: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
+    let mut cam = Proc::start_cmd("edge-camera-netns", "ip", &a);
+    wait_accepted(&s, 60, Duration::from_secs(60)).await;
+    ns.link(false);
+    let before = wait_accepted(&s, 0, Duration::from_secs(5)).await.frames;
+    tokio::time::sleep(Duration::from_secs(30)).await;
+    let during = wait_accepted(&s, 0, Duration::from_secs(5)).await.frames;
+    assert!(cam.is_running(), "the camera exited while cut off");
+    // The cut really cut: (almost) nothing arrived while the link was down.
+    assert!(during <= before + 20, "frames kept arriving through a downed link: {before} -> {during}");
+    ns.link(true);
+    let stats = wait_accepted(&s, N, Duration::from_secs(120)).await;
+    wait_recorded(&rec, N, Duration::from_secs(30)).await;
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    assert_eq!(wait_accepted(&s, N, Duration::from_secs(5)).await.frames, N);
+    assert_eq!(stats.frames, N);
+    let h = hub_health(&s).await;
+    assert_eq!(counter(&h, "frames_missed"), 0, "{h:?}");
+    let frames = std::mem::take(&mut rec.lock().expect("record").frames);
+    assert_same_heat(&hub_heatmaps(&s).await, &reference(&frames));
+    assert!(cam.stop(), "camera did not exit cleanly");
+    assert!(hub.stop(), "hub did not exit cleanly");
+}
