@@ -33,6 +33,8 @@ struct Args {
     #[arg(long, default_value = "full=256,tiles=2x1,tile=256")]
     pose: String,
     #[command(flatten)]
+    replay: node::ReplayArgs,
+    #[command(flatten)]
     zenoh: node::ZenohArgs,
 }
 
@@ -142,6 +144,7 @@ async fn main() -> anyhow::Result<()> {
                 video: a.video,
                 calibration: a.calibration,
                 pose: pose(&a.pose)?,
+                replay: a.replay,
             };
             edge_camera::run(config, node::shutdown_signal()).await?;
         }

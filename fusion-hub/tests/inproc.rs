@@ -92,6 +92,7 @@ async fn start_hub(tag: &str) -> Running {
         clock: fusion_hub::ClockMode::Source,
         record: None,
         http: None,
+        resilience: Default::default(),
     };
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let hub = tokio::spawn(fusion_hub::run(config, async move {
