@@ -3,8 +3,11 @@
 //! Built once from the occupancy map, so no planning happens per step; a plan is made once
 //! per leg. Shared by the crowd simulator (people) and the robots (bases).
 
-use std::cmp::Ordering;
-use std::collections::{BinaryHeap, VecDeque};
+pub mod astar;
+
+use std::collections::VecDeque;
+
+use astar::NEIGHBOURS;
 
 use site::{GridGeometry, OccupancyMap};
 
@@ -194,59 +197,10 @@ impl NavGrid {
         best.map(|(_, k)| k)
     }
 
-    /// 8-connected A* without corner cutting; costs in cells.
+    /// 8-connected A* without corner cutting over the walkable cells; costs in cells.
     fn astar(&self, s: usize, g: usize) -> Option<Vec<usize>> {
-        let w = self.geom.width as i64;
-        let h = self.geom.height as i64;
-        let (gi, gj) = (g as i64 % w, g as i64 / w);
-        let heuristic = |k: usize| {
-            let (dx, dy) = (((k as i64 % w) - gi).abs(), ((k as i64 / w) - gj).abs());
-            let (lo, hi) = (dx.min(dy) as f64, dx.max(dy) as f64);
-            hi - lo + lo * std::f64::consts::SQRT_2
-        };
-        let mut cost = vec![f64::INFINITY; self.walk.len()];
-        let mut came = vec![usize::MAX; self.walk.len()];
-        let mut open = BinaryHeap::new();
-        cost[s] = 0.0;
-        open.push(Open { f: heuristic(s), k: s });
-        while let Some(Open { k, f }) = open.pop() {
-            if k == g {
-                let mut path = vec![g];
-                let mut c = g;
-                while c != s {
-                    c = came[c];
-                    path.push(c);
-                }
-                path.reverse();
-                return Some(path);
-            }
-            if f > cost[k] + heuristic(k) + 1e-9 {
-                continue;
-            }
-            let (i, j) = (k as i64 % w, k as i64 / w);
-            for (di, dj) in NEIGHBOURS {
-                let (ni, nj) = (i + di, j + dj);
-                if ni < 0 || nj < 0 || ni >= w || nj >= h {
-                    continue;
-                }
-                let n = (nj * w + ni) as usize;
-                if !self.walk[n] {
-                    continue;
-                }
-                let diagonal = di != 0 && dj != 0;
-                if diagonal && !(self.walk[(j * w + ni) as usize] && self.walk[(nj * w + i) as usize]) {
-                    continue;
-                }
-                let step = if diagonal { std::f64::consts::SQRT_2 } else { 1.0 };
-                let c = cost[k] + step;
-                if c < cost[n] {
-                    cost[n] = c;
-                    came[n] = k;
-                    open.push(Open { f: c + heuristic(n), k: n });
-                }
-            }
-        }
-        None
+        let mut scratch = astar::Scratch::new(self.walk.len());
+        astar::astar(&mut scratch, self.geom.width, self.geom.height, |k| self.walk[k], s, g, f64::INFINITY)
     }
 
     /// The cells of the largest 8-connected walkable area, in index order.
@@ -283,30 +237,6 @@ impl NavGrid {
         }
         best.sort_unstable();
         best
-    }
-}
-
-const NEIGHBOURS: [(i64, i64); 8] = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)];
-
-/// An open-list entry; the heap pops the lowest `f`, ties by lowest cell index, so the
-/// search order never depends on anything but the grid.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Open {
-    f: f64,
-    k: usize,
-}
-
-impl Eq for Open {}
-
-impl Ord for Open {
-    fn cmp(&self, other: &Self) -> Ordering {
-        other.f.total_cmp(&self.f).then_with(|| other.k.cmp(&self.k))
-    }
-}
-
-impl PartialOrd for Open {
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
     }
 }
 

@@ -2,43 +2,15 @@
 //! over the floor cells without cutting corners, string pulled with the exact segment
 //! test, so every leg provably stays on free floor.
 //!
-//! Not `nav::NavGrid`: it plans for bodies on an inflated grid and snaps its ends to
-//! the nearest walkable cell with an unchecked leg. Tried first on the demo site, 85% of
-//! its paths between needy cells either left the free cells or were not found.
+//! The search itself is `nav::astar`, shared with `nav::NavGrid`; not `NavGrid::plan`,
+//! which plans for bodies on an inflated grid and snaps its ends to the nearest walkable
+//! cell with an unchecked leg (tried first on the demo site, 85% of its paths between
+//! needy cells either left the free cells or were not found).
 
-use std::cmp::Ordering;
-use std::collections::BinaryHeap;
+use nav::astar::astar;
+pub(crate) use nav::astar::Scratch;
 
 use crate::floor::{Floor, RouteKind};
-
-/// A* buffers kept between searches, so a plan's many transits allocate once; only the
-/// cells a search touched are reset.
-pub(crate) struct Scratch {
-    cost: Vec<f64>,
-    came: Vec<usize>,
-    touched: Vec<usize>,
-    open: BinaryHeap<Open>,
-}
-
-impl Scratch {
-    pub(crate) fn new(cells: usize) -> Scratch {
-        Scratch {
-            cost: vec![f64::INFINITY; cells],
-            came: vec![usize::MAX; cells],
-            touched: Vec::new(),
-            open: BinaryHeap::new(),
-        }
-    }
-
-    fn reset(&mut self) {
-        for &k in &self.touched {
-            self.cost[k] = f64::INFINITY;
-            self.came[k] = usize::MAX;
-        }
-        self.touched.clear();
-        self.open.clear();
-    }
-}
 
 impl Floor {
     /// A transit from `from` to `to` on the floor: the waypoints after `from`, ending
@@ -81,97 +53,14 @@ impl Floor {
     }
 
     /// The floor cells of a shortest 8-connected path without corner cutting, both ends
-    /// included.
+    /// included: `nav`'s A* over the floor mask.
     fn astar(&self, s: &mut Scratch, from: [f64; 2], to: [f64; 2], max_cells: f64) -> Option<Vec<usize>> {
         let on_floor = |p: [f64; 2]| self.cell_of(p).filter(|&(i, j)| self.is_floor(i, j));
         let (si, sj) = on_floor(from)?;
         let (gi, gj) = on_floor(to)?;
         let g = self.grid();
         let floor = self.mask();
-        let (start, goal) = (g.index(si, sj), g.index(gi, gj));
-        let (w, h) = (i64::from(g.width), i64::from(g.height));
-        let heuristic = |k: usize| {
-            let di = (k as i64 % w - i64::from(gi)).abs();
-            let dj = (k as i64 / w - i64::from(gj)).abs();
-            let (lo, hi) = (di.min(dj) as f64, di.max(dj) as f64);
-            hi - lo + lo * std::f64::consts::SQRT_2
-        };
-        s.reset();
-        s.cost[start] = 0.0;
-        s.touched.push(start);
-        s.open.push(Open { f: heuristic(start), k: start });
-        let mut found = false;
-        while let Some(Open { f, k }) = s.open.pop() {
-            if k == goal {
-                found = true;
-                break;
-            }
-            if f > max_cells {
-                break;
-            }
-            if f > s.cost[k] + heuristic(k) + 1e-9 {
-                continue;
-            }
-            let (i, j) = (k as i64 % w, k as i64 / w);
-            for (di, dj) in NEIGHBOURS {
-                let (ni, nj) = (i + di, j + dj);
-                if ni < 0 || nj < 0 || ni >= w || nj >= h {
-                    continue;
-                }
-                let n = (nj * w + ni) as usize;
-                if !floor[n] {
-                    continue;
-                }
-                let diagonal = di != 0 && dj != 0;
-                if diagonal && !(floor[(j * w + ni) as usize] && floor[(nj * w + i) as usize]) {
-                    continue;
-                }
-                let c = s.cost[k] + if diagonal { std::f64::consts::SQRT_2 } else { 1.0 };
-                if c < s.cost[n] {
-                    if s.cost[n].is_infinite() {
-                        s.touched.push(n);
-                    }
-                    s.cost[n] = c;
-                    s.came[n] = k;
-                    s.open.push(Open { f: c + heuristic(n), k: n });
-                }
-            }
-        }
-        if !found {
-            return None;
-        }
-        let mut cells = vec![goal];
-        let mut c = goal;
-        while c != start {
-            c = s.came[c];
-            cells.push(c);
-        }
-        cells.reverse();
-        Some(cells)
-    }
-}
-
-const NEIGHBOURS: [(i64, i64); 8] = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)];
-
-/// An open-list entry: lowest `f` first, ties by lowest cell index, so the search never
-/// depends on anything but the grid.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Open {
-    f: f64,
-    k: usize,
-}
-
-impl Eq for Open {}
-
-impl Ord for Open {
-    fn cmp(&self, other: &Self) -> Ordering {
-        other.f.total_cmp(&self.f).then_with(|| other.k.cmp(&self.k))
-    }
-}
-
-impl PartialOrd for Open {
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
+        astar(s, g.width, g.height, |k| floor[k], g.index(si, sj), g.index(gi, gj), max_cells)
     }
 }
 
