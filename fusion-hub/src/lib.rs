@@ -4,6 +4,7 @@
 pub mod alerts;
 pub mod analytics;
 pub mod bench;
+mod cleaning;
 pub mod fusion;
 pub mod grid;
 pub mod kernel;

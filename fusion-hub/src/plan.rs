@@ -1,214 +1,443 @@
-//! Cleaning plans: dwell in proportion to soiling (the hottest cell gets the uniform
-//! per-cell time), zig-zag over the needy free cells, the work split among live cleaners,
-//! each plan a lease on its cells.
+//! Cleaning plans from the soiling map with the `planner` crate: the outstanding needy
+//! cells split among the live cleaners so their makespans balance (each one's position
+//! and travel counted), each plan a lease on its sprayed cells, revised plans when a
+//! cleaner is lost or a new hot spot appears, and progress (deduplicated) closing the loop.
+//!
+//! Invariant: a cell is in at most one lease. Every split starts from the leases it
+//! replaces released, and `planner::split` gives each cell to one cleaner.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, BTreeSet};
 
-use proto::{CleaningPlan, PlanRequest, PlanStep, Progress};
-use site::CleaningConfig;
+use planner::{demand, split, Cleaner, DoseModel, Floor, Plan};
+use proto::{CleaningPlan, PlanRequest, Progress};
+use site::{CleaningConfig, PlannerKind, Site};
 
 use crate::state::HubState;
 
-#[derive(Debug, Clone)]
-struct Lease {
-    cleaner: String,
-    until_ns: u64,
+/// Progress sequence numbers remembered per cleaner for deduplication.
+const SEEN_SEQS: usize = 4096;
+
+/// The base assumed for a cleaner that is not in `site.toml`: the robot paper's.
+fn unknown_base(cfg: &CleaningConfig) -> DoseModel {
+    let d = DoseModel::default();
+    DoseModel { turn_s_per_90: cfg.turn_s_per_90, ..DoseModel::new(cfg, d.max_speed_mps, d.accel_mps2) }
 }
 
-/// Leases, and what the cleaners have reported doing.
-#[derive(Debug, Default)]
+/// One cleaner's lease: the cells it is to spray, until it stops reporting.
+#[derive(Debug, Clone)]
+struct Lease {
+    plan: CleaningPlan,
+    /// Sprayed cells not yet reported done.
+    cells: BTreeSet<usize>,
+    until_ns: u64,
+    /// Whether its cleaner has reported progress on it.
+    started: bool,
+}
+
+/// Leases, cleaner positions, deduplicated progress and what cleaning has done.
 pub struct Planner {
     cfg: CleaningConfig,
-    leases: HashMap<usize, Lease>,
+    floor: Floor,
+    models: BTreeMap<String, DoseModel>,
+    positions: BTreeMap<String, [f64; 2]>,
+    leases: BTreeMap<String, Lease>,
     next_plan_id: u64,
+    /// Needy cells at the last split: newer ones make a new hot spot.
+    known: Vec<bool>,
+    seen: BTreeMap<String, BTreeSet<u64>>,
+    /// Cleaners reporting work without a lease.
+    orphans: BTreeSet<String>,
     /// Latest (litres, seconds, cells) reported per (cleaner, plan).
-    reported: BTreeMap<(String, u64), (f64, f64, u64)>,
+    reported: BTreeMap<(String, u64), (f64, f64, u32)>,
+    /// Times each cell was reported cleaned.
+    clean_count: Vec<u32>,
+    /// Soiling removed by cleaning, per cell: soil + cleared is all the dwell seen.
+    cleared: Vec<f32>,
+    /// Revised plans for cleaners that did not ask, to publish on their plan keys.
+    pub outbox: Vec<CleaningPlan>,
     pub cells_cleaned: u64,
+    pub duplicates: u64,
+    pub revisions: u64,
+    /// Cleanings of a cell that had been cleaned before and was needy again.
+    pub recurrences: u64,
 }
 
 /// Totals over every cleaner and plan.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct CleaningTotals {
     pub cells_cleaned: u64,
     pub cleaning_time_s: f64,
     pub liquid_l: f64,
     pub plans: u64,
+    pub revised_plans: u64,
+    pub duplicate_progress: u64,
+    /// Distinct cells cleaned more than once: heat that keeps coming back.
+    pub recurring_cells: u64,
+    pub recurrences: u64,
+    /// The cells cleaned most often, as (i, j, times), most first, at most five.
+    pub most_cleaned: Vec<[u32; 3]>,
+}
+
+/// Why the live plans are being revised.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Revision {
+    /// A cleaner lost its liveliness or let its lease time out.
+    CleanerLost,
+    /// New needy cells outside every plan.
+    HotSpot,
+    /// A cleaner reports cleaning without holding a lease (it resumed a plan after a
+    /// restart that its lease did not survive).
+    CleanerJoined,
 }
 
 impl Planner {
-    pub fn new(cfg: CleaningConfig) -> Planner {
-        Planner { cfg, next_plan_id: 1, ..Default::default() }
+    pub fn new(site: &Site) -> Planner {
+        let cfg = site.config.cleaning.clone();
+        let models = site.config.cleaners.iter().map(|c| (c.id.clone(), DoseModel::for_cleaner(&cfg, c))).collect();
+        let positions = site.config.cleaners.iter().map(|c| (c.id.clone(), c.start)).collect();
+        let n = site.grid.len();
+        Planner {
+            cfg,
+            floor: Floor::of_site(site),
+            models,
+            positions,
+            leases: BTreeMap::new(),
+            next_plan_id: 1,
+            known: vec![false; n],
+            seen: BTreeMap::new(),
+            orphans: BTreeSet::new(),
+            reported: BTreeMap::new(),
+            clean_count: vec![0; n],
+            cleared: vec![0.0; n],
+            outbox: Vec::new(),
+            cells_cleaned: 0,
+            duplicates: 0,
+            revisions: 0,
+            recurrences: 0,
+        }
     }
 
-    /// Drops expired leases and the previous leases of `cleaner`, which is asking again.
-    fn release(&mut self, now_ns: u64, cleaner: &str) {
-        self.leases.retain(|_, l| l.until_ns > now_ns && l.cleaner != cleaner);
+    pub fn floor(&self) -> &Floor {
+        &self.floor
     }
 
-    /// The cleaners that hold a live lease.
-    fn busy(&self) -> Vec<&str> {
-        let mut v: Vec<&str> = self.leases.values().map(|l| l.cleaner.as_str()).collect();
-        v.sort_unstable();
-        v.dedup();
-        v
+    /// The dose model of `cleaner`'s base.
+    pub fn model(&self, cleaner: &str) -> DoseModel {
+        self.models.get(cleaner).copied().unwrap_or_else(|| unknown_base(&self.cfg))
     }
 
-    /// Makes `req.cleaner`'s next plan. `live` lists the cleaners whose liveliness token
-    /// is up; the unleased work is split evenly among the idle ones and the requester
-    /// gets the band nearest to it.
-    pub fn plan(&mut self, state: &HubState, req: &PlanRequest, live: &[String], speed_mps: f64) -> CleaningPlan {
+    /// Every bit of dwell the hub has seen: the soiling plus what cleaning removed.
+    pub fn total_heat(&self, state: &HubState) -> Vec<f64> {
+        state.soil.iter().zip(&self.cleared).map(|(s, c)| f64::from(*s) + f64::from(*c)).collect()
+    }
+
+    /// Spray seconds each floor cell needs now by the paper's rule; cells under
+    /// `min_soil` need nothing yet.
+    fn need(&self, state: &HubState) -> Vec<f64> {
+        let heat: Vec<f64> =
+            state.soil.iter().map(|&s| if f64::from(s) >= self.cfg.min_soil { f64::from(s) } else { 0.0 }).collect();
+        let model = self.models.values().next().copied().unwrap_or_else(|| unknown_base(&self.cfg));
+        // Soil is finite and non-negative by construction; an error leaves nothing to do.
+        demand(&self.floor, &model, &heat).unwrap_or_else(|_| vec![0.0; heat.len()])
+    }
+
+    /// The cleaner holding each leased cell.
+    pub fn owners(&self) -> BTreeMap<usize, Vec<String>> {
+        let mut out: BTreeMap<usize, Vec<String>> = BTreeMap::new();
+        for (c, l) in &self.leases {
+            for &k in &l.cells {
+                out.entry(k).or_default().push(c.clone());
+            }
+        }
+        out
+    }
+
+    /// The plan `cleaner` holds now, if any.
+    pub fn lease_of(&self, cleaner: &str) -> Option<&CleaningPlan> {
+        self.leases.get(cleaner).map(|l| &l.plan)
+    }
+
+    /// Drops the leases of cleaners not in `live` and those timed out; true if any went.
+    fn drop_lost(&mut self, now_ns: u64, live: &[String]) -> bool {
+        let before = self.leases.len();
+        self.leases.retain(|c, l| l.until_ns > now_ns && live.contains(c));
+        self.leases.len() != before
+    }
+
+    /// Makes `req.cleaner`'s next plan. A plan it was given in someone else's split and
+    /// has not started is handed over as it is; otherwise it is idle, its old lease is
+    /// released, and the outstanding work, the other live cleaners' unfinished cells
+    /// included, is split anew among the live cleaners (the others' changed plans go to
+    /// `outbox`).
+    pub fn plan(&mut self, state: &HubState, req: &PlanRequest, live: &[String]) -> CleaningPlan {
         let now = state.now_ns;
-        self.release(now, &req.cleaner);
-        let g = state.geom;
-        let max_soil = state.soil.iter().zip(&state.free).filter(|(_, f)| **f).map(|(s, _)| *s).fold(0.0f32, f32::max);
-        let dwell = |k: usize| -> Option<f32> {
-            let s = state.soil[k];
-            let needy = state.free[k]
-                && max_soil > 0.0
-                && f64::from(s) >= self.cfg.min_soil
-                && f64::from(s / max_soil) >= self.cfg.min_heat_fraction;
-            needy.then(|| (self.cfg.uniform_cell_s as f32) * s / max_soil)
+        if let Some(p) = req.pos_map_m {
+            self.positions.insert(req.cleaner.clone(), [f64::from(p[0]), f64::from(p[1])]);
+        }
+        let mut who: Vec<String> = live.to_vec();
+        who.push(req.cleaner.clone());
+        who.sort();
+        who.dedup();
+        self.drop_lost(now, &who);
+        let lease_ns = (self.cfg.lease_s * 1e9) as u64;
+        if let Some(l) = self.leases.get_mut(&req.cleaner).filter(|l| !l.started) {
+            l.until_ns = now + lease_ns;
+            return l.plan.clone();
+        }
+        self.leases.remove(&req.cleaner);
+        self.orphans.remove(&req.cleaner);
+        let mut plans = self.resplit(state, &who);
+        let mine = match plans.remove(&req.cleaner) {
+            Some(p) => p,
+            None => self.empty_plan(&req.cleaner, now),
         };
-        // Work per row: spray time plus the time to cross the cell.
-        let cross_s = (g.resolution_m / speed_mps.max(1e-3)) as f32;
-        let rows: Vec<f32> = (0..g.height)
-            .map(|j| {
-                (0..g.width)
-                    .map(|i| g.index(i, j))
-                    .filter(|k| !self.leases.contains_key(k))
-                    .filter_map(|k| dwell(k).map(|d| d + cross_s))
-                    .sum()
-            })
-            .collect();
-        let busy = self.busy();
-        let mut idle: Vec<&str> = live.iter().map(String::as_str).filter(|c| !busy.contains(c)).collect();
-        if !idle.contains(&req.cleaner.as_str()) {
-            idle.push(&req.cleaner);
+        self.revisions += plans.len() as u64;
+        self.outbox.extend(plans.into_values());
+        mine
+    }
+
+    /// Revises the live plans when something material changed: a lease holder lost, or
+    /// needy cells outside every plan worth `replan_new_work_s`. Changed plans go to
+    /// `outbox`.
+    pub fn revise(&mut self, state: &HubState, live: &[String]) -> Option<Revision> {
+        let lost = self.drop_lost(state.now_ns, live);
+        self.orphans.retain(|c| live.contains(c));
+        let why = if lost {
+            Revision::CleanerLost
+        } else if !self.orphans.is_empty() {
+            self.orphans.clear();
+            Revision::CleanerJoined
+        } else if !self.leases.is_empty() {
+            let need = self.need(state);
+            let leased = self.owners();
+            let fresh: f64 =
+                (0..need.len()).filter(|&k| !self.known[k] && !leased.contains_key(&k)).map(|k| need[k]).sum();
+            if fresh < self.cfg.replan_new_work_s {
+                return None;
+            }
+            Revision::HotSpot
+        } else {
+            return None;
+        };
+        let mut who = live.to_vec();
+        who.sort();
+        who.dedup();
+        if !who.is_empty() {
+            let plans = self.resplit(state, &who);
+            self.revisions += plans.len() as u64;
+            self.outbox.extend(plans.into_values());
         }
-        let bands = split_rows(&rows, idle.len());
-        let pos = req.pos_map_m.map(|p| [f64::from(p[0]), f64::from(p[1])]).unwrap_or(g.centre(0, 0));
-        let row_y = |j: u32| g.centre(0, j)[1];
-        let band = bands
-            .iter()
-            .filter(|(a, b)| a < b)
-            .min_by(|x, y| {
-                let d = |&(a, b): &(u32, u32)| (pos[1] - (row_y(a) + row_y(b - 1)) / 2.0).abs();
-                d(x).total_cmp(&d(y))
-            })
-            .copied()
-            .unwrap_or((0, 0));
-        // Zig-zag from the band's end nearest to the cleaner.
-        let mut order: Vec<u32> = (band.0..band.1).collect();
-        if (pos[1] - row_y(band.1.saturating_sub(1))).abs() < (pos[1] - row_y(band.0)).abs() {
-            order.reverse();
+        Some(why)
+    }
+
+    /// Releases the leases of `who`, splits all the work no one else holds among them,
+    /// and leases each its part, cut to `max_plan_s`. Returns the plans that changed:
+    /// a cleaner whose cells are the same keeps its lease and plan.
+    fn resplit(&mut self, state: &HubState, who: &[String]) -> BTreeMap<String, CleaningPlan> {
+        let now = state.now_ns;
+        let g = state.geom;
+        let old: BTreeMap<String, Lease> = who.iter().filter_map(|c| self.leases.remove(c).map(|l| (c.clone(), l))).collect();
+        let mut need = self.need(state);
+        for (k, n) in need.iter().enumerate() {
+            self.known[k] = *n > 0.0;
         }
-        let mut left_to_right = (pos[0] - g.centre(0, 0)[0]).abs() <= (pos[0] - g.centre(g.width - 1, 0)[0]).abs();
-        let until_ns = now + (self.cfg.lease_s * 1e9) as u64;
-        let mut steps: Vec<PlanStep> = Vec::new();
-        // Plans are kept short so that the next pull follows the soiling as it is then.
-        let (mut plan_s, mut at) = (0.0f64, pos);
-        'rows: for j in order {
-            let cols: Vec<u32> = if left_to_right { (0..g.width).collect() } else { (0..g.width).rev().collect() };
-            let before = steps.len();
-            for i in cols {
-                let k = g.index(i, j);
-                if self.leases.contains_key(&k) {
+        // Cells still leased (to cleaners outside `who`) are not anyone else's.
+        for l in self.leases.values() {
+            for &k in &l.cells {
+                need[k] = 0.0;
+            }
+        }
+        let made = self.make(&need, who);
+        let mut out = BTreeMap::new();
+        for (c, p) in who.iter().zip(made) {
+            let p = self.cut(c, p);
+            let cells: BTreeSet<usize> =
+                p.steps.iter().filter(|s| s.spray).map(|s| g.index(s.cell[0], s.cell[1])).collect();
+            match old.get(c) {
+                Some(l) if l.cells == cells => {
+                    self.leases.insert(c.clone(), l.clone());
                     continue;
                 }
-                if let Some(d) = dwell(k) {
-                    let [x, y] = g.centre(i, j);
-                    plan_s += (x - at[0]).hypot(y - at[1]) / speed_mps.max(1e-3) + f64::from(d);
-                    at = [x, y];
-                    if plan_s > self.cfg.max_plan_s && !steps.is_empty() {
-                        break 'rows;
+                Some(_) if cells.is_empty() => {
+                    // It had work and has none now: it is told so.
+                    let empty = self.empty_plan(c, now);
+                    out.insert(c.clone(), empty);
+                    continue;
+                }
+                _ if cells.is_empty() => continue,
+                _ => {}
+            }
+            let plan = CleaningPlan {
+                version: proto::VERSION,
+                plan_id: self.next_plan_id,
+                cleaner: c.clone(),
+                stamp_ns: now,
+                lease_until_ns: now + (self.cfg.lease_s * 1e9) as u64,
+                resolution_m: g.resolution_m,
+                steps: p.to_proto_steps(),
+            };
+            self.next_plan_id += 1;
+            self.leases.insert(c.clone(), Lease { plan: plan.clone(), cells, until_ns: plan.lease_until_ns, started: false });
+            out.insert(c.clone(), plan);
+        }
+        out
+    }
+
+    /// One plan per cleaner of `who` (in order; missing ones have nothing) over `need`.
+    fn make(&self, need: &[f64], who: &[String]) -> Vec<Plan> {
+        match self.cfg.planner {
+            PlannerKind::Proxemap => {
+                let cleaners: Vec<Cleaner> =
+                    who.iter().map(|c| Cleaner { pos_map_m: self.position(c), model: self.model(c) }).collect();
+                match split(&self.floor, need, &cleaners) {
+                    Ok(s) => s.plans,
+                    Err(error) => {
+                        tracing::warn!(%error, "No split");
+                        Vec::new()
                     }
-                    steps.push(PlanStep {
-                        cell: [i, j],
-                        pos_map_m: [x as f32, y as f32],
-                        dwell_s: d,
-                        speed_mps: speed_mps as f32,
-                    });
-                    self.leases.insert(k, Lease { cleaner: req.cleaner.clone(), until_ns });
                 }
             }
-            if steps.len() > before {
-                left_to_right = !left_to_right;
+            // The paper's baselines clean the whole floor with one robot: the first
+            // cleaner gets it, the others wait for the next pull.
+            PlannerKind::Paper | PlannerKind::Uniform => {
+                let Some(c) = who.first() else { return Vec::new() };
+                if !need.iter().any(|n| *n > 0.0) {
+                    return Vec::new();
+                }
+                let (model, start) = (self.model(c), self.position(c));
+                let made = if self.cfg.planner == PlannerKind::Paper {
+                    // The dose rule is linear in heat, so the need is a heat of its own.
+                    planner::paper(&self.floor, &model, need, start)
+                } else {
+                    planner::uniform(&self.floor, &model, start)
+                };
+                match made {
+                    Ok(p) => vec![p],
+                    Err(error) => {
+                        tracing::warn!(%error, "No plan");
+                        Vec::new()
+                    }
+                }
             }
         }
-        let plan_id = self.next_plan_id;
+    }
+
+    /// The longest prefix of `p` that fits in `max_plan_s`.
+    fn cut(&self, c: &str, mut p: Plan) -> Plan {
+        if p.cost.time_s <= self.cfg.max_plan_s || p.steps.is_empty() {
+            return p;
+        }
+        let model = self.model(c);
+        let res = self.floor.grid().resolution_m;
+        let fits = |n: usize| planner::simulate(&model, res, p.start_m, &p.steps[..n]).cost.time_s <= self.cfg.max_plan_s;
+        let (mut lo, mut hi) = (1usize, p.steps.len());
+        while lo < hi {
+            let mid = (lo + hi).div_ceil(2);
+            if fits(mid) {
+                lo = mid;
+            } else {
+                hi = mid - 1;
+            }
+        }
+        p.steps.truncate(lo);
+        p.cost = planner::simulate(&model, res, p.start_m, &p.steps).cost;
+        p
+    }
+
+    fn position(&self, c: &str) -> [f64; 2] {
+        self.positions.get(c).copied().unwrap_or_else(|| {
+            let g = self.floor.grid();
+            g.centre(g.width / 2, g.height / 2)
+        })
+    }
+
+    fn empty_plan(&mut self, cleaner: &str, now: u64) -> CleaningPlan {
+        let id = self.next_plan_id;
         self.next_plan_id += 1;
         CleaningPlan {
             version: proto::VERSION,
-            plan_id,
-            cleaner: req.cleaner.clone(),
+            plan_id: id,
+            cleaner: cleaner.to_string(),
             stamp_ns: now,
-            lease_until_ns: until_ns,
-            resolution_m: g.resolution_m,
-            steps,
+            lease_until_ns: now,
+            resolution_m: self.floor.grid().resolution_m,
+            steps: Vec::new(),
         }
     }
 
-    /// Takes a cleaner's progress: its finished cells are cleaned and leave the lease.
-    pub fn progress(&mut self, state: &mut HubState, p: &Progress) {
-        state.cleaned(&p.cells_done_new);
-        for &[i, j] in &p.cells_done_new {
-            if i < state.geom.width && j < state.geom.height {
-                let k = state.geom.index(i, j);
-                if self.leases.get(&k).is_some_and(|l| l.cleaner == p.cleaner) {
-                    self.leases.remove(&k);
-                }
-            }
+    /// Takes a cleaner's progress once (a re-sent report, same cleaner and `seq`, is
+    /// counted and ignored): its finished cells are cleaned and leave its lease, and the
+    /// lease is renewed. Returns false for a duplicate.
+    pub fn progress(&mut self, state: &mut HubState, p: &Progress) -> bool {
+        let seen = self.seen.entry(p.cleaner.clone()).or_default();
+        if !seen.insert(p.seq) {
+            self.duplicates += 1;
+            return false;
         }
-        self.cells_cleaned += p.cells_done_new.len() as u64;
-        self.reported.insert(
-            (p.cleaner.clone(), p.plan_id),
-            (f64::from(p.litres_used), f64::from(p.elapsed_s), u64::from(p.cells_done)),
-        );
+        while seen.len() > SEEN_SEQS {
+            seen.pop_first();
+        }
+        self.positions.insert(p.cleaner.clone(), [f64::from(p.pos_map_m[0]), f64::from(p.pos_map_m[1])]);
+        let g = state.geom;
+        let mut cells = Vec::with_capacity(p.cells_done_new.len());
+        for &[i, j] in &p.cells_done_new {
+            if i >= g.width || j >= g.height {
+                continue;
+            }
+            let k = g.index(i, j);
+            if self.clean_count[k] > 0 && f64::from(state.soil[k]) >= self.cfg.min_soil {
+                self.recurrences += 1;
+            }
+            self.clean_count[k] += 1;
+            self.cleared[k] += state.soil[k];
+            cells.push([i, j]);
+        }
+        state.cleaned(&cells);
+        self.cells_cleaned += cells.len() as u64;
+        let lease_s = self.cfg.lease_s;
+        match self.leases.get_mut(&p.cleaner) {
+            Some(l) => {
+                for &[i, j] in &cells {
+                    l.cells.remove(&g.index(i, j));
+                }
+                l.until_ns = state.now_ns + (lease_s * 1e9) as u64;
+                l.started |= l.plan.plan_id == p.plan_id;
+            }
+            None if p.state == proto::CleanerState::Cleaning => {
+                self.orphans.insert(p.cleaner.clone());
+            }
+            None => {}
+        }
+        let e = self.reported.entry((p.cleaner.clone(), p.plan_id)).or_insert((0.0, 0.0, 0));
+        if p.cells_done >= e.2 {
+            *e = (f64::from(p.litres_used), f64::from(p.elapsed_s), p.cells_done);
+        }
+        true
     }
 
     pub fn totals(&self) -> CleaningTotals {
+        let g = self.floor.grid();
+        let mut most: Vec<[u32; 3]> = (0..self.clean_count.len())
+            .filter(|&k| self.clean_count[k] > 1)
+            .map(|k| [(k as u32) % g.width, (k as u32) / g.width, self.clean_count[k]])
+            .collect();
+        let recurring_cells = most.len() as u64;
+        most.sort_by(|a, b| b[2].cmp(&a[2]).then(a.cmp(b)));
+        most.truncate(5);
         CleaningTotals {
             cells_cleaned: self.cells_cleaned,
             cleaning_time_s: self.reported.values().map(|r| r.1).sum::<f64>() + 0.0,
             liquid_l: self.reported.values().map(|r| r.0).sum::<f64>() + 0.0,
             plans: self.reported.len() as u64,
+            revised_plans: self.revisions,
+            duplicate_progress: self.duplicates,
+            recurring_cells,
+            recurrences: self.recurrences,
+            most_cleaned: most,
         }
     }
-}
-
-/// Splits rows into `n` contiguous bands [a, b) of about equal total work.
-fn split_rows(work: &[f32], n: usize) -> Vec<(u32, u32)> {
-    let n = n.max(1);
-    let total: f32 = work.iter().sum();
-    let mut bands = Vec::with_capacity(n);
-    let mut start = 0u32;
-    let mut acc = 0.0f32;
-    for (j, w) in work.iter().enumerate() {
-        acc += w;
-        let target = total * (bands.len() + 1) as f32 / n as f32;
-        if acc >= target && bands.len() + 1 < n {
-            bands.push((start, j as u32 + 1));
-            start = j as u32 + 1;
-        }
-    }
-    bands.push((start, work.len() as u32));
-    bands
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn rows_split_into_balanced_contiguous_bands() {
-        type Case<'a> = (&'a [f32], usize, Vec<(u32, u32)>);
-        let cases: [Case; 3] = [
-            (&[1.0, 1.0, 1.0, 1.0], 2, vec![(0, 2), (2, 4)]),
-            (&[0.0, 4.0, 0.0, 1.0, 1.0, 1.0, 1.0], 2, vec![(0, 2), (2, 7)]),
-            (&[1.0, 1.0, 1.0], 1, vec![(0, 3)]),
-        ];
-        for (work, n, want) in cases {
-            assert_eq!(split_rows(work, n), want, "{work:?} / {n}");
-        }
-    }
-}
+#[path = "plan_tests.rs"]
+mod tests;

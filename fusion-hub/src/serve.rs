@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use node::{Health, Role};
-use proto::{keys, DetectionFrame, Format, Limits, PlanRequest, Progress, Source};
+use proto::{keys, DetectionFrame, Format, Limits, Progress, Source};
 use site::Site;
 use zenoh::bytes::Encoding;
 use zenoh::key_expr::KeyExpr;
@@ -16,14 +16,14 @@ use crate::plan::Planner;
 use crate::state::{Family, HubState};
 use crate::{ClockMode, Config};
 
-struct Hub {
-    state: HubState,
-    planner: Planner,
+pub(crate) struct Hub {
+    pub(crate) state: HubState,
+    pub(crate) planner: Planner,
 }
 
-type Shared = Arc<Mutex<Hub>>;
+pub(crate) type Shared = Arc<Mutex<Hub>>;
 
-fn lock(h: &Shared) -> MutexGuard<'_, Hub> {
+pub(crate) fn lock(h: &Shared) -> MutexGuard<'_, Hub> {
     h.lock().unwrap_or_else(|p| p.into_inner())
 }
 
@@ -35,7 +35,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let health = Health::new(keys::HUB_PROCESS);
     let hub: Shared = Arc::new(Mutex::new(Hub {
         state: HubState::new(&site, config.clock),
-        planner: Planner::new(site.config.cleaning.clone()),
+        planner: Planner::new(&site),
     }));
     let limits = Limits::default();
     let clock = config.clock;
@@ -79,10 +79,15 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                     health.reject("source_mismatch");
                     continue;
                 }
-                let mut h = lock(&hub);
-                let Hub { state, planner } = &mut *h;
-                planner.progress(state, &p);
+                let fresh = {
+                    let mut h = lock(&hub);
+                    let Hub { state, planner } = &mut *h;
+                    planner.progress(state, &p)
+                };
                 health.add("progress_in", 1);
+                if !fresh {
+                    tracing::debug!(%key, seq = p.seq, "Duplicate progress ignored");
+                }
             }
         });
     }
@@ -135,9 +140,10 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         let (hub, site, health, session) = (hub.clone(), site.clone(), health.clone(), session.clone());
         move |query: Query| {
             let (hub, site, health, session) = (hub.clone(), site.clone(), health.clone(), session.clone());
-            async move { answer_plan(&query, &hub, &site, &health, &session, &limits).await }
+            async move { crate::cleaning::answer_plan(&query, &hub, &site, &health, &session, &limits).await }
         }
     });
+    let revisions = crate::cleaning::spawn_revisions(&session, hub.clone(), site_id.clone(), health.clone()).await?;
 
     // Health and the liveliness token come last: once they answer, every subscriber and
     // queryable above is declared, so a peer that waits for health loses nothing.
@@ -185,6 +191,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
 
     shutdown.await;
     ticker.abort();
+    revisions.abort();
     if let Some(out) = &config.out {
         write_outputs(out, &site, &lock(&hub), &health)
             .with_context(|| format!("writing outputs to {}", out.display()))?;
@@ -217,58 +224,6 @@ fn intersects(query: &Query, key: &str) -> bool {
     KeyExpr::try_from(key).map(|k| query.key_expr().intersects(&k)).unwrap_or(false)
 }
 
-async fn answer_plan(
-    query: &Query,
-    hub: &Shared,
-    site: &Site,
-    health: &Health,
-    session: &zenoh::Session,
-    limits: &Limits,
-) {
-    let site_id = site.id();
-    let cleaner = keys::last_chunk(query.key_expr().as_str()).to_string();
-    if !proto::valid_id(&cleaner) {
-        health.reject("bad_key");
-        return;
-    }
-    let req: PlanRequest = match (query.payload(), query.encoding()) {
-        (Some(payload), Some(enc)) if !payload.is_empty() => match node::decode_bytes(payload, enc, limits) {
-            Ok(r) => r,
-            Err(error) => {
-                tracing::warn!(%cleaner, %error, "Rejected plan request");
-                health.reject(error.reason());
-                return;
-            }
-        },
-        _ => PlanRequest { version: proto::VERSION, cleaner: cleaner.clone(), pos_map_m: None },
-    };
-    if req.cleaner != cleaner {
-        health.reject("source_mismatch");
-        return;
-    }
-    let mut live = Vec::new();
-    if let Ok(replies) =
-        session.liveliness().get(keys::cleaners_alive(site_id)).timeout(Duration::from_millis(300)).await
-    {
-        while let Ok(reply) = replies.recv_async().await {
-            if let Ok(sample) = reply.result() {
-                if let Some(id) = keys::parse_cleaner_alive(site_id, sample.key_expr().as_str()) {
-                    live.push(id);
-                }
-            }
-        }
-    }
-    let speed = site.config.cleaners.iter().find(|c| c.id == cleaner).map(|c| c.max_speed_mps).unwrap_or(0.5);
-    let plan = {
-        let mut h = lock(hub);
-        let Hub { state, planner } = &mut *h;
-        planner.plan(state, &req, &live, speed)
-    };
-    health.add("plans_out", 1);
-    tracing::info!(%cleaner, plan = plan.plan_id, cells = plan.steps.len(), live = live.len(), "Plan handed out");
-    node::reply(query, &keys::plan(site_id, &cleaner), &plan).await;
-}
-
 fn write_outputs(out: &std::path::Path, site: &Site, hub: &Hub, health: &Health) -> anyhow::Result<()> {
     std::fs::create_dir_all(out)?;
     let map = hub.state.heatmap("all").context("no `all` window")?;
@@ -298,6 +253,7 @@ fn write_outputs(out: &std::path::Path, site: &Site, hub: &Hub, health: &Health)
         "cleaning_time_s": totals.cleaning_time_s,
         "liquid_l": totals.liquid_l,
         "plans": totals.plans,
+        "cleaning": crate::cleaning::report(site, hub),
     });
     std::fs::write(out.join("report.json"), serde_json::to_vec_pretty(&report)?)?;
     Ok(())

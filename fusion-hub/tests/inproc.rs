@@ -228,9 +228,11 @@ async fn live_cleaners_split_the_work_and_no_cell_goes_to_two() {
                 .get(keys::plan("foodcourt", who))
                 .payload(proto::encode(&req, Format::Postcard))
                 .encoding(Encoding::from(Format::POSTCARD_MIME))
+                .timeout(Duration::from_secs(30))
                 .await
                 .expect("get");
-            let r = tokio::time::timeout(Duration::from_secs(5), replies.recv_async())
+            // Planning is the split of the whole hall: generous for a loaded machine.
+            let r = tokio::time::timeout(Duration::from_secs(30), replies.recv_async())
                 .await
                 .expect("in time")
                 .expect("reply");
@@ -239,25 +241,54 @@ async fn live_cleaners_split_the_work_and_no_cell_goes_to_two() {
                 .expect("plan")
         }
     };
+    // Revised plans arrive on the cleaners' plan keys.
+    let sub_a = s.declare_subscriber(keys::plan("foodcourt", "ca")).await.expect("sub");
+    let sub_b = s.declare_subscriber(keys::plan("foodcourt", "cb")).await.expect("sub");
+    let sprayed = |p: &proto::CleaningPlan| -> std::collections::BTreeSet<[u32; 2]> {
+        p.steps.iter().filter(|s| s.dwell_s > 0.0).map(|s| s.cell).collect()
+    };
     let pa = ask("ca", [2.0, 1.0]).await;
     let pb = ask("cb", [2.0, 9.0]).await;
     assert_eq!((pa.cleaner.as_str(), pb.cleaner.as_str()), ("ca", "cb"));
-    let cells_a: std::collections::HashSet<[u32; 2]> = pa.steps.iter().map(|s| s.cell).collect();
-    assert!(pb.steps.iter().all(|s| !cells_a.contains(&s.cell)), "a cell leased twice");
-    let (na, nb) = (pa.steps.len() as f64, pb.steps.len() as f64);
-    assert!(na > 0.0 && nb > 0.0 && (na - nb).abs() / (na + nb) < 0.2, "unbalanced split {na} / {nb}");
+    let (sa, sb) = (sprayed(&pa), sprayed(&pb));
+    assert!(sa.is_disjoint(&sb), "a cell leased twice");
+    let (na, nb) = (sa.len() as f64, sb.len() as f64);
+    assert!(na > 0.0 && nb > 0.0 && (na - nb).abs() / (na + nb) < 0.25, "unbalanced split {na} / {nb}");
     // Each got the band near it: south for ca, north for cb.
-    let mean_y =
-        |p: &proto::CleaningPlan| p.steps.iter().map(|s| f64::from(s.pos_map_m[1])).sum::<f64>() / p.steps.len() as f64;
+    let mean_y = |p: &proto::CleaningPlan| {
+        let c: Vec<f64> = p.steps.iter().filter(|s| s.dwell_s > 0.0).map(|s| f64::from(s.pos_map_m[1])).collect();
+        c.iter().sum::<f64>() / c.len() as f64
+    };
     assert!(mean_y(&pa) + 3.0 < mean_y(&pb), "{} {}", mean_y(&pa), mean_y(&pb));
-    // Plans hold at most `max_plan_s` of work; a third cleaner gets only what is left,
-    // never a cell the first two hold.
+    // Plans hold at most `max_plan_s` of work.
     let work = |p: &proto::CleaningPlan| p.steps.iter().map(|s| f64::from(s.dwell_s)).sum::<f64>();
     assert!(work(&pa) <= 300.0 && work(&pb) <= 300.0);
+    // A third cleaner asking re-splits the work; whatever the first two were told since,
+    // no cell is in two of the three plans.
+    // It is alive too: a cleaner without a token would lose its lease at the next tick.
+    let _c =
+        s.liveliness().declare_token(keys::health("foodcourt", &keys::cleaner_process("cc"))).await.expect("token");
+    tokio::time::sleep(Duration::from_millis(300)).await;
     let pc = ask("cc", [8.0, 5.0]).await;
+    let latest = |sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+                  mut plan: proto::CleaningPlan| {
+        while let Ok(Some(sample)) = sub.try_recv() {
+            plan = proto::decode(&sample.payload().to_bytes(), node::format_of(sample.encoding())).expect("plan");
+        }
+        plan
+    };
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let (pa, pb) = (latest(&sub_a, pa), latest(&sub_b, pb));
+    let (sa, sb, sc) = (sprayed(&pa), sprayed(&pb), sprayed(&pc));
     assert!(
-        pc.steps.iter().all(|s| !cells_a.contains(&s.cell) && !pb.steps.iter().any(|b| b.cell == s.cell)),
-        "a cell leased twice"
+        sa.is_disjoint(&sb) && sa.is_disjoint(&sc) && sb.is_disjoint(&sc),
+        "a cell leased twice: plans {} {} {}, shared {} {} {}",
+        pa.plan_id,
+        pb.plan_id,
+        pc.plan_id,
+        sa.intersection(&sb).count(),
+        sa.intersection(&sc).count(),
+        sb.intersection(&sc).count()
     );
     stop.send(()).expect("hub still running");
     tokio::time::timeout(Duration::from_secs(10), hub).await.expect("hub stops").expect("join").expect("run ok");

@@ -47,7 +47,7 @@ impl Default for DoseModel {
 }
 
 impl DoseModel {
-    /// The site's dose rule with a base's limits, and the default turn cost.
+    /// The site's dose rule and turn cost with a base's limits.
     pub fn new(cleaning: &CleaningConfig, max_speed_mps: f64, accel_mps2: f64) -> DoseModel {
         DoseModel {
             uniform_cell_s: cleaning.uniform_cell_s,
@@ -55,7 +55,7 @@ impl DoseModel {
             min_heat_fraction: cleaning.min_heat_fraction,
             max_speed_mps,
             accel_mps2,
-            ..DoseModel::default()
+            turn_s_per_90: cleaning.turn_s_per_90,
         }
     }
 

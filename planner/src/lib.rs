@@ -16,6 +16,7 @@
 //! anything else is a transit routed around obstacles (see [`Floor::route`]).
 
 mod bench;
+mod compare;
 mod dose;
 mod floor;
 mod heat;
@@ -30,6 +31,7 @@ mod split;
 mod tests;
 
 pub use bench::{bench, extra_starts, BenchReport, BenchRow, Saving, SplitReport};
+pub use compare::{compare, dose_by_cell, Comparison, Costed};
 pub use dose::DoseModel;
 pub use floor::{Floor, RouteKind, RouteStats, SNAP_RADIUS_M};
 pub use heat::{demand, heat_from_json, synthetic_heat};

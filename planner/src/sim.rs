@@ -14,6 +14,10 @@
 
 use crate::dose::{segment_time_s, DoseModel, MIN_RATE};
 
+/// Relative slack for lengths and doses, so steps whose positions went through `f32` on
+/// the wire cost what they cost before.
+const SLACK: f64 = 1e-4;
+
 /// Direction changes below this are straight on: no stop, no turn.
 const STRAIGHT_RAD: f64 = 1e-3;
 
@@ -56,6 +60,9 @@ pub struct Simulation {
     /// Seconds of open valve over each step's cell (0 for steps not sprayed): the
     /// step's `dwell_s`, delivered by crossing it slowly enough or by standing.
     pub dose_s: Vec<f64>,
+    /// Seconds from the start until the robot is done with each step (arrived, stood
+    /// to finish its dose, turned for the next move): the cell boundaries in time.
+    pub done_s: Vec<f64>,
 }
 
 /// Costs `steps` executed from `start` (at rest) on a grid of `cell_m` cells.
@@ -98,7 +105,7 @@ pub fn simulate(model: &DoseModel, cell_m: f64, start: [f64; 2], steps: &[Step])
         before + after
     };
     let stop: Vec<bool> = (0..=n)
-        .map(|v| v == 0 || v == n || turn_rad[v] > STRAIGHT_RAD || (steps[v - 1].spray && covered(v) < cell_m - 1e-9))
+        .map(|v| v == 0 || v == n || turn_rad[v] > STRAIGHT_RAD || (steps[v - 1].spray && covered(v) < cell_m * (1.0 - SLACK)))
         .collect();
     // Three stretches per piece: the start vertex's half cell, the open middle, and the
     // end vertex's half cell. `limit[b]` bounds the speed at boundary b.
@@ -126,13 +133,18 @@ pub fn simulate(model: &DoseModel, cell_m: f64, start: [f64; 2], steps: &[Step])
     let mut cost = PlanCost { travel_m: lens.iter().sum(), ..PlanCost::default() };
     let mut moving_s: f64 = seg_t.iter().sum();
     let mut dose_s = vec![0.0; n];
+    let mut done_s = vec![0.0; n];
+    let mut clock = 0.0;
     for k in 0..n {
         let s = &steps[k];
         let vtx = k + 1;
+        clock += seg_t[3 * k] + seg_t[3 * k + 1] + seg_t[3 * k + 2];
         if turn_rad[vtx] > STRAIGHT_RAD {
             cost.turns += 1;
             cost.turn_s += model.turn_time_s(turn_rad[vtx]);
+            clock += model.turn_time_s(turn_rad[vtx]);
         }
+        done_s[k] = clock;
         if !s.spray {
             continue;
         }
@@ -142,8 +154,11 @@ pub fn simulate(model: &DoseModel, cell_m: f64, start: [f64; 2], steps: &[Step])
         }
         // Standing to spray the rest; the stop rule above means the robot is at rest here.
         let rest = (s.dwell_s - d).max(0.0);
-        debug_assert!(rest <= 1e-9 || stop[vtx], "short dose at a moving step {k}");
+        let rest = if stop[vtx] || rest > SLACK * s.dwell_s { rest } else { 0.0 };
+        debug_assert!(rest == 0.0 || stop[vtx], "short dose at a moving step {k}");
         moving_s += rest;
+        clock += rest;
+        done_s[k] = clock;
         dose_s[k] = s.dwell_s.max(0.0);
     }
     cost.spray_s = dose_s.iter().sum();
@@ -153,7 +168,7 @@ pub fn simulate(model: &DoseModel, cell_m: f64, start: [f64; 2], steps: &[Step])
     cells.sort_unstable();
     cells.dedup();
     cost.cells_sprayed = cells.len() as u32;
-    Simulation { cost, dose_s }
+    Simulation { cost, dose_s, done_s }
 }
 
 pub(crate) fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
@@ -290,6 +305,9 @@ mod tests {
             assert!(close(got.liquid_l, 0.001 * c.spray_s), "{}: liquid", c.name);
             assert!(close(got.travel_m, c.travel_m), "{}: travel", c.name);
             assert_eq!(got.turns, c.turns, "{}: turns", c.name);
+            // The last step is done when the whole plan is.
+            assert!(close(sim.done_s.last().copied().unwrap_or(0.0), c.time_s), "{}: done_s", c.name);
+            assert!(sim.done_s.windows(2).all(|w| w[0] <= w[1]), "{}: done_s goes back", c.name);
             for (k, (d, want)) in sim.dose_s.iter().zip(&c.dose_s).enumerate() {
                 assert!(close(*d, *want), "{}: dose {k}: {d} != {want}", c.name);
             }

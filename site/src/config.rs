@@ -182,8 +182,28 @@ pub struct CleaningConfig {
     pub min_soil: f64,
     /// A plan holds at most about this many seconds of work, so cleaners re-plan often.
     pub max_plan_s: f64,
-    /// A plan is a lease for this long.
+    /// A plan is a lease for this long; each progress report renews it.
     pub lease_s: f64,
+    /// Seconds a cleaner's base takes to turn in place by 90 degrees (the dose model's
+    /// turn cost).
+    pub turn_s_per_90: f64,
+    /// Which planner makes the hub's live plans.
+    pub planner: PlannerKind,
+    /// A new hot spot revises the live plans once the needy cells no plan holds need
+    /// this many spray seconds together.
+    pub replan_new_work_s: f64,
+}
+
+/// The cleaning planners (see the `planner` crate).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlannerKind {
+    /// Zig-zag over every floor cell at the uniform per-cell time.
+    Uniform,
+    /// The robot paper's dwell rule on the same zig-zag.
+    Paper,
+    /// At least the paper's dose, only where needed, in lanes ordered to save time.
+    Proxemap,
 }
 
 impl Default for CleaningConfig {
@@ -195,6 +215,9 @@ impl Default for CleaningConfig {
             min_soil: 5.0,
             max_plan_s: 300.0,
             lease_s: 600.0,
+            turn_s_per_90: 0.5,
+            planner: PlannerKind::Proxemap,
+            replan_new_work_s: 5.0,
         }
     }
 }
