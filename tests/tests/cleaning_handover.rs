@@ -1,0 +1,144 @@
+//! Two real cleaners share the work of a real hub; one is killed in the middle of its
+//! plan, and the other finishes the cells it left.
+
+use std::collections::BTreeSet;
+use std::time::{Duration, Instant};
+
+use proto::{keys, CleaningPlan, DetectionFrame, Format, MaskState, Person, PlanRequest, Posture, Progress, Source};
+use tests::{client, free_port, get, Proc};
+use zenoh::bytes::Encoding;
+
+const T0: u64 = 1_800_000_000_000_000_000;
+
+fn person(track: u64, x: f32, y: f32) -> Person {
+    Person {
+        track,
+        pos_map_m: [x, y],
+        facing_rad: 0.0,
+        facing_conf: 0.0,
+        height_m: None,
+        shoulder_m: None,
+        hip_m: None,
+        posture: Posture::Standing,
+        mask: MaskState::Masked,
+        conf: 0.9,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_killed_cleaners_cells_are_finished_by_the_other() {
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let site = tests::foodcourt();
+    let site_s = site.to_str().expect("utf-8 path");
+    // The source clock: the frames below are all the time there is, so no lease times out
+    // and only the lost liveliness can hand work over.
+    let hub = Proc::start("fusion-hub", &["--site", site_s, "--listen", &ep, "--clock", "source"]);
+    let s = client(&ep).await;
+    let _: proto::Health = get(&s, &keys::health("foodcourt", keys::HUB_PROCESS), None, Duration::from_secs(30)).await;
+
+    // Four people standing for five seconds in the open middle of the hall.
+    let people: Vec<Person> = (0..4).map(|k| person(k, 6.0 + 1.0 * k as f32, 5.0 + 0.3 * (k % 2) as f32)).collect();
+    let key = keys::detections("foodcourt", proto::SourceKind::Camera, "cam-1");
+    for seq in 1..=6u64 {
+        let f = DetectionFrame {
+            version: proto::VERSION,
+            source: Source { kind: proto::SourceKind::Camera, id: "cam-1".into() },
+            seq,
+            stamp_ns: T0 + (seq - 1) * 1_000_000_000,
+            robot_pose: None,
+            people: people.clone(),
+        };
+        s.put(&key, proto::encode(&f, Format::Postcard))
+            .encoding(Encoding::from(Format::POSTCARD_MIME))
+            .await
+            .expect("put");
+    }
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    // What needs cleaning: a probe's plan, which holds it all (well under max_plan_s). The
+    // probe has no liveliness token, so the hub drops its lease at its next tick.
+    let req = PlanRequest { version: proto::VERSION, cleaner: "probe".into(), pos_map_m: Some([8.0, 5.0]) };
+    let probe: CleaningPlan = get(
+        &s,
+        &keys::plan("foodcourt", "probe"),
+        Some(proto::encode(&req, Format::Postcard)),
+        Duration::from_secs(30),
+    )
+    .await;
+    let needy: BTreeSet<[u32; 2]> = probe.steps.iter().filter(|st| st.dwell_s > 0.0).map(|st| st.cell).collect();
+    assert!(needy.len() > 100, "only {} needy cells", needy.len());
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+
+    let progress = s.declare_subscriber(keys::progress_any("foodcourt")).await.expect("subscriber");
+    let dir = std::env::temp_dir().join(format!("proxemap-handover-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("state dir");
+    let cleaner = |id: &str| {
+        let state = dir.join(format!("{id}.json"));
+        Proc::start(
+            "cleaner-agent",
+            &[
+                "--id",
+                id,
+                "--site",
+                site_s,
+                "--connect",
+                &ep,
+                "--time-scale",
+                "20",
+                "--poll-s",
+                "0.5",
+                "--state",
+                state.to_str().expect("utf-8 path"),
+            ],
+        )
+    };
+    let mut c1 = Some(cleaner("cleaner-1"));
+    let c2 = cleaner("cleaner-2");
+    let mut cleaned: [BTreeSet<[u32; 2]>; 2] = [BTreeSet::new(), BTreeSet::new()];
+    let mut left_at_kill: Option<BTreeSet<[u32; 2]>> = None;
+    let until = Instant::now() + Duration::from_secs(120);
+    loop {
+        let all: BTreeSet<[u32; 2]> = cleaned[0].union(&cleaned[1]).copied().collect();
+        if left_at_kill.is_some() && needy.is_subset(&all) {
+            break;
+        }
+        assert!(
+            Instant::now() < until,
+            "not all cleaned: {} of {} needy cells left (cleaner-1 {}, cleaner-2 {})",
+            needy.difference(&all).count(),
+            needy.len(),
+            cleaned[0].len(),
+            cleaned[1].len()
+        );
+        let Ok(Ok(sample)) = tokio::time::timeout(Duration::from_secs(2), progress.recv_async()).await else {
+            continue;
+        };
+        let p: Progress =
+            proto::decode(&sample.payload().to_bytes(), node::format_of(sample.encoding())).expect("valid progress");
+        let who = match p.cleaner.as_str() {
+            "cleaner-1" => 0,
+            "cleaner-2" => 1,
+            other => panic!("progress from {other}"),
+        };
+        cleaned[who].extend(p.cells_done_new.iter().copied());
+        // Kill cleaner-1 once both are cleaning and it has done a little of its share.
+        if left_at_kill.is_none() && cleaned[0].len() >= 20 && !cleaned[1].is_empty() {
+            drop(c1.take());
+            let all: BTreeSet<[u32; 2]> = cleaned[0].union(&cleaned[1]).copied().collect();
+            let left: BTreeSet<[u32; 2]> = needy.difference(&all).copied().collect();
+            assert!(!left.is_empty(), "nothing left to hand over");
+            left_at_kill = Some(left);
+        }
+    }
+    let left = left_at_kill.expect("cleaner-1 was killed");
+    // Everything left when cleaner-1 died was cleaned by cleaner-2 (cleaner-1 may have
+    // sent a last report before dying, so its own last cells are allowed).
+    let by_2 = left.iter().filter(|c| cleaned[1].contains(*c)).count();
+    assert!(by_2 * 10 >= left.len() * 9, "cleaner-2 cleaned {by_2} of the {} cells left", left.len());
+    let health: proto::Health =
+        get(&s, &keys::health("foodcourt", keys::HUB_PROCESS), None, Duration::from_secs(10)).await;
+    assert!(health.counters.get("plans_revised").copied().unwrap_or(0) >= 1, "no revised plan: {health:?}");
+    assert!(c2.stop(), "cleaner-2 did not exit cleanly");
+    assert!(hub.stop(), "fusion-hub did not exit cleanly");
+    std::fs::remove_dir_all(&dir).ok();
+}
