@@ -124,7 +124,8 @@ mod tests {
     #[test]
     fn only_sprayed_steps_count_as_cleaned() {
         // (dwell per step, cells reported, litres at 1 L/s)
-        let cases: [(&[(u32, f32)], Vec<[u32; 2]>, f64); 3] = [
+        type Case<'a> = (&'a [(u32, f32)], Vec<[u32; 2]>, f64);
+        let cases: [Case; 3] = [
             (&[(0, 0.2), (1, 0.0), (2, 0.2)], vec![[0, 0], [2, 0]], 0.4),
             (&[(0, 0.0), (1, 0.0)], vec![], 0.0),
             (&[(3, 0.5)], vec![[3, 0]], 0.5),

@@ -206,7 +206,13 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                 }
                 None => {
                     emit(r, &mut seq, pos);
-                    tracing::info!(plan = r.plan.plan_id, cells = r.cells_done, litres = r.litres, elapsed_s = r.elapsed_s, "Plan finished");
+                    tracing::info!(
+                        plan = r.plan.plan_id,
+                        cells = r.cells_done,
+                        litres = r.litres,
+                        elapsed_s = r.elapsed_s,
+                        "Plan finished"
+                    );
                     run = None;
                     save(&run, pos, seq);
                     continue;

@@ -80,17 +80,21 @@ pub fn table1(site: &Site, seeds: &[u64], minutes: f64) -> anyhow::Result<Table1
                     floors
                         .iter()
                         .map(|(_, east, _, floor)| {
-                            let starts: Vec<[f64; 2]> = [[g.origin_m[0] + 1.0, g.origin_m[1] + 1.0], [east - 1.0, g.origin_m[1] + 1.0]]
-                                .iter()
-                                .map(|&p| floor.snap(p).map(|(i, j)| g.centre(i, j)).unwrap_or(p))
-                                .collect();
+                            let starts: Vec<[f64; 2]> =
+                                [[g.origin_m[0] + 1.0, g.origin_m[1] + 1.0], [east - 1.0, g.origin_m[1] + 1.0]]
+                                    .iter()
+                                    .map(|&p| floor.snap(p).map(|(i, j)| g.centre(i, j)).unwrap_or(p))
+                                    .collect();
                             compare(floor, &model, &h, &starts).map_err(anyhow::Error::from)
                         })
                         .collect()
                 })
             })
             .collect();
-        handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(anyhow::anyhow!("a seed's thread panicked")))).collect()
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|_| Err(anyhow::anyhow!("a seed's thread panicked"))))
+            .collect()
     });
     let per_seed: Vec<Vec<Comparison>> = per_seed.into_iter().collect::<anyhow::Result<_>>()?;
     let n = per_seed.len().max(1) as f64;
@@ -140,7 +144,16 @@ impl Table1 {
         let _ = writeln!(
             s,
             "{:<6} {:>6} {:>6} | {:>14} | {:>14} | {:>14} | {:>11} | {:>11} | {:>6} | {:>17}",
-            "map", "m2", "floor", "uniform min/L", "paper min/L", "proxemap min/L", "paper saves", "prox/paper", "dose", "1 vs 2 cleaners"
+            "map",
+            "m2",
+            "floor",
+            "uniform min/L",
+            "paper min/L",
+            "proxemap min/L",
+            "paper saves",
+            "prox/paper",
+            "dose",
+            "1 vs 2 cleaners"
         );
         for r in &self.rows {
             let _ = writeln!(

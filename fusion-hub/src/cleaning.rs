@@ -147,7 +147,10 @@ pub(crate) async fn spawn_revisions(
 /// against the site's cleaners, and what the live cleaners did.
 pub(crate) fn report(site: &Site, hub: &Hub) -> serde_json::Value {
     let planner = &hub.planner;
-    let heat = planner.total_heat(&hub.state);
+    // As live plans see it: soiling under `min_soil` is not worth a visit.
+    let min_soil = site.config.cleaning.min_soil;
+    let heat: Vec<f64> =
+        planner.total_heat(&hub.state).into_iter().map(|h| if h >= min_soil { h } else { 0.0 }).collect();
     let first = site.config.cleaners.first().map(|c| c.id.clone()).unwrap_or_default();
     let model = planner.model(&first);
     let mut starts: Vec<[f64; 2]> = site.config.cleaners.iter().map(|c| c.start).collect();

@@ -212,7 +212,10 @@ impl Planner {
             let leased = self.owners();
             let fresh: f64 =
                 (0..need.len()).filter(|&k| !self.known[k] && !leased.contains_key(&k)).map(|k| need[k]).sum();
-            if fresh < self.cfg.replan_new_work_s {
+            // Material: worth `replan_new_work_s`, and a fifth of the work the plans hold,
+            // so a crowd soiling the floor steadily does not revise the plans every tick.
+            let held: f64 = leased.keys().map(|&k| need[k]).sum();
+            if fresh < self.cfg.replan_new_work_s.max(0.2 * held) {
                 return None;
             }
             Revision::HotSpot
@@ -236,7 +239,8 @@ impl Planner {
     fn resplit(&mut self, state: &HubState, who: &[String]) -> BTreeMap<String, CleaningPlan> {
         let now = state.now_ns;
         let g = state.geom;
-        let old: BTreeMap<String, Lease> = who.iter().filter_map(|c| self.leases.remove(c).map(|l| (c.clone(), l))).collect();
+        let old: BTreeMap<String, Lease> =
+            who.iter().filter_map(|c| self.leases.remove(c).map(|l| (c.clone(), l))).collect();
         let mut need = self.need(state);
         for (k, n) in need.iter().enumerate() {
             self.known[k] = *n > 0.0;
@@ -277,7 +281,8 @@ impl Planner {
                 steps: p.to_proto_steps(),
             };
             self.next_plan_id += 1;
-            self.leases.insert(c.clone(), Lease { plan: plan.clone(), cells, until_ns: plan.lease_until_ns, started: false });
+            self.leases
+                .insert(c.clone(), Lease { plan: plan.clone(), cells, until_ns: plan.lease_until_ns, started: false });
             out.insert(c.clone(), plan);
         }
         out
@@ -329,7 +334,8 @@ impl Planner {
         }
         let model = self.model(c);
         let res = self.floor.grid().resolution_m;
-        let fits = |n: usize| planner::simulate(&model, res, p.start_m, &p.steps[..n]).cost.time_s <= self.cfg.max_plan_s;
+        let fits =
+            |n: usize| planner::simulate(&model, res, p.start_m, &p.steps[..n]).cost.time_s <= self.cfg.max_plan_s;
         let (mut lo, mut hi) = (1usize, p.steps.len());
         while lo < hi {
             let mid = (lo + hi).div_ceil(2);

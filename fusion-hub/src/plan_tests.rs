@@ -70,7 +70,8 @@ fn assert_partition(planner: &Planner, needy: &BTreeSet<usize>) {
 fn two_cleaners_share_the_work_and_a_lost_ones_cells_go_to_the_other() {
     let (_site, mut state, mut planner) = setup(1e9);
     let live = vec!["cleaner-1".to_string(), "cleaner-2".to_string()];
-    let needy: BTreeSet<usize> = planner.need(&state).iter().enumerate().filter(|(_, n)| **n > 0.0).map(|(k, _)| k).collect();
+    let needy: BTreeSet<usize> =
+        planner.need(&state).iter().enumerate().filter(|(_, n)| **n > 0.0).map(|(k, _)| k).collect();
     assert!(needy.len() > 100, "{} needy cells", needy.len());
     let a = planner.plan(&state, &req("cleaner-1", [1.0, 1.0]), &live);
     // cleaner-2's share was made in the same split and is waiting for it.

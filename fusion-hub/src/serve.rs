@@ -33,10 +33,8 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let site_id = site.id().to_string();
     let session = config.zenoh.open(Role::Hub).await?;
     let health = Health::new(keys::HUB_PROCESS);
-    let hub: Shared = Arc::new(Mutex::new(Hub {
-        state: HubState::new(&site, config.clock),
-        planner: Planner::new(&site),
-    }));
+    let hub: Shared =
+        Arc::new(Mutex::new(Hub { state: HubState::new(&site, config.clock), planner: Planner::new(&site) }));
     let limits = Limits::default();
     let clock = config.clock;
     if clock == ClockMode::Wall {

@@ -291,6 +291,7 @@ async fn live_cleaners_split_the_work_and_no_cell_goes_to_two() {
         sb.intersection(&sc).count()
     );
     stop.send(()).expect("hub still running");
-    tokio::time::timeout(Duration::from_secs(10), hub).await.expect("hub stops").expect("join").expect("run ok");
+    // At shutdown the report compares the planners on the whole run's heat: seconds.
+    tokio::time::timeout(Duration::from_secs(60), hub).await.expect("hub stops").expect("join").expect("run ok");
     std::fs::remove_dir_all(&out).ok();
 }

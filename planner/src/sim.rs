@@ -105,7 +105,12 @@ pub fn simulate(model: &DoseModel, cell_m: f64, start: [f64; 2], steps: &[Step])
         before + after
     };
     let stop: Vec<bool> = (0..=n)
-        .map(|v| v == 0 || v == n || turn_rad[v] > STRAIGHT_RAD || (steps[v - 1].spray && covered(v) < cell_m * (1.0 - SLACK)))
+        .map(|v| {
+            v == 0
+                || v == n
+                || turn_rad[v] > STRAIGHT_RAD
+                || (steps[v - 1].spray && covered(v) < cell_m * (1.0 - SLACK))
+        })
         .collect();
     // Three stretches per piece: the start vertex's half cell, the open middle, and the
     // end vertex's half cell. `limit[b]` bounds the speed at boundary b.

@@ -115,9 +115,25 @@ async fn a_walker_becomes_heat_along_its_path_and_the_plan_follows_it() {
 
     // A real cleaner pulls its own plan and reports progress with cells done.
     let progress = s.declare_subscriber(keys::progress("foodcourt", "cleaner-1")).await.expect("subscriber");
+    // Its own state file: no plan of another run is resumed.
+    let state = std::env::temp_dir().join(format!("proxemap-spine-{}.json", std::process::id()));
+    std::fs::remove_file(&state).ok();
     let cleaner = Proc::start(
         "cleaner-agent",
-        &["--id", "cleaner-1", "--site", site_s, "--connect", &ep, "--time-scale", "50", "--poll-s", "0.5"],
+        &[
+            "--id",
+            "cleaner-1",
+            "--site",
+            site_s,
+            "--connect",
+            &ep,
+            "--time-scale",
+            "50",
+            "--poll-s",
+            "0.5",
+            "--state",
+            state.to_str().expect("utf-8 path"),
+        ],
     );
     let p = tokio::time::timeout(Duration::from_secs(60), async {
         loop {
@@ -135,4 +151,5 @@ async fn a_walker_becomes_heat_along_its_path_and_the_plan_follows_it() {
     assert!(cam.stop(), "edge-camera did not exit cleanly");
     assert!(cleaner.stop(), "cleaner-agent did not exit cleanly");
     assert!(hub.stop(), "fusion-hub did not exit cleanly");
+    std::fs::remove_file(&state).ok();
 }
