@@ -202,10 +202,10 @@ impl Planner {
     pub fn revise(&mut self, state: &HubState, live: &[String]) -> Option<Revision> {
         let lost = self.drop_lost(state.now_ns, live);
         self.orphans.retain(|c| live.contains(c));
+        let orphans = std::mem::take(&mut self.orphans);
         let why = if lost {
             Revision::CleanerLost
-        } else if !self.orphans.is_empty() {
-            self.orphans.clear();
+        } else if !orphans.is_empty() {
             Revision::CleanerJoined
         } else if !self.leases.is_empty() {
             let need = self.need(state);
@@ -226,7 +226,15 @@ impl Planner {
         who.sort();
         who.dedup();
         if !who.is_empty() {
-            let plans = self.resplit(state, &who);
+            let mut plans = self.resplit(state, &who);
+            // A cleaner carrying on with a plan the hub no longer holds, and given nothing
+            // now, is told to stop, or it would be revised again at every tick.
+            for c in orphans {
+                if !plans.contains_key(&c) && !self.leases.contains_key(&c) {
+                    let empty = self.empty_plan(&c, state.now_ns);
+                    plans.insert(c, empty);
+                }
+            }
             self.revisions += plans.len() as u64;
             self.outbox.extend(plans.into_values());
         }

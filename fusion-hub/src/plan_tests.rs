@@ -47,7 +47,7 @@ fn progress(c: &str, plan: &CleaningPlan, seq: u64, cells: Vec<[u32; 2]>) -> Pro
         seq,
         stamp_ns: 0,
         state: CleanerState::Cleaning,
-        pos_map_m: [f32::from(cells.len() as u8), 1.0],
+        pos_map_m: [1.0, 1.0],
         cells_done: cells.len() as u32,
         cells_total: plan.steps.len() as u32,
         litres_used: 0.01,
@@ -149,5 +149,34 @@ fn plans_are_cut_to_max_plan_s_and_the_rest_waits() {
     // Costed from the wire's f32 steps, as a cleaner does.
     assert!(t <= 20.0 + 1e-3 && t > 10.0, "plan of {t} s");
     // What was cut off is not new: no hot-spot revision for it.
+    assert_eq!(planner.revise(&state, &live), None);
+}
+
+#[test]
+fn a_cleaner_working_without_a_lease_is_given_work_or_told_to_stop() {
+    let (_site, mut state, mut planner) = setup(1e9);
+    let live = vec!["cleaner-1".to_string()];
+    // cleaner-1 resumed a plan from an earlier hub: this hub holds no lease for it.
+    let stale = CleaningPlan {
+        version: proto::VERSION,
+        plan_id: 99,
+        cleaner: "cleaner-1".into(),
+        stamp_ns: 0,
+        lease_until_ns: 0,
+        resolution_m: 0.1,
+        steps: vec![],
+    };
+    assert!(planner.progress(&mut state, &progress("cleaner-1", &stale, 1, vec![])));
+    assert_eq!(planner.revise(&state, &live), Some(Revision::CleanerJoined));
+    let out = std::mem::take(&mut planner.outbox);
+    assert_eq!(out.len(), 1);
+    assert!(!out[0].steps.is_empty(), "the outstanding work is its");
+    // Nothing left to do: the next stale report gets it an empty plan, once.
+    state.soil.iter_mut().for_each(|s| *s = 0.0);
+    planner.leases.clear();
+    assert!(planner.progress(&mut state, &progress("cleaner-1", &stale, 2, vec![])));
+    assert_eq!(planner.revise(&state, &live), Some(Revision::CleanerJoined));
+    let out = std::mem::take(&mut planner.outbox);
+    assert_eq!((out.len(), out[0].steps.len()), (1, 0));
     assert_eq!(planner.revise(&state, &live), None);
 }
