@@ -46,6 +46,8 @@ pub fn progress(
     if keys::parse_progress(&state.site_id, key).as_deref() != Some(p.cleaner.as_str()) {
         return Err((format!("progress of {:?} on key {key}", p.cleaner), "source_mismatch"));
     }
-    planner.progress(state, &p);
+    if !planner.progress(state, &p) {
+        tracing::debug!(%key, seq = p.seq, "Duplicate progress ignored");
+    }
     Ok(())
 }

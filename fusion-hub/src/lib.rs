@@ -5,6 +5,7 @@ pub mod alerts;
 pub mod analytics;
 pub mod bench;
 pub mod foxglove;
+mod cleaning;
 pub mod fusion;
 pub mod fuzz;
 pub mod grid;

@@ -75,7 +75,7 @@ pub fn replay(site_dir: &Path, file: &Path, out: &Path) -> anyhow::Result<Replay
     report.clock = crate::record::clock_name(clock).to_string();
 
     let mut state = HubState::new(&site, clock);
-    let mut planner = Planner::new(site.config.cleaning.clone());
+    let mut planner = Planner::new(&site);
     let limits = Limits::default();
     let mut alerts: Vec<Alert> = Vec::new();
     for m in stream {

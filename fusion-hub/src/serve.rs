@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use node::{Health, Role};
-use proto::{keys, CleaningPlan, Format, Limits, PlanRequest};
+use proto::{keys, Format, Limits};
 use site::Site;
 use zenoh::bytes::Encoding;
 use zenoh::key_expr::KeyExpr;
@@ -19,16 +19,16 @@ use crate::snapshot;
 use crate::state::{Family, HubState};
 use crate::{ClockMode, Config};
 
-struct Hub {
-    state: HubState,
-    planner: Planner,
+pub(crate) struct Hub {
+    pub(crate) state: HubState,
+    pub(crate) planner: Planner,
     /// Every input is recorded while this lock is held, so the file has the state's order.
-    rec: Arc<Recorder>,
+    pub(crate) rec: Arc<Recorder>,
 }
 
-type Shared = Arc<Mutex<Hub>>;
+pub(crate) type Shared = Arc<Mutex<Hub>>;
 
-fn lock(h: &Shared) -> MutexGuard<'_, Hub> {
+pub(crate) fn lock(h: &Shared) -> MutexGuard<'_, Hub> {
     h.lock().unwrap_or_else(|p| p.into_inner())
 }
 
@@ -45,7 +45,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let mut state = HubState::new(&site, config.clock);
     let restored = config.resilience.snapshot.as_ref().is_some_and(|path| restore_snapshot(path, &mut state, &health));
     let hub: Shared =
-        Arc::new(Mutex::new(Hub { state, planner: Planner::new(site.config.cleaning.clone()), rec: rec.clone() }));
+        Arc::new(Mutex::new(Hub { state, planner: Planner::new(&site), rec: rec.clone() }));
     let limits = Limits::default();
     let clock = config.clock;
     if clock == ClockMode::Wall {
@@ -180,12 +180,13 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
             let (hub, site, health, session, views) =
                 (hub.clone(), site.clone(), health.clone(), session.clone(), views.clone());
             async move {
-                if let Some(plan) = answer_plan(&query, &hub, &site, &health, &session, &limits).await {
+                if let Some(plan) = crate::cleaning::answer_plan(&query, &hub, &site, &health, &session, &limits).await {
                     views.plan(&plan);
                 }
             }
         }
     });
+    let revisions = crate::cleaning::spawn_revisions(&session, hub.clone(), site_id.clone(), health.clone()).await?;
 
     // Health and the liveliness token come last: once they answer, every subscriber and
     // queryable above is declared, so a peer that waits for health loses nothing.
@@ -248,6 +249,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
 
     shutdown.await;
     ticker.abort();
+    revisions.abort();
     drain.abort();
     if let Some(task) = snapshots {
         task.abort();
@@ -342,61 +344,6 @@ fn intersects(query: &Query, key: &str) -> bool {
     KeyExpr::try_from(key).map(|k| query.key_expr().intersects(&k)).unwrap_or(false)
 }
 
-async fn answer_plan(
-    query: &Query,
-    hub: &Shared,
-    site: &Site,
-    health: &Health,
-    session: &zenoh::Session,
-    limits: &Limits,
-) -> Option<CleaningPlan> {
-    let site_id = site.id();
-    let cleaner = keys::last_chunk(query.key_expr().as_str()).to_string();
-    if !proto::valid_id(&cleaner) {
-        health.reject("bad_key");
-        return None;
-    }
-    let req: PlanRequest = match (query.payload(), query.encoding()) {
-        (Some(payload), Some(enc)) if !payload.is_empty() => match node::decode_bytes(payload, enc, limits) {
-            Ok(r) => r,
-            Err(error) => {
-                tracing::warn!(%cleaner, %error, "Rejected plan request");
-                health.reject(error.reason());
-                return None;
-            }
-        },
-        _ => PlanRequest { version: proto::VERSION, cleaner: cleaner.clone(), pos_map_m: None },
-    };
-    if req.cleaner != cleaner {
-        health.reject("source_mismatch");
-        return None;
-    }
-    let mut live = Vec::new();
-    if let Ok(replies) =
-        session.liveliness().get(keys::cleaners_alive(site_id)).timeout(Duration::from_millis(300)).await
-    {
-        while let Ok(reply) = replies.recv_async().await {
-            if let Ok(sample) = reply.result() {
-                if let Some(id) = keys::parse_cleaner_alive(site_id, sample.key_expr().as_str()) {
-                    live.push(id);
-                }
-            }
-        }
-    }
-    let speed = site.config.cleaners.iter().find(|c| c.id == cleaner).map(|c| c.max_speed_mps).unwrap_or(0.5);
-    let plan = {
-        let mut h = lock(hub);
-        let Hub { state, planner, rec } = &mut *h;
-        let plan = planner.plan(state, &req, &live, speed);
-        rec.send(Event::Plan { key: keys::plan(site_id, &cleaner), plan: plan.clone() });
-        plan
-    };
-    health.add("plans_out", 1);
-    tracing::info!(%cleaner, plan = plan.plan_id, cells = plan.steps.len(), live = live.len(), "Plan handed out");
-    node::reply(query, &keys::plan(site_id, &cleaner), &plan).await;
-    Some(plan)
-}
-
 fn write_outputs(out: &std::path::Path, site: &Site, hub: &Hub, health: &Health) -> anyhow::Result<()> {
     std::fs::create_dir_all(out)?;
     let map = hub.state.heatmap("all").context("no `all` window")?;
@@ -426,6 +373,7 @@ fn write_outputs(out: &std::path::Path, site: &Site, hub: &Hub, health: &Health)
         "cleaning_time_s": totals.cleaning_time_s,
         "liquid_l": totals.liquid_l,
         "plans": totals.plans,
+        "cleaning": crate::cleaning::report(site, hub),
     });
     std::fs::write(out.join("report.json"), serde_json::to_vec_pretty(&report)?)?;
     Ok(())
