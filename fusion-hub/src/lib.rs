@@ -4,8 +4,8 @@
 pub mod alerts;
 pub mod analytics;
 pub mod bench;
-pub mod foxglove;
 mod cleaning;
+pub mod foxglove;
 pub mod fusion;
 pub mod fuzz;
 pub mod grid;

@@ -44,8 +44,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     };
     let mut state = HubState::new(&site, config.clock);
     let restored = config.resilience.snapshot.as_ref().is_some_and(|path| restore_snapshot(path, &mut state, &health));
-    let hub: Shared =
-        Arc::new(Mutex::new(Hub { state, planner: Planner::new(&site), rec: rec.clone() }));
+    let hub: Shared = Arc::new(Mutex::new(Hub { state, planner: Planner::new(&site), rec: rec.clone() }));
     let limits = Limits::default();
     let clock = config.clock;
     if clock == ClockMode::Wall {
@@ -180,7 +179,8 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
             let (hub, site, health, session, views) =
                 (hub.clone(), site.clone(), health.clone(), session.clone(), views.clone());
             async move {
-                if let Some(plan) = crate::cleaning::answer_plan(&query, &hub, &site, &health, &session, &limits).await {
+                if let Some(plan) = crate::cleaning::answer_plan(&query, &hub, &site, &health, &session, &limits).await
+                {
                     views.plan(&plan);
                 }
             }

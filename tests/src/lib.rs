@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-pub mod scene;
 pub mod noloss;
+pub mod scene;
 
 use proto::{Format, Limits, Validate};
 use serde::de::DeserializeOwned;
