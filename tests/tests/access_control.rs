@@ -249,8 +249,12 @@ async fn the_site_router_lets_each_certificate_touch_only_its_own_keys() {
         tokio::time::sleep(Duration::from_millis(500)).await;
     };
     assert!(progress_in > 0, "no progress from the real cleaner-1 reached the hub");
-    // Six markers were all the hub ever rejected: no honest frame or progress report.
-    assert_eq!(rejected(&op).await, 6, "the hub rejected more than the six markers");
+    // Junk markers were all the hub ever rejected: no honest frame or progress report (an
+    // honest one is valid postcard, so it could only be refused for another reason).
+    let h = hub_health(&op).await;
+    let junk = h.rejected.get("malformed_postcard").copied().unwrap_or(0);
+    assert!(junk >= 6, "the six markers were not all counted: {:?}", h.rejected);
+    assert_eq!(h.rejected.values().sum::<u64>(), junk, "the hub rejected honest traffic: {:?}", h.rejected);
 
     assert!(router.is_running(), "the router died");
     assert!(cleaner.stop(), "cleaner-agent did not exit cleanly");
