@@ -82,7 +82,15 @@ async fn live_now(session: &zenoh::Session, site_id: &str) -> Vec<String> {
 
 /// Publishes the plans the planner revised for cleaners that did not ask.
 async fn publish_revisions(session: &zenoh::Session, hub: &Shared, site_id: &str, health: &Health) {
-    let out = std::mem::take(&mut lock(hub).planner.outbox);
+    let out = {
+        let mut h = lock(hub);
+        let out = std::mem::take(&mut h.planner.outbox);
+        // Revised plans go on the wire too: recorded like the pulled ones.
+        for plan in &out {
+            h.rec.send(Event::Plan { key: keys::plan(site_id, &plan.cleaner), plan: plan.clone() });
+        }
+        out
+    };
     for plan in out {
         let key = keys::plan(site_id, &plan.cleaner);
         match node::publish(session, &key, &plan, Format::Postcard).await {
