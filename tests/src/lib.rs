@@ -97,16 +97,7 @@ impl Proc {
 
     /// Starts `program` (a path, not a workspace binary) with `args`, logged as `name`.
     pub fn start_cmd(name: &str, program: &str, args: &[&str]) -> Proc {
-        let log = std::env::temp_dir().join(format!("proxemap-test-{name}-{}.log", std::process::id()));
-        let err = std::fs::File::create(&log).expect("log file");
-        let child = Command::new(program)
-            .args(args)
-            .current_dir(root())
-            .stdout(Stdio::null())
-            .stderr(err)
-            .spawn()
-            .unwrap_or_else(|e| panic!("starting {name}: {e}"));
-        Proc { name: name.to_string(), child }
+        Self::spawn(name, Path::new(program), args)
     }
 
     pub fn is_running(&mut self) -> bool {
