@@ -4,7 +4,12 @@
 //! - An `AdvancedSubscriber` with history and heartbeat recovery: each source's frames are
 //!   delivered in sequence order, and a gap (a dead router or link) or a late start (a
 //!   restarted hub) is filled from that source's replay buffer (`node::replay_publisher`).
-//!   What cannot be recovered any more is counted as `frames_missed`.
+//!   What cannot be recovered any more is counted as `frames_missed`; what was recovered
+//!   as `frames_recovered`: a frame of a known source that reaches the hub more than
+//!   `RECOVERED_LAG` later than that source's frames usually do (Zenoh timestamps each
+//!   published sample; the usual lag is the source's least recent lag, so clock offsets
+//!   between machines do not count). Live frames come in milliseconds; only a replay
+//!   buffer's answer (a gap filled, or history fetched at start) comes seconds late.
 //! - One lane per source named in the site file, plus one shared lane for every other key:
 //!   each lane has a token-bucket rate limit (`rate_limited`) and a bounded queue
 //!   (`queue_full`), and the ingest task takes one frame from each lane in turn. A source
@@ -45,6 +50,35 @@ struct Lane {
     queue: VecDeque<Sample>,
     tokens: f64,
     refilled: Instant,
+    lag: Lag,
+}
+
+/// A delivery later than the source's usual lag by this much came from a replay buffer.
+pub const RECOVERED_LAG: Duration = Duration::from_secs(1);
+
+/// One source's delivery lag (arrival minus the sample's timestamp): its usual value is
+/// the least seen, creeping up 1 ms a frame so a drifting clock is followed.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct Lag {
+    usual_ns: Option<i128>,
+}
+
+impl Lag {
+    /// Takes one frame's lag; true when it came `RECOVERED_LAG` later than usual.
+    pub fn late(&mut self, lag_ns: i128) -> bool {
+        let usual = self.usual_ns.map_or(lag_ns, |u| lag_ns.min(u + 1_000_000));
+        self.usual_ns = Some(usual);
+        lag_ns - usual > RECOVERED_LAG.as_nanos() as i128
+    }
+}
+
+fn lag_ns(sample: &Sample) -> Option<i128> {
+    let sent = sample.timestamp()?.get_time().to_system_time();
+    let now = std::time::SystemTime::now();
+    Some(match now.duration_since(sent) {
+        Ok(d) => d.as_nanos() as i128,
+        Err(e) => -(e.duration().as_nanos() as i128),
+    })
 }
 
 /// The lanes between the subscriber callback and the ingest task.
@@ -87,14 +121,21 @@ impl Lanes {
     /// lane's rate or queue (counted).
     pub fn offer(&self, sample: Sample) {
         let name = self.lane_of(sample.key_expr().as_str());
+        let known = name != OTHER;
         let now = Instant::now();
+        let lag = lag_ns(&sample);
+        let mut recovered = false;
         let refused = {
             let mut lanes = self.lanes.lock().unwrap_or_else(|p| p.into_inner());
             let lane = lanes.entry(name).or_insert_with(|| Lane {
                 queue: VecDeque::new(),
                 tokens: self.args.source_burst,
                 refilled: now,
+                lag: Lag::default(),
             });
+            if let (true, Some(l)) = (known, lag) {
+                recovered = lane.lag.late(l);
+            }
             let dt = now.duration_since(lane.refilled).as_secs_f64();
             lane.tokens = (lane.tokens + dt * self.args.source_rate_hz).min(self.args.source_burst);
             lane.refilled = now;
@@ -113,7 +154,12 @@ impl Lanes {
                 self.health.reject(reason);
                 self.health.frame_in();
             }
-            None => self.ready.notify_one(),
+            None => {
+                if recovered {
+                    self.health.add("frames_recovered", 1);
+                }
+                self.ready.notify_one()
+            }
         }
     }
 
@@ -180,4 +226,26 @@ pub async fn subscribe(
         .await
         .map_err(|e| anyhow::anyhow!("declaring the miss listener: {e}"))?;
     Ok(sub)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: i128 = 1_000_000;
+
+    #[test]
+    fn only_frames_far_behind_the_usual_lag_count_as_recovered() {
+        let mut lag = Lag::default();
+        // A source whose clock is 3 s behind the hub's: its usual lag is ~3 s.
+        let live = [3000, 3002, 3001, 3004, 3000, 3150, 3003];
+        assert!(live.iter().all(|&l| !lag.late(l * MS)), "jitter on a skewed clock is not recovery");
+        // A replay buffer's answer after a 5 s cut: the first frames are seconds late.
+        let replayed = [8000, 7900, 7000, 5000, 4100, 3900, 3010];
+        let late: Vec<bool> = replayed.iter().map(|&l| lag.late(l * MS)).collect();
+        assert_eq!(late, [true, true, true, true, true, false, false]);
+        // The usual lag follows a clock that drifts slowly, 1 ms a frame at most.
+        let mut drift = Lag::default();
+        assert!((0..3000).all(|i| !drift.late(i * MS / 2)));
+    }
 }

@@ -52,6 +52,8 @@ impl ZenohArgs {
                 let mut c = zenoh::Config::default();
                 set(&mut c, "mode", "\"peer\"")?;
                 set(&mut c, "scouting/multicast/enabled", "false")?;
+                // Samples carry their publisher's clock time (the hub's `frames_recovered`).
+                set(&mut c, "timestamping/enabled", "true")?;
                 match role {
                     Role::Hub => set(&mut c, "listen/endpoints", &json_list(&[DEFAULT_HUB_ENDPOINT]))?,
                     Role::Node => {

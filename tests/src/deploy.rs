@@ -145,9 +145,14 @@ fn set(c: &mut zenoh::Config, key: &str, value: &str) {
 }
 
 /// Starts the real `proxemap-router` from `deploy/zenoh/site-router-plain.json5` (plain
-/// TCP, no access control) listening on `listen`, e.g. `tcp/127.0.0.1:<free_port()>`; its
-/// clients use `deploy/zenoh/device-plain.json5` with `--connect` the same endpoint.
-pub fn start_plain_router(listen: &str) -> Proc {
-    let config = deploy_config("site-router-plain.json5");
-    Proc::start("proxemap-router", &["--config", &config.to_string_lossy(), "--listen", listen])
+/// TCP, no access control) listening on every endpoint of `listen`, e.g.
+/// `tcp/127.0.0.1:<free_port()>`; its clients use `deploy/zenoh/device-plain.json5` with
+/// `--connect` one of them.
+pub fn start_plain_router(listen: &[&str]) -> Proc {
+    let config = deploy_config("site-router-plain.json5").to_string_lossy().into_owned();
+    let mut args = vec!["--config", config.as_str()];
+    for l in listen {
+        args.extend(["--listen", l]);
+    }
+    Proc::start("proxemap-router", &args)
 }

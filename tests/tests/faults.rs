@@ -9,19 +9,17 @@ use std::process::Command;
 use std::time::Duration;
 
 use proto::{keys, SourceKind};
+use tests::deploy::start_plain_router;
 use tests::noloss::{
     assert_same_heat, camera_args, counter, hub_health, hub_heatmaps, record, reference, rejected, start_hub,
     wait_accepted, wait_recorded, SITE,
 };
 use tests::{bin, client, free_port, Proc};
 
+/// The real router with the deploy configuration for a plain-TCP site.
 fn router(endpoints: &[String]) -> Proc {
-    let mut args = Vec::new();
-    for e in endpoints {
-        args.push("--listen");
-        args.push(e.as_str());
-    }
-    Proc::start("test-router", &args)
+    let listen: Vec<&str> = endpoints.iter().map(String::as_str).collect();
+    start_plain_router(&listen)
 }
 
 fn camera(router_ep: &str, frames: u64, epoch: &str) -> Proc {
@@ -56,6 +54,13 @@ async fn router_killed_and_restarted_loses_no_frame() {
     assert_eq!((stats.frames, again.frames), (N, N), "frames accepted by the hub");
     let h = hub_health(&s).await;
     assert_eq!(counter(&h, "frames_missed"), 0, "{h:?}");
+    // The frames sent while the router was away came from the camera's replay buffer.
+    println!(
+        "frames sent {N}, accepted {}, recovered {}",
+        counter(&h, "frames_accepted"),
+        counter(&h, "frames_recovered")
+    );
+    assert!((20..=N).contains(&counter(&h, "frames_recovered")), "{h:?}");
     let frames = std::mem::take(&mut rec.lock().expect("record").frames);
     assert_same_heat(&hub_heatmaps(&s).await, &reference(&frames));
     assert!(cam.stop() && hub.stop(), "processes did not exit cleanly");
@@ -197,6 +202,13 @@ async fn camera_cut_off_30s_then_healed_loses_no_frame() {
     assert_eq!(stats.frames, N);
     let h = hub_health(&s).await;
     assert_eq!(counter(&h, "frames_missed"), 0, "{h:?}");
+    // The 300 frames of the cut came from the camera's replay buffer after healing.
+    println!(
+        "frames sent {N}, accepted {}, recovered {}",
+        counter(&h, "frames_accepted"),
+        counter(&h, "frames_recovered")
+    );
+    assert!((250..=N).contains(&counter(&h, "frames_recovered")), "{h:?}");
     let frames = std::mem::take(&mut rec.lock().expect("record").frames);
     assert_same_heat(&hub_heatmaps(&s).await, &reference(&frames));
     assert!(cam.stop(), "camera did not exit cleanly");

@@ -6,6 +6,7 @@
 use std::time::{Duration, Instant};
 
 use proto::{keys, DetectionFrame, Format, MaskState, Person, Posture, Source, SourceKind};
+use tests::deploy::start_plain_router;
 use tests::noloss::{counter, hub_health, hub_heatmaps, rejected, start_hub, wait_accepted, SITE};
 use tests::{client, free_port, Proc};
 use zenoh::qos::CongestionControl;
@@ -46,7 +47,7 @@ async fn send_valid(s: &zenoh::Session, id: &str, seqs: std::ops::RangeInclusive
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn fuzzed_payloads_are_all_refused_and_counted_and_heat_stays() {
     let ep = format!("tcp/127.0.0.1:{}", free_port());
-    let _r = Proc::start("test-router", &["--listen", &ep]);
+    let _r = start_plain_router(&[&ep]);
     // Limits raised so every payload reaches the decoder (the flood test covers limits).
     let mut hub = start_hub(&ep, &["--source-rate-hz", "1000000", "--source-burst", "1000000"]);
     let s = client(&ep).await;
@@ -71,7 +72,7 @@ async fn fuzzed_payloads_are_all_refused_and_counted_and_heat_stays() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_flooding_source_does_not_starve_another() {
     let ep = format!("tcp/127.0.0.1:{}", free_port());
-    let _r = Proc::start("test-router", &["--listen", &ep]);
+    let _r = start_plain_router(&[&ep]);
     // Small limits so the flood meets them within the test: 50 frames/s, burst 200.
     let mut hub = start_hub(&ep, &["--source-rate-hz", "50", "--source-burst", "200", "--source-queue", "256"]);
     let s = client(&ep).await;

@@ -40,7 +40,7 @@ async fn clients_started_before_the_router_wait_for_it_and_then_work() {
     assert!(hub.is_running(), "fusion-hub exited without a router");
     assert!(cam.is_running(), "edge-camera exited without a router");
 
-    let router = start_plain_router(&ep);
+    let router = start_plain_router(&[&ep]);
     let s = client(&ep).await;
     let until = std::time::Instant::now() + Duration::from_secs(60);
     let h = loop {
