@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use proto::{keys, DetectionFrame, Format, MaskState, Person, Posture, Source, SourceKind};
 use tests::deploy::start_plain_router;
 use tests::noloss::{counter, hub_health, hub_heatmaps, rejected, start_hub, wait_accepted, SITE};
-use tests::{client, free_port, Proc};
+use tests::{client, free_port};
 use zenoh::qos::CongestionControl;
 
 fn frame(id: &str, seq: u64) -> DetectionFrame {
