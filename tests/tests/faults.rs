@@ -6,13 +6,14 @@
 //! heat equals the same frames replayed in order into a hub that saw no fault.
 
 use std::process::Command;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use proto::{keys, SourceKind};
 use tests::deploy::start_plain_router;
 use tests::noloss::{
     assert_same_heat, camera_args, counter, hub_health, hub_heatmaps, record, reference, rejected, start_hub,
-    wait_accepted, wait_recorded, SITE,
+    wait_accepted, wait_recorded, Record, SITE,
 };
 use tests::{bin, client, free_port, Proc};
 
@@ -26,6 +27,25 @@ fn camera(router_ep: &str, frames: u64, epoch: &str) -> Proc {
     let args = camera_args(router_ep, &frames.to_string(), epoch);
     let a: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
     Proc::start("edge-camera", &a)
+}
+
+/// Waits until the hub has accepted `n` frames and `rec` has recorded them, then checks
+/// that none came twice, none is missing, at least `min_recovered` came from a replay
+/// buffer, and the heat is what the recorded frames make without a fault.
+async fn every_frame_once(s: &zenoh::Session, rec: &Arc<Mutex<Record>>, n: u64, within: Duration, min_recovered: u64) {
+    let stats = wait_accepted(s, n, within).await;
+    wait_recorded(rec, n, Duration::from_secs(30)).await;
+    // Let anything that would come twice arrive, then count again.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let again = wait_accepted(s, n, Duration::from_secs(5)).await;
+    assert_eq!((stats.frames, again.frames), (n, n), "frames accepted by the hub");
+    let h = hub_health(s).await;
+    assert_eq!(counter(&h, "frames_missed"), 0, "{h:?}");
+    let recovered = counter(&h, "frames_recovered");
+    println!("frames sent {n}, accepted {}, recovered {recovered}", counter(&h, "frames_accepted"));
+    assert!((min_recovered..=n).contains(&recovered), "{h:?}");
+    let frames = std::mem::take(&mut rec.lock().expect("record").frames);
+    assert_same_heat(&hub_heatmaps(s).await, &reference(&frames));
 }
 
 /// The router is SIGKILLed mid-stream and restarted 5 s later on the same endpoint.
@@ -46,23 +66,8 @@ async fn router_killed_and_restarted_loses_no_frame() {
     assert!(cam.is_running() && hub.is_running(), "a client exited without its router");
     // Every client (hub, camera, this test's recorder) reconnects by itself.
     let _r2 = router(std::slice::from_ref(&ep));
-    let stats = wait_accepted(&s, N, Duration::from_secs(90)).await;
-    wait_recorded(&rec, N, Duration::from_secs(30)).await;
-    // Let anything that would come twice arrive, then count again.
-    tokio::time::sleep(Duration::from_secs(2)).await;
-    let again = wait_accepted(&s, N, Duration::from_secs(5)).await;
-    assert_eq!((stats.frames, again.frames), (N, N), "frames accepted by the hub");
-    let h = hub_health(&s).await;
-    assert_eq!(counter(&h, "frames_missed"), 0, "{h:?}");
     // The frames sent while the router was away came from the camera's replay buffer.
-    println!(
-        "frames sent {N}, accepted {}, recovered {}",
-        counter(&h, "frames_accepted"),
-        counter(&h, "frames_recovered")
-    );
-    assert!((20..=N).contains(&counter(&h, "frames_recovered")), "{h:?}");
-    let frames = std::mem::take(&mut rec.lock().expect("record").frames);
-    assert_same_heat(&hub_heatmaps(&s).await, &reference(&frames));
+    every_frame_once(&s, &rec, N, Duration::from_secs(90), 20).await;
     assert!(cam.stop() && hub.stop(), "processes did not exit cleanly");
 }
 
@@ -195,22 +200,8 @@ async fn camera_cut_off_30s_then_healed_loses_no_frame() {
     // The cut really cut: (almost) nothing arrived while the link was down.
     assert!(during <= before + 20, "frames kept arriving through a downed link: {before} -> {during}");
     ns.link(true);
-    let stats = wait_accepted(&s, N, Duration::from_secs(120)).await;
-    wait_recorded(&rec, N, Duration::from_secs(30)).await;
-    tokio::time::sleep(Duration::from_secs(2)).await;
-    assert_eq!(wait_accepted(&s, N, Duration::from_secs(5)).await.frames, N);
-    assert_eq!(stats.frames, N);
-    let h = hub_health(&s).await;
-    assert_eq!(counter(&h, "frames_missed"), 0, "{h:?}");
     // The 300 frames of the cut came from the camera's replay buffer after healing.
-    println!(
-        "frames sent {N}, accepted {}, recovered {}",
-        counter(&h, "frames_accepted"),
-        counter(&h, "frames_recovered")
-    );
-    assert!((250..=N).contains(&counter(&h, "frames_recovered")), "{h:?}");
-    let frames = std::mem::take(&mut rec.lock().expect("record").frames);
-    assert_same_heat(&hub_heatmaps(&s).await, &reference(&frames));
+    every_frame_once(&s, &rec, N, Duration::from_secs(120), 250).await;
     assert!(cam.stop(), "camera did not exit cleanly");
     assert!(hub.stop(), "hub did not exit cleanly");
 }
