@@ -313,21 +313,10 @@ impl Fusion {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use proto::{MaskState, Posture, SourceKind};
+    use proto::{MaskState, SourceKind};
 
     fn p(track: u64, x: f32, y: f32) -> Person {
-        Person {
-            track,
-            pos_map_m: [x, y],
-            facing_rad: 0.0,
-            facing_conf: 0.0,
-            height_m: None,
-            shoulder_m: None,
-            hip_m: None,
-            posture: Posture::Standing,
-            mask: MaskState::Unknown,
-            conf: 0.8,
-        }
+        Person::standing(track, [x, y], MaskState::Unknown, 0.8)
     }
 
     fn cam(id: &str) -> Source {

@@ -678,7 +678,7 @@ impl HubState {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use proto::{MaskState, Person, Posture, SourceKind};
+    use proto::{MaskState, Person, SourceKind};
     use rand::{Rng, SeedableRng};
 
     fn site() -> Site {
@@ -692,18 +692,7 @@ mod tests {
             seq,
             stamp_ns: 1_800_000_000_000_000_000 + (t_s * 1e9) as u64,
             robot_pose: None,
-            people: vec![Person {
-                track,
-                pos_map_m: [x, y],
-                facing_rad: 0.0,
-                facing_conf: 0.0,
-                height_m: None,
-                shoulder_m: None,
-                hip_m: None,
-                posture: Posture::Standing,
-                mask: MaskState::Masked,
-                conf: 0.9,
-            }],
+            people: vec![Person::standing(track, [x, y], MaskState::Masked, 0.9)],
         }
     }
 

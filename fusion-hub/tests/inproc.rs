@@ -5,24 +5,13 @@
 use std::path::Path;
 use std::time::Duration;
 
-use proto::{keys, DetectionFrame, Format, Health, Heatmap, MaskState, Person, Posture, Source, SourceKind, Stats};
+use proto::{keys, DetectionFrame, Format, Health, Heatmap, MaskState, Person, Source, SourceKind, Stats};
 use zenoh::bytes::Encoding;
 
 const T0: u64 = 1_800_000_000_000_000_000;
 
 fn person(track: u64, x: f32, y: f32) -> Person {
-    Person {
-        track,
-        pos_map_m: [x, y],
-        facing_rad: 0.0,
-        facing_conf: 0.0,
-        height_m: None,
-        shoulder_m: None,
-        hip_m: None,
-        posture: Posture::Standing,
-        mask: MaskState::Masked,
-        conf: 0.9,
-    }
+    Person::standing(track, [x, y], MaskState::Masked, 0.9)
 }
 
 fn frame(id: &str, seq: u64, t_s: f64, people: Vec<Person>) -> DetectionFrame {

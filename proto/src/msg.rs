@@ -86,6 +86,24 @@ pub struct Person {
     pub conf: f32,
 }
 
+impl Person {
+    /// A standing person at `pos_map_m` whose facing and body size are unknown.
+    pub fn standing(track: u64, pos_map_m: [f32; 2], mask: MaskState, conf: f32) -> Person {
+        Person {
+            track,
+            pos_map_m,
+            facing_rad: 0.0,
+            facing_conf: 0.0,
+            height_m: None,
+            shoulder_m: None,
+            hip_m: None,
+            posture: Posture::Standing,
+            mask,
+            conf,
+        }
+    }
+}
+
 /// Everything one source saw at one instant. Published on `keys::detections`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DetectionFrame {

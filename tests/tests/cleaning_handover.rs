@@ -4,25 +4,14 @@
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
-use proto::{keys, CleaningPlan, DetectionFrame, Format, MaskState, Person, PlanRequest, Posture, Progress, Source};
+use proto::{keys, CleaningPlan, DetectionFrame, Format, MaskState, Person, PlanRequest, Progress, Source};
 use tests::{client, free_port, get, Proc};
 use zenoh::bytes::Encoding;
 
 const T0: u64 = 1_800_000_000_000_000_000;
 
 fn person(track: u64, x: f32, y: f32) -> Person {
-    Person {
-        track,
-        pos_map_m: [x, y],
-        facing_rad: 0.0,
-        facing_conf: 0.0,
-        height_m: None,
-        shoulder_m: None,
-        hip_m: None,
-        posture: Posture::Standing,
-        mask: MaskState::Masked,
-        conf: 0.9,
-    }
+    Person::standing(track, [x, y], MaskState::Masked, 0.9)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -5,7 +5,7 @@
 
 use std::time::{Duration, Instant};
 
-use proto::{keys, DetectionFrame, Format, MaskState, Person, Posture, Source, SourceKind};
+use proto::{keys, DetectionFrame, Format, MaskState, Person, Source, SourceKind};
 use tests::deploy::start_plain_router;
 use tests::noloss::{counter, hub_health, hub_heatmaps, rejected, start_hub, wait_accepted, SITE};
 use tests::{client, free_port};
@@ -19,16 +19,8 @@ fn frame(id: &str, seq: u64) -> DetectionFrame {
         stamp_ns: 1_800_000_000_000_000_000 + seq * 100_000_000,
         robot_pose: None,
         people: vec![Person {
-            track: 1,
-            pos_map_m: [3.0 + 0.02 * seq as f32, 5.0],
-            facing_rad: 0.0,
             facing_conf: 0.5,
-            height_m: None,
-            shoulder_m: None,
-            hip_m: None,
-            posture: Posture::Standing,
-            mask: MaskState::Masked,
-            conf: 0.9,
+            ..Person::standing(1, [3.0 + 0.02 * seq as f32, 5.0], MaskState::Masked, 0.9)
         }],
     }
 }
