@@ -8,6 +8,15 @@ use std::collections::BinaryHeap;
 /// The eight neighbours of a cell, straight ones first.
 pub const NEIGHBOURS: [(i64, i64); 8] = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)];
 
+/// The 8-neighbours of cell `k` inside a `w` x `h` grid: (cell, di, dj).
+pub fn neighbours(k: usize, w: i64, h: i64) -> impl Iterator<Item = (usize, i64, i64)> {
+    let (i, j) = (k as i64 % w, k as i64 / w);
+    NEIGHBOURS.into_iter().filter_map(move |(di, dj)| {
+        let (ni, nj) = (i + di, j + dj);
+        (ni >= 0 && nj >= 0 && ni < w && nj < h).then_some(((nj * w + ni) as usize, di, dj))
+    })
+}
+
 /// A* buffers kept between searches; only the cells a search touched are reset.
 pub struct Scratch {
     cost: Vec<f64>,
@@ -77,17 +86,12 @@ pub fn astar(
             continue;
         }
         let (i, j) = (k as i64 % w, k as i64 / w);
-        for (di, dj) in NEIGHBOURS {
-            let (ni, nj) = (i + di, j + dj);
-            if ni < 0 || nj < 0 || ni >= w || nj >= h {
-                continue;
-            }
-            let n = (nj * w + ni) as usize;
+        for (n, di, dj) in neighbours(k, w, h) {
             if !passable(n) {
                 continue;
             }
             let diagonal = di != 0 && dj != 0;
-            if diagonal && !(passable((j * w + ni) as usize) && passable((nj * w + i) as usize)) {
+            if diagonal && !(passable((j * w + i + di) as usize) && passable(((j + dj) * w + i) as usize)) {
                 continue;
             }
             let c = s.cost[k] + if diagonal { std::f64::consts::SQRT_2 } else { 1.0 };

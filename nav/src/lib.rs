@@ -7,7 +7,7 @@ pub mod astar;
 
 use std::collections::VecDeque;
 
-use astar::NEIGHBOURS;
+use astar::neighbours;
 
 use site::{GridGeometry, OccupancyMap};
 
@@ -217,13 +217,7 @@ impl NavGrid {
             let mut queue = VecDeque::from([start]);
             label[start] = start;
             while let Some(k) = queue.pop_front() {
-                let (i, j) = (k as i64 % w, k as i64 / w);
-                for (di, dj) in NEIGHBOURS {
-                    let (ni, nj) = (i + di, j + dj);
-                    if ni < 0 || nj < 0 || ni >= w || nj >= h {
-                        continue;
-                    }
-                    let n = (nj * w + ni) as usize;
+                for (n, _, _) in neighbours(k, w, h) {
                     if self.walk[n] && label[n] == usize::MAX {
                         label[n] = start;
                         area.push(n);
