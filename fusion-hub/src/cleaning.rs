@@ -12,6 +12,7 @@ use site::Site;
 use zenoh::query::Query;
 use zenoh::sample::SampleKind;
 
+use crate::plan::Pull;
 use crate::record::Event;
 use crate::serve::{lock, Hub, Shared};
 
@@ -49,18 +50,48 @@ pub(crate) async fn answer_plan(
         return None;
     }
     let live = live_now(session, site_id).await;
-    let plan = {
-        let mut h = lock(hub);
-        let Hub { state, planner, rec } = &mut *h;
-        let plan = planner.plan(state, &req, &live);
-        rec.send(Event::Plan { key: keys::plan(site_id, &cleaner), plan: plan.clone() });
-        plan
-    };
+    let plan = make_plan(hub, &req, &live).await;
+    lock(hub).rec.send(Event::Plan { key: keys::plan(site_id, &cleaner), plan: plan.clone() });
     health.add("plans_out", 1);
     tracing::info!(%cleaner, plan = plan.plan_id, steps = plan.steps.len(), live = live.len(), "Plan handed out");
     node::reply(query, &keys::plan(site_id, &cleaner), &plan).await;
     publish_revisions(session, hub, site_id, health).await;
     Some(plan)
+}
+
+/// Tries to plan without the lock this many times before planning under it.
+const PLAN_TRIES: usize = 3;
+
+/// `req`'s plan. The planning (seconds for a whole floor) runs on a blocking thread on a
+/// copy of the need, not under the hub's lock, so frames, progress and queries go on
+/// meanwhile; if another split was committed in between, it is planned again.
+async fn make_plan(hub: &Shared, req: &PlanRequest, live: &[String]) -> CleaningPlan {
+    for _ in 0..PLAN_TRIES {
+        let job = {
+            let mut h = lock(hub);
+            let Hub { state, planner, .. } = &mut *h;
+            match planner.pull(state, req, live) {
+                Pull::Ready(p) => return p,
+                Pull::Work(job) => job,
+            }
+        };
+        let Ok((job, made)) = tokio::task::spawn_blocking(move || {
+            let made = job.run();
+            (job, made)
+        })
+        .await
+        else {
+            break;
+        };
+        let mut h = lock(hub);
+        let Hub { state, planner, .. } = &mut *h;
+        if let Some(p) = planner.pulled(state, req, &job, made) {
+            return p;
+        }
+    }
+    let mut h = lock(hub);
+    let Hub { state, planner, .. } = &mut *h;
+    planner.plan(state, req, live)
 }
 
 /// The cleaners alive now, asked of the liveliness tokens directly.
@@ -134,15 +165,30 @@ pub(crate) async fn spawn_revisions(
                 }
                 _ = tick.tick() => {
                     let now: Vec<String> = live.lock().unwrap_or_else(|p| p.into_inner()).iter().cloned().collect();
-                    let why = {
+                    let (why, job) = {
                         let mut h = lock(&hub);
                         let Hub { state, planner, .. } = &mut *h;
-                        let why = planner.revise(state, &now);
                         let t = planner.totals();
                         health.set("cells_cleaned", t.cells_cleaned);
                         health.set("progress_duplicate", t.duplicate_progress);
                         health.set("recurring_cells", t.recurring_cells);
-                        why
+                        match planner.revising(state, &now) {
+                            Some((why, job)) => (Some(why), job),
+                            None => (None, None),
+                        }
+                    };
+                    // The planning runs off the lock, as a pull's does; a split committed
+                    // meanwhile makes this one stale, and the next tick decides again.
+                    let why = match job {
+                        Some(job) => match tokio::task::spawn_blocking(move || { let made = job.run(); (job, made) }).await {
+                            Ok((job, made)) => {
+                                let mut h = lock(&hub);
+                                let Hub { state, planner, .. } = &mut *h;
+                                planner.revised(state, &job, made).then_some(why).flatten()
+                            }
+                            Err(_) => None,
+                        },
+                        None => why,
                     };
                     if let Some(why) = why {
                         tracing::info!(?why, live = now.len(), "Revising plans");

@@ -7,6 +7,7 @@
 //! replaces released, and `planner::split` gives each cell to one cleaner.
 
 use std::collections::{BTreeMap, BTreeSet};
+use std::sync::Arc;
 
 use planner::{demand, split, Cleaner, DoseModel, Floor, Plan};
 use proto::{CleaningPlan, PlanRequest, Progress};
@@ -34,14 +35,96 @@ struct Lease {
     started: bool,
 }
 
+/// What [`Planner::pull`] found: a plan ready to hand out, or planning to do first.
+pub enum Pull {
+    Ready(CleaningPlan),
+    Work(Job),
+}
+
+/// A split to plan: the need and the cleaners, copied out of the planner so the
+/// seconds of planning need not hold the hub's lock.
+pub struct Job {
+    who: Vec<String>,
+    need: Vec<f64>,
+    cleaners: Vec<Cleaner>,
+    kind: PlannerKind,
+    max_plan_s: f64,
+    floor: Arc<Floor>,
+    /// [`Planner::splits`] when it was made.
+    splits: u64,
+}
+
+impl Job {
+    /// One plan per cleaner of the job (in order; missing ones have nothing). `proxemap`
+    /// plans are cut to `max_plan_s` so cleaners follow fresh soiling; the paper's
+    /// baselines are one whole pass, as the paper's robot makes (a cut zig-zag planned
+    /// again from where it stopped would start the nearest region over).
+    pub fn run(&self) -> Vec<Plan> {
+        match self.kind {
+            PlannerKind::Proxemap => match split(&self.floor, &self.need, &self.cleaners) {
+                Ok(s) => s.plans.into_iter().zip(&self.cleaners).map(|(p, c)| self.cut(&c.model, p)).collect(),
+                Err(error) => {
+                    tracing::warn!(%error, "No split");
+                    Vec::new()
+                }
+            },
+            // The paper's baselines clean the whole floor with one robot: the first
+            // cleaner gets it, the others wait for the next pull.
+            PlannerKind::Paper | PlannerKind::Uniform => {
+                let Some(c) = self.cleaners.first() else { return Vec::new() };
+                if !self.need.iter().any(|n| *n > 0.0) {
+                    return Vec::new();
+                }
+                let made = if self.kind == PlannerKind::Paper {
+                    // The dose rule is linear in heat, so the need is a heat of its own.
+                    planner::paper(&self.floor, &c.model, &self.need, c.pos_map_m)
+                } else {
+                    planner::uniform(&self.floor, &c.model, c.pos_map_m)
+                };
+                match made {
+                    Ok(p) => vec![p],
+                    Err(error) => {
+                        tracing::warn!(%error, "No plan");
+                        Vec::new()
+                    }
+                }
+            }
+        }
+    }
+
+    /// The longest prefix of `p` that fits in `max_plan_s`.
+    fn cut(&self, model: &DoseModel, mut p: Plan) -> Plan {
+        if p.cost.time_s <= self.max_plan_s || p.steps.is_empty() {
+            return p;
+        }
+        let res = self.floor.grid().resolution_m;
+        let fits = |n: usize| planner::simulate(model, res, p.start_m, &p.steps[..n]).cost.time_s <= self.max_plan_s;
+        let (mut lo, mut hi) = (1usize, p.steps.len());
+        while lo < hi {
+            let mid = (lo + hi).div_ceil(2);
+            if fits(mid) {
+                lo = mid;
+            } else {
+                hi = mid - 1;
+            }
+        }
+        p.steps.truncate(lo);
+        p.cost = planner::simulate(model, res, p.start_m, &p.steps).cost;
+        p
+    }
+}
+
 /// Leases, cleaner positions, deduplicated progress and what cleaning has done.
 pub struct Planner {
     cfg: CleaningConfig,
-    floor: Floor,
+    floor: Arc<Floor>,
     models: BTreeMap<String, DoseModel>,
     positions: BTreeMap<String, [f64; 2]>,
     leases: BTreeMap<String, Lease>,
     next_plan_id: u64,
+    /// Splits committed so far: a [`Job`] made before another split was committed is
+    /// stale and is made again.
+    splits: u64,
     /// Needy cells at the last split: newer ones make a new hot spot.
     known: Vec<bool>,
     seen: BTreeMap<String, BTreeSet<u64>>,
@@ -98,11 +181,12 @@ impl Planner {
         let n = site.grid.len();
         Planner {
             cfg,
-            floor: Floor::of_site(site),
+            floor: Arc::new(Floor::of_site(site)),
             models,
             positions,
             leases: BTreeMap::new(),
             next_plan_id: 1,
+            splits: 0,
             known: vec![false; n],
             seen: BTreeMap::new(),
             orphans: BTreeSet::new(),
@@ -115,6 +199,14 @@ impl Planner {
             revisions: 0,
             recurrences: 0,
         }
+    }
+
+    /// Numbers the plans from `first` on. The live hub starts from the wall clock in
+    /// microseconds, so a restarted hub's plans are newer than the ones its predecessor
+    /// handed out: a cleaner switches only to a plan numbered above its current one, and
+    /// pulls only a plan numbered unlike its last.
+    pub fn number_plans_from(&mut self, first: u64) {
+        self.next_plan_id = self.next_plan_id.max(first);
     }
 
     pub fn floor(&self) -> &Floor {
@@ -170,6 +262,22 @@ impl Planner {
     /// included, is split anew among the live cleaners (the others' changed plans go to
     /// `outbox`).
     pub fn plan(&mut self, state: &HubState, req: &PlanRequest, live: &[String]) -> CleaningPlan {
+        loop {
+            let job = match self.pull(state, req, live) {
+                Pull::Ready(p) => return p,
+                Pull::Work(job) => job,
+            };
+            let made = job.run();
+            if let Some(p) = self.pulled(state, req, &job, made) {
+                return p;
+            }
+        }
+    }
+
+    /// The cheap first half of [`Planner::plan`], under the hub's lock: the plan itself
+    /// when it is ready, or the planning to do, which may run without the lock (it reads
+    /// only its own copy of the need). Then [`Planner::pulled`] under the lock again.
+    pub fn pull(&mut self, state: &HubState, req: &PlanRequest, live: &[String]) -> Pull {
         let now = state.now_ns;
         if let Some(p) = req.pos_map_m {
             self.positions.insert(req.cleaner.clone(), [f64::from(p[0]), f64::from(p[1])]);
@@ -182,30 +290,51 @@ impl Planner {
         let lease_ns = (self.cfg.lease_s * 1e9) as u64;
         if let Some(l) = self.leases.get_mut(&req.cleaner).filter(|l| !l.started) {
             l.until_ns = now + lease_ns;
-            return l.plan.clone();
+            return Pull::Ready(l.plan.clone());
+        }
+        Pull::Work(self.job(state, who))
+    }
+
+    /// Takes the plans `job` made for `req`; `None` when another split was committed
+    /// since the job was made (the caller makes it again).
+    pub fn pulled(&mut self, state: &HubState, req: &PlanRequest, job: &Job, made: Vec<Plan>) -> Option<CleaningPlan> {
+        if job.splits != self.splits {
+            return None;
         }
         self.leases.remove(&req.cleaner);
         self.orphans.remove(&req.cleaner);
-        let mut plans = self.resplit(state, &who);
+        let mut plans = self.commit(state, &job.who, made);
         let mine = match plans.remove(&req.cleaner) {
             Some(p) => p,
-            None => self.empty_plan(&req.cleaner, now),
+            None => self.empty_plan(&req.cleaner, state.now_ns),
         };
         self.revisions += plans.len() as u64;
         self.outbox.extend(plans.into_values());
-        mine
+        Some(mine)
     }
 
     /// Revises the live plans when something material changed: a lease holder lost, or
     /// needy cells outside every plan worth `replan_new_work_s`. Changed plans go to
     /// `outbox`.
     pub fn revise(&mut self, state: &HubState, live: &[String]) -> Option<Revision> {
+        let (why, job) = self.revising(state, live)?;
+        if let Some(job) = job {
+            let made = job.run();
+            // Nothing ran in between, so the job is current.
+            self.revised(state, &job, made);
+        }
+        Some(why)
+    }
+
+    /// The cheap first half of [`Planner::revise`], under the lock: whether to revise,
+    /// and the planning to do (none when no cleaner is live); then
+    /// [`Planner::revised`].
+    pub fn revising(&mut self, state: &HubState, live: &[String]) -> Option<(Revision, Option<Job>)> {
         let lost = self.drop_lost(state.now_ns, live);
         self.orphans.retain(|c| live.contains(c));
-        let orphans = std::mem::take(&mut self.orphans);
         let why = if lost {
             Revision::CleanerLost
-        } else if !orphans.is_empty() {
+        } else if !self.orphans.is_empty() {
             Revision::CleanerJoined
         } else if !self.leases.is_empty() {
             let need = self.need(state);
@@ -225,46 +354,88 @@ impl Planner {
         let mut who = live.to_vec();
         who.sort();
         who.dedup();
-        if !who.is_empty() {
-            let mut plans = self.resplit(state, &who);
-            // A cleaner carrying on with a plan the hub no longer holds, and given nothing
-            // now, is told to stop, or it would be revised again at every tick.
-            for c in orphans {
-                if !plans.contains_key(&c) && !self.leases.contains_key(&c) {
-                    let empty = self.empty_plan(&c, state.now_ns);
-                    plans.insert(c, empty);
-                }
-            }
-            self.revisions += plans.len() as u64;
-            self.outbox.extend(plans.into_values());
+        if who.is_empty() {
+            self.orphans.clear();
+            return Some((why, None));
         }
-        Some(why)
+        Some((why, Some(self.job(state, who))))
     }
 
-    /// Releases the leases of `who`, splits all the work no one else holds among them,
-    /// and leases each its part, cut to `max_plan_s`. Returns the plans that changed:
-    /// a cleaner whose cells are the same keeps its lease and plan.
-    fn resplit(&mut self, state: &HubState, who: &[String]) -> BTreeMap<String, CleaningPlan> {
+    /// Takes the plans a revision's `job` made; false (nothing changed) when another split
+    /// was committed since, and the next tick decides again.
+    pub fn revised(&mut self, state: &HubState, job: &Job, made: Vec<Plan>) -> bool {
+        if job.splits != self.splits {
+            return false;
+        }
+        let orphans = std::mem::take(&mut self.orphans);
+        let mut plans = self.commit(state, &job.who, made);
+        // A cleaner carrying on with a plan the hub no longer holds, and given nothing
+        // now, is told to stop, or it would be revised again at every tick.
+        for c in orphans {
+            if job.who.contains(&c) && !plans.contains_key(&c) && !self.leases.contains_key(&c) {
+                let empty = self.empty_plan(&c, state.now_ns);
+                plans.insert(c, empty);
+            }
+        }
+        self.revisions += plans.len() as u64;
+        self.outbox.extend(plans.into_values());
+        true
+    }
+
+    /// The planning for a split among `who`: the work no one outside `who` holds, with
+    /// each one's position and base, copied so it can be planned without the lock.
+    fn job(&self, state: &HubState, who: Vec<String>) -> Job {
+        let mut need = self.need(state);
+        // Cells still leased (to cleaners outside `who`) are not anyone else's.
+        for (c, l) in &self.leases {
+            if !who.contains(c) {
+                for &k in &l.cells {
+                    need[k] = 0.0;
+                }
+            }
+        }
+        let cleaners = who.iter().map(|c| Cleaner { pos_map_m: self.position(c), model: self.model(c) }).collect();
+        Job {
+            who,
+            need,
+            cleaners,
+            kind: self.cfg.planner,
+            max_plan_s: self.cfg.max_plan_s,
+            floor: self.floor.clone(),
+            splits: self.splits,
+        }
+    }
+
+    /// Releases the leases of `who` and leases each its part of `made` (the job's plans,
+    /// one per cleaner of `who` in order). Cells cleaned since the job was made are
+    /// passed, not sprayed. Returns the plans that changed: a cleaner whose cells are the
+    /// same keeps its lease and plan.
+    fn commit(&mut self, state: &HubState, who: &[String], made: Vec<Plan>) -> BTreeMap<String, CleaningPlan> {
+        self.splits += 1;
         let now = state.now_ns;
         let g = state.geom;
         let old: BTreeMap<String, Lease> =
             who.iter().filter_map(|c| self.leases.remove(c).map(|l| (c.clone(), l))).collect();
-        let mut need = self.need(state);
+        let need = self.need(state);
         for (k, n) in need.iter().enumerate() {
             self.known[k] = *n > 0.0;
         }
-        // Cells still leased (to cleaners outside `who`) are not anyone else's.
-        for l in self.leases.values() {
-            for &k in &l.cells {
-                need[k] = 0.0;
-            }
-        }
-        let made = self.make(&need, who);
+        // Invariant: a cell is in at most one lease, whatever happened meanwhile.
+        let mut taken: BTreeSet<usize> = self.leases.values().flat_map(|l| l.cells.iter().copied()).collect();
         let mut out = BTreeMap::new();
-        for (c, p) in who.iter().zip(made) {
-            let p = self.cut(c, p);
-            let cells: BTreeSet<usize> =
-                p.steps.iter().filter(|s| s.spray).map(|s| g.index(s.cell[0], s.cell[1])).collect();
+        for (c, mut p) in who.iter().zip(made) {
+            let mut cells = BTreeSet::new();
+            for st in p.steps.iter_mut().filter(|st| st.spray) {
+                let k = g.index(st.cell[0], st.cell[1]);
+                let wanted = need[k] > 0.0 || self.cfg.planner != PlannerKind::Proxemap;
+                if wanted && !taken.contains(&k) {
+                    cells.insert(k);
+                } else if !cells.contains(&k) {
+                    st.spray = false;
+                    st.dwell_s = 0.0;
+                }
+            }
+            taken.extend(cells.iter().copied());
             match old.get(c) {
                 Some(l) if l.cells == cells => {
                     self.leases.insert(c.clone(), l.clone());
@@ -294,68 +465,6 @@ impl Planner {
             out.insert(c.clone(), plan);
         }
         out
-    }
-
-    /// One plan per cleaner of `who` (in order; missing ones have nothing) over `need`.
-    fn make(&self, need: &[f64], who: &[String]) -> Vec<Plan> {
-        match self.cfg.planner {
-            PlannerKind::Proxemap => {
-                let cleaners: Vec<Cleaner> =
-                    who.iter().map(|c| Cleaner { pos_map_m: self.position(c), model: self.model(c) }).collect();
-                match split(&self.floor, need, &cleaners) {
-                    Ok(s) => s.plans,
-                    Err(error) => {
-                        tracing::warn!(%error, "No split");
-                        Vec::new()
-                    }
-                }
-            }
-            // The paper's baselines clean the whole floor with one robot: the first
-            // cleaner gets it, the others wait for the next pull.
-            PlannerKind::Paper | PlannerKind::Uniform => {
-                let Some(c) = who.first() else { return Vec::new() };
-                if !need.iter().any(|n| *n > 0.0) {
-                    return Vec::new();
-                }
-                let (model, start) = (self.model(c), self.position(c));
-                let made = if self.cfg.planner == PlannerKind::Paper {
-                    // The dose rule is linear in heat, so the need is a heat of its own.
-                    planner::paper(&self.floor, &model, need, start)
-                } else {
-                    planner::uniform(&self.floor, &model, start)
-                };
-                match made {
-                    Ok(p) => vec![p],
-                    Err(error) => {
-                        tracing::warn!(%error, "No plan");
-                        Vec::new()
-                    }
-                }
-            }
-        }
-    }
-
-    /// The longest prefix of `p` that fits in `max_plan_s`.
-    fn cut(&self, c: &str, mut p: Plan) -> Plan {
-        if p.cost.time_s <= self.cfg.max_plan_s || p.steps.is_empty() {
-            return p;
-        }
-        let model = self.model(c);
-        let res = self.floor.grid().resolution_m;
-        let fits =
-            |n: usize| planner::simulate(&model, res, p.start_m, &p.steps[..n]).cost.time_s <= self.cfg.max_plan_s;
-        let (mut lo, mut hi) = (1usize, p.steps.len());
-        while lo < hi {
-            let mid = (lo + hi).div_ceil(2);
-            if fits(mid) {
-                lo = mid;
-            } else {
-                hi = mid - 1;
-            }
-        }
-        p.steps.truncate(lo);
-        p.cost = planner::simulate(&model, res, p.start_m, &p.steps).cost;
-        p
     }
 
     fn position(&self, c: &str) -> [f64; 2] {

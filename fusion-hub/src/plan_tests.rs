@@ -180,3 +180,50 @@ fn a_cleaner_working_without_a_lease_is_given_work_or_told_to_stop() {
     assert_eq!((out.len(), out[0].steps.len()), (1, 0));
     assert_eq!(planner.revise(&state, &live), None);
 }
+
+#[test]
+fn the_paper_baselines_plan_live_for_one_cleaner() {
+    for kind in [PlannerKind::Paper, PlannerKind::Uniform] {
+        let (mut site, state, _) = setup(300.0);
+        site.config.cleaning.planner = kind;
+        let mut planner = Planner::new(&site);
+        let live = vec!["cleaner-1".to_string(), "cleaner-2".to_string()];
+        let a = planner.plan(&state, &req("cleaner-1", [1.0, 1.0]), &live);
+        // One whole pass over the floor, as the paper's robot makes, not cut to max_plan_s.
+        let floor = planner.floor().mask().iter().filter(|f| **f).count();
+        assert_eq!(sprayed(&a).len(), floor, "{kind:?}: the pass sprays every floor cell");
+        let b = planner.plan(&state, &req("cleaner-2", [15.0, 1.0]), &live);
+        assert!(sprayed(&b).is_empty(), "{kind:?}: the second cleaner waits");
+        assert_eq!(planner.lease_of("cleaner-1").map(|p| p.plan_id), Some(a.plan_id));
+    }
+}
+
+#[test]
+fn planning_off_the_lock_is_done_again_when_another_split_came_first() {
+    let (_, state, mut planner) = setup(1e6);
+    let live = vec!["cleaner-1".to_string(), "cleaner-2".to_string()];
+    let r1 = req("cleaner-1", [1.0, 1.0]);
+    let Pull::Work(job) = planner.pull(&state, &r1, &live) else { panic!("nothing to plan") };
+    let made = job.run();
+    // cleaner-2 pulls and commits a split while cleaner-1's plan was being made.
+    let b = planner.plan(&state, &req("cleaner-2", [15.0, 1.0]), &live);
+    assert!(!sprayed(&b).is_empty());
+    assert!(planner.pulled(&state, &r1, &job, made).is_none(), "a stale job was taken");
+    // (cleaner-2's split gave cleaner-1 a plan, which its next pull takes as it is.)
+    let ready = planner.plan(&state, &r1, &live);
+    assert_eq!(planner.lease_of("cleaner-1").map(|p| p.plan_id), Some(ready.plan_id));
+    // Cells cleaned while a job is made are passed, not sprayed, by its plan.
+    let (_, mut state, mut planner) = setup(1e6);
+    let Pull::Work(job) = planner.pull(&state, &r1, &live) else { panic!("nothing to plan") };
+    let made = job.run();
+    let gone: Vec<[u32; 2]> =
+        made.iter().flat_map(|p| p.steps.iter().filter(|s| s.spray).map(|s| s.cell)).take(30).collect();
+    state.cleaned(&gone);
+    let a = planner.pulled(&state, &r1, &job, made).expect("current job");
+    assert!(gone.iter().all(|c| !sprayed(&a).contains(c)), "a cleaned cell is sprayed again");
+    // Every cell still needy is leased once, the cleaned ones to no one.
+    let needy: BTreeSet<usize> =
+        planner.need(&state).iter().enumerate().filter(|(_, n)| **n > 0.0).map(|(k, _)| k).collect();
+    assert!(gone.iter().all(|&[i, j]| !needy.contains(&state.geom.index(i, j))));
+    assert_partition(&planner, &needy);
+}

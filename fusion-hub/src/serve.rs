@@ -44,7 +44,9 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     };
     let mut state = HubState::new(&site, config.clock);
     let restored = config.resilience.snapshot.as_ref().is_some_and(|path| restore_snapshot(path, &mut state, &health));
-    let hub: Shared = Arc::new(Mutex::new(Hub { state, planner: Planner::new(&site), rec: rec.clone() }));
+    let mut planner = Planner::new(&site);
+    planner.number_plans_from(node::now_ns() / 1000);
+    let hub: Shared = Arc::new(Mutex::new(Hub { state, planner, rec: rec.clone() }));
     let limits = Limits::default();
     let clock = config.clock;
     if clock == ClockMode::Wall {

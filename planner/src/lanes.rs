@@ -121,6 +121,162 @@ pub(crate) fn lanes(
     out
 }
 
+/// The fewest lanes covering every `want` cell, drawn from the runs of both axes: each
+/// wanted cell lies on one X run and one Y run, so the runs are the two sides of a
+/// bipartite graph whose edges are the wanted cells, and a smallest set of runs touching
+/// every cell is a minimum vertex cover (König: from a maximum matching). Fewer lanes is
+/// fewer lane ends, and each lane end costs a stop, a U-turn and the ramps on both sides.
+/// The chosen lanes are then trimmed at their ends where the cells are wanted by no one
+/// or already covered by a chosen lane of the other axis. Returns the X lanes and the Y
+/// lanes, each sorted by line then position.
+pub(crate) fn cover(
+    b: Bounds,
+    g: &GridGeometry,
+    want: impl Fn(u32, u32) -> bool + Copy,
+    bridge: impl Fn(u32, u32) -> bool + Copy,
+    max_gap: u32,
+) -> (Vec<Lane>, Vec<Lane>) {
+    let xs = lanes(b, Axis::X, want, bridge, max_gap);
+    let ys = lanes(b, Axis::Y, want, bridge, max_gap);
+    let mut x_of = vec![usize::MAX; g.len()];
+    let mut y_of = vec![usize::MAX; g.len()];
+    for (k, l) in xs.iter().enumerate() {
+        for (i, j) in l.cells(true) {
+            x_of[g.index(i, j)] = k;
+        }
+    }
+    for (k, l) in ys.iter().enumerate() {
+        for (i, j) in l.cells(true) {
+            y_of[g.index(i, j)] = k;
+        }
+    }
+    // Edges X run -> Y runs, one per wanted cell.
+    let mut adj: Vec<Vec<usize>> = vec![Vec::new(); xs.len()];
+    for (k, l) in xs.iter().enumerate() {
+        for (i, j) in l.cells(true) {
+            let y = y_of[g.index(i, j)];
+            if want(i, j) && y != usize::MAX {
+                adj[k].push(y);
+            }
+        }
+    }
+    let (match_x, match_y) = max_matching(&adj, ys.len());
+    // König: Z = vertices reachable from unmatched X runs by alternating paths; the cover
+    // is the X runs outside Z and the Y runs inside it.
+    let mut zx = vec![false; xs.len()];
+    let mut zy = vec![false; ys.len()];
+    let mut stack: Vec<usize> = (0..xs.len()).filter(|&k| match_x[k] == usize::MAX).collect();
+    for &k in &stack {
+        zx[k] = true;
+    }
+    while let Some(x) = stack.pop() {
+        for &y in &adj[x] {
+            if zy[y] {
+                continue;
+            }
+            zy[y] = true;
+            let x2 = match_y[y];
+            if x2 != usize::MAX && !zx[x2] {
+                zx[x2] = true;
+                stack.push(x2);
+            }
+        }
+    }
+    let mut cx: Vec<Lane> = xs.iter().enumerate().filter(|(k, _)| !zx[*k]).map(|(_, l)| *l).collect();
+    let mut cy: Vec<Lane> = ys.iter().enumerate().filter(|(k, _)| zy[*k]).map(|(_, l)| *l).collect();
+    // Trim the Y lanes by the X lanes, then the X lanes by what the Y lanes still hold:
+    // a cell trimmed from one side is always held by the other.
+    let mut held = vec![false; g.len()];
+    for l in &cx {
+        for (i, j) in l.cells(true) {
+            held[g.index(i, j)] = true;
+        }
+    }
+    trim(&mut cy, g, want, &held);
+    held.iter_mut().for_each(|h| *h = false);
+    for l in &cy {
+        for (i, j) in l.cells(true) {
+            held[g.index(i, j)] = true;
+        }
+    }
+    trim(&mut cx, g, want, &held);
+    (cx, cy)
+}
+
+/// Drops lane ends whose cells are not wanted or are `held` elsewhere, and lanes left
+/// with nothing.
+fn trim(ls: &mut Vec<Lane>, g: &GridGeometry, want: impl Fn(u32, u32) -> bool, held: &[bool]) {
+    let spare = |l: &Lane, at: u32| {
+        let (i, j) = l.axis.cell(l.line, at);
+        !want(i, j) || held[g.index(i, j)]
+    };
+    ls.retain_mut(|l| {
+        while l.lo <= l.hi && spare(l, l.lo) {
+            l.lo += 1;
+        }
+        while l.hi >= l.lo && spare(l, l.hi) {
+            if l.hi == 0 {
+                return false;
+            }
+            l.hi -= 1;
+        }
+        l.lo <= l.hi
+    });
+}
+
+/// A maximum matching of the bipartite graph `adj` (left to right, `right` vertices), by
+/// augmenting paths (Kuhn), iteratively. Returns each side's partner or `usize::MAX`.
+fn max_matching(adj: &[Vec<usize>], right: usize) -> (Vec<usize>, Vec<usize>) {
+    let mut mx = vec![usize::MAX; adj.len()];
+    let mut my = vec![usize::MAX; right];
+    // Greedy start, then augment from each free left vertex.
+    for x in 0..adj.len() {
+        if let Some(&y) = adj[x].iter().find(|&&y| my[y] == usize::MAX) {
+            mx[x] = y;
+            my[y] = x;
+        }
+    }
+    let mut seen = vec![usize::MAX; right];
+    for root in 0..adj.len() {
+        if mx[root] != usize::MAX {
+            continue;
+        }
+        // Depth-first search for an augmenting path; `path` holds (x, next edge index).
+        let mut path: Vec<(usize, usize)> = vec![(root, 0)];
+        let mut via: Vec<usize> = Vec::new();
+        let mut found = false;
+        while let Some(&(x, e)) = path.last() {
+            if e >= adj[x].len() {
+                path.pop();
+                via.pop();
+                continue;
+            }
+            let y = adj[x][e];
+            if let Some(top) = path.last_mut() {
+                top.1 += 1;
+            }
+            if seen[y] == root {
+                continue;
+            }
+            seen[y] = root;
+            via.push(y);
+            if my[y] == usize::MAX {
+                found = true;
+                break;
+            }
+            path.push((my[y], 0));
+        }
+        if found {
+            for (k, &(x, _)) in path.iter().enumerate() {
+                let y = via[k];
+                mx[x] = y;
+                my[y] = x;
+            }
+        }
+    }
+    (mx, my)
+}
+
 /// Where a visit starts and ends, as cells.
 pub(crate) fn ends(lane: &Lane, forward: bool) -> ((u32, u32), (u32, u32)) {
     let (a, b) = if forward { (lane.lo, lane.hi) } else { (lane.hi, lane.lo) };
@@ -256,6 +412,40 @@ mod tests {
             .map(|l| (l.line, l.lo, l.hi))
             .collect();
             assert_eq!(got, want, "{rows:?} {axis:?} gap {gap}");
+        }
+    }
+
+    #[test]
+    fn the_cover_takes_the_fewest_lanes_of_both_axes_and_each_cell_once() {
+        // (rows, lanes X-only, Y-only, cover's (X, Y), cells in two lanes)
+        type Case<'a> = (&'a [&'a str], usize, usize, (usize, usize), usize);
+        let cases: [Case; 3] = [
+            // An L: a column and a row, trimmed where they meet.
+            (&["x.......", "x.......", "x.......", "xxxxxxxx"], 4, 8, (1, 1), 0),
+            // A plus: two long strokes crossing in the middle (sprayed once, passed once).
+            (&["...x...", "...x...", "xxxxxxx", "...x...", "...x..."], 5, 7, (1, 1), 1),
+            // A plain block: its short side's lanes.
+            (&["xxxxxx", "xxxxxx"], 2, 6, (2, 0), 0),
+        ];
+        for (rows, nx, ny, want, twice) in cases {
+            let (g, cells) = art(rows);
+            let want_cell = |i: u32, j: u32| cells[g.index(i, j)] == 'x';
+            let bridge = |i: u32, j: u32| cells[g.index(i, j)] != '#';
+            assert_eq!(lanes(Bounds::all(&g), Axis::X, want_cell, bridge, 0).len(), nx, "{rows:?}");
+            assert_eq!(lanes(Bounds::all(&g), Axis::Y, want_cell, bridge, 0).len(), ny, "{rows:?}");
+            let (x, y) = cover(Bounds::all(&g), &g, want_cell, bridge, 0);
+            assert_eq!((x.len(), y.len()), want, "{rows:?}");
+            let mut times = vec![0; g.len()];
+            for l in x.iter().chain(&y) {
+                for (i, j) in l.cells(true) {
+                    times[g.index(i, j)] += 1;
+                }
+            }
+            for k in 0..g.len() {
+                let w = if cells[k] == 'x' { 1..=2 } else { 0..=0 };
+                assert!(w.contains(&times[k]), "{rows:?}: cell {k} in {} lanes", times[k]);
+            }
+            assert_eq!(times.iter().filter(|t| **t == 2).count(), twice, "{rows:?}");
         }
     }
 

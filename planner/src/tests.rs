@@ -280,7 +280,10 @@ fn the_split_partitions_the_work_and_balances_it() {
     let cleaners = [g.centre(1, 0), g.centre(38, 0)].map(|pos_map_m| Cleaner { pos_map_m, model });
     let s = split(&floor, &need, &cleaners).expect("split");
     assert_eq!(s.plans.len(), 2);
-    assert!(s.balance() <= 1.05, "{:?}", s.makespans_s());
+    // Mirrored, but not to the second: each side keeps its fastest variant, and the greedy
+    // chaining of the `Cover` lanes breaks ties one way, so the sides' best plans may
+    // differ by a few percent.
+    assert!(s.balance() <= 1.1, "{:?}", s.makespans_s());
     let cells = sprayed_cells(&s.plans);
     let mut unique = cells.clone();
     unique.dedup();
