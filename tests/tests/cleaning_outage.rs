@@ -99,7 +99,7 @@ async fn a_cleaner_keeps_cleaning_through_a_hub_outage_and_nothing_is_lost() {
             "--connect",
             &ep,
             "--time-scale",
-            "8",
+            "12",
             "--poll-s",
             "0.5",
             "--state",
@@ -217,6 +217,14 @@ async fn a_cleaner_keeps_cleaning_through_a_hub_outage_and_nothing_is_lost() {
         away_cells.len()
     );
 
+    eprintln!(
+        "needy {} cells; {} reports ({} after the restart, {} distinct); {} cells cleaned while the hub was away, {again} of them again",
+        needy.len(),
+        seqs.len(),
+        sent_after,
+        after.len(),
+        away_cells.len()
+    );
     assert!(cleaner.stop(), "cleaner-agent did not exit cleanly");
     assert!(hub.expect("hub").stop(), "fusion-hub did not exit cleanly");
     std::fs::remove_dir_all(&dir).ok();
