@@ -7,7 +7,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::{Duration, Instant};
 
-use proto::{keys, CleaningPlan, DetectionFrame, Format, MaskState, Person, PlanRequest, Posture, Progress, Source};
+use proto::{keys, CleaningPlan, DetectionFrame, Format, MaskState, Person, PlanRequest, Progress, Source};
 use tests::deploy::{deploy_config, start_plain_router};
 use tests::noloss::{counter, hub_health, start_hub};
 use tests::{client, free_port, get, Proc};
@@ -16,18 +16,7 @@ use zenoh::bytes::Encoding;
 const T0: u64 = 1_800_000_000_000_000_000;
 
 fn person(track: u64, x: f32, y: f32) -> Person {
-    Person {
-        track,
-        pos_map_m: [x, y],
-        facing_rad: 0.0,
-        facing_conf: 0.0,
-        height_m: None,
-        shoulder_m: None,
-        hip_m: None,
-        posture: Posture::Standing,
-        mask: MaskState::Masked,
-        conf: 0.9,
-    }
+    Person::standing(track, [x, y], MaskState::Masked, 0.9)
 }
 
 /// The cells a probe's plan would spray now: everything needy that no cleaner holds.
@@ -48,7 +37,7 @@ struct Seen {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_cleaner_keeps_cleaning_through_a_hub_outage_and_nothing_is_lost() {
     let ep = format!("tcp/127.0.0.1:{}", free_port());
-    let _router = start_plain_router(&ep);
+    let _router = start_plain_router(&[&ep]);
     let dir = std::env::temp_dir().join(format!("proxemap-outage-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let snap = dir.join("hub.snap");
