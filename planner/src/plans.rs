@@ -101,14 +101,16 @@ impl Variant {
 /// demo site (`plan-bench --variants`, synthetic and recorded heat, both bases):
 /// bridging gaps of 8-30 cells beats not bridging by 5-15%, the best lane direction
 /// depends on the heat, and greedy chaining comes within 1% of regions (either side)
-/// at two to four times the planning time, so only regions are tried.
+/// at two to four times the planning time.
 ///
 /// `Cover` (lanes of both axes, the fewest that cover the needy cells) has 15-25% fewer
 /// lanes than either axis alone on the demo site, but lanes of two axes leave more dead
 /// travel between them; chained greedily it beats the best single-axis plan by 0-3%
 /// (Table 1 heat, seed 1: 0.846 vs 0.816 on map 1, 0.860 vs 0.879 on map 2, 0.834 vs
-/// 0.843 on map 3, as fractions of `paper`'s time), so it is tried alongside.
-pub const VARIANTS: [Variant; 8] = {
+/// 0.843 on map 3, as fractions of `paper`'s time), so it is tried alongside. Greedy
+/// chaining of X and Y lanes wins on some heats of the 200 m^2 map (0.856 vs 0.864 and
+/// 0.828 vs 0.834 on seeds 2 and 3), so those two are tried too.
+pub const VARIANTS: [Variant; 10] = {
     const fn v(lanes: Lanes, max_gap_cells: u32) -> Variant {
         Variant { lanes, order: Order::Regions, max_gap_cells }
     }
@@ -122,6 +124,8 @@ pub const VARIANTS: [Variant; 8] = {
         v(Lanes::X, 15),
         v(Lanes::Y, 15),
         v(Lanes::PerArea, 15),
+        g(Lanes::X, 15),
+        g(Lanes::Y, 15),
         g(Lanes::Cover, 15),
         g(Lanes::Cover, 30),
     ]
