@@ -50,8 +50,7 @@ pub(crate) async fn answer_plan(
         return None;
     }
     let live = live_now(session, site_id).await;
-    let plan = make_plan(hub, &req, &live).await;
-    lock(hub).rec.send(Event::Plan { key: keys::plan(site_id, &cleaner), plan: plan.clone() });
+    let plan = make_plan(hub, &req, &live, &keys::plan(site_id, &cleaner)).await;
     health.add("plans_out", 1);
     tracing::info!(%cleaner, plan = plan.plan_id, steps = plan.steps.len(), live = live.len(), "Plan handed out");
     node::reply(query, &keys::plan(site_id, &cleaner), &plan).await;
@@ -62,16 +61,21 @@ pub(crate) async fn answer_plan(
 /// Tries to plan without the lock this many times before planning under it.
 const PLAN_TRIES: usize = 3;
 
-/// `req`'s plan. The planning (seconds for a whole floor) runs on a blocking thread on a
-/// copy of the need, not under the hub's lock, so frames, progress and queries go on
-/// meanwhile; if another split was committed in between, it is planned again.
-async fn make_plan(hub: &Shared, req: &PlanRequest, live: &[String]) -> CleaningPlan {
+/// `req`'s plan, recorded on `key` under the lock that commits it. The planning (seconds
+/// for a whole floor) runs on a blocking thread on a copy of the need, not under the
+/// hub's lock, so frames, progress and queries go on meanwhile; if another split was
+/// committed in between, it is planned again.
+async fn make_plan(hub: &Shared, req: &PlanRequest, live: &[String], key: &str) -> CleaningPlan {
+    let taken = |h: &mut Hub, plan: CleaningPlan| {
+        h.rec.send(Event::Plan { key: key.to_string(), plan: plan.clone() });
+        plan
+    };
     for _ in 0..PLAN_TRIES {
         let job = {
             let mut h = lock(hub);
             let Hub { state, planner, .. } = &mut *h;
             match planner.pull(state, req, live) {
-                Pull::Ready(p) => return p,
+                Pull::Ready(p) => return taken(&mut h, p),
                 Pull::Work(job) => job,
             }
         };
@@ -86,12 +90,13 @@ async fn make_plan(hub: &Shared, req: &PlanRequest, live: &[String]) -> Cleaning
         let mut h = lock(hub);
         let Hub { state, planner, .. } = &mut *h;
         if let Some(p) = planner.pulled(state, req, &job, made) {
-            return p;
+            return taken(&mut h, p);
         }
     }
     let mut h = lock(hub);
     let Hub { state, planner, .. } = &mut *h;
-    planner.plan(state, req, live)
+    let p = planner.plan(state, req, live);
+    taken(&mut h, p)
 }
 
 /// The cleaners alive now, asked of the liveliness tokens directly.
