@@ -1,10 +1,13 @@
 //! edge-camera: one fixed CCTV camera. Keypoints in, map-frame people out: feet through
-//! the camera's calibration to the floor, facing from the shoulder line, posture from head
-//! height, tracked, and published as a `DetectionFrame`. No image leaves the process.
+//! the camera's calibration to the floor, facing from the shoulder line, posture from the
+//! keypoints and the track's speed, mask from a classifier on the head crop, tracked, and
+//! published as a `DetectionFrame`. No image leaves the process.
 
 pub mod calibrate;
 pub mod locate;
+pub mod mask;
 pub mod pose;
+pub mod posture;
 pub mod tools;
 pub mod video;
 
@@ -52,6 +55,11 @@ pub struct Config {
     pub pose: pose::PoseConfig,
     /// The replay buffer's depth and an optional frame budget.
     pub replay: node::ReplayArgs,
+    /// Run the mask classifier on every Nth pose frame (0: never; masks stay unknown).
+    pub mask_every: u32,
+    /// Local debugging only: head crops are written here as PPM files. Off by default;
+    /// nothing of it is ever published.
+    pub debug_dir: Option<PathBuf>,
 }
 
 pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
@@ -136,6 +144,8 @@ struct PoseFrame {
     stamp_ns: u64,
     t_s: f64,
     keypoints: Vec<[[f32; 3]; 17]>,
+    /// P(mask) per person, where the head could be classified this frame.
+    p_mask: Vec<Option<f32>>,
 }
 
 /// The real-video camera: a thread reads frames (ffmpeg) and runs pose; this task places,
@@ -181,6 +191,7 @@ async fn run_video(
     let stop = reader.stop_flag();
     let (tx, mut rx) = tokio::sync::mpsc::channel::<Result<PoseFrame, String>>(2);
     let pose_cfg = config.pose;
+    let (mask_every, debug_dir) = (config.mask_every, config.debug_dir.clone());
     let skipped = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
     let skipped_w = skipped.clone();
     let pose_thread = std::thread::spawn(move || {
@@ -191,6 +202,17 @@ async fn run_video(
                 return;
             }
         };
+        let mut masks = match mask_every {
+            0 => None,
+            _ => match mask::MaskModel::from_env(1) {
+                Ok(m) => Some(m),
+                Err(e) => {
+                    tracing::warn!(error = %e, "No mask classifier: masks stay unknown (deploy/setup-models)");
+                    None
+                }
+            },
+        };
+        let mut n_frame = 0u64;
         let (mut opening, mut anchor) = (0u64, (0u64, 0.0f64));
         loop {
             let f = match reader.next_frame() {
@@ -206,15 +228,26 @@ async fn run_video(
                 (opening, anchor) = (f.opening, (node::now_ns(), f.pts_s));
             }
             let stamp_ns = anchor.0 + ((f.pts_s - anchor.1).max(0.0) * 1e9) as u64;
-            let keypoints = match model.detect(&f.rgb, f.width, f.height, &pose_cfg) {
+            let keypoints: Vec<[[f32; 3]; 17]> = match model.detect(&f.rgb, f.width, f.height, &pose_cfg) {
                 Ok(found) => found.into_iter().map(|d| d.keypoints).collect(),
                 Err(e) => {
                     tracing::warn!(error = %e, "Pose failed on a frame");
                     continue;
                 }
             };
+            n_frame += 1;
+            let mut p_mask = vec![None; keypoints.len()];
+            if let Some(m) = masks.as_mut().filter(|_| n_frame.is_multiple_of(u64::from(mask_every.max(1)))) {
+                match m.for_people(&f.rgb, f.width, f.height, &keypoints) {
+                    Ok(p) => p_mask = p,
+                    Err(e) => tracing::warn!(error = %e, "Mask classifier failed on a frame"),
+                }
+                if let Some(dir) = &debug_dir {
+                    tools::write_head_crops(dir, n_frame, &f.rgb, f.width, f.height, &keypoints, &p_mask);
+                }
+            }
             let t_s = stamp_ns as f64 / 1e9;
-            match tx.try_send(Ok(PoseFrame { stamp_ns, t_s, keypoints })) {
+            match tx.try_send(Ok(PoseFrame { stamp_ns, t_s, keypoints, p_mask })) {
                 Ok(()) => {}
                 Err(tokio::sync::mpsc::error::TrySendError::Full(_)) => {
                     skipped_w.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -240,7 +273,8 @@ async fn run_video(
             health.set("video_lost", stats.lost.load(ord));
             health.set("video_reopened", stats.reopened.load(ord));
             health.set("frames_skipped", skipped.load(ord));
-            let people = pipeline.process(pf.t_s, pf.keypoints.iter(), |why| health.add(why.reason(), 1));
+            let seen = pf.keypoints.iter().zip(pf.p_mask.iter().copied());
+            let people = pipeline.process_observed(pf.t_s, seen, |why| health.add(why.reason(), 1));
             seq += 1;
             let frame = DetectionFrame {
                 version: proto::VERSION,
@@ -281,7 +315,8 @@ fn body_stature() -> f64 {
 pub struct Pipeline {
     model: CameraModel,
     tracker: Tracker,
-    seats: HashMap<u64, Seat>,
+    /// Per track: the seat, and the posture and mask votes along it.
+    seats: HashMap<u64, (Seat, posture::PostureVote, mask::MaskVote)>,
     /// The site's grid: people placed off it are not published (the hub would refuse
     /// the whole frame).
     floor: Option<GridGeometry>,
@@ -341,36 +376,58 @@ impl Pipeline {
         &mut self,
         t_s: f64,
         keypoints: impl Iterator<Item = &'a [[f32; 3]; 17]>,
+        unplaced: impl FnMut(locate::Unplaced),
+    ) -> Vec<Person> {
+        self.process_observed(t_s, keypoints.map(|k| (k, None)), unplaced)
+    }
+
+    /// One frame at time `t_s` with each person's P(mask) from their head crop, if any.
+    pub fn process_observed<'a>(
+        &mut self,
+        t_s: f64,
+        people_seen: impl Iterator<Item = (&'a [[f32; 3]; 17], Option<f32>)>,
         mut unplaced: impl FnMut(locate::Unplaced),
     ) -> Vec<Person> {
         let mut found = Vec::new();
-        for k in keypoints {
+        for (k, p_mask) in people_seen {
             match locate::locate(&self.model, k) {
-                Ok((l, hint)) => found.push(Detection { pos_m: l.pos_m, score: l.conf, data: (l, hint) }),
+                Ok((l, hint)) => {
+                    let ev = posture::evidence(k, hint.seated, l.nose_height_m);
+                    found.push(Detection { pos_m: l.pos_m, score: l.conf, data: (l, hint, ev, p_mask) })
+                }
                 Err(why) => unplaced(why),
             }
         }
         let tracked = self.tracker.update(t_s, found);
         let mut people = Vec::with_capacity(tracked.len());
         for tr in tracked {
-            let (estimate, hint) = tr.data;
-            let seat =
-                *self.seats.entry(tr.id).and_modify(|s| s.update(hint, t_s)).or_insert_with(|| Seat::new(hint, t_s));
+            let (estimate, hint, ev, p_mask) = tr.data;
+            let speed = tr.vel_mps[0].hypot(tr.vel_mps[1]);
+            let (seat, vote, masks) = *self
+                .seats
+                .entry(tr.id)
+                .and_modify(|(s, v, m)| {
+                    s.update(hint, t_s);
+                    v.add(ev, speed);
+                    m.add(p_mask);
+                })
+                .or_insert_with(|| {
+                    let (mut v, mut m) = (posture::PostureVote::default(), mask::MaskVote::default());
+                    v.add(ev, speed);
+                    m.add(p_mask);
+                    (Seat::new(hint, t_s), v, m)
+                });
             let mut person =
                 to_person(Tracked { id: tr.id, pos_m: tr.pos_m, vel_mps: tr.vel_mps, hits: tr.hits, data: estimate });
-            match (seat.seated, seat.offset_m) {
-                (true, offset) => {
-                    person.posture = Posture::Sitting;
-                    if let Some(o) = offset {
-                        person.pos_map_m = [(tr.pos_m[0] + o[0]) as f32, (tr.pos_m[1] + o[1]) as f32];
-                    }
-                }
-                (false, _) if person.posture == Posture::Sitting => {
-                    let speed = tr.vel_mps[0].hypot(tr.vel_mps[1]);
-                    person.posture = if speed > 0.3 { Posture::Walking } else { Posture::Standing };
-                }
-                (false, _) => {}
+            if let (true, Some(o)) = (seat.seated, seat.offset_m) {
+                person.pos_map_m = [(tr.pos_m[0] + o[0]) as f32, (tr.pos_m[1] + o[1]) as f32];
             }
+            match vote.state() {
+                Posture::Unknown if seat.seated => person.posture = Posture::Sitting,
+                Posture::Unknown => {}
+                p => person.posture = p,
+            }
+            person.mask = masks.state();
             let [x, y] = person.pos_map_m;
             if self.floor.is_some_and(|g| g.cell_of(f64::from(x), f64::from(y)).is_none()) {
                 unplaced(locate::Unplaced::OffMap);
@@ -379,7 +436,7 @@ impl Pipeline {
             people.push(person);
         }
         // Tracks the tracker has let go of (ids never come back).
-        self.seats.retain(|_, s| t_s - s.last_s <= 5.0);
+        self.seats.retain(|_, (s, _, _)| t_s - s.last_s <= 5.0);
         people
     }
 }

@@ -32,6 +32,12 @@ struct Args {
     calibration: Option<PathBuf>,
     #[arg(long, default_value = "full=256,tiles=2x1,tile=256")]
     pose: String,
+    /// With --source video: classify masks on every Nth pose frame (0: off).
+    #[arg(long, default_value_t = 3)]
+    mask_every: u32,
+    /// Local debugging only: write head crops (PPM) here. Off by default; never published.
+    #[arg(long)]
+    debug_dir: Option<PathBuf>,
     #[command(flatten)]
     replay: node::ReplayArgs,
     #[command(flatten)]
@@ -85,8 +91,20 @@ enum Cmd {
         pose: String,
         #[arg(long)]
         calibration: Option<PathBuf>,
+        /// Classify masks on every Nth frame (0: off).
+        #[arg(long, default_value_t = 3)]
+        mask_every: u32,
         #[arg(long)]
         json: bool,
+    },
+    /// Runs the mask classifier on the heads pose finds in a video, as seen and with a mask drawn on.
+    MaskEval {
+        #[arg(long)]
+        video: PathBuf,
+        #[arg(long, default_value_t = 200)]
+        frames: u64,
+        #[arg(long, default_value = "full=512")]
+        pose: String,
     },
 }
 
@@ -125,9 +143,13 @@ async fn main() -> anyhow::Result<()> {
         Some(Cmd::Detect { image, pose: p, json: _ }) => {
             println!("{}", serde_json::to_string(&tools::detect(&image, &pose(&p)?)?)?);
         }
-        Some(Cmd::Bench { video, frames, pose: p, calibration, json: _ }) => {
+        Some(Cmd::Bench { video, frames, pose: p, calibration, mask_every, json: _ }) => {
             let cal = calibration.as_deref().map(tools::load_calibration).transpose()?;
-            println!("{}", serde_json::to_string(&tools::bench(&video, frames, &pose(&p)?, cal.as_ref())?)?);
+            let out = tools::bench(&video, frames, &pose(&p)?, cal.as_ref(), mask_every)?;
+            println!("{}", serde_json::to_string(&out)?);
+        }
+        Some(Cmd::MaskEval { video, frames, pose: p }) => {
+            println!("{}", serde_json::to_string(&tools::mask_eval(&video, frames, &pose(&p)?)?)?);
         }
         None => {
             let id = a.id.ok_or_else(|| anyhow::anyhow!("--id is required to run a camera"))?;
@@ -145,6 +167,8 @@ async fn main() -> anyhow::Result<()> {
                 calibration: a.calibration,
                 pose: pose(&a.pose)?,
                 replay: a.replay,
+                mask_every: a.mask_every,
+                debug_dir: a.debug_dir,
             };
             edge_camera::run(config, node::shutdown_signal()).await?;
         }

@@ -40,7 +40,7 @@ pub enum PoseError {
     Frame(usize, u32, u32),
 }
 
-fn ort_err(e: impl std::fmt::Display) -> PoseError {
+pub(crate) fn ort_err(e: impl std::fmt::Display) -> PoseError {
     PoseError::Ort(e.to_string())
 }
 
@@ -89,13 +89,18 @@ impl PoseConfig {
     }
 }
 
-/// Where setup-models puts things, unless the environment says otherwise.
-pub fn default_paths() -> (PathBuf, PathBuf) {
-    let cache = std::env::var_os("PROXEMAP_CACHE")
+/// setup-models' cache directory.
+pub fn model_cache() -> PathBuf {
+    std::env::var_os("PROXEMAP_CACHE")
         .map(PathBuf::from)
         .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache/proxemap")))
         .unwrap_or_else(|| PathBuf::from(".cache/proxemap"))
-        .join("models");
+        .join("models")
+}
+
+/// Where setup-models puts things, unless the environment says otherwise.
+pub fn default_paths() -> (PathBuf, PathBuf) {
+    let cache = model_cache();
     let model = std::env::var_os("PROXEMAP_POSE_MODEL")
         .map(PathBuf::from)
         .unwrap_or_else(|| cache.join("movenet-multipose-lightning.onnx"));
@@ -107,7 +112,7 @@ pub fn default_paths() -> (PathBuf, PathBuf) {
 
 static ENV: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
 
-fn environment(lib: &Path) -> Result<&'static ort::environment::Environment, PoseError> {
+pub(crate) fn environment(lib: &Path) -> Result<&'static ort::environment::Environment, PoseError> {
     ENV.get_or_init(|| {
         ort::init_from(lib).map_err(|e| e.to_string())?.with_name("proxemap").build().map_err(|e| e.to_string())
     })
@@ -210,7 +215,7 @@ fn views(w: u32, h: u32, cfg: &PoseConfig) -> Vec<View> {
 }
 
 /// Bilinear resize of a crop of an RGB frame to (ow, oh).
-fn resize(rgb: &[u8], w: u32, h: u32, crop: [f32; 4], ow: u32, oh: u32) -> Vec<u8> {
+pub(crate) fn resize(rgb: &[u8], w: u32, h: u32, crop: [f32; 4], ow: u32, oh: u32) -> Vec<u8> {
     let (w, h) = (w as usize, h as usize);
     let sx = (crop[2] - crop[0]) / ow as f32;
     let sy = (crop[3] - crop[1]) / oh as f32;

@@ -1,5 +1,5 @@
-//! The camera's local commands: `calibrate`, `detect` and `bench`. They read video or
-//! images on this machine and print numbers; nothing is published.
+//! The camera's local commands: `calibrate`, `detect`, `bench` and `mask-eval`. They read
+//! video or images on this machine and print numbers; nothing is published.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -11,6 +11,7 @@ use perception::track::{Detection, Tracker};
 use serde::Serialize;
 
 use crate::calibrate::{self, AutoOptions, Calibration, HeadFeet};
+use crate::mask::{self, MaskModel};
 use crate::pose::{Detected, PoseConfig, PoseModel};
 use crate::video::{VideoInput, VideoOptions, VideoReader};
 
@@ -144,15 +145,26 @@ pub struct BenchOut {
 pub struct Stages {
     pub decode: f64,
     pub pose: f64,
+    /// Feet to the floor through the calibration.
+    pub locate: f64,
     pub track: f64,
+    /// Head crops and the classifier, averaged over all frames (it runs every Nth).
+    pub mask: f64,
     pub publish: f64,
 }
 
 /// The whole per-frame path on a video: decode (ffmpeg child), pose, floor placement and
 /// tracking through `cal` (or the image plane scaled to metres-like units without one),
 /// and publishing's share (encoding the frame for the wire). Mean ms per frame per stage.
-pub fn bench(video: &Path, frames: u64, cfg: &PoseConfig, cal: Option<&Calibration>) -> anyhow::Result<BenchOut> {
+pub fn bench(
+    video: &Path,
+    frames: u64,
+    cfg: &PoseConfig,
+    cal: Option<&Calibration>,
+    mask_every: u32,
+) -> anyhow::Result<BenchOut> {
     let mut model = PoseModel::from_env(2)?;
+    let mut masks = if mask_every > 0 { Some(MaskModel::from_env(1)?) } else { None };
     let mut reader = VideoReader::new(VideoInput::parse(&video.to_string_lossy()), VideoOptions::default());
     let mut tracker = Tracker::new(1.0, 1.0).with_scores(0.3, 0.15);
     let (mut st, mut n, mut people) = (Stages::default(), 0u64, 0usize);
@@ -163,6 +175,12 @@ pub fn bench(video: &Path, frames: u64, cfg: &PoseConfig, cal: Option<&Calibrati
         let t1 = Instant::now();
         let found = model.detect(&f.rgb, f.width, f.height, cfg)?;
         let t2 = Instant::now();
+        let kps: Vec<[[f32; 3]; 17]> = found.iter().map(|d| d.keypoints).collect();
+        let mut p_mask = vec![None; kps.len()];
+        if let Some(m) = masks.as_mut().filter(|_| (n + 1).is_multiple_of(u64::from(mask_every.max(1)))) {
+            p_mask = m.for_people(&f.rgb, f.width, f.height, &kps)?;
+        }
+        let t2m = Instant::now();
         let dets: Vec<Detection<f64>> = found
             .iter()
             .filter_map(|d| {
@@ -176,6 +194,8 @@ pub fn bench(video: &Path, frames: u64, cfg: &PoseConfig, cal: Option<&Calibrati
                 Some(Detection { pos_m, score: f64::from(d.score), data: f64::from(d.score) })
             })
             .collect();
+        let t2l = Instant::now();
+        std::hint::black_box(&p_mask);
         let tracked = tracker.update(f.pts_s, dets);
         let t3 = Instant::now();
         let frame = proto::DetectionFrame {
@@ -206,7 +226,9 @@ pub fn bench(video: &Path, frames: u64, cfg: &PoseConfig, cal: Option<&Calibrati
         let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
         st.decode += ms(t0, t1);
         st.pose += ms(t1, t2);
-        st.track += ms(t2, t3);
+        st.mask += ms(t2, t2m);
+        st.locate += ms(t2m, t2l);
+        st.track += ms(t2l, t3);
         st.publish += ms(t3, t4);
         people += found.len();
         n += 1;
@@ -223,8 +245,104 @@ pub fn bench(video: &Path, frames: u64, cfg: &PoseConfig, cal: Option<&Calibrati
         stages_ms: Stages {
             decode: per(st.decode),
             pose: per(st.pose),
+            locate: per(st.locate),
             track: per(st.track),
+            mask: per(st.mask),
             publish: per(st.publish),
         },
     })
+}
+
+/// Writes each classified head crop of a frame as `DIR/fFRAME-pPERSON-mPCT.ppm` (the crop as
+/// the classifier saw it). Only `--debug-dir` calls this; failures are logged, not fatal.
+pub fn write_head_crops(
+    dir: &Path,
+    frame: u64,
+    rgb: &[u8],
+    w: u32,
+    h: u32,
+    people: &[[[f32; 3]; 17]],
+    p_mask: &[Option<f32>],
+) {
+    for (i, (k, p)) in people.iter().zip(p_mask).enumerate() {
+        let (Some(b), Some(p)) = (mask::head_box(k), p) else { continue };
+        let x = mask::crop_input(rgb, w, h, b);
+        let mut ppm = format!("P6\n{0} {0}\n255\n", mask::INPUT).into_bytes();
+        ppm.extend(x.iter().map(|v| ((v + 1.0) * 127.5).round().clamp(0.0, 255.0) as u8));
+        let path = dir.join(format!("f{frame:06}-p{i}-m{:03}.ppm", (p * 100.0).round() as u32));
+        if let Err(error) = std::fs::create_dir_all(dir).and_then(|()| std::fs::write(&path, ppm)) {
+            tracing::warn!(%error, path = %path.display(), "Debug crop not written");
+        }
+    }
+}
+
+#[derive(Debug, Default, Serialize)]
+pub struct MaskEvalOut {
+    pub frames: u64,
+    /// Heads the keypoints gave a box for (face towards the camera, big enough).
+    pub heads: u64,
+    /// The clip's heads as they are (vtest.avi: nobody wears a mask): share classified
+    /// unmasked (P(mask) < 0.5) and the mean P(mask).
+    pub real_unmasked_share: f64,
+    pub real_mean_p_mask: f64,
+    /// The same heads with a surgical-mask-coloured patch drawn over nose, mouth and chin:
+    /// share classified masked and the mean P(mask). A stand-in for real masked faces.
+    pub painted_masked_share: f64,
+    pub painted_mean_p_mask: f64,
+}
+
+/// The classifier on every head the pose keypoints give in the first `frames` frames, as
+/// the clip shows them and with a mask drawn on. Numbers only.
+pub fn mask_eval(video: &Path, frames: u64, cfg: &PoseConfig) -> anyhow::Result<MaskEvalOut> {
+    let mut model = PoseModel::from_env(2)?;
+    let mut masks = MaskModel::from_env(2)?;
+    let mut reader = VideoReader::new(VideoInput::parse(&video.to_string_lossy()), VideoOptions::default());
+    let mut out = MaskEvalOut::default();
+    let (mut real, mut painted) = (Vec::new(), Vec::new());
+    while let Some(f) = reader.next_frame()? {
+        out.frames += 1;
+        if out.frames > frames {
+            out.frames -= 1;
+            break;
+        }
+        let kps: Vec<[[f32; 3]; 17]> =
+            model.detect(&f.rgb, f.width, f.height, cfg)?.iter().map(|d| d.keypoints).collect();
+        let boxes: Vec<[f32; 4]> = kps.iter().filter_map(mask::head_box).collect();
+        let inputs: Vec<Vec<f32>> = boxes.iter().map(|b| mask::crop_input(&f.rgb, f.width, f.height, *b)).collect();
+        real.extend(masks.classify(&inputs)?);
+        let covered: Vec<Vec<f32>> = inputs.into_iter().map(paint_mask).collect();
+        painted.extend(masks.classify(&covered)?);
+    }
+    out.heads = real.len() as u64;
+    let share = |v: &[f32], masked: bool| {
+        if v.is_empty() {
+            0.0
+        } else {
+            v.iter().filter(|&&p| (p >= 0.5) == masked).count() as f64 / v.len() as f64
+        }
+    };
+    let mean = |v: &[f32]| if v.is_empty() { 0.0 } else { v.iter().map(|&p| f64::from(p)).sum::<f64>() / v.len() as f64 };
+    out.real_unmasked_share = share(&real, false);
+    out.real_mean_p_mask = mean(&real);
+    out.painted_masked_share = share(&painted, true);
+    out.painted_mean_p_mask = mean(&painted);
+    Ok(out)
+}
+
+/// A light-blue surgical mask over the lower face of a classifier input: from just above
+/// the nose tip's row (the box centre) to near the bottom, most of the width, with a
+/// rounded lower edge.
+fn paint_mask(mut x: Vec<f32>) -> Vec<f32> {
+    let n = mask::INPUT;
+    let colour = [150.0f32 / 127.5 - 1.0, 190.0 / 127.5 - 1.0, 220.0 / 127.5 - 1.0];
+    for y in (n * 45 / 100)..(n * 92 / 100) {
+        let t = (y - n * 45 / 100) as f32 / (n * 47 / 100) as f32;
+        let half = (n as f32 * 0.36) * (1.0 - 0.35 * t * t);
+        let (x0, x1) = ((n as f32 / 2.0 - half) as usize, (n as f32 / 2.0 + half) as usize);
+        for xx in x0..x1.min(n) {
+            let i = (y * n + xx) * 3;
+            x[i..i + 3].copy_from_slice(&colour);
+        }
+    }
+    x
 }

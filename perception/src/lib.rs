@@ -9,10 +9,16 @@ pub mod track;
 /// COCO-17 keypoint indices.
 pub mod coco {
     pub const NOSE: usize = 0;
+    pub const L_EYE: usize = 1;
+    pub const R_EYE: usize = 2;
+    pub const L_EAR: usize = 3;
+    pub const R_EAR: usize = 4;
     pub const L_SHOULDER: usize = 5;
     pub const R_SHOULDER: usize = 6;
     pub const L_HIP: usize = 11;
     pub const R_HIP: usize = 12;
+    pub const L_KNEE: usize = 13;
+    pub const R_KNEE: usize = 14;
     pub const L_ANKLE: usize = 15;
     pub const R_ANKLE: usize = 16;
     pub const COUNT: usize = 17;
