@@ -430,6 +430,7 @@ impl Pipeline {
             person.mask = masks.state();
             let [x, y] = person.pos_map_m;
             if self.floor.is_some_and(|g| g.cell_of(f64::from(x), f64::from(y)).is_none()) {
+                tracing::debug!(x, y, "Placed off the map");
                 unplaced(locate::Unplaced::OffMap);
                 continue;
             }

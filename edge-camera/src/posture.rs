@@ -225,10 +225,19 @@ mod tests {
             (&[(Some(Upright), 0.0); 5], Posture::Standing),
             (&[(Some(Upright), 1.2); 5], Posture::Walking),
             // One noisy frame of lying does not flip a standing track.
-            (&[(Some(Upright), 0.0), (Some(Upright), 0.0), (Some(Lying), 0.0), (Some(Upright), 0.0)], Posture::Standing),
-            (&[(Some(Upright), 0.0), (Some(Lying), 0.0), (Some(Lying), 0.0), (Some(Lying), 0.0), (Some(Lying), 0.0)], Posture::Lying),
+            (
+                &[(Some(Upright), 0.0), (Some(Upright), 0.0), (Some(Lying), 0.0), (Some(Upright), 0.0)],
+                Posture::Standing,
+            ),
+            (
+                &[(Some(Upright), 0.0), (Some(Lying), 0.0), (Some(Lying), 0.0), (Some(Lying), 0.0), (Some(Lying), 0.0)],
+                Posture::Lying,
+            ),
             // Between the walking and standing speeds, a walker keeps walking.
-            (&[(Some(Upright), 1.0), (Some(Upright), 1.0), (Some(Upright), 0.3), (Some(Upright), 0.3)], Posture::Walking),
+            (
+                &[(Some(Upright), 1.0), (Some(Upright), 1.0), (Some(Upright), 0.3), (Some(Upright), 0.3)],
+                Posture::Walking,
+            ),
             (&[(None, 0.0); 3], Posture::Unknown),
         ];
         for (frames, want) in cases {

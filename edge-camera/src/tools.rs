@@ -321,7 +321,8 @@ pub fn mask_eval(video: &Path, frames: u64, cfg: &PoseConfig) -> anyhow::Result<
             v.iter().filter(|&&p| (p >= 0.5) == masked).count() as f64 / v.len() as f64
         }
     };
-    let mean = |v: &[f32]| if v.is_empty() { 0.0 } else { v.iter().map(|&p| f64::from(p)).sum::<f64>() / v.len() as f64 };
+    let mean =
+        |v: &[f32]| if v.is_empty() { 0.0 } else { v.iter().map(|&p| f64::from(p)).sum::<f64>() / v.len() as f64 };
     out.real_unmasked_share = share(&real, false);
     out.real_mean_p_mask = mean(&real);
     out.painted_masked_share = share(&painted, true);

@@ -85,7 +85,8 @@ fn people_laid_on_the_floor_are_lying() {
     let site = site();
     let model = CameraModel::from_config(&site.config.cameras[0]);
     let (mut right, mut total) = (0, 0);
-    for (i, (x, y, facing)) in [(5.0, 5.0, 0.0), (8.0, 6.0, 1.6), (6.0, 8.0, 3.1), (10.0, 7.0, -0.8)].iter().enumerate() {
+    for (i, (x, y, facing)) in [(5.0, 5.0, 0.0), (8.0, 6.0, 1.6), (6.0, 8.0, 3.1), (10.0, 7.0, -0.8)].iter().enumerate()
+    {
         let p = SimPerson {
             id: i as u64,
             pos_m: [*x, *y],
