@@ -46,7 +46,7 @@ pub fn head_box(k: &[[f32; 3]; 17]) -> Option<[f32; 4]> {
         .max(span(seen(coco::L_SHOULDER), seen(coco::R_SHOULDER), 0.5))
         // Nose below the eyes by about a sixth of the face.
         .max(6.0 * (nose.1 - eye_y).abs());
-    if !(side >= MIN_HEAD_PX) {
+    if side.is_nan() || side < MIN_HEAD_PX {
         return None;
     }
     let (cx, cy) = (nose.0, nose.1 + 0.05 * side);

@@ -220,8 +220,9 @@ mod tests {
     #[test]
     fn the_track_smooths_evidence_and_speed() {
         use Evidence::*;
+        type Frames<'a> = &'a [(Option<Evidence>, f64)];
         // (evidence and speed per frame, expected state after them)
-        let cases: [(&[(Option<Evidence>, f64)], Posture); 6] = [
+        let cases: [(Frames, Posture); 6] = [
             (&[(Some(Upright), 0.0); 5], Posture::Standing),
             (&[(Some(Upright), 1.2); 5], Posture::Walking),
             // One noisy frame of lying does not flip a standing track.
