@@ -60,6 +60,8 @@ pub struct Config {
     /// Local debugging only: head crops are written here as PPM files. Off by default;
     /// nothing of it is ever published.
     pub debug_dir: Option<PathBuf>,
+    /// Run pose on every Nth frame (1: all); the frames between carry the tracks.
+    pub pose_every: u32,
 }
 
 pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
@@ -144,6 +146,8 @@ struct PoseFrame {
     stamp_ns: u64,
     t_s: f64,
     keypoints: Vec<[[f32; 3]; 17]>,
+    /// No pose ran on this frame (`pose_every`): the pipeline carries the tracks.
+    carried: bool,
     /// P(mask) per person, where the head could be classified this frame.
     p_mask: Vec<Option<f32>>,
 }
@@ -191,7 +195,8 @@ async fn run_video(
     let stop = reader.stop_flag();
     let (tx, mut rx) = tokio::sync::mpsc::channel::<Result<PoseFrame, String>>(2);
     let pose_cfg = config.pose;
-    let (mask_every, debug_dir) = (config.mask_every, config.debug_dir.clone());
+    let (mask_every, debug_dir, pose_every) = (config.mask_every, config.debug_dir.clone(), config.pose_every.max(1));
+    let mut n_read = 0u64;
     let skipped = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
     let skipped_w = skipped.clone();
     let pose_thread = std::thread::spawn(move || {
@@ -228,6 +233,15 @@ async fn run_video(
                 (opening, anchor) = (f.opening, (node::now_ns(), f.pts_s));
             }
             let stamp_ns = anchor.0 + ((f.pts_s - anchor.1).max(0.0) * 1e9) as u64;
+            n_read += 1;
+            if !(n_read - 1).is_multiple_of(u64::from(pose_every)) {
+                let t_s = stamp_ns as f64 / 1e9;
+                let pf = PoseFrame { stamp_ns, t_s, keypoints: Vec::new(), carried: true, p_mask: Vec::new() };
+                if tx.try_send(Ok(pf)).is_err() {
+                    skipped_w.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                }
+                continue;
+            }
             let keypoints: Vec<[[f32; 3]; 17]> = match model.detect(&f.rgb, f.width, f.height, &pose_cfg) {
                 Ok(found) => found.into_iter().map(|d| d.keypoints).collect(),
                 Err(e) => {
@@ -247,7 +261,7 @@ async fn run_video(
                 }
             }
             let t_s = stamp_ns as f64 / 1e9;
-            match tx.try_send(Ok(PoseFrame { stamp_ns, t_s, keypoints, p_mask })) {
+            match tx.try_send(Ok(PoseFrame { stamp_ns, t_s, keypoints, carried: false, p_mask })) {
                 Ok(()) => {}
                 Err(tokio::sync::mpsc::error::TrySendError::Full(_)) => {
                     skipped_w.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -273,8 +287,12 @@ async fn run_video(
             health.set("video_lost", stats.lost.load(ord));
             health.set("video_reopened", stats.reopened.load(ord));
             health.set("frames_skipped", skipped.load(ord));
-            let seen = pf.keypoints.iter().zip(pf.p_mask.iter().copied());
-            let people = pipeline.process_observed(pf.t_s, seen, |why| health.add(why.reason(), 1));
+            let people = if pf.carried {
+                pipeline.carry(pf.t_s)
+            } else {
+                let seen = pf.keypoints.iter().zip(pf.p_mask.iter().copied());
+                pipeline.process_observed(pf.t_s, seen, |why| health.add(why.reason(), 1))
+            };
             seq += 1;
             let frame = DetectionFrame {
                 version: proto::VERSION,
@@ -320,7 +338,12 @@ pub struct Pipeline {
     /// The site's grid: people placed off it are not published (the hub would refuse
     /// the whole frame).
     floor: Option<GridGeometry>,
+    /// Each track's last published person, velocity and time, for frames without pose.
+    last: HashMap<u64, (Person, [f64; 2], f64)>,
 }
+
+/// How long a track is carried without pose before it is left out, seconds.
+pub const CARRY_S: f64 = 0.5;
 
 /// Whether a track sits, smoothed over frames: one frame's nose height is noisy near the
 /// seated threshold, and a person who flipped between feet and seat every frame would jump
@@ -362,7 +385,7 @@ impl Seat {
 
 impl Pipeline {
     pub fn new(model: CameraModel) -> Pipeline {
-        Pipeline { model, tracker: Tracker::new(1.0, 1.0), seats: HashMap::new(), floor: None }
+        Pipeline { model, tracker: Tracker::new(1.0, 1.0), seats: HashMap::new(), floor: None, last: HashMap::new() }
     }
 
     /// Drops people placed off `floor`, reporting them as `off_map`.
@@ -434,11 +457,34 @@ impl Pipeline {
                 unplaced(locate::Unplaced::OffMap);
                 continue;
             }
+            self.last.insert(tr.id, (person.clone(), tr.vel_mps, t_s));
             people.push(person);
         }
         // Tracks the tracker has let go of (ids never come back).
         self.seats.retain(|_, (s, _, _)| t_s - s.last_s <= 5.0);
+        self.last.retain(|_, (_, _, t)| t_s - *t <= CARRY_S);
         people
+    }
+
+    /// A frame without pose (`--pose-every N`): the tracks seen in the last `CARRY_S`
+    /// moved on at their tracked velocity (the Kalman filter's constant-velocity
+    /// prediction), everything else as last published; off-map ones are left out.
+    pub fn carry(&self, t_s: f64) -> Vec<Person> {
+        let mut out: Vec<Person> = self
+            .last
+            .values()
+            .filter(|(_, _, t)| (0.0..=CARRY_S).contains(&(t_s - t)))
+            .filter_map(|(p, v, t)| {
+                let dt = t_s - t;
+                let mut p = p.clone();
+                p.pos_map_m = [p.pos_map_m[0] + (v[0] * dt) as f32, p.pos_map_m[1] + (v[1] * dt) as f32];
+                let [x, y] = p.pos_map_m;
+                let on = self.floor.is_none_or(|g| g.cell_of(f64::from(x), f64::from(y)).is_some());
+                on.then_some(p)
+            })
+            .collect();
+        out.sort_by_key(|p| p.track);
+        out
     }
 }
 
@@ -507,6 +553,26 @@ mod tests {
             assert_eq!(hint.seated, posture == Posture::Sitting);
             assert_eq!(off > 0.3, posture == Posture::Sitting, "feet {off:.2} m from the seat");
         }
+    }
+
+    /// Frames without pose carry a walker on at the tracked velocity, for `CARRY_S` only.
+    #[test]
+    fn frames_without_pose_carry_tracks_briefly() {
+        let (model, grid) = cam1();
+        let mut pipe = Pipeline::new(model.clone()).within(grid);
+        let mut p = person(Posture::Walking);
+        p.facing_rad = 0.0;
+        for n in 0..20 {
+            p.pos_m = [4.0 + 0.12 * f64::from(n), 5.0];
+            pipe.process(f64::from(n) * 0.1, std::iter::once(&seen(&model, &p, n)), |_| {});
+        }
+        let last_s = 1.9;
+        let carried = pipe.carry(last_s + 0.3);
+        assert_eq!(carried.len(), 1);
+        let x = f64::from(carried[0].pos_map_m[0]);
+        let want = p.pos_m[0] + 1.2 * 0.3;
+        assert!((x - want).abs() < 0.15, "carried to x {x:.2}, walker would be at {want:.2}");
+        assert!(pipe.carry(last_s + CARRY_S + 0.1).is_empty(), "a track is carried for CARRY_S only");
     }
 
     /// Someone the calibration places off the site's map is not published, and is counted.

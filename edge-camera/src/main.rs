@@ -35,6 +35,9 @@ struct Args {
     /// With --source video: classify masks on every Nth pose frame (0: off).
     #[arg(long, default_value_t = 3)]
     mask_every: u32,
+    /// With --source video: run pose on every Nth frame; the frames between carry the tracks.
+    #[arg(long, default_value_t = 1)]
+    pose_every: u32,
     /// Local debugging only: write head crops (PPM) here. Off by default; never published.
     #[arg(long)]
     debug_dir: Option<PathBuf>,
@@ -94,6 +97,9 @@ enum Cmd {
         /// Classify masks on every Nth frame (0: off).
         #[arg(long, default_value_t = 3)]
         mask_every: u32,
+        /// Run pose on every Nth frame; the frames between carry the tracks.
+        #[arg(long, default_value_t = 1)]
+        pose_every: u32,
         #[arg(long)]
         json: bool,
     },
@@ -143,9 +149,10 @@ async fn main() -> anyhow::Result<()> {
         Some(Cmd::Detect { image, pose: p, json: _ }) => {
             println!("{}", serde_json::to_string(&tools::detect(&image, &pose(&p)?)?)?);
         }
-        Some(Cmd::Bench { video, frames, pose: p, calibration, mask_every, json: _ }) => {
+        Some(Cmd::Bench { video, frames, pose: p, calibration, mask_every, pose_every, json: _ }) => {
             let cal = calibration.as_deref().map(tools::load_calibration).transpose()?;
-            let out = tools::bench(&video, frames, &pose(&p)?, cal.as_ref(), mask_every)?;
+            let every = tools::Every { mask: mask_every, pose: pose_every };
+            let out = tools::bench(&video, frames, &pose(&p)?, cal.as_ref(), every)?;
             println!("{}", serde_json::to_string(&out)?);
         }
         Some(Cmd::MaskEval { video, frames, pose: p }) => {
@@ -169,6 +176,7 @@ async fn main() -> anyhow::Result<()> {
                 replay: a.replay,
                 mask_every: a.mask_every,
                 debug_dir: a.debug_dir,
+                pose_every: a.pose_every,
             };
             edge_camera::run(config, node::shutdown_signal()).await?;
         }

@@ -137,8 +137,19 @@ pub fn detect(image: &Path, cfg: &PoseConfig) -> anyhow::Result<DetectOut> {
 pub struct BenchOut {
     pub frames: u64,
     pub fps: f64,
+    /// People published per frame (tracked; carried on frames without pose).
     pub people_per_frame: f64,
+    /// People the pose model found per frame it ran on.
+    pub pose_people_per_frame: f64,
     pub stages_ms: Stages,
+}
+
+/// How often the bench runs pose and the mask classifier (every Nth frame, and every Nth
+/// pose frame; 0 turns the classifier off).
+#[derive(Debug, Clone, Copy)]
+pub struct Every {
+    pub mask: u32,
+    pub pose: u32,
 }
 
 #[derive(Debug, Default, Serialize)]
@@ -161,10 +172,13 @@ pub fn bench(
     frames: u64,
     cfg: &PoseConfig,
     cal: Option<&Calibration>,
-    mask_every: u32,
+    every: Every,
 ) -> anyhow::Result<BenchOut> {
     let mut model = PoseModel::from_env(2)?;
-    let mut masks = if mask_every > 0 { Some(MaskModel::from_env(1)?) } else { None };
+    let mut masks = if every.mask > 0 { Some(MaskModel::from_env(1)?) } else { None };
+    let (mut posed, mut pose_people) = (0u64, 0usize);
+    // The last tracked people, their velocities and time: what frames without pose carry.
+    let mut last: Vec<(u64, [f64; 2], [f64; 2], f64, f64)> = Vec::new();
     let mut reader = VideoReader::new(VideoInput::parse(&video.to_string_lossy()), VideoOptions::default());
     let mut tracker = Tracker::new(1.0, 1.0).with_scores(0.3, 0.15);
     let (mut st, mut n, mut people) = (Stages::default(), 0u64, 0usize);
@@ -173,11 +187,16 @@ pub fn bench(
         let t0 = Instant::now();
         let Some(f) = reader.next_frame()? else { break };
         let t1 = Instant::now();
-        let found = model.detect(&f.rgb, f.width, f.height, cfg)?;
+        let pose_now = n.is_multiple_of(u64::from(every.pose.max(1)));
+        let found = if pose_now { model.detect(&f.rgb, f.width, f.height, cfg)? } else { Vec::new() };
         let t2 = Instant::now();
         let kps: Vec<[[f32; 3]; 17]> = found.iter().map(|d| d.keypoints).collect();
         let mut p_mask = vec![None; kps.len()];
-        if let Some(m) = masks.as_mut().filter(|_| (n + 1).is_multiple_of(u64::from(mask_every.max(1)))) {
+        if pose_now {
+            posed += 1;
+            pose_people += found.len();
+        }
+        if let Some(m) = masks.as_mut().filter(|_| pose_now && posed.is_multiple_of(u64::from(every.mask.max(1)))) {
             p_mask = m.for_people(&f.rgb, f.width, f.height, &kps)?;
         }
         let t2m = Instant::now();
@@ -196,7 +215,16 @@ pub fn bench(
             .collect();
         let t2l = Instant::now();
         std::hint::black_box(&p_mask);
-        let tracked = tracker.update(f.pts_s, dets);
+        if pose_now {
+            let tracked = tracker.update(f.pts_s, dets);
+            last = tracked.iter().map(|t| (t.id, t.pos_m, t.vel_mps, t.data, f.pts_s)).collect();
+        }
+        // Without pose, the Kalman filter's constant-velocity prediction, as `Pipeline::carry`.
+        let tracked: Vec<(u64, [f64; 2], f64)> = last
+            .iter()
+            .filter(|l| f.pts_s - l.4 <= crate::CARRY_S)
+            .map(|&(id, p, v, score, t)| (id, [p[0] + v[0] * (f.pts_s - t), p[1] + v[1] * (f.pts_s - t)], score))
+            .collect();
         let t3 = Instant::now();
         let frame = proto::DetectionFrame {
             version: proto::VERSION,
@@ -206,9 +234,9 @@ pub fn bench(
             robot_pose: None,
             people: tracked
                 .iter()
-                .map(|t| proto::Person {
-                    track: t.id,
-                    pos_map_m: [t.pos_m[0] as f32, t.pos_m[1] as f32],
+                .map(|&(id, pos_m, score)| proto::Person {
+                    track: id,
+                    pos_map_m: [pos_m[0] as f32, pos_m[1] as f32],
                     facing_rad: 0.0,
                     facing_conf: 0.0,
                     height_m: None,
@@ -216,7 +244,7 @@ pub fn bench(
                     hip_m: None,
                     posture: proto::Posture::Unknown,
                     mask: proto::MaskState::Unknown,
-                    conf: t.data.clamp(0.0, 1.0) as f32,
+                    conf: score.clamp(0.0, 1.0) as f32,
                 })
                 .collect(),
         };
@@ -230,7 +258,7 @@ pub fn bench(
         st.locate += ms(t2m, t2l);
         st.track += ms(t2l, t3);
         st.publish += ms(t3, t4);
-        people += found.len();
+        people += frame.people.len();
         n += 1;
         if n >= frames {
             break;
@@ -242,6 +270,7 @@ pub fn bench(
         frames: n,
         fps: if secs > 0.0 { n as f64 / secs } else { 0.0 },
         people_per_frame: per(people as f64),
+        pose_people_per_frame: if posed == 0 { 0.0 } else { pose_people as f64 / posed as f64 },
         stages_ms: Stages {
             decode: per(st.decode),
             pose: per(st.pose),
