@@ -144,6 +144,9 @@ pub struct BenchOut {
     pub stages_ms: Stages,
 }
 
+/// A track as last tracked: id, position, velocity, score, time.
+type LastSeen = (u64, [f64; 2], [f64; 2], f64, f64);
+
 /// How often the bench runs pose and the mask classifier (every Nth frame, and every Nth
 /// pose frame; 0 turns the classifier off).
 #[derive(Debug, Clone, Copy)]
@@ -178,7 +181,7 @@ pub fn bench(
     let mut masks = if every.mask > 0 { Some(MaskModel::from_env(1)?) } else { None };
     let (mut posed, mut pose_people) = (0u64, 0usize);
     // The last tracked people, their velocities and time: what frames without pose carry.
-    let mut last: Vec<(u64, [f64; 2], [f64; 2], f64, f64)> = Vec::new();
+    let mut last: Vec<LastSeen> = Vec::new();
     let mut reader = VideoReader::new(VideoInput::parse(&video.to_string_lossy()), VideoOptions::default());
     let mut tracker = Tracker::new(1.0, 1.0).with_scores(0.3, 0.15);
     let (mut st, mut n, mut people) = (Stages::default(), 0u64, 0usize);
