@@ -64,7 +64,7 @@ async fn a_video_camera_publishes_only_numbers() {
     std::fs::write(&cal, c.to_string()).expect("write calibration");
 
     let ep = format!("tcp/127.0.0.1:{}", free_port());
-    let router = start_plain_router(&ep);
+    let router = start_plain_router(&[&ep]);
     let s = client(&ep).await;
     let sub = s.declare_subscriber("**").await.expect("subscribe **");
     let device = deploy_config("device-plain.json5");
