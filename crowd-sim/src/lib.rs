@@ -10,6 +10,7 @@ mod density;
 mod person;
 mod places;
 mod random;
+pub mod render;
 mod run;
 mod scenario;
 mod sensors;

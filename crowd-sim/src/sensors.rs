@@ -73,6 +73,7 @@ impl VirtualCamera {
             dropout: self.dropout,
             range_m: f64::INFINITY,
             noise_depth_m: 0.0,
+            self_occlude_face: false,
         };
         lens.look(world.people(), &mut self.rng)
             .into_iter()
@@ -94,6 +95,8 @@ pub struct VirtualRgbd {
     noise_px: f64,
     dropout: f64,
     rng: ChaCha8Rng,
+    /// The depth image's noise and dropouts, a stream apart from the keypoints'.
+    depth_rng: ChaCha8Rng,
 }
 
 impl VirtualRgbd {
@@ -122,7 +125,20 @@ impl VirtualRgbd {
             noise_px: DEFAULT_RGBD_NOISE_PX,
             dropout: DEFAULT_DROPOUT,
             rng: ChaCha8Rng::seed_from_u64(seed),
+            depth_rng: ChaCha8Rng::seed_from_u64(seed ^ 0xde97_4d3e),
         }
+    }
+
+    /// The depth (16UC1, mm) and colour (rgb8) images seen from `map_from_camera` now,
+    /// ray-cast from the people's body shapes, the floor and `scene`'s obstacles.
+    pub fn render(
+        &mut self,
+        world: &World,
+        scene: &crate::render::Scene,
+        map_from_camera: &Isometry3<f64>,
+    ) -> crate::render::RgbdImage {
+        let model = self.model_at(map_from_camera);
+        crate::render::render(&model, scene, world.people(), &mut self.depth_rng)
     }
 
     /// Sets the keypoint pixel noise (default `DEFAULT_RGBD_NOISE_PX`).
@@ -160,6 +176,7 @@ impl VirtualRgbd {
             dropout: self.dropout,
             range_m: self.range_m,
             noise_depth_m: self.noise_depth_m,
+            self_occlude_face: true,
         };
         lens.look(world.people(), &mut self.rng)
             .into_iter()
@@ -175,6 +192,9 @@ struct Lens<'a> {
     dropout: f64,
     range_m: f64,
     noise_depth_m: f64,
+    /// The nose and eyes are hidden on people facing away from the camera (the RGB-D
+    /// head's detector; the fixed cameras' keep their earlier behaviour).
+    self_occlude_face: bool,
 }
 
 /// A person's projected joints: (u, v, depth) for the joints in front of the camera.
@@ -184,6 +204,8 @@ struct Projected {
     depth_m: f64,
     /// (u0, v0, u1, v1), already shrunk.
     occluding_box: Option<[f64; 4]>,
+    /// Whether the person's face is turned away from the camera.
+    facing_away: bool,
 }
 
 impl Lens<'_> {
@@ -202,6 +224,9 @@ impl Lens<'_> {
             for (j, proj) in pa.joints.iter().enumerate() {
                 let Some((u, v, z)) = *proj else { continue };
                 if !self.model.in_image(u, v) || z > self.range_m {
+                    continue;
+                }
+                if self.self_occlude_face && pa.facing_away && j <= 2 {
                     continue;
                 }
                 let hidden = near.iter().enumerate().any(|(b, pb)| {
@@ -247,7 +272,9 @@ impl Lens<'_> {
             let (du, dv) = ((u1 - u0) * BOX_SHRINK, (v1 - v0) * BOX_SHRINK);
             [u0 + du, v0 + dv, u1 - du, v1 - dv]
         });
-        Projected { id: p.id, joints, depth_m, occluding_box }
+        let eye = self.model.map_from_camera.translation.vector;
+        let facing_away = p.facing_rad.cos() * (eye.x - p.pos_m[0]) + p.facing_rad.sin() * (eye.y - p.pos_m[1]) < 0.0;
+        Projected { id: p.id, joints, depth_m, occluding_box, facing_away }
     }
 }
 

@@ -3,14 +3,21 @@
 //! tracks them, and publishes its pose and detection frames (with its own pose in them).
 
 pub mod alarm;
+pub mod bag;
+pub mod depth;
+pub mod eval;
 pub mod patrol;
+pub mod rgbd;
 pub mod see;
+pub mod sim;
+pub mod state;
+pub mod tf;
 
 use std::future::Future;
 use std::path::PathBuf;
 
 use anyhow::Context;
-use crowd_sim::{Scenario, VirtualRgbd, World};
+use crowd_sim::{Scenario, VirtualRgbd};
 use nalgebra::Vector3;
 use node::{Health, Role, SimClock};
 use patrol::Base;
@@ -23,6 +30,8 @@ use zenoh::qos::CongestionControl;
 pub enum SourceMode {
     /// The crowd simulator's virtual RGB-D camera on a simulated base.
     Sim,
+    /// An MCAP recording with Foxglove schemas (`--mcap FILE`, `--speed`, `--keypoints`).
+    Mcap,
 }
 
 #[derive(Debug, Clone)]
@@ -36,17 +45,24 @@ pub struct Config {
     pub seed: Option<u64>,
     /// The replay buffer's depth and an optional frame budget.
     pub replay: node::ReplayArgs,
+    /// Mean (the paper's eq. 1) or median over the 10x10 depth window.
+    pub depth_window: depth::Window,
+    /// The patrol's state file (resume after a restart).
+    pub state: Option<PathBuf>,
+    /// `--source mcap`: the file, the playback speed (0 = as fast as possible), and where
+    /// the colour keypoints come from.
+    pub mcap: Option<PathBuf>,
+    pub speed: f64,
+    pub keypoints: Option<bag::Keypoints>,
 }
 
 /// The head camera's image size; its focal length follows from the site's field of view.
 const CAM_W: u32 = 640;
 const CAM_H: u32 = 480;
 /// Head camera tilt below horizontal.
-const CAM_PITCH_RAD: f64 = 0.15;
+pub const CAM_PITCH_RAD: f64 = 0.15;
 /// Base clearance from obstacles when planning.
 const ROBOT_CLEARANCE_M: f64 = 0.35;
-/// Simulation step of the base.
-const STEP_S: f64 = 0.1;
 
 pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
     let site = Site::load(&config.site_dir)?;
@@ -61,126 +77,280 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let session = config.zenoh.open(Role::Node).await?;
     let health = Health::new(keys::robot_process(&config.id));
     let _token = node::serve_health(&session, &site_id, health.clone()).await?;
-    let det_key = keys::detections(&site_id, SourceKind::Robot, &config.id);
-    let pose_key = keys::robot_pose(&site_id, &config.id);
-    let depth = config.replay.replay_frames;
-    // Block: detections are never dropped on the sending side; the replay buffer covers
-    // what a dead link or router loses after they left.
-    let det_pub = node::replay_publisher(&session, &det_key, CongestionControl::Block, depth).await?;
-    // Poses are a state stream: a late one is worthless, so they may be dropped.
-    // They still go through a replay buffer, so a subscriber can fetch the recent track.
-    let pose_pub = node::replay_publisher(&session, &pose_key, CongestionControl::Drop, depth).await?;
-    // Alerts: the hub's are heard, the robot's own alarms go out on the same key.
-    let alert_key = keys::alerts(&site_id);
-    let alert_sub = session.declare_subscriber(&alert_key).await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    let alert_pub = node::publisher(&session, &alert_key, CongestionControl::Block).await?;
-    let mut alarms = alarm::Alarms::new(
-        &site.config,
-        keys::robot_process(&config.id),
-        alarm::AlarmConfig::default(),
-        node::now_ns() / 1_000,
-    );
-    let limits = proto::Limits::default();
-
-    let mut patrol = Patrol::new(&site, &rc)?;
-    tracing::info!(robot = %config.id, waypoints = patrol.waypoints.len(), "Patrol planned");
-    let seed = config.seed.unwrap_or(site.config.sim.seed);
-    let mut world = World::new(&site, config.scenario.clone(), seed);
-    let mut eye = head_camera(&rc, seed);
-    let mut tracker = Tracker::new(1.0, 1.5);
-    let source = Source { kind: SourceKind::Robot, id: config.id.clone() };
-    let frame_every = ((1.0 / rc.fps.max(0.1)) / STEP_S).round().max(1.0) as u64;
-    let mut t = (config.clock.sim_now_s() / STEP_S).ceil() * STEP_S;
-    let (mut step_n, mut seq, mut odo_m) = (0u64, 0u64, 0.0f64);
+    let mut out = Outlet::new(&session, &site, &config, health.clone()).await?;
+    let window = config.depth_window;
     let work = async {
-        loop {
-            if config.replay.max_frames.is_some_and(|m| seq >= m) {
-                tracing::info!(frames = seq, "Frame budget spent; serving the replay buffer until stopped");
-                std::future::pending::<()>().await;
+        match &config.source {
+            SourceMode::Sim => run_sim(&config, &site, &rc, &health, &mut out, window).await,
+            SourceMode::Mcap => {
+                let path = config.mcap.as_ref().context("--source mcap needs --mcap FILE")?;
+                let keypoints = config.keypoints.context("--source mcap needs --keypoints")?;
+                let counts = bag::play(path, config.speed, keypoints, window, &health, &mut out).await?;
+                tracing::info!(?counts, "Recording played; serving the replay buffer until stopped");
+                std::future::pending::<anyhow::Result<()>>().await
             }
-            config.clock.sleep_until(t).await;
-            odo_m += patrol.step(STEP_S, || health.add("unreachable_waypoints", 1));
-            step_n += 1;
-            if step_n % frame_every == 0 {
-                // Latency here is the frame's work: simulate, perceive, encode and publish.
-                let started = std::time::Instant::now();
-                world.advance_to(t);
-                let cam_pose = patrol.camera_pose(rc.camera_height_m);
-                let seen = eye.observe(&world, &cam_pose);
-                let people = perceive(&mut tracker, t, &eye.model_at(&cam_pose), &cam_pose, &seen);
-                let pose = patrol.pose();
-                let mut events = Vec::new();
-                while let Ok(Some(sample)) = alert_sub.try_recv() {
-                    match node::decode_bytes::<proto::Alert>(sample.payload(), sample.encoding(), &limits) {
-                        Ok(a) => events.extend(alarms.heard(a)),
-                        Err(e) => health.reject(e.reason()),
-                    }
-                }
-                let here = [patrol.base.pos[0], patrol.base.pos[1]];
-                let ids: Vec<u64> = people.iter().map(|p| p.track).collect();
-                events.extend(alarms.step(t, here, &ids));
-                for mut ev in events {
-                    ev.stamp_ns = config.clock.stamp_ns(t);
-                    match ev.state {
-                        proto::AlertState::Raised => {
-                            tracing::warn!(id = ev.id, "{}", ev.message);
-                            if alarm::speak(&ev.message) {
-                                health.add("alarms_spoken", 1);
-                            }
-                            health.add("alarms_raised", 1);
-                        }
-                        proto::AlertState::Cleared => tracing::info!(id = ev.id, "{}", ev.message),
-                    }
-                    if let Err(error) = alert_pub.put(proto::encode(&ev, Format::Postcard)).await {
-                        health.dropped(1);
-                        tracing::warn!(%error, "Alarm not published");
-                    }
-                }
-                seq += 1;
-                let frame = DetectionFrame {
-                    version: proto::VERSION,
-                    source: source.clone(),
-                    seq,
-                    stamp_ns: config.clock.stamp_ns(t),
-                    robot_pose: Some(pose),
-                    people,
-                };
-                match det_pub.put(proto::encode(&frame, Format::Postcard)).await {
-                    Ok(()) => {
-                        health.frame_out();
-                        health.latency(started.elapsed());
-                    }
-                    Err(error) => {
-                        health.dropped(1);
-                        tracing::warn!(%error, "Frame not published");
-                    }
-                }
-                let rp = RobotPose {
-                    version: proto::VERSION,
-                    robot: config.id.clone(),
-                    stamp_ns: config.clock.stamp_ns(t),
-                    pose,
-                    speed_mps: patrol.base.speed as f32,
-                };
-                if let Err(error) = pose_pub.put(proto::encode(&rp, Format::Postcard)).await {
-                    tracing::debug!(%error, "Pose not published");
-                }
-                health.set("odometry_cm", (odo_m * 100.0) as u64);
-                health.set("waypoints_done", patrol.next_wp as u64);
-            }
-            t += STEP_S;
-            // Falling far behind simulated time: jump rather than drift, and count it.
-            let (caught_up, skipped) = config.clock.catch_up(t, STEP_S);
-            health.dropped(skipped);
-            t = caught_up;
         }
     };
     tokio::select! {
         _ = shutdown => {}
-        _ = work => {}
+        r = work => r?,
     }
     session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
+}
+
+/// The simulated robot driven in (simulated) real time.
+async fn run_sim(
+    config: &Config,
+    site: &Site,
+    rc: &site::RobotConfig,
+    health: &Health,
+    out: &mut Outlet,
+    window: depth::Window,
+) -> anyhow::Result<()> {
+    let seed = config.seed.unwrap_or(site.config.sim.seed);
+    let t0 = config.clock.sim_now_s();
+    let mut rig = sim::SimRig::new(site, rc, config.scenario.clone(), seed, t0)?;
+    let mut keeper = match &config.state {
+        Some(p) => Some(state::Keeper::open(p.clone(), &mut rig.patrol, health)),
+        None => None,
+    };
+    tracing::info!(robot = %config.id, waypoints = rig.patrol.waypoints.len(), next = rig.patrol.next_wp, "Patrol planned");
+    let mut perceiver = rgbd::Perceiver::new(window);
+    perceiver.tf.insert(tf::BASE, tf::CAMERA, None, rig.base_from_camera());
+    let mut odo_m = 0.0f64;
+    loop {
+        if config.replay.max_frames.is_some_and(|m| out.seq >= m) {
+            tracing::info!(frames = out.seq, "Frame budget spent; serving the replay buffer until stopped");
+            std::future::pending::<()>().await;
+        }
+        config.clock.sleep_until(rig.t + sim::SUB_S).await;
+        let (d, events) = rig.step(|| health.add("unreachable_waypoints", 1));
+        odo_m += d;
+        let started = std::time::Instant::now();
+        for ev in events {
+            match ev {
+                sim::SimEvent::Tf(t, m) => perceiver.tf.insert(tf::MAP, tf::BASE, Some(t), m),
+                sim::SimEvent::Frame(f) => {
+                    health.frame_in();
+                    perceiver.push(f.frame);
+                }
+            }
+        }
+        for o in perceiver.poll() {
+            let pose = perceiver.tf.lookup(tf::MAP, tf::BASE, o.stamp_s).ok();
+            out.frame(&o, pose, rig.patrol.base.speed, started).await;
+        }
+        out.counts(&perceiver.counts);
+        health.set("odometry_cm", (odo_m * 100.0) as u64);
+        health.set("waypoints_done", rig.patrol.next_wp as u64);
+        if let Some(k) = &mut keeper {
+            k.save(&rig.patrol, health);
+        }
+        // Falling far behind simulated time: jump rather than drift, and count it.
+        let (caught_up, skipped) = config.clock.catch_up(rig.t, sim::SUB_S);
+        if caught_up > rig.t + sim::SUB_S / 2.0 {
+            health.dropped(skipped);
+            rig.t = caught_up;
+        }
+    }
+}
+
+/// Where a robot's results go: detections, its pose, its alarms.
+pub struct Outlet {
+    det_pub: zenoh_ext::AdvancedPublisher<'static>,
+    pose_pub: zenoh_ext::AdvancedPublisher<'static>,
+    alert_pub: zenoh::pubsub::Publisher<'static>,
+    alert_sub: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    alarms: alarm::Alarms,
+    health: std::sync::Arc<Health>,
+    clock: SimClock,
+    source: Source,
+    robot: String,
+    limits: proto::Limits,
+    pub seq: u64,
+}
+
+impl Outlet {
+    pub async fn new(
+        session: &zenoh::Session,
+        site: &Site,
+        config: &Config,
+        health: std::sync::Arc<Health>,
+    ) -> anyhow::Result<Outlet> {
+        let site_id = site.id().to_string();
+        let det_key = keys::detections(&site_id, SourceKind::Robot, &config.id);
+        let pose_key = keys::robot_pose(&site_id, &config.id);
+        let depth = config.replay.replay_frames;
+        // Block: detections are never dropped on the sending side; the replay buffer covers
+        // what a dead link or router loses after they left.
+        let det_pub = node::replay_publisher(session, &det_key, CongestionControl::Block, depth).await?;
+        // Poses are a state stream: a late one is worthless, so they may be dropped.
+        // They still go through a replay buffer, so a subscriber can fetch the recent track.
+        let pose_pub = node::replay_publisher(session, &pose_key, CongestionControl::Drop, depth).await?;
+        // Alerts: the hub's are heard, the robot's own alarms go out on the same key.
+        let alert_key = keys::alerts(&site_id);
+        let alert_sub = session.declare_subscriber(&alert_key).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+        let alert_pub = node::publisher(session, &alert_key, CongestionControl::Block).await?;
+        let alarms = alarm::Alarms::new(
+            &site.config,
+            keys::robot_process(&config.id),
+            alarm::AlarmConfig::default(),
+            node::now_ns() / 1_000,
+        );
+        Ok(Outlet {
+            det_pub,
+            pose_pub,
+            alert_pub,
+            alert_sub,
+            alarms,
+            health,
+            clock: config.clock,
+            source: Source { kind: SourceKind::Robot, id: config.id.clone() },
+            robot: config.id.clone(),
+            limits: proto::Limits::default(),
+            seq: 0,
+        })
+    }
+
+    /// Simulated "now" of the robot's clock, seconds.
+    pub fn sim_now_s(&self) -> f64 {
+        self.clock.sim_now_s()
+    }
+
+    /// The perception counters on the health key.
+    pub fn counts(&self, c: &rgbd::Counts) {
+        self.health.set("people_out", c.people_out);
+        self.health.set("depth_misses", c.depth_misses);
+        self.health.set("stale_transforms", c.stale_transforms);
+    }
+
+    /// Publishes one processed frame, the robot's pose at its stamp, and any alarms.
+    pub async fn frame(
+        &mut self,
+        o: &rgbd::Output,
+        map_from_base: Option<nalgebra::Isometry3<f64>>,
+        speed_mps: f64,
+        started: std::time::Instant,
+    ) {
+        let t = o.stamp_s;
+        let pose = map_from_base.map(|m| Pose2 {
+            pos_map_m: [m.translation.x as f32, m.translation.y as f32],
+            yaw_rad: wrap(m.rotation.euler_angles().2) as f32,
+        });
+        let mut events = Vec::new();
+        while let Ok(Some(sample)) = self.alert_sub.try_recv() {
+            match node::decode_bytes::<proto::Alert>(sample.payload(), sample.encoding(), &self.limits) {
+                Ok(a) => events.extend(self.alarms.heard(a)),
+                Err(e) => self.health.reject(e.reason()),
+            }
+        }
+        if let Some(p) = pose {
+            let here = [f64::from(p.pos_map_m[0]), f64::from(p.pos_map_m[1])];
+            let ids: Vec<u64> = o.people.iter().map(|p| p.track).collect();
+            events.extend(self.alarms.step(t, here, &ids));
+        }
+        for mut ev in events {
+            ev.stamp_ns = self.clock.stamp_ns(t);
+            match ev.state {
+                proto::AlertState::Raised => {
+                    tracing::warn!(id = ev.id, "{}", ev.message);
+                    if alarm::speak(&ev.message) {
+                        self.health.add("alarms_spoken", 1);
+                    }
+                    self.health.add("alarms_raised", 1);
+                }
+                proto::AlertState::Cleared => tracing::info!(id = ev.id, "{}", ev.message),
+            }
+            if let Err(error) = self.alert_pub.put(proto::encode(&ev, Format::Postcard)).await {
+                self.health.dropped(1);
+                tracing::warn!(%error, "Alarm not published");
+            }
+        }
+        self.seq += 1;
+        let frame = DetectionFrame {
+            version: proto::VERSION,
+            source: self.source.clone(),
+            seq: self.seq,
+            stamp_ns: self.clock.stamp_ns(t),
+            robot_pose: pose,
+            people: o.people.clone(),
+        };
+        match self.det_pub.put(proto::encode(&frame, Format::Postcard)).await {
+            Ok(()) => {
+                self.health.frame_out();
+                self.health.latency(started.elapsed());
+            }
+            Err(error) => {
+                self.health.dropped(1);
+                tracing::warn!(%error, "Frame not published");
+            }
+        }
+        if let Some(pose) = pose {
+            let rp = RobotPose {
+                version: proto::VERSION,
+                robot: self.robot.clone(),
+                stamp_ns: self.clock.stamp_ns(t),
+                pose,
+                speed_mps: speed_mps as f32,
+            };
+            if let Err(error) = self.pose_pub.put(proto::encode(&rp, Format::Postcard)).await {
+                tracing::debug!(%error, "Pose not published");
+            }
+        }
+    }
+}
+
+/// `robot-agent eval`: the simulated robot, run as fast as it computes, scored against
+/// the simulator's truth.
+pub fn eval_sim(
+    site_dir: &std::path::Path,
+    robot: Option<&str>,
+    warmup_s: f64,
+    seconds: f64,
+    seed: Option<u64>,
+    scenario: Scenario,
+    window: depth::Window,
+) -> anyhow::Result<eval::Figures> {
+    let site = Site::load(site_dir)?;
+    let rc = match robot {
+        Some(id) => site.config.robots.iter().find(|r| r.id == id),
+        None => site.config.robots.first(),
+    }
+    .context("no such robot in the site")?
+    .clone();
+    let seed = seed.unwrap_or(site.config.sim.seed);
+    // The crowd fills the site for `warmup_s` before the robot starts.
+    let mut rig = sim::SimRig::new(&site, &rc, scenario, seed, warmup_s)?;
+    let mut perceiver = rgbd::Perceiver::new(window);
+    perceiver.tf.insert(tf::BASE, tf::CAMERA, None, rig.base_from_camera());
+    let range_m = rc.range_m.min(5.0);
+    let mut scorer = eval::Scorer::new(range_m);
+    let mut truths = std::collections::VecDeque::new();
+    let intr = rig.intrinsics();
+    while rig.t < warmup_s + seconds {
+        let (_, events) = rig.step(|| {});
+        for ev in events {
+            match ev {
+                sim::SimEvent::Tf(t, m) => perceiver.tf.insert(tf::MAP, tf::BASE, Some(t), m),
+                sim::SimEvent::Frame(f) => {
+                    truths.push_back((f.frame.stamp_s, f.truth.clone()));
+                    perceiver.push(f.frame);
+                }
+            }
+        }
+        for o in perceiver.poll() {
+            while truths.front().is_some_and(|(s, _)| *s < o.stamp_s) {
+                truths.pop_front();
+            }
+            if let Some((_, truth)) = truths.front() {
+                scorer.add(&o, truth, &intr.model(o.map_from_camera));
+            }
+        }
+    }
+    perceiver.finish();
+    let name = format!("{window:?}").to_lowercase();
+    Ok(scorer.figures(seconds, "sim", &name, perceiver.counts))
 }
 
 /// The robot's simulated head camera: its intrinsics follow from the site's field of view.
@@ -251,8 +421,9 @@ impl Patrol {
     }
 }
 
-/// RGB-D keypoints seen from `cam_pose` at time `t_s` to tracked map-frame people: the
-/// per-frame work of a robot, whatever the keypoints' origin.
+/// Keypoints that carry their own exact depth (the simulator's `Observed3d`) to tracked
+/// map-frame people. The fleet accuracy harness (`accuracy/`) uses it; robot-agent itself
+/// takes depth from the rendered depth image (`rgbd`).
 pub fn perceive(
     tracker: &mut Tracker,
     t_s: f64,

@@ -11,7 +11,7 @@ mod map;
 pub use camera::{camera_pose, CameraModel};
 pub use config::*;
 pub use grid::GridGeometry;
-pub use map::OccupancyMap;
+pub use map::{Occupancy, OccupancyMap};
 
 use std::path::{Path, PathBuf};
 

@@ -1,0 +1,553 @@
+//! RGB-D recordings as MCAP with Foxglove's JSON schemas (`proto::foxglove`):
+//! `record-sim` writes the simulated robot's stream, `--source mcap` and `eval --mcap`
+//! read one back.
+//!
+//! Channels: `/tf` and `/tf_static` (`foxglove.FrameTransform`: map -> base_link at 10 Hz,
+//! base_link -> camera once), `/camera/color/image` (`foxglove.RawImage`, rgb8),
+//! `/camera/depth/image` (`foxglove.RawImage`, 16UC1 millimetres or 32FC1 metres),
+//! `/camera/calibration` (`foxglove.CameraCalibration`), and from the simulator only:
+//! `/sim/keypoints` (`proxemap.SimKeypoints`: the keypoint side channel) and `/sim/truth`
+//! (`proxemap.SimTruth`: where everyone really was).
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::Path;
+
+use anyhow::Context;
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
+use proto::foxglove::{self as fx, base64, base64_decode, stamp};
+use serde_json::{json, Value};
+
+use crate::depth::{DepthData, DepthImage, Window};
+use crate::rgbd::{Frame, Intrinsics};
+use crate::sim::{SimEvent, SimRig, Truth};
+use crate::tf::{BASE, CAMERA, MAP};
+
+pub const TF: &str = "/tf";
+pub const TF_STATIC: &str = "/tf_static";
+pub const COLOR: &str = "/camera/color/image";
+pub const DEPTH: &str = "/camera/depth/image";
+pub const CALIBRATION: &str = "/camera/calibration";
+pub const SIM_KEYPOINTS: &str = "/sim/keypoints";
+pub const SIM_TRUTH: &str = "/sim/truth";
+const SIM_KEYPOINTS_SCHEMA: &str = "proxemap.SimKeypoints";
+const SIM_TRUTH_SCHEMA: &str = "proxemap.SimTruth";
+
+/// Where the colour keypoints of a recording come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Keypoints {
+    /// The simulator's keypoint side channel (`/sim/keypoints`); only sim recordings have it.
+    Sim,
+}
+
+/// The depth image's encoding in a recording.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DepthFormat {
+    /// 16UC1, millimetres.
+    Mm16,
+    /// 32FC1, metres.
+    M32,
+}
+
+fn ns(t_s: f64) -> u64 {
+    (t_s * 1e9).round().max(0.0) as u64
+}
+
+fn transform_json(t_ns: u64, parent: &str, child: &str, m: &Isometry3<f64>) -> Value {
+    let (v, q) = (m.translation.vector, m.rotation.quaternion());
+    json!({
+        "timestamp": stamp(t_ns), "parent_frame_id": parent, "child_frame_id": child,
+        "translation": {"x": v.x, "y": v.y, "z": v.z},
+        "rotation": {"x": q.i, "y": q.j, "z": q.k, "w": q.w},
+    })
+}
+
+fn proxemap_schema(name: &str) -> Value {
+    let time = json!({"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}});
+    match name {
+        SIM_KEYPOINTS_SCHEMA => json!({
+            "title": name, "type": "object",
+            "properties": {"timestamp": time, "people": {"type": "array", "items": {"type": "object", "properties": {
+                "truth_id": {"type": "integer"},
+                "keypoints": {"type": "array", "items": {"type": "array", "items": {"type": "number"}}},
+            }}}},
+        }),
+        _ => json!({
+            "title": name, "type": "object",
+            "properties": {"timestamp": time, "people": {"type": "array", "items": {"type": "object", "properties": {
+                "id": {"type": "integer"}, "x": {"type": "number"}, "y": {"type": "number"},
+                "neck": {"type": "array", "items": {"type": "number"}},
+            }}}},
+        }),
+    }
+}
+
+struct Writer {
+    w: mcap::Writer<BufWriter<File>>,
+    channels: HashMap<&'static str, u16>,
+    seq: u32,
+}
+
+impl Writer {
+    fn create(path: &Path) -> anyhow::Result<Writer> {
+        let f = File::create(path).with_context(|| format!("creating {}", path.display()))?;
+        let w = mcap::WriteOptions::new()
+            .compression(None)
+            .disable_seeking(true)
+            .profile("")
+            .library(concat!("proxemap robot-agent ", env!("CARGO_PKG_VERSION")))
+            .create(BufWriter::new(f))?;
+        let mut out = Writer { w, channels: HashMap::new(), seq: 0 };
+        for (topic, schema) in [
+            (TF, fx::FRAME_TRANSFORM),
+            (TF_STATIC, fx::FRAME_TRANSFORM),
+            (COLOR, fx::RAW_IMAGE),
+            (DEPTH, fx::RAW_IMAGE),
+            (CALIBRATION, fx::CAMERA_CALIBRATION),
+            (SIM_KEYPOINTS, SIM_KEYPOINTS_SCHEMA),
+            (SIM_TRUTH, SIM_TRUTH_SCHEMA),
+        ] {
+            let body = fx::schema(schema).unwrap_or_else(|| proxemap_schema(schema));
+            let sid = out.w.add_schema(schema, "jsonschema", &serde_json::to_vec(&body)?)?;
+            let cid = out.w.add_channel(sid, topic, "json", &BTreeMap::new())?;
+            out.channels.insert(topic, cid);
+        }
+        Ok(out)
+    }
+
+    fn put(&mut self, topic: &'static str, t_ns: u64, v: &Value) -> anyhow::Result<()> {
+        let channel_id = *self.channels.get(topic).context("unknown topic")?;
+        let header =
+            mcap::records::MessageHeader { channel_id, sequence: self.seq, log_time: t_ns, publish_time: t_ns };
+        self.seq = self.seq.wrapping_add(1);
+        self.w.write_to_known_channel(&header, &serde_json::to_vec(v)?)?;
+        Ok(())
+    }
+}
+
+/// What `record_sim` wrote.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Recorded {
+    pub frames: u64,
+    pub transforms: u64,
+    pub bytes: u64,
+}
+
+/// Runs the simulated robot for `seconds` after `warmup_s` of crowd (as fast as it
+/// computes) and records its stream.
+#[allow(clippy::too_many_arguments)] // One flag each of the command.
+pub fn record_sim(
+    site_dir: &Path,
+    robot: Option<&str>,
+    warmup_s: f64,
+    seconds: f64,
+    seed: Option<u64>,
+    scenario: crowd_sim::Scenario,
+    depth_format: DepthFormat,
+    out: &Path,
+) -> anyhow::Result<Recorded> {
+    let site = site::Site::load(site_dir)?;
+    let rc = match robot {
+        Some(id) => site.config.robots.iter().find(|r| r.id == id),
+        None => site.config.robots.first(),
+    }
+    .context("no such robot in the site")?
+    .clone();
+    let seed = seed.unwrap_or(site.config.sim.seed);
+    let mut rig = SimRig::new(&site, &rc, scenario, seed, warmup_s)?;
+    let mut w = Writer::create(out)?;
+    w.put(TF_STATIC, 0, &transform_json(0, BASE, CAMERA, &rig.base_from_camera()))?;
+    let mut rec = Recorded { frames: 0, transforms: 0, bytes: 0 };
+    while rig.t < warmup_s + seconds {
+        let (_, events) = rig.step(|| {});
+        for ev in events {
+            match ev {
+                SimEvent::Tf(t, m) => {
+                    w.put(TF, ns(t), &transform_json(ns(t), MAP, BASE, &m))?;
+                    rec.transforms += 1;
+                }
+                SimEvent::Frame(f) => {
+                    let t = ns(f.frame.stamp_s);
+                    let i = f.frame.intrinsics;
+                    let (enc, step, bytes) = match depth_format {
+                        DepthFormat::Mm16 => (
+                            "16UC1",
+                            i.width * 2,
+                            f.image.depth_mm.iter().flat_map(|d| d.to_le_bytes()).collect::<Vec<u8>>(),
+                        ),
+                        DepthFormat::M32 => (
+                            "32FC1",
+                            i.width * 4,
+                            f.image
+                                .depth_mm
+                                .iter()
+                                .flat_map(|&d| if d == 0 { f32::NAN } else { f32::from(d) / 1000.0 }.to_le_bytes())
+                                .collect(),
+                        ),
+                    };
+                    let image = |enc: &str, step: u32, data: &[u8]| {
+                        json!({"timestamp": stamp(t), "frame_id": CAMERA, "width": i.width, "height": i.height,
+                               "encoding": enc, "step": step, "data": base64(data)})
+                    };
+                    w.put(DEPTH, t, &image(enc, step, &bytes))?;
+                    w.put(COLOR, t, &image("rgb8", i.width * 3, &f.image.rgb))?;
+                    w.put(
+                        CALIBRATION,
+                        t,
+                        &json!({"timestamp": stamp(t), "frame_id": CAMERA, "width": i.width, "height": i.height,
+                                "distortion_model": "plumb_bob", "D": [0.0, 0.0, 0.0, 0.0, 0.0],
+                                "K": [i.fx, 0.0, i.cx, 0.0, i.fy, i.cy, 0.0, 0.0, 1.0],
+                                "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+                                "P": [i.fx, 0.0, i.cx, 0.0, 0.0, i.fy, i.cy, 0.0, 0.0, 0.0, 1.0, 0.0]}),
+                    )?;
+                    let people: Vec<Value> = f
+                        .keypoint_ids
+                        .iter()
+                        .zip(&f.frame.keypoints)
+                        .map(|(id, k)| json!({"truth_id": id, "keypoints": k.to_vec()}))
+                        .collect();
+                    w.put(SIM_KEYPOINTS, t, &json!({"timestamp": stamp(t), "people": people}))?;
+                    let truth: Vec<Value> = f
+                        .truth
+                        .iter()
+                        .map(|p| json!({"id": p.id, "x": p.pos_m[0], "y": p.pos_m[1], "neck": [p.neck.x, p.neck.y, p.neck.z]}))
+                        .collect();
+                    w.put(SIM_TRUTH, t, &json!({"timestamp": stamp(t), "people": truth}))?;
+                    rec.frames += 1;
+                }
+            }
+        }
+    }
+    w.w.finish()?;
+    rec.bytes = std::fs::metadata(out).map(|m| m.len()).unwrap_or(0);
+    Ok(rec)
+}
+
+/// What a recording yields, in log-time order.
+#[derive(Debug, Clone)]
+pub enum BagEvent {
+    /// `t_s` None: a static transform.
+    Transform {
+        parent: String,
+        child: String,
+        t_s: Option<f64>,
+        m: Isometry3<f64>,
+    },
+    Frame(Frame),
+    Truth {
+        t_s: f64,
+        people: Vec<Truth>,
+    },
+}
+
+/// A message's parts gathered per image timestamp until a frame is whole.
+#[derive(Default)]
+struct Partial {
+    depth: Option<DepthImage>,
+    intrinsics: Option<Intrinsics>,
+    keypoints: Option<Vec<[[f32; 3]; 17]>>,
+}
+
+fn time_of(v: &Value) -> Option<u64> {
+    let t = v.get("timestamp")?;
+    Some(t.get("sec")?.as_u64()? * 1_000_000_000 + t.get("nsec")?.as_u64()?)
+}
+
+fn f64s(v: &Value) -> Option<Vec<f64>> {
+    v.as_array()?.iter().map(Value::as_f64).collect()
+}
+
+fn parse_transform(v: &Value) -> Option<(String, String, Isometry3<f64>)> {
+    let tr = v.get("translation")?;
+    let r = v.get("rotation")?;
+    let g = |o: &Value, k: &str| o.get(k).and_then(Value::as_f64);
+    let q = Quaternion::new(g(r, "w")?, g(r, "x")?, g(r, "y")?, g(r, "z")?);
+    if !(q.norm() > 0.5 && q.norm() < 1.5) {
+        return None;
+    }
+    let m = Isometry3::from_parts(
+        Translation3::new(g(tr, "x")?, g(tr, "y")?, g(tr, "z")?),
+        UnitQuaternion::from_quaternion(q),
+    );
+    Some((v.get("parent_frame_id")?.as_str()?.to_string(), v.get("child_frame_id")?.as_str()?.to_string(), m))
+}
+
+fn parse_depth(v: &Value) -> Result<DepthImage, String> {
+    let width = v.get("width").and_then(Value::as_u64).ok_or("no width")? as u32;
+    let height = v.get("height").and_then(Value::as_u64).ok_or("no height")? as u32;
+    let enc = v.get("encoding").and_then(Value::as_str).ok_or("no encoding")?;
+    let step = v.get("step").and_then(Value::as_u64).ok_or("no step")? as usize;
+    let data = base64_decode(v.get("data").and_then(Value::as_str).ok_or("no data")?).ok_or("data not base64")?;
+    let bpp = match enc {
+        "16UC1" | "mono16" => 2,
+        "32FC1" => 4,
+        other => return Err(format!("depth encoding {other} (want 16UC1 or 32FC1)")),
+    };
+    if step < width as usize * bpp || data.len() < step * height as usize || width == 0 || height == 0 {
+        return Err(format!("{} bytes for {width}x{height} step {step}", data.len()));
+    }
+    let rows = (0..height as usize).map(|j| &data[j * step..j * step + width as usize * bpp]);
+    let data = if bpp == 2 {
+        DepthData::Mm16(rows.flat_map(|r| r.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]]))).collect())
+    } else {
+        DepthData::M32(
+            rows.flat_map(|r| r.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))).collect(),
+        )
+    };
+    Ok(DepthImage { width, height, data })
+}
+
+fn parse_calibration(v: &Value) -> Option<Intrinsics> {
+    let k = f64s(v.get("K")?)?;
+    if k.len() != 9 || k[0] <= 0.0 || k[4] <= 0.0 {
+        return None;
+    }
+    Some(Intrinsics {
+        width: v.get("width")?.as_u64()? as u32,
+        height: v.get("height")?.as_u64()? as u32,
+        fx: k[0],
+        fy: k[4],
+        cx: k[2],
+        cy: k[5],
+    })
+}
+
+fn parse_keypoints(v: &Value) -> Option<Vec<[[f32; 3]; 17]>> {
+    v.get("people")?
+        .as_array()?
+        .iter()
+        .map(|p| {
+            let k = p.get("keypoints")?.as_array()?;
+            if k.len() != 17 {
+                return None;
+            }
+            let mut out = [[0.0f32; 3]; 17];
+            for (o, j) in out.iter_mut().zip(k) {
+                let j = f64s(j)?;
+                if j.len() != 3 || !j.iter().all(|x| x.is_finite()) {
+                    return None;
+                }
+                *o = [j[0] as f32, j[1] as f32, j[2] as f32];
+            }
+            Some(out)
+        })
+        .collect()
+}
+
+fn parse_truth(v: &Value) -> Option<Vec<Truth>> {
+    v.get("people")?
+        .as_array()?
+        .iter()
+        .map(|p| {
+            let n = f64s(p.get("neck")?)?;
+            (n.len() == 3).then_some(())?;
+            Some(Truth {
+                id: p.get("id")?.as_u64()?,
+                pos_m: [p.get("x")?.as_f64()?, p.get("y")?.as_f64()?],
+                neck: Point3::new(n[0], n[1], n[2]),
+            })
+        })
+        .collect()
+}
+
+/// Reads `path` and calls `f` with (log time ns, event) in log-time order. Bad messages
+/// are counted in `bad` and skipped with a warning; a file that is no MCAP is an error.
+pub fn read(
+    path: &Path,
+    keypoints: Keypoints,
+    bad: &mut u64,
+    mut f: impl FnMut(u64, BagEvent) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    let Keypoints::Sim = keypoints;
+    let buf = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let stream = mcap::MessageStream::new(&buf).with_context(|| format!("{} is not an MCAP file", path.display()))?;
+    let mut partial: BTreeMap<u64, Partial> = BTreeMap::new();
+    let mut warned = false;
+    for msg in stream {
+        let msg = msg.with_context(|| format!("reading {}", path.display()))?;
+        let topic = msg.channel.topic.as_str();
+        let mut refuse = |why: String| {
+            *bad += 1;
+            if !warned {
+                tracing::warn!(topic, %why, "Bad message in the recording (further ones only counted)");
+                warned = true;
+            }
+        };
+        let v: Value = match serde_json::from_slice(&msg.data) {
+            Ok(v) => v,
+            Err(e) => {
+                refuse(format!("not JSON: {e}"));
+                continue;
+            }
+        };
+        let Some(t_ns) = time_of(&v) else {
+            if topic != COLOR {
+                refuse("no timestamp".into());
+            }
+            continue;
+        };
+        let t_s = t_ns as f64 / 1e9;
+        match topic {
+            TF | TF_STATIC => match parse_transform(&v) {
+                Some((parent, child, m)) => {
+                    let t_s = (topic == TF).then_some(t_s);
+                    f(msg.log_time, BagEvent::Transform { parent, child, t_s, m })?
+                }
+                None => refuse("bad transform".into()),
+            },
+            SIM_TRUTH => match parse_truth(&v) {
+                Some(people) => f(msg.log_time, BagEvent::Truth { t_s, people })?,
+                None => refuse("bad truth".into()),
+            },
+            DEPTH | CALIBRATION | SIM_KEYPOINTS => {
+                let p = partial.entry(t_ns).or_default();
+                match topic {
+                    DEPTH => match parse_depth(&v) {
+                        Ok(d) => p.depth = Some(d),
+                        Err(why) => refuse(why),
+                    },
+                    CALIBRATION => match parse_calibration(&v) {
+                        Some(c) => p.intrinsics = Some(c),
+                        None => refuse("bad calibration".into()),
+                    },
+                    _ => match parse_keypoints(&v) {
+                        Some(k) => p.keypoints = Some(k),
+                        None => refuse("bad keypoints".into()),
+                    },
+                }
+                if p.depth.is_some() && p.intrinsics.is_some() && p.keypoints.is_some() {
+                    let Some(p) = partial.remove(&t_ns) else { continue };
+                    let (Some(depth), Some(intrinsics), Some(keypoints)) = (p.depth, p.intrinsics, p.keypoints) else {
+                        continue;
+                    };
+                    if (depth.width, depth.height) != (intrinsics.width, intrinsics.height) {
+                        refuse("depth and calibration sizes differ".into());
+                        continue;
+                    }
+                    f(msg.log_time, BagEvent::Frame(Frame { stamp_s: t_s, intrinsics, depth, keypoints }))?;
+                }
+                // Parts of frames that never completed, long past, are given up.
+                while partial.first_key_value().is_some_and(|(k, _)| *k + 2_000_000_000 < t_ns) {
+                    partial.pop_first();
+                    refuse("incomplete frame".into());
+                }
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
+/// `eval --mcap`: scores a sim recording against its own truth channel.
+pub fn eval_mcap(
+    path: &Path,
+    keypoints: Keypoints,
+    window: Window,
+    range_m: f64,
+) -> anyhow::Result<crate::eval::Figures> {
+    let mut perceiver = crate::rgbd::Perceiver::new(window);
+    let mut scorer = crate::eval::Scorer::new(range_m);
+    let mut truths: BTreeMap<u64, Vec<Truth>> = BTreeMap::new();
+    let mut intr: BTreeMap<u64, Intrinsics> = BTreeMap::new();
+    let (mut first, mut last) = (None, 0.0f64);
+    let mut bad = 0;
+    let mut score = |perceiver: &mut crate::rgbd::Perceiver,
+                     truths: &mut BTreeMap<u64, Vec<Truth>>,
+                     intr: &mut BTreeMap<u64, Intrinsics>| {
+        for o in perceiver.poll() {
+            let k = ns(o.stamp_s);
+            if let (Some(t), Some(i)) = (truths.remove(&k), intr.remove(&k)) {
+                scorer.add(&o, &t, &i.model(o.map_from_camera));
+            }
+        }
+    };
+    read(path, keypoints, &mut bad, |_, ev| {
+        match ev {
+            BagEvent::Transform { parent, child, t_s, m } => perceiver.tf.insert(&parent, &child, t_s, m),
+            BagEvent::Truth { t_s, people } => {
+                truths.insert(ns(t_s), people);
+            }
+            BagEvent::Frame(f) => {
+                first.get_or_insert(f.stamp_s);
+                last = f.stamp_s;
+                intr.insert(ns(f.stamp_s), f.intrinsics);
+                perceiver.push(f);
+            }
+        }
+        score(&mut perceiver, &mut truths, &mut intr);
+        Ok(())
+    })?;
+    perceiver.finish();
+    anyhow::ensure!(first.is_some(), "{}: no complete RGB-D frame", path.display());
+    let seconds = last - first.unwrap_or(last);
+    let name = format!("{window:?}").to_lowercase();
+    let mut fig = scorer.figures(seconds, "sim (recorded side channel)", &name, perceiver.counts);
+    fig.depth_misses = perceiver.counts.depth_misses;
+    if bad > 0 {
+        tracing::warn!(bad, "Bad messages skipped");
+    }
+    Ok(fig)
+}
+
+/// `--source mcap`: plays a recording into the robot's outputs at `speed` times recorded
+/// speed (0: as fast as it goes).
+pub async fn play(
+    path: &Path,
+    speed: f64,
+    keypoints: Keypoints,
+    window: Window,
+    health: &node::Health,
+    out: &mut crate::Outlet,
+) -> anyhow::Result<crate::rgbd::Counts> {
+    let (tx, mut rx) = tokio::sync::mpsc::channel::<(u64, BagEvent)>(16);
+    let p = path.to_path_buf();
+    let reader = std::thread::spawn(move || {
+        let mut bad = 0u64;
+        let r = read(&p, keypoints, &mut bad, |t, ev| {
+            tx.blocking_send((t, ev)).map_err(|_| anyhow::anyhow!("player stopped"))
+        });
+        (r, bad)
+    });
+    let mut perceiver = crate::rgbd::Perceiver::new(window);
+    let start = tokio::time::Instant::now();
+    let mut first_log: Option<u64> = None;
+    let shift_s = out.sim_now_s();
+    let mut first_stamp: Option<f64> = None;
+    while let Some((log_ns, ev)) = rx.recv().await {
+        let f0 = *first_log.get_or_insert(log_ns);
+        if speed > 0.0 {
+            let due = std::time::Duration::from_secs_f64(log_ns.saturating_sub(f0) as f64 / 1e9 / speed);
+            tokio::time::sleep_until(start + due).await;
+        }
+        // Recorded stamps are moved to now, keeping their spacing.
+        let s0 = *first_stamp.get_or_insert(match &ev {
+            BagEvent::Transform { t_s: Some(t), .. } => *t,
+            BagEvent::Frame(f) => f.stamp_s,
+            BagEvent::Truth { t_s, .. } => *t_s,
+            BagEvent::Transform { t_s: None, .. } => log_ns as f64 / 1e9,
+        });
+        let shift = |t: f64| t - s0 + shift_s;
+        match ev {
+            BagEvent::Transform { parent, child, t_s, m } => perceiver.tf.insert(&parent, &child, t_s.map(shift), m),
+            BagEvent::Frame(mut f) => {
+                health.frame_in();
+                f.stamp_s = shift(f.stamp_s);
+                perceiver.push(f);
+            }
+            BagEvent::Truth { .. } => {}
+        }
+        let started = std::time::Instant::now();
+        for o in perceiver.poll() {
+            let pose = perceiver.tf.lookup(MAP, BASE, o.stamp_s).ok();
+            out.frame(&o, pose, 0.0, started).await;
+        }
+        out.counts(&perceiver.counts);
+    }
+    perceiver.finish();
+    out.counts(&perceiver.counts);
+    let (r, bad) = reader.join().map_err(|_| anyhow::anyhow!("MCAP reader panicked"))?;
+    health.add("bag_bad_messages", bad);
+    r?;
+    Ok(perceiver.counts)
+}

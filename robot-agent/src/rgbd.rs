@@ -1,0 +1,215 @@
+//! One RGB-D frame to tracked map-frame people: per joint, depth from the window at its
+//! pixel (eq. 1), back-projection through the intrinsics, and camera -> map through the
+//! transform buffer at the image's timestamp; frames wait for the transform after their
+//! stamp and are refused (counted) when it is stale.
+
+use std::collections::VecDeque;
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use perception::coco;
+use perception::estimate::Estimate;
+use perception::track::{Detection, Tracked, Tracker};
+use proto::Person;
+use site::CameraModel;
+
+use crate::depth::{DepthImage, Window};
+use crate::see;
+use crate::tf::{TfBuffer, TfError, CAMERA, MAP};
+
+/// The depth camera sees the body's surface; the neck joint lies this far behind it along
+/// the view ray (about a torso's half depth).
+pub const NECK_BEHIND_SURFACE_M: f64 = 0.10;
+
+/// Pinhole intrinsics of the (depth-aligned) colour camera.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Intrinsics {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+}
+
+impl Intrinsics {
+    pub fn model(&self, map_from_camera: Isometry3<f64>) -> CameraModel {
+        CameraModel {
+            width: self.width,
+            height: self.height,
+            fx: self.fx,
+            fy: self.fy,
+            cx: self.cx,
+            cy: self.cy,
+            map_from_camera,
+        }
+    }
+}
+
+/// One aligned colour + depth frame with its people's keypoints ((u, v, score) each).
+#[derive(Debug, Clone)]
+pub struct Frame {
+    pub stamp_s: f64,
+    pub intrinsics: Intrinsics,
+    pub depth: DepthImage,
+    pub keypoints: Vec<[[f32; 3]; 17]>,
+}
+
+/// A person seen in 3D in one frame.
+#[derive(Debug, Clone)]
+pub struct Seen {
+    pub est: Estimate,
+    /// The neck (shoulders' midpoint) in the map, corrected from the surface to the joint;
+    /// None when the shoulders were not both seen (the position then comes from the torso).
+    pub neck_map: Option<Point3<f64>>,
+}
+
+/// A processed frame.
+#[derive(Debug, Clone)]
+pub struct Output {
+    pub stamp_s: f64,
+    pub map_from_camera: Isometry3<f64>,
+    pub seen: Vec<Seen>,
+    pub people: Vec<Person>,
+}
+
+/// Counters the health key carries.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counts {
+    pub frames_in: u64,
+    pub people_out: u64,
+    /// Joints with a keypoint but no valid depth in their window.
+    pub depth_misses: u64,
+    pub stale_transforms: u64,
+}
+
+pub struct Perceiver {
+    pub tf: TfBuffer,
+    tracker: Tracker,
+    window: Window,
+    pending: VecDeque<Frame>,
+    pub counts: Counts,
+}
+
+impl Perceiver {
+    pub fn new(window: Window) -> Perceiver {
+        Perceiver {
+            tf: TfBuffer::new(0.25, 10.0),
+            // A 0.6 m gate: the robot sees queues and tables where people stand 0.5-0.7 m
+            // apart; modest acceleration noise, as people in view mostly stand or stroll.
+            tracker: Tracker::new(0.6, 1.5).with_noise(0.08, 0.3),
+            window,
+            pending: VecDeque::new(),
+            counts: Counts::default(),
+        }
+    }
+
+    pub fn push(&mut self, frame: Frame) {
+        self.counts.frames_in += 1;
+        self.pending.push_back(frame);
+    }
+
+    /// The frames whose transform is known by now, in order; stale ones are dropped.
+    pub fn poll(&mut self) -> Vec<Output> {
+        let mut out = Vec::new();
+        while let Some(f) = self.pending.front() {
+            match self.tf.lookup(MAP, CAMERA, f.stamp_s) {
+                Ok(m) => {
+                    let Some(f) = self.pending.pop_front() else { break };
+                    out.push(self.process(f, m));
+                }
+                Err(TfError::NotYet) => break,
+                Err(error) => {
+                    tracing::debug!(%error, stamp = f.stamp_s, "Frame refused");
+                    self.counts.stale_transforms += 1;
+                    self.pending.pop_front();
+                }
+            }
+        }
+        out
+    }
+
+    /// At the end of input: whatever still waits for a transform is stale.
+    pub fn finish(&mut self) {
+        self.counts.stale_transforms += self.pending.len() as u64;
+        self.pending.clear();
+    }
+
+    fn process(&mut self, f: Frame, map_from_camera: Isometry3<f64>) -> Output {
+        let model = f.intrinsics.model(map_from_camera);
+        let seen: Vec<Seen> = f
+            .keypoints
+            .iter()
+            .filter_map(|k| person_3d(&model, &f.depth, k, self.window, &mut self.counts.depth_misses))
+            .collect();
+        let dets =
+            seen.iter().map(|s| Detection { pos_m: s.est.pos_m, score: s.est.conf, data: s.est.clone() }).collect();
+        let people: Vec<Person> = self
+            .tracker
+            .update(f.stamp_s, dets)
+            .into_iter()
+            .map(|t: Tracked<Estimate>| perception::estimate::to_person(t))
+            .collect();
+        self.counts.people_out += people.len() as u64;
+        Output { stamp_s: f.stamp_s, map_from_camera, seen, people }
+    }
+}
+
+/// One person's keypoints + the depth image to a map-frame person, or None without a
+/// neck depth or enough joints.
+pub fn person_3d(
+    model: &CameraModel,
+    depth: &DepthImage,
+    k: &[[f32; 3]; 17],
+    how: Window,
+    misses: &mut u64,
+) -> Option<Seen> {
+    let m = &model.map_from_camera;
+    let eye = m.translation.vector;
+    let ok = |j: usize| k[j][2] >= see::MIN_SCORE;
+    let at = |u: f64, v: f64, misses: &mut u64| {
+        let d = depth.window(u, v, how);
+        if d.is_none() {
+            *misses += 1;
+        }
+        d.map(|d| m * model.backproject(u, v, d))
+    };
+    // The joints with depth, for size and facing; each at its window.
+    let joints: [Option<Point3<f64>>; 17] =
+        std::array::from_fn(|j| if ok(j) { at(f64::from(k[j][0]), f64::from(k[j][1]), misses) } else { None });
+    // The neck: the shoulders' pixel midpoint, its own window (the paper's). Without both
+    // shoulders, the torso joints that have depth stand in (a half-hidden person).
+    let neck_surface = (ok(coco::L_SHOULDER) && ok(coco::R_SHOULDER))
+        .then(|| {
+            let u = f64::from(k[coco::L_SHOULDER][0] + k[coco::R_SHOULDER][0]) / 2.0;
+            let v = f64::from(k[coco::L_SHOULDER][1] + k[coco::R_SHOULDER][1]) / 2.0;
+            at(u, v, misses)
+        })
+        .flatten();
+    let surface = match neck_surface {
+        Some(p) => p,
+        None => {
+            let torso: Vec<Point3<f64>> = [coco::L_SHOULDER, coco::R_SHOULDER, coco::L_HIP, coco::R_HIP]
+                .iter()
+                .filter_map(|&j| joints[j])
+                .collect();
+            if torso.is_empty() {
+                return None;
+            }
+            Point3::from(torso.iter().map(|p| p.coords).sum::<Vector3<f64>>() / torso.len() as f64)
+        }
+    };
+    let ray = Vector3::new(surface.x - eye.x, surface.y - eye.y, 0.0);
+    let axis = surface + ray.normalize() * NECK_BEHIND_SURFACE_M;
+    let neck_map = neck_surface.map(|_| axis);
+    let kp4: [[f32; 4]; 17] = std::array::from_fn(|j| [k[j][0], k[j][1], k[j][2], 0.0]);
+    let mut est = see::see(&joints, &kp4)?;
+    est.pos_m = [axis.x, axis.y];
+    // Facing: the 3D shoulder line, front or back by the nose (eqs. 4 and 5).
+    if let (Some(l), Some(r)) = (joints[coco::L_SHOULDER], joints[coco::R_SHOULDER]) {
+        let to_cam = [eye.x - axis.x, eye.y - axis.y];
+        let (f, c) = perception::body::facing_by_nose([l.x, l.y], [r.x, r.y], ok(coco::NOSE), to_cam, 0.42);
+        est.facing_rad = f;
+        est.facing_conf = 0.9 * c;
+    }
+    Some(Seen { est, neck_map })
+}
