@@ -20,6 +20,9 @@ use crate::tf::{TfBuffer, TfError, CAMERA, MAP};
 /// the view ray (about a torso's half depth).
 pub const NECK_BEHIND_SURFACE_M: f64 = 0.10;
 
+/// Torso depths further than this from their median are not the same body.
+pub const CONSISTENT_M: f64 = 0.3;
+
 /// Pinhole intrinsics of the (depth-aligned) colour camera.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Intrinsics {
@@ -185,17 +188,27 @@ pub fn person_3d(
             at(u, v, misses)
         })
         .flatten();
+    // A window can see past the body (background between the shoulders of a person seen
+    // edge-on) or a nearer person: the neck and the torso joints vote, and those more than
+    // `CONSISTENT_M` from their median distance are left out.
+    let torso: Vec<Point3<f64>> =
+        [coco::L_SHOULDER, coco::R_SHOULDER, coco::L_HIP, coco::R_HIP].iter().filter_map(|&j| joints[j]).collect();
+    let range = |p: &Point3<f64>| (p.x - eye.x).hypot(p.y - eye.y);
+    let mut votes: Vec<f64> = torso.iter().chain(neck_surface.iter()).map(range).collect();
+    if votes.is_empty() {
+        return None;
+    }
+    votes.sort_by(f64::total_cmp);
+    let mid = votes[votes.len() / 2];
+    let neck_surface = neck_surface.filter(|p| (range(p) - mid).abs() <= CONSISTENT_M);
     let surface = match neck_surface {
         Some(p) => p,
         None => {
-            let torso: Vec<Point3<f64>> = [coco::L_SHOULDER, coco::R_SHOULDER, coco::L_HIP, coco::R_HIP]
-                .iter()
-                .filter_map(|&j| joints[j])
-                .collect();
-            if torso.is_empty() {
+            let kept: Vec<&Point3<f64>> = torso.iter().filter(|p| (range(p) - mid).abs() <= CONSISTENT_M).collect();
+            if kept.is_empty() {
                 return None;
             }
-            Point3::from(torso.iter().map(|p| p.coords).sum::<Vector3<f64>>() / torso.len() as f64)
+            Point3::from(kept.iter().map(|p| p.coords).sum::<Vector3<f64>>() / kept.len() as f64)
         }
     };
     let ray = Vector3::new(surface.x - eye.x, surface.y - eye.y, 0.0);
