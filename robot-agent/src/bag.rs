@@ -157,7 +157,8 @@ pub fn record_sim(
     let seed = seed.unwrap_or(site.config.sim.seed);
     let mut rig = SimRig::new(&site, &rc, scenario, seed, warmup_s)?;
     let mut w = Writer::create(out)?;
-    w.put(TF_STATIC, 0, &transform_json(0, BASE, CAMERA, &rig.base_from_camera()))?;
+    let t0 = ns(rig.t);
+    w.put(TF_STATIC, t0, &transform_json(t0, BASE, CAMERA, &rig.base_from_camera()))?;
     let mut rec = Recorded { frames: 0, transforms: 0, bytes: 0 };
     while rig.t < warmup_s + seconds {
         let (_, events) = rig.step(|| {});
@@ -515,6 +516,11 @@ pub async fn play(
     let shift_s = out.sim_now_s();
     let mut first_stamp: Option<f64> = None;
     while let Some((log_ns, ev)) = rx.recv().await {
+        // Static transforms hold for all time: they neither pace playback nor move stamps.
+        if let BagEvent::Transform { parent, child, t_s: None, m } = &ev {
+            perceiver.tf.insert(parent, child, None, *m);
+            continue;
+        }
         let f0 = *first_log.get_or_insert(log_ns);
         if speed > 0.0 {
             let due = std::time::Duration::from_secs_f64(log_ns.saturating_sub(f0) as f64 / 1e9 / speed);
@@ -522,10 +528,9 @@ pub async fn play(
         }
         // Recorded stamps are moved to now, keeping their spacing.
         let s0 = *first_stamp.get_or_insert(match &ev {
-            BagEvent::Transform { t_s: Some(t), .. } => *t,
+            BagEvent::Transform { t_s, .. } => t_s.unwrap_or(log_ns as f64 / 1e9),
             BagEvent::Frame(f) => f.stamp_s,
             BagEvent::Truth { t_s, .. } => *t_s,
-            BagEvent::Transform { t_s: None, .. } => log_ns as f64 / 1e9,
         });
         let shift = |t: f64| t - s0 + shift_s;
         match ev {

@@ -11,6 +11,7 @@ fn site_dir() -> PathBuf {
 
 const WARMUP_S: f64 = 600.0;
 const SECONDS: f64 = 30.0;
+const RECORD_S: f64 = 8.0;
 const SEED: u64 = 7;
 
 #[test]
@@ -24,25 +25,30 @@ fn short_scenario_meets_the_goals_live_and_from_its_recording() {
     assert!(live.median_error_m < 0.15, "{live:?}");
     assert!(live.median_neck_3d_error_m < 0.15, "{live:?}");
     // The goal is under 1 per 100; this scenario (queues and tables, people 0.5 m
-    // apart) sees 1.2 and 120 s see about 1.7, so this only guards against regressions.
+    // apart) sees 1.2, and 120 s 1.7-2.3, so this only guards against regressions.
     assert!(live.id_switches_per_100 < 3.0, "{live:?}");
     assert!(live.recall > 0.75 && live.precision > 0.9, "{live:?}");
     assert_eq!(live.stale_transforms, 1, "only the last frame waits for a transform that never comes");
 
-    // The same run recorded (32FC1 depth, to cover the float encoding) and played back
-    // from the file gives the same figures.
+    // A shorter run (JSON RawImages take about 10 MB a second) recorded with 32FC1 depth,
+    // to cover the float encoding, and played back from the file gives the same figures.
+    let short =
+        eval_sim(&site_dir(), None, WARMUP_S, RECORD_S, Some(SEED), scenario.clone(), Window::Median).expect("eval");
+    assert!(short.person_frames >= 10, "{short:?}");
     let dir = std::env::temp_dir().join(format!("robot-accuracy-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
     let path = dir.join("sim.mcap");
-    let rec = bag::record_sim(&site_dir(), None, WARMUP_S, SECONDS, Some(SEED), scenario, bag::DepthFormat::M32, &path)
-        .expect("record");
-    assert_eq!(rec.frames, live.frames + live.stale_transforms, "every captured frame recorded");
-    let played = bag::eval_mcap(&path, bag::Keypoints::Sim, Window::Median, live.range_m).expect("eval mcap");
+    let rec =
+        bag::record_sim(&site_dir(), None, WARMUP_S, RECORD_S, Some(SEED), scenario, bag::DepthFormat::M32, &path)
+            .expect("record");
+    assert_eq!(rec.frames, short.frames + short.stale_transforms, "every captured frame recorded");
+    let played = bag::eval_mcap(&path, bag::Keypoints::Sim, Window::Median, short.range_m).expect("eval mcap");
     println!("mcap:\n{played}");
-    assert_eq!(played.frames, live.frames);
-    assert_eq!(played.person_frames, live.person_frames);
-    assert_eq!(played.id_switches, live.id_switches);
-    assert!((played.median_error_m - live.median_error_m).abs() < 1e-3, "{played:?}");
+    assert_eq!(played.frames, short.frames);
+    assert_eq!(played.person_frames, short.person_frames);
+    assert_eq!(played.id_switches, short.id_switches);
+    assert!((played.median_error_m - short.median_error_m).abs() < 1e-3, "{played:?}");
+    assert_eq!((played.recall, played.precision), (short.recall, short.precision));
     let _ = std::fs::remove_dir_all(&dir);
 }
 
