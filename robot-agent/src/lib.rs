@@ -115,12 +115,16 @@ async fn run_sim(
         Some(p) => Some(state::Keeper::open(p.clone(), &mut rig.patrol, health)),
         None => None,
     };
+    if let Some(k) = &keeper {
+        out.seq = k.resume_seq;
+    }
     tracing::info!(robot = %config.id, waypoints = rig.patrol.waypoints.len(), next = rig.patrol.next_wp, "Patrol planned");
+    let resumed_at = out.seq;
     let mut perceiver = rgbd::Perceiver::new(window);
     perceiver.tf.insert(tf::BASE, tf::CAMERA, None, rig.base_from_camera());
     let mut odo_m = 0.0f64;
     loop {
-        if config.replay.max_frames.is_some_and(|m| out.seq >= m) {
+        if config.replay.max_frames.is_some_and(|m| out.seq >= m + resumed_at) {
             tracing::info!(frames = out.seq, "Frame budget spent; serving the replay buffer until stopped");
             std::future::pending::<()>().await;
         }
@@ -145,7 +149,7 @@ async fn run_sim(
         health.set("odometry_cm", (odo_m * 100.0) as u64);
         health.set("waypoints_done", rig.patrol.next_wp as u64);
         if let Some(k) = &mut keeper {
-            k.save(&rig.patrol, health);
+            k.save(&rig.patrol, out.seq, health);
         }
         // Falling far behind simulated time: jump rather than drift, and count it.
         let (caught_up, skipped) = config.clock.catch_up(rig.t, sim::SUB_S);

@@ -1,4 +1,5 @@
-//! `--state PATH`: the patrol's place (the waypoint it is heading for and the base's pose)
+//! `--state PATH`: the patrol's place (the waypoint it is heading for, the base's pose, and
+//! the last detection sequence number)
 //! written atomically (temporary file + rename) whenever the goal changes and every few
 //! seconds, and read back at start so a restarted robot resumes where it stopped. A file
 //! that does not parse, or belongs to another patrol (other waypoint count), is counted
@@ -20,13 +21,22 @@ pub struct PatrolState {
     pub waypoints: usize,
     /// Base x, y (map, m) and yaw (rad).
     pub pose: [f64; 3],
+    /// The last detection-frame sequence number sent: a restarted robot continues above
+    /// it (the hub refuses sequence numbers that do not grow).
+    #[serde(default)]
+    pub seq: u64,
 }
 
 /// Saves a pose at most this often while the goal is unchanged (in saves, one per tick).
 const SAVE_EVERY: u64 = 40;
+/// A resumed robot's first sequence number is this far above the saved one: more than
+/// the frames sent between two saves.
+pub const SEQ_MARGIN: u64 = 100;
 
 pub struct Keeper {
     path: PathBuf,
+    /// The sequence number to continue from (0 on a clean start).
+    pub resume_seq: u64,
     last_goal: Option<usize>,
     ticks: u64,
 }
@@ -72,12 +82,14 @@ pub fn save(path: &std::path::Path, s: &PatrolState) -> std::io::Result<()> {
 impl Keeper {
     /// Reads `path` and, if it holds this patrol's state, puts the base back there.
     pub fn open(path: PathBuf, patrol: &mut Patrol, health: &Health) -> Keeper {
+        let mut resume_seq = 0;
         match load(&path, patrol.waypoints.len()) {
             Loaded::Missing => tracing::info!(path = %path.display(), "No patrol state yet; starting the patrol"),
             Loaded::Resumed(s) => {
                 patrol.next_wp = s.goal;
                 patrol.base.pos = [s.pose[0], s.pose[1]];
                 patrol.base.yaw = s.pose[2];
+                resume_seq = s.seq + SEQ_MARGIN;
                 health.add("state_resumed", 1);
                 tracing::info!(goal = s.goal, x = s.pose[0], y = s.pose[1], "Patrol resumed from its state file");
             }
@@ -86,10 +98,10 @@ impl Keeper {
                 tracing::warn!(path = %path.display(), %why, "Patrol state unusable; starting clean");
             }
         }
-        Keeper { path, last_goal: None, ticks: 0 }
+        Keeper { path, resume_seq, last_goal: None, ticks: 0 }
     }
 
-    pub fn save(&mut self, patrol: &Patrol, health: &Health) {
+    pub fn save(&mut self, patrol: &Patrol, seq: u64, health: &Health) {
         self.ticks += 1;
         let goal = patrol.next_wp.saturating_sub(1) % patrol.waypoints.len().max(1);
         if self.last_goal == Some(goal) && !self.ticks.is_multiple_of(SAVE_EVERY) {
@@ -100,6 +112,7 @@ impl Keeper {
             goal,
             waypoints: patrol.waypoints.len(),
             pose: [patrol.base.pos[0], patrol.base.pos[1], patrol.base.yaw],
+            seq,
         };
         match save(&self.path, &s) {
             Ok(()) => self.last_goal = Some(goal),
@@ -132,15 +145,16 @@ mod tests {
         // Drive until the third waypoint is the goal.
         while p.next_wp < 3 {
             p.step(0.05, || {});
-            k.save(&p, &health);
+            k.save(&p, 7, &health);
         }
         for _ in 0..20 {
             p.step(0.05, || {});
         }
-        k.save(&p, &health);
+        k.save(&p, 7, &health);
         let mut q = patrol();
-        Keeper::open(path.clone(), &mut q, &health);
+        let kq = Keeper::open(path.clone(), &mut q, &health);
         assert_eq!(q.next_wp, 2, "heading for the same waypoint again");
+        assert_eq!(kq.resume_seq, 7 + SEQ_MARGIN);
         let Loaded::Resumed(saved) = load(&path, q.waypoints.len()) else { panic!("state readable") };
         assert_eq!(q.base.pos, [saved.pose[0], saved.pose[1]]);
         // Saved at most SAVE_EVERY ticks ago: within what the base drives in that time.
@@ -151,9 +165,9 @@ mod tests {
         // A torn or foreign file: counted, clean start.
         std::fs::write(&path, b"{\"version\": 1, \"goal\": 2").expect("write");
         let mut r = patrol();
-        Keeper::open(path.clone(), &mut r, &health);
-        assert_eq!((r.next_wp, r.base.pos), (0, patrol().base.pos));
-        let s = PatrolState { version: 1, goal: 1, waypoints: 999, pose: [1.0, 1.0, 0.0] };
+        let kr = Keeper::open(path.clone(), &mut r, &health);
+        assert_eq!((r.next_wp, r.base.pos, kr.resume_seq), (0, patrol().base.pos, 0));
+        let s = PatrolState { version: 1, goal: 1, waypoints: 999, pose: [1.0, 1.0, 0.0], seq: 5 };
         save(&path, &s).expect("save");
         assert!(matches!(load(&path, r.waypoints.len()), Loaded::Corrupt(_)));
         assert_eq!(health.snapshot().counters.get("state_corrupt"), Some(&1));
