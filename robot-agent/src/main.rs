@@ -61,7 +61,7 @@ enum Cmd {
         #[arg(long, default_value_t = 120.0)]
         seconds: f64,
         /// Simulated seconds of crowd before the robot starts (the site fills up).
-        #[arg(long, default_value_t = 120.0)]
+        #[arg(long, default_value_t = 600.0)]
         warmup: f64,
         #[arg(long)]
         seed: Option<u64>,
@@ -88,7 +88,7 @@ enum Cmd {
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
         /// Simulated seconds of crowd before recording starts.
-        #[arg(long, default_value_t = 120.0)]
+        #[arg(long, default_value_t = 600.0)]
         warmup: f64,
         #[arg(long)]
         seed: Option<u64>,
