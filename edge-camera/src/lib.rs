@@ -92,13 +92,13 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let mut pipeline = Pipeline::new(model.clone()).within(site.grid);
     let period_s = 1.0 / cam_cfg.fps.max(0.1);
     let source = Source { kind: SourceKind::Camera, id: config.id.clone() };
-    let mut seq = 0u64;
+    let (base, mut sent) = (node::seq_base(), 0u64);
     let mut t = (config.clock.sim_now_s() / period_s).ceil() * period_s;
     tracing::info!(camera = %config.id, %key, fps = cam_cfg.fps, "Camera running");
     let work = async {
         loop {
-            if config.replay.max_frames.is_some_and(|m| seq >= m) {
-                tracing::info!(frames = seq, "Frame budget spent; serving the replay buffer until stopped");
+            if config.replay.max_frames.is_some_and(|m| sent >= m) {
+                tracing::info!(frames = sent, "Frame budget spent; serving the replay buffer until stopped");
                 std::future::pending::<()>().await;
             }
             config.clock.sleep_until(t).await;
@@ -111,11 +111,11 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
             world.advance_to(t);
             let people = pipeline
                 .process(t, eye.observe(&world).iter().map(|o| &o.keypoints), |why| health.add(why.reason(), 1));
-            seq += 1;
+            sent += 1;
             let frame = DetectionFrame {
                 version: proto::VERSION,
                 source: source.clone(),
-                seq,
+                seq: base + sent,
                 stamp_ns: config.clock.stamp_ns(t),
                 robot_pose: None,
                 people,
@@ -274,7 +274,7 @@ async fn run_video(
     let mut pipeline = Pipeline::new(model).within(site.grid);
     pipeline.tracker = Tracker::new(1.0, 1.0).with_scores(0.35, 0.15);
     let source = Source { kind: SourceKind::Camera, id: config.id.clone() };
-    let mut seq = 0u64;
+    let mut seq = node::seq_base();
     tracing::info!(camera = %config.id, %key, source = %src, "Video camera running");
     let work = async {
         while let Some(item) = rx.recv().await {

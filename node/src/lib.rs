@@ -12,7 +12,7 @@ pub use args::{Role, SimArgs, ZenohArgs};
 pub use health::{serve_health, Health, LATENCY_BUCKETS_MS};
 pub use metrics::prometheus_text;
 pub use replay::{replay_publisher, ReplayArgs, HEARTBEAT};
-pub use time::{now_ns, shutdown_signal, Clock, SimClock, WallClock};
+pub use time::{now_ns, seq_base, shutdown_signal, Clock, SimClock, WallClock};
 pub use wire::{decode_bytes, format_of, publish, publisher, query_format, reply};
 
 /// Sets up `tracing` from `RUST_LOG` (default `info`), logging to stderr.

@@ -7,6 +7,15 @@ pub fn now_ns() -> u64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
 }
 
+/// The sequence number before a source's first frame: the wall clock in milliseconds.
+///
+/// The hub takes a source's frames in sequence order and refuses one it has seen, so a
+/// source that restarts must carry on above its old numbers; starting from the clock does
+/// that without a state file, since no source sends 1000 frames a second.
+pub fn seq_base() -> u64 {
+    now_ns() / 1_000_000
+}
+
 /// A source of Unix time, so logic can be driven by a test or a recording.
 pub trait Clock: Send + Sync {
     fn now_ns(&self) -> u64;

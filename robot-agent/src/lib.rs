@@ -116,7 +116,7 @@ async fn run_sim(
         None => None,
     };
     if let Some(k) = &keeper {
-        out.seq = k.resume_seq;
+        out.seq = out.seq.max(k.resume_seq);
     }
     tracing::info!(robot = %config.id, waypoints = rig.patrol.waypoints.len(), next = rig.patrol.next_wp, "Patrol planned");
     let resumed_at = out.seq;
@@ -213,7 +213,7 @@ impl Outlet {
             source: Source { kind: SourceKind::Robot, id: config.id.clone() },
             robot: config.id.clone(),
             limits: proto::Limits::default(),
-            seq: 0,
+            seq: node::seq_base(),
         })
     }
 

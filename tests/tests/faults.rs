@@ -128,6 +128,32 @@ async fn hub_sigkilled_restores_snapshot_plus_replay() {
     let _ = std::fs::remove_file(snap.with_extension("bad"));
 }
 
+/// cam-1 is SIGKILLed and started again: its new frames are all taken (its sequence
+/// numbers carry on above the old ones), none refused as already seen.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn camera_restarted_is_heard_again() {
+    const N: u64 = 60;
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let _r = router(std::slice::from_ref(&ep));
+    let hub = start_hub(&ep, &[]);
+    let s = client(&ep).await;
+    hub_health(&s).await;
+    let epoch = node::now_ns().to_string();
+    let cam = camera(&ep, N, &epoch);
+    wait_accepted(&s, 30, Duration::from_secs(60)).await;
+    cam.kill9();
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let before = wait_accepted(&s, 0, Duration::from_secs(5)).await.frames;
+    let cam = camera(&ep, N, &epoch);
+    let after = wait_accepted(&s, before + N, Duration::from_secs(60)).await.frames;
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let h = hub_health(&s).await;
+    println!("first run: {before} frames accepted; restarted: {} more", after - before);
+    assert_eq!(after, before + N, "{h:?}");
+    assert_eq!(rejected(&h, "stale_seq"), 0, "the restarted camera's frames were refused: {h:?}");
+    assert!(cam.stop() && hub.stop(), "processes did not exit cleanly");
+}
+
 /// A network namespace with a veth pair to the root namespace, removed when dropped.
 struct Netns {
     name: String,
