@@ -10,6 +10,7 @@ pub mod pose;
 pub mod posture;
 pub mod tools;
 pub mod video;
+pub mod yolo;
 
 use std::collections::HashMap;
 use std::future::Future;

@@ -36,6 +36,8 @@ pub enum PoseError {
     Ort(String),
     #[error("model output has {0} values, expected {expected}", expected = SLOTS * SLOT)]
     Output(usize),
+    #[error("YOLO pose output has shape {0:?}, expected [1,56,N]")]
+    YoloOutput(Vec<i64>),
     #[error("frame of {0} bytes is not {1}x{2} RGB")]
     Frame(usize, u32, u32),
 }
@@ -120,8 +122,17 @@ pub(crate) fn environment(lib: &Path) -> Result<&'static ort::environment::Envir
     .map_err(|e| PoseError::Ort(e.clone()))
 }
 
+/// Which pose model a session holds, told at load by its input: MoveNet's `input` int32
+/// [1,H,W,3], or YOLO11n-pose's `images` float32 [1,3,S,S] (see yolo.rs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PoseKind {
+    MoveNet,
+    Yolo { size: u32 },
+}
+
 pub struct PoseModel {
     session: Session,
+    pub kind: PoseKind,
 }
 
 impl PoseModel {
@@ -145,7 +156,14 @@ impl PoseModel {
             .map_err(ort_err)?
             .commit_from_file(model)
             .map_err(ort_err)?;
-        Ok(PoseModel { session })
+        let kind = match session.inputs().first() {
+            Some(i) if i.name() == "images" => match i.dtype().tensor_shape().map(|s| s.to_vec()).as_deref() {
+                Some([1, 3, h, w]) if h == w && *h > 0 => PoseKind::Yolo { size: *h as u32 },
+                s => return Err(PoseError::Ort(format!("YOLO pose input `images` has shape {s:?}, expected [1,3,S,S]"))),
+            },
+            _ => PoseKind::MoveNet,
+        };
+        Ok(PoseModel { session, kind })
     }
 
     /// The raw model output for an RGB image already at the input size (`w`, `h`
@@ -170,6 +188,9 @@ impl PoseModel {
         if rgb.len() != w as usize * h as usize * 3 {
             return Err(PoseError::Frame(rgb.len(), w, h));
         }
+        if let PoseKind::Yolo { size } = self.kind {
+            return self.detect_yolo(rgb, w, h, size, cfg.min_score.max(crate::yolo::MIN_SCORE));
+        }
         let mut found = Vec::new();
         for view in views(w, h, cfg) {
             let input = resize(rgb, w, h, view.crop, view.in_w, view.in_h);
@@ -177,6 +198,18 @@ impl PoseModel {
             found.extend(decode(&out, view.crop, cfg.min_score));
         }
         Ok(merge(found))
+    }
+
+    /// YOLO sees the whole frame once, letterboxed; `cfg`'s sizes and tiles do not apply.
+    fn detect_yolo(&mut self, rgb: &[u8], w: u32, h: u32, size: u32, min_score: f32) -> Result<Vec<Detected>, PoseError> {
+        let (data, lb) = crate::yolo::preprocess(rgb, w, h, size);
+        let input = Tensor::from_array(([1usize, 3, size as usize, size as usize], data)).map_err(ort_err)?;
+        let outputs = self.session.run(ort::inputs!["images" => input]).map_err(ort_err)?;
+        let (shape, out) = outputs["output0"].try_extract_tensor::<f32>().map_err(ort_err)?;
+        if shape.len() != 3 || shape[0] != 1 || shape[1] != crate::yolo::CHANNELS as i64 {
+            return Err(PoseError::YoloOutput(shape.to_vec()));
+        }
+        Ok(crate::yolo::decode(out, &lb, min_score))
     }
 }
 
@@ -259,7 +292,7 @@ fn decode(out: &[f32], crop: [f32; 4], min_score: f32) -> Vec<Detected> {
         .collect()
 }
 
-fn iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
+pub(crate) fn iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
     let iw = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
     let ih = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
     let inter = iw * ih;
