@@ -159,7 +159,9 @@ impl PoseModel {
         let kind = match session.inputs().first() {
             Some(i) if i.name() == "images" => match i.dtype().tensor_shape().map(|s| s.to_vec()).as_deref() {
                 Some([1, 3, h, w]) if h == w && *h > 0 => PoseKind::Yolo { size: *h as u32 },
-                s => return Err(PoseError::Ort(format!("YOLO pose input `images` has shape {s:?}, expected [1,3,S,S]"))),
+                s => {
+                    return Err(PoseError::Ort(format!("YOLO pose input `images` has shape {s:?}, expected [1,3,S,S]")))
+                }
             },
             _ => PoseKind::MoveNet,
         };
@@ -201,7 +203,14 @@ impl PoseModel {
     }
 
     /// YOLO sees the whole frame once, letterboxed; `cfg`'s sizes and tiles do not apply.
-    fn detect_yolo(&mut self, rgb: &[u8], w: u32, h: u32, size: u32, min_score: f32) -> Result<Vec<Detected>, PoseError> {
+    fn detect_yolo(
+        &mut self,
+        rgb: &[u8],
+        w: u32,
+        h: u32,
+        size: u32,
+        min_score: f32,
+    ) -> Result<Vec<Detected>, PoseError> {
         let (data, lb) = crate::yolo::preprocess(rgb, w, h, size);
         let input = Tensor::from_array(([1usize, 3, size as usize, size as usize], data)).map_err(ort_err)?;
         let outputs = self.session.run(ort::inputs!["images" => input]).map_err(ort_err)?;

@@ -79,7 +79,7 @@ pub fn decode(out: &[f32], lb: &Letterbox, min_score: f32) -> Vec<Detected> {
     let mut found = Vec::new();
     for i in 0..n {
         let score = at(4, i);
-        if !(score > min_score) {
+        if score.is_nan() || score <= min_score {
             continue;
         }
         let (cx, cy, bw, bh) = (at(0, i), at(1, i), at(2, i), at(3, i));
