@@ -4,8 +4,10 @@
 //! published as a `DetectionFrame`. No image leaves the process.
 
 pub mod calibrate;
+pub mod draw;
 pub mod locate;
 pub mod mask;
+pub mod overlay;
 pub mod pose;
 pub mod posture;
 pub mod tools;

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
+use edge_camera::overlay;
 use edge_camera::pose::PoseConfig;
 use edge_camera::tools::{self, CalibrateFrom};
 
@@ -83,6 +84,38 @@ enum Cmd {
         pose: String,
         #[arg(long)]
         json: bool,
+        /// Also draw the people (boxes, skeletons) over the image into this PNG.
+        #[arg(long)]
+        overlay: Option<PathBuf>,
+    },
+    /// Draws the hub's heat or risk (live, or a saved heatmap JSON) onto this camera's own
+    /// frames, with people, groups and violations; local PNGs only, nothing is published.
+    Overlay {
+        #[arg(long)]
+        video: PathBuf,
+        /// Folder the pictures go to.
+        #[arg(long)]
+        out: PathBuf,
+        /// This camera's calibration file (edge-camera calibrate); its pose in the map is
+        /// site.toml's for --id.
+        #[arg(long)]
+        calibration: PathBuf,
+        /// A saved heatmap JSON (as `z_get -s 'proxemap/<site>/heatmap/10s?format=json'`
+        /// prints it); without it, the hub's live map over Zenoh.
+        #[arg(long)]
+        heatmap: Option<PathBuf>,
+        /// Live map: `heatmap` (personal-space heat) or `risk`.
+        #[arg(long, default_value = "risk")]
+        family: String,
+        #[arg(long, default_value = "10s")]
+        window: String,
+        #[arg(long, default_value_t = 100)]
+        frames: u64,
+        /// Draw every Nth frame.
+        #[arg(long, default_value_t = 10)]
+        every: u64,
+        #[arg(long, default_value = "full=512")]
+        pose: String,
     },
     /// Measures the per-frame pipeline on a video.
     Bench {
@@ -146,8 +179,39 @@ async fn main() -> anyhow::Result<()> {
                 );
             }
         }
-        Some(Cmd::Detect { image, pose: p, json: _ }) => {
-            println!("{}", serde_json::to_string(&tools::detect(&image, &pose(&p)?)?)?);
+        Some(Cmd::Detect { image, pose: p, json: _, overlay }) => {
+            let found = tools::detect(&image, &pose(&p)?)?;
+            if let Some(png) = overlay {
+                edge_camera::overlay::detect_overlay(&image, &found, &png)?;
+            }
+            println!("{}", serde_json::to_string(&found)?);
+        }
+        Some(Cmd::Overlay { video, out, calibration, heatmap, family, window, frames, every, pose: p }) => {
+            let id = a.id.ok_or_else(|| anyhow::anyhow!("overlay needs --id (this camera, as in site.toml)"))?;
+            let site = site::Site::load(&a.site)?;
+            let site_hub = site.config.hub.clone();
+            let from = match heatmap {
+                Some(path) => overlay::HeatFrom::File(path),
+                None => overlay::HeatFrom::Live {
+                    session: a.zenoh.open(node::Role::Node).await?,
+                    key: overlay::live_key(site.id(), &family, &window)?,
+                },
+            };
+            let args = overlay::OverlayArgs {
+                video,
+                out,
+                calibration: tools::load_calibration(&calibration)?,
+                site,
+                camera: id,
+                pose: pose(&p)?,
+                frames,
+                every,
+                group_eps_m: site_hub.dbscan_eps_m,
+                group_min: site_hub.dbscan_min_samples,
+                violation_m: site_hub.violation_m,
+            };
+            let drawn = overlay::overlay(&args, &from).await?;
+            println!("{}", serde_json::to_string(&drawn)?);
         }
         Some(Cmd::Bench { video, frames, pose: p, calibration, mask_every, pose_every, json: _ }) => {
             let cal = calibration.as_deref().map(tools::load_calibration).transpose()?;

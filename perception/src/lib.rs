@@ -4,6 +4,7 @@
 pub mod assign;
 pub mod body;
 pub mod estimate;
+pub mod groups;
 pub mod track;
 
 /// COCO-17 keypoint indices.
