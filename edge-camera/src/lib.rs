@@ -190,9 +190,12 @@ async fn run_video(
     let opts = video::VideoOptions {
         size: Some((cal.width, cal.height)),
         realtime: !input.is_stream(),
+        // A file plays at the simulation's pace, so its stamps keep up with the other sources'.
+        rate: if input.is_stream() { 1.0 } else { config.clock.time_scale },
         loop_file: !input.is_stream(),
         ..video::VideoOptions::default()
     };
+    let (is_stream, clock) = (input.is_stream(), config.clock);
     let mut reader = video::VideoReader::new(input, opts);
     let stats = reader.stats();
     let stop = reader.stop_flag();
@@ -231,12 +234,21 @@ async fn run_video(
                     break;
                 }
             };
-            // Stream time, anchored to the wall clock at each opening's first frame.
+            // Stream time, anchored at each opening's first frame: a live stream to the wall
+            // clock, a file (played at the simulation's pace) to the simulation clock.
             if f.opening != opening {
-                (opening, anchor) = (f.opening, (node::now_ns(), f.pts_s));
+                let now = if is_stream { node::now_ns() } else { clock.stamp_ns(clock.sim_now_s()) };
+                (opening, anchor) = (f.opening, (now, f.pts_s));
             }
             let stamp_ns = anchor.0 + ((f.pts_s - anchor.1).max(0.0) * 1e9) as u64;
             n_read += 1;
+            // A frame more than a second old is not worth pose: a camera that cannot keep up
+            // drops frames (counted) rather than falling ever further behind.
+            let now = if is_stream { node::now_ns() } else { clock.stamp_ns(clock.sim_now_s()) };
+            if now > stamp_ns + 1_000_000_000 {
+                skipped_w.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                continue;
+            }
             if !(n_read - 1).is_multiple_of(u64::from(pose_every)) {
                 let t_s = stamp_ns as f64 / 1e9;
                 let pf = PoseFrame { stamp_ns, t_s, keypoints: Vec::new(), carried: true, p_mask: Vec::new() };

@@ -55,6 +55,9 @@ pub struct VideoOptions {
     pub folder_fps: f64,
     /// Read a file at its own pace (ffmpeg `-re`), as a live camera would deliver it.
     pub realtime: bool,
+    /// With `realtime`: this many times its own pace (ffmpeg `-readrate`), for a simulation
+    /// run faster than the wall clock.
+    pub rate: f64,
     /// Start a file again from the beginning when it ends (a file used as a live camera).
     pub loop_file: bool,
     /// No frame for this long means the stream has stalled: it is reopened.
@@ -69,6 +72,7 @@ impl Default for VideoOptions {
             size: None,
             folder_fps: 10.0,
             realtime: false,
+            rate: 1.0,
             loop_file: false,
             stall: Duration::from_secs(10),
             backoff_min: Duration::from_millis(250),
@@ -248,7 +252,8 @@ impl VideoReader {
         match &self.input {
             VideoInput::File(p) => {
                 if self.opts.realtime {
-                    cmd.arg("-re");
+                    let rate = if self.opts.rate.is_finite() && self.opts.rate > 0.0 { self.opts.rate } else { 1.0 };
+                    cmd.args(["-readrate", &format!("{rate}")]);
                 }
                 cmd.arg("-i").arg(p);
             }
