@@ -269,14 +269,20 @@ fn invert(a: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
     Some(to_array(&inv))
 }
 
-/// Algorithm 1: the focal-length interval search with median tilt and height.
-pub fn auto(points: &[HeadFeet], width: u32, height: u32, o: &AutoOptions) -> Result<Calibration, CalibError> {
+/// Upright people, in pixels from the image centre.
+fn centred(points: &[HeadFeet], width: u32, height: u32) -> Vec<Centred> {
     let (cx, cy) = (f64::from(width) / 2.0, f64::from(height) / 2.0);
-    let people: Vec<Centred> = points
+    points
         .iter()
         .filter(|p| p.feet[1] > p.head[1] && [p.head, p.feet].iter().flatten().all(|v| v.is_finite()))
         .map(|p| Centred { hx: p.head[0] - cx, hy: p.head[1] - cy, fx: p.feet[0] - cx, fy: p.feet[1] - cy })
-        .collect();
+        .collect()
+}
+
+/// Algorithm 1: the focal-length interval search with median tilt and height.
+pub fn auto(points: &[HeadFeet], width: u32, height: u32, o: &AutoOptions) -> Result<Calibration, CalibError> {
+    let (cx, cy) = (f64::from(width) / 2.0, f64::from(height) / 2.0);
+    let people = centred(points, width, height);
     let usable = people.iter().filter(|p| p.fx.abs() >= o.min_off_centre_px).count();
     if usable < 3 {
         return Err(CalibError::TooFew { need: 3, have: usable, what: "standing people off the centre column" });
@@ -311,6 +317,69 @@ pub fn auto(points: &[HeadFeet], width: u32, height: u32, o: &AutoOptions) -> Re
         samples: usable,
         residual: err2.sqrt(),
     })
+}
+
+/// Calibration that goes on refining while the camera runs: the standing people it sees
+/// are kept (the newest `capacity`), and every `every` new ones Algorithm 1 runs again on
+/// them. A refit replaces the calibration in use when it re-projects those people's heads
+/// from their feet (the paper's Δ) at least as well; a manual calibration is never replaced. `residual` and `samples` of the calibration in use say how sure it is.
+#[derive(Debug, Clone)]
+pub struct Refiner {
+    pub current: Calibration,
+    points: std::collections::VecDeque<HeadFeet>,
+    fresh: usize,
+    every: usize,
+    capacity: usize,
+    options: AutoOptions,
+    pub refits: u64,
+    pub adopted: u64,
+}
+
+impl Refiner {
+    pub fn new(current: Calibration, options: AutoOptions, every: usize, capacity: usize) -> Refiner {
+        Refiner {
+            current,
+            points: std::collections::VecDeque::new(),
+            fresh: 0,
+            every: every.max(1),
+            capacity: capacity.max(every.max(1)),
+            options,
+            refits: 0,
+            adopted: 0,
+        }
+    }
+
+    /// Takes one standing person; returns the new calibration when a refit was adopted.
+    pub fn add(&mut self, p: HeadFeet) -> Option<&Calibration> {
+        if self.current.method != "auto" {
+            return None;
+        }
+        if self.points.len() == self.capacity {
+            self.points.pop_front();
+        }
+        self.points.push_back(p);
+        self.fresh += 1;
+        if self.fresh < self.every {
+            return None;
+        }
+        self.fresh = 0;
+        self.refits += 1;
+        let pts: Vec<HeadFeet> = self.points.iter().copied().collect();
+        let new = auto(&pts, self.current.width, self.current.height, &self.options).ok()?;
+        // Both judged on the same people, the newest: heads re-projected from their feet.
+        let people = centred(&pts, self.current.width, self.current.height);
+        let err = |c: &Calibration| {
+            head_error(&people, c.focal_px, c.tilt_rad, c.height_m, self.options.head_height_m).unwrap_or(f64::INFINITY)
+        };
+        let c = &self.current;
+        if err(&new) <= err(c) {
+            let (pos_m, yaw_rad) = (c.pos_m, c.yaw_rad);
+            self.current = Calibration { pos_m, yaw_rad, ..new };
+            self.adopted += 1;
+            return Some(&self.current);
+        }
+        None
+    }
 }
 
 /// A manual calibration from pixel/floor pairs ((u, v), (x_m, y_m)): the homography by

@@ -147,6 +147,8 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
 /// One pose result handed from the video thread to the publishing side.
 struct PoseFrame {
     stamp_ns: u64,
+    /// A refined calibration, adopted from this frame on.
+    calibration: Option<calibrate::Calibration>,
     t_s: f64,
     keypoints: Vec<[[f32; 3]; 17]>,
     /// No pose ran on this frame (`pose_every`): the pipeline carries the tracks.
@@ -196,6 +198,13 @@ async fn run_video(
         ..video::VideoOptions::default()
     };
     let (is_stream, clock) = (input.is_stream(), config.clock);
+    // Refits every 200 standing people over the newest 2000 (a manual calibration stays).
+    let mut refiner = calibrate::Refiner::new(cal.clone(), tools::pose_auto_options(body_stature()), 200, 2000);
+    let report_calibration = |c: &calibrate::Calibration| {
+        health.set("calibration_samples", c.samples as u64);
+        health.set("calibration_residual_cpx", (c.residual * 100.0).round() as u64);
+    };
+    report_calibration(&cal);
     let mut reader = video::VideoReader::new(input, opts);
     let stats = reader.stats();
     let stop = reader.stop_flag();
@@ -251,19 +260,34 @@ async fn run_video(
             }
             if !(n_read - 1).is_multiple_of(u64::from(pose_every)) {
                 let t_s = stamp_ns as f64 / 1e9;
-                let pf = PoseFrame { stamp_ns, t_s, keypoints: Vec::new(), carried: true, p_mask: Vec::new() };
+                let pf = PoseFrame {
+                    stamp_ns,
+                    calibration: None,
+                    t_s,
+                    keypoints: Vec::new(),
+                    carried: true,
+                    p_mask: Vec::new(),
+                };
                 if tx.try_send(Ok(pf)).is_err() {
                     skipped_w.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
                 }
                 continue;
             }
-            let keypoints: Vec<[[f32; 3]; 17]> = match model.detect(&f.rgb, f.width, f.height, &pose_cfg) {
-                Ok(found) => found.into_iter().map(|d| d.keypoints).collect(),
+            let found = match model.detect(&f.rgb, f.width, f.height, &pose_cfg) {
+                Ok(found) => found,
                 Err(e) => {
                     tracing::warn!(error = %e, "Pose failed on a frame");
                     continue;
                 }
             };
+            // Standing people keep refining the calibration.
+            let mut calibration = None;
+            for hf in found.iter().filter_map(tools::head_feet) {
+                if let Some(c) = refiner.add(hf) {
+                    calibration = Some(c.clone());
+                }
+            }
+            let keypoints: Vec<[[f32; 3]; 17]> = found.into_iter().map(|d| d.keypoints).collect();
             n_frame += 1;
             let mut p_mask = vec![None; keypoints.len()];
             if let Some(m) = masks.as_mut().filter(|_| n_frame.is_multiple_of(u64::from(mask_every.max(1)))) {
@@ -276,7 +300,7 @@ async fn run_video(
                 }
             }
             let t_s = stamp_ns as f64 / 1e9;
-            match tx.try_send(Ok(PoseFrame { stamp_ns, t_s, keypoints, carried: false, p_mask })) {
+            match tx.try_send(Ok(PoseFrame { stamp_ns, calibration, t_s, keypoints, carried: false, p_mask })) {
                 Ok(()) => {}
                 Err(tokio::sync::mpsc::error::TrySendError::Full(_)) => {
                     skipped_w.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -302,6 +326,18 @@ async fn run_video(
             health.set("video_lost", stats.lost.load(ord));
             health.set("video_reopened", stats.reopened.load(ord));
             health.set("frames_skipped", skipped.load(ord));
+            if let Some(c) = &pf.calibration {
+                pipeline.set_model(c.camera_model(&cam_at));
+                health.add("calibration_updates", 1);
+                report_calibration(c);
+                tracing::info!(
+                    focal_px = c.focal_px,
+                    tilt_rad = c.tilt_rad,
+                    height_m = c.height_m,
+                    samples = c.samples,
+                    "Calibration refined"
+                );
+            }
             let people = if pf.carried {
                 pipeline.carry(pf.t_s)
             } else {
@@ -399,6 +435,11 @@ impl Seat {
 }
 
 impl Pipeline {
+    /// Places people through `model` from now on (a refined calibration).
+    pub fn set_model(&mut self, model: CameraModel) {
+        self.model = model;
+    }
+
     pub fn new(model: CameraModel) -> Pipeline {
         Pipeline { model, tracker: Tracker::new(1.0, 1.0), seats: HashMap::new(), floor: None, last: HashMap::new() }
     }

@@ -50,16 +50,19 @@ pub fn calibrate(from: CalibrateFrom, stature_m: f64, out: &Path) -> anyhow::Res
         }
         CalibrateFrom::Video { path, frames, pose } => {
             let (pts, w, h) = head_feet_from_video(&path, frames, &pose)?;
-            // The nose stands in for the head and the ankles for the feet (no keypoint
-            // marks the top of the head): nose over ankle is stature x 0.93 - 0.08 m.
-            let o =
-                AutoOptions { head_height_m: stature_m * NOSE_OVER_STATURE - ANKLE_HEIGHT_M, ..AutoOptions::default() };
-            calibrate::auto(&pts, w, h, &o)?
+            calibrate::auto(&pts, w, h, &pose_auto_options(stature_m))?
         }
     };
     let json = serde_json::to_string_pretty(&cal)?;
     std::fs::write(out, json + "\n").with_context(|| format!("writing {}", out.display()))?;
     Ok(cal)
+}
+
+/// Algorithm 1's options for people found by pose: the nose stands in for the head and the
+/// ankles for the feet (no keypoint marks the top of the head): nose over ankle is
+/// stature x 0.93 - 0.08 m.
+pub fn pose_auto_options(stature_m: f64) -> AutoOptions {
+    AutoOptions { head_height_m: stature_m * NOSE_OVER_STATURE - ANKLE_HEIGHT_M, ..AutoOptions::default() }
 }
 
 pub fn load_calibration(path: &Path) -> anyhow::Result<Calibration> {
@@ -68,7 +71,7 @@ pub fn load_calibration(path: &Path) -> anyhow::Result<Calibration> {
 }
 
 /// Upright, whole people: nose and both ankles seen, the body taller than wide.
-fn head_feet(d: &Detected) -> Option<HeadFeet> {
+pub fn head_feet(d: &Detected) -> Option<HeadFeet> {
     let k = &d.keypoints;
     let [n, la, ra] = [k[coco::NOSE], k[coco::L_ANKLE], k[coco::R_ANKLE]];
     if n[2] < KEYPOINT_MIN || la[2] < KEYPOINT_MIN || ra[2] < KEYPOINT_MIN {

@@ -151,3 +151,41 @@ fn manual_calibration_recovers_the_pose_from_floor_pairs() {
     assert!((yaw - cfg.yaw_rad).abs() < 0.02, "yaw {yaw}");
     assert!(cal.residual < 0.05, "floor residual {}", cal.residual);
 }
+
+/// The camera keeps refining: started from a calibration fitted to the first few people
+/// only, the people it goes on seeing bring the distance error down, and a manual
+/// calibration is never replaced.
+#[test]
+fn calibration_refines_while_the_camera_runs() {
+    let s = site();
+    let cfg = s.config.cameras.iter().find(|c| c.id == "cam-1").expect("cam-1");
+    let cam = CameraModel::from_config(cfg);
+    let seen = sightings(&cam, 1.5);
+    let pts: Vec<HeadFeet> = seen.iter().map(|s| s.1).collect();
+    let o = AutoOptions::default();
+    let first = calibrate::auto(&pts[..5], cam.width, cam.height, &o).expect("calibrates on five");
+    let before = distance_error(&first, &seen);
+    let mut r = calibrate::Refiner::new(first.clone(), o.clone(), 100, 2000);
+    for p in &pts[5..] {
+        r.add(*p);
+    }
+    let after = distance_error(&r.current, &seen);
+    eprintln!(
+        "{} refits, {} adopted: distance error {:.2} % from {} people -> {:.2} % from {}",
+        r.refits,
+        r.adopted,
+        100.0 * before,
+        first.samples,
+        100.0 * after,
+        r.current.samples
+    );
+    assert!(r.adopted >= 1 && r.current.samples > first.samples, "never refined: {} refits", r.refits);
+    assert!(after < 0.05 && after < before, "error {before} -> {after}");
+    // A manual calibration stays as the installer made it.
+    let manual = calibrate::Calibration { method: "points".into(), ..first };
+    let mut m = calibrate::Refiner::new(manual.clone(), o, 100, 2000);
+    for p in &pts {
+        m.add(*p);
+    }
+    assert_eq!((m.current, m.refits), (manual, 0));
+}
