@@ -165,7 +165,7 @@ fn calibration_refines_while_the_camera_runs() {
     let o = AutoOptions::default();
     let first = calibrate::auto(&pts[..5], cam.width, cam.height, &o).expect("calibrates on five");
     let before = distance_error(&first, &seen);
-    let mut r = calibrate::Refiner::new(first.clone(), o.clone(), 100, 2000);
+    let mut r = calibrate::Refiner::new(first.clone(), o, 100, 2000);
     for p in &pts[5..] {
         r.add(*p);
     }
