@@ -100,3 +100,28 @@ pub async fn play(session: zenoh::Session, site: &str, group: Arc<AtomicBool>, s
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
 }
+
+/// Four people standing for five seconds in the open middle of the hall, as cam-1 reports
+/// them in six frames a second apart (stamps from 2027-01-15, a hub on the source clock
+/// takes them as its time): soiling that needs cleaning, for the cleaning tests.
+pub async fn four_standing_people(s: &zenoh::Session) {
+    const T0: u64 = 1_800_000_000_000_000_000;
+    let people: Vec<Person> = (0..4)
+        .map(|k| Person::standing(k, [6.0 + 1.0 * k as f32, 5.0 + 0.3 * (k % 2) as f32], MaskState::Masked, 0.9))
+        .collect();
+    let key = keys::detections("foodcourt", SourceKind::Camera, "cam-1");
+    for seq in 1..=6u64 {
+        let f = DetectionFrame {
+            version: proto::VERSION,
+            source: Source { kind: SourceKind::Camera, id: "cam-1".into() },
+            seq,
+            stamp_ns: T0 + (seq - 1) * 1_000_000_000,
+            robot_pose: None,
+            people: people.clone(),
+        };
+        s.put(&key, proto::encode(&f, Format::Postcard))
+            .encoding(zenoh::bytes::Encoding::from(Format::POSTCARD_MIME))
+            .await
+            .expect("put");
+    }
+}

@@ -4,15 +4,8 @@
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
-use proto::{keys, CleaningPlan, DetectionFrame, Format, MaskState, Person, PlanRequest, Progress, Source};
+use proto::{keys, CleaningPlan, Format, PlanRequest, Progress};
 use tests::{client, free_port, get, Proc};
-use zenoh::bytes::Encoding;
-
-const T0: u64 = 1_800_000_000_000_000_000;
-
-fn person(track: u64, x: f32, y: f32) -> Person {
-    Person::standing(track, [x, y], MaskState::Masked, 0.9)
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_killed_cleaners_cells_are_finished_by_the_other() {
@@ -26,23 +19,7 @@ async fn a_killed_cleaners_cells_are_finished_by_the_other() {
     let s = client(&ep).await;
     let _: proto::Health = get(&s, &keys::health("foodcourt", keys::HUB_PROCESS), None, Duration::from_secs(30)).await;
 
-    // Four people standing for five seconds in the open middle of the hall.
-    let people: Vec<Person> = (0..4).map(|k| person(k, 6.0 + 1.0 * k as f32, 5.0 + 0.3 * (k % 2) as f32)).collect();
-    let key = keys::detections("foodcourt", proto::SourceKind::Camera, "cam-1");
-    for seq in 1..=6u64 {
-        let f = DetectionFrame {
-            version: proto::VERSION,
-            source: Source { kind: proto::SourceKind::Camera, id: "cam-1".into() },
-            seq,
-            stamp_ns: T0 + (seq - 1) * 1_000_000_000,
-            robot_pose: None,
-            people: people.clone(),
-        };
-        s.put(&key, proto::encode(&f, Format::Postcard))
-            .encoding(Encoding::from(Format::POSTCARD_MIME))
-            .await
-            .expect("put");
-    }
+    tests::scene::four_standing_people(&s).await;
     tokio::time::sleep(Duration::from_secs(2)).await;
     // What needs cleaning: a probe's plan, which holds it all (well under max_plan_s). The
     // probe has no liveliness token, so the hub drops its lease at its next tick.

@@ -7,17 +7,10 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::{Duration, Instant};
 
-use proto::{keys, CleaningPlan, DetectionFrame, Format, MaskState, Person, PlanRequest, Progress, Source};
+use proto::{keys, CleaningPlan, Format, PlanRequest, Progress};
 use tests::deploy::{deploy_config, start_plain_router};
 use tests::noloss::{counter, hub_health, start_hub};
 use tests::{client, free_port, get, Proc};
-use zenoh::bytes::Encoding;
-
-const T0: u64 = 1_800_000_000_000_000_000;
-
-fn person(track: u64, x: f32, y: f32) -> Person {
-    Person::standing(track, [x, y], MaskState::Masked, 0.9)
-}
 
 /// The cells a probe's plan would spray now: everything needy that no cleaner holds.
 async fn needy_now(s: &zenoh::Session) -> BTreeSet<[u32; 2]> {
@@ -49,23 +42,7 @@ async fn a_cleaner_keeps_cleaning_through_a_hub_outage_and_nothing_is_lost() {
     let s = client(&ep).await;
     hub_health(&s).await;
 
-    // Four people standing for five seconds in the open middle of the hall.
-    let people: Vec<Person> = (0..4).map(|k| person(k, 6.0 + 1.0 * k as f32, 5.0 + 0.3 * (k % 2) as f32)).collect();
-    let key = keys::detections("foodcourt", proto::SourceKind::Camera, "cam-1");
-    for seq in 1..=6u64 {
-        let f = DetectionFrame {
-            version: proto::VERSION,
-            source: Source { kind: proto::SourceKind::Camera, id: "cam-1".into() },
-            seq,
-            stamp_ns: T0 + (seq - 1) * 1_000_000_000,
-            robot_pose: None,
-            people: people.clone(),
-        };
-        s.put(&key, proto::encode(&f, Format::Postcard))
-            .encoding(Encoding::from(Format::POSTCARD_MIME))
-            .await
-            .expect("put");
-    }
+    tests::scene::four_standing_people(&s).await;
     tokio::time::sleep(Duration::from_secs(2)).await;
     let needy = needy_now(&s).await;
     assert!(needy.len() > 100, "only {} needy cells", needy.len());
