@@ -53,20 +53,10 @@ struct RunArgs {
 enum Cmd {
     /// Accuracy against the simulator's truth: position error, id switches, recall, precision.
     Eval {
-        #[arg(long, default_value = "deploy/sites/foodcourt")]
-        site: PathBuf,
-        /// The robot (default: the site's first).
-        #[arg(long)]
-        id: Option<String>,
+        #[command(flatten)]
+        run: SimRun,
         #[arg(long, default_value_t = 120.0)]
         seconds: f64,
-        /// Simulated seconds of crowd before the robot starts (the site fills up).
-        #[arg(long, default_value_t = 600.0)]
-        warmup: f64,
-        #[arg(long)]
-        seed: Option<u64>,
-        #[arg(long, default_value = "crowd")]
-        scenario: String,
         #[arg(long, value_enum, default_value = "median")]
         depth: depth::Window,
         /// Score a sim recording (its `/sim/truth` channel) instead of a live simulation.
@@ -79,24 +69,32 @@ enum Cmd {
     },
     /// Records the simulated robot's RGB-D stream (Foxglove schemas) into an MCAP file.
     RecordSim {
-        #[arg(long, default_value = "deploy/sites/foodcourt")]
-        site: PathBuf,
-        #[arg(long)]
-        id: Option<String>,
+        #[command(flatten)]
+        run: SimRun,
         #[arg(long)]
         out: PathBuf,
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
-        /// Simulated seconds of crowd before recording starts.
-        #[arg(long, default_value_t = 600.0)]
-        warmup: f64,
-        #[arg(long)]
-        seed: Option<u64>,
-        #[arg(long, default_value = "crowd")]
-        scenario: String,
         #[arg(long, value_enum, default_value = "mm16")]
         depth_format: bag::DepthFormat,
     },
+}
+
+/// The simulated run that `eval` scores and `record-sim` records.
+#[derive(Debug, clap::Args)]
+struct SimRun {
+    #[arg(long, default_value = "deploy/sites/foodcourt")]
+    site: PathBuf,
+    /// The robot (default: the site's first).
+    #[arg(long)]
+    id: Option<String>,
+    /// Simulated seconds of crowd before the robot starts (the site fills up).
+    #[arg(long, default_value_t = 600.0)]
+    warmup: f64,
+    #[arg(long)]
+    seed: Option<u64>,
+    #[arg(long, default_value = "crowd")]
+    scenario: String,
 }
 
 #[tokio::main]
@@ -104,7 +102,7 @@ async fn main() -> anyhow::Result<()> {
     node::init_tracing();
     let a = Args::parse();
     match a.cmd {
-        Some(Cmd::Eval { site, id, seconds, warmup, seed, scenario, depth, mcap, keypoints, json }) => {
+        Some(Cmd::Eval { run: SimRun { site, id, warmup, seed, scenario }, seconds, depth, mcap, keypoints, json }) => {
             let scenario = crowd_sim::Scenario::parse(&scenario)?;
             let f = match mcap {
                 Some(path) => {
@@ -121,7 +119,7 @@ async fn main() -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Some(Cmd::RecordSim { site, id, out, seconds, warmup, seed, scenario, depth_format }) => {
+        Some(Cmd::RecordSim { run: SimRun { site, id, warmup, seed, scenario }, out, seconds, depth_format }) => {
             let scenario = crowd_sim::Scenario::parse(&scenario)?;
             let r = bag::record_sim(&site, id.as_deref(), warmup, seconds, seed, scenario, depth_format, &out)?;
             println!(
