@@ -46,7 +46,9 @@ pub async fn record(s: &zenoh::Session, key: &str) -> (zenoh_ext::AdvancedSubscr
     (sub, rec)
 }
 
-/// Waits until `rec` holds frames 1..=n; panics with what it has after `deadline`.
+/// Waits until `rec` holds `n` frames numbered one after another (a source numbers its
+/// frames on from the clock at its start, `node::seq_base`); panics with what it has
+/// after `deadline`.
 pub async fn wait_recorded(rec: &Arc<Mutex<Record>>, n: u64, deadline: Duration) {
     let until = Instant::now() + deadline;
     loop {
@@ -54,7 +56,8 @@ pub async fn wait_recorded(rec: &Arc<Mutex<Record>>, n: u64, deadline: Duration)
             let r = rec.lock().expect("record");
             if r.frames.len() as u64 >= n {
                 let seqs: Vec<u64> = r.frames.keys().copied().collect();
-                assert_eq!(seqs, (1..=n).collect::<Vec<_>>(), "the recorder's frames are not 1..={n}");
+                let first = seqs[0];
+                assert_eq!(seqs, (first..first + n).collect::<Vec<_>>(), "the recorder's frames are not {n} in a row");
                 return;
             }
             assert!(Instant::now() < until, "recorder has {} of {n} frames", r.frames.len());
