@@ -73,19 +73,7 @@ impl MaskModel {
     }
 
     pub fn load(model: &Path, lib: &Path, threads: usize) -> Result<MaskModel, PoseError> {
-        if !model.is_file() {
-            return Err(PoseError::NoModel(model.to_path_buf()));
-        }
-        if !lib.is_file() {
-            return Err(PoseError::NoRuntime(lib.to_path_buf()));
-        }
-        let env = pose::environment(lib)?;
-        let session = Session::builder(env)
-            .map_err(ort_err)?
-            .with_intra_threads(threads.max(1))
-            .map_err(ort_err)?
-            .commit_from_file(model)
-            .map_err(ort_err)?;
+        let session = pose::open_session(model, lib, threads)?;
         Ok(MaskModel { session })
     }
 

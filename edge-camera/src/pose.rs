@@ -122,6 +122,25 @@ pub(crate) fn environment(lib: &Path) -> Result<&'static ort::environment::Envir
     .map_err(|e| PoseError::Ort(e.clone()))
 }
 
+/// An ONNX Runtime session of `model` on `threads` intra-op threads, with the runtime
+/// library at `lib` (the pose models and the mask classifier alike).
+pub(crate) fn open_session(model: &Path, lib: &Path, threads: usize) -> Result<Session, PoseError> {
+    if !model.is_file() {
+        return Err(PoseError::NoModel(model.to_path_buf()));
+    }
+    if !lib.is_file() {
+        return Err(PoseError::NoRuntime(lib.to_path_buf()));
+    }
+    let env = environment(lib)?;
+    let session = Session::builder(env)
+        .map_err(ort_err)?
+        .with_intra_threads(threads.max(1))
+        .map_err(ort_err)?
+        .commit_from_file(model)
+        .map_err(ort_err)?;
+    Ok(session)
+}
+
 /// Which pose model a session holds, told at load by its input: MoveNet's `input` int32
 /// [1,H,W,3], or YOLO11n-pose's `images` float32 [1,3,S,S] (see yolo.rs).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -143,19 +162,7 @@ impl PoseModel {
     }
 
     pub fn load(model: &Path, lib: &Path, threads: usize) -> Result<PoseModel, PoseError> {
-        if !model.is_file() {
-            return Err(PoseError::NoModel(model.to_path_buf()));
-        }
-        if !lib.is_file() {
-            return Err(PoseError::NoRuntime(lib.to_path_buf()));
-        }
-        let env = environment(lib)?;
-        let session = Session::builder(env)
-            .map_err(ort_err)?
-            .with_intra_threads(threads.max(1))
-            .map_err(ort_err)?
-            .commit_from_file(model)
-            .map_err(ort_err)?;
+        let session = open_session(model, lib, threads)?;
         let kind = match session.inputs().first() {
             Some(i) if i.name() == "images" => match i.dtype().tensor_shape().map(|s| s.to_vec()).as_deref() {
                 Some([1, 3, h, w]) if h == w && *h > 0 => PoseKind::Yolo { size: *h as u32 },
