@@ -70,6 +70,11 @@ struct Track {
     id: u64,
     axes: [Axis; 2],
     last_s: f64,
+    /// Where it was last seen (the detection, not the filter).
+    seen_m: [f64; 2],
+    /// The filter's position right after its last update: where the person is if they
+    /// stood still since.
+    still_m: [f64; 2],
     predicted_s: f64,
     hits: u32,
 }
@@ -91,6 +96,8 @@ pub struct Tracker {
     /// Measurement noise (m) and acceleration noise (m/s^2) of the filters.
     meas_sigma_m: f64,
     accel_sigma: f64,
+    /// Top walking speed for the recovery pass; None: no recovery pass.
+    recover_mps: Option<f64>,
 }
 
 impl Tracker {
@@ -106,6 +113,7 @@ impl Tracker {
             low_score: 0.1,
             meas_sigma_m: 0.15,
             accel_sigma: 1.0,
+            recover_mps: None,
         }
     }
 
@@ -121,6 +129,17 @@ impl Tracker {
     pub fn with_noise(mut self, meas_sigma_m: f64, accel_sigma: f64) -> Tracker {
         self.meas_sigma_m = meas_sigma_m.max(1e-3);
         self.accel_sigma = accel_sigma.max(1e-3);
+        self
+    }
+
+    /// A third pass, after the confident and the weak ones (OC-SORT's observation-centric
+    /// recovery): a track left unmatched is matched to a confident detection left
+    /// unmatched near where the track was last *seen*, within `gate_m` plus how far a
+    /// person at `top_mps` walks since. A filter whose velocity ran off on one bad
+    /// measurement predicts past its person; without this pass the person starts a new
+    /// track while the old one coasts, an id switch.
+    pub fn with_recovery(mut self, top_mps: f64) -> Tracker {
+        self.recover_mps = Some(top_mps.max(0.0));
         self
     }
 
@@ -146,7 +165,11 @@ impl Tracker {
         let mut track_of: Vec<Option<usize>> = vec![None; dets.len()];
         let all: Vec<usize> = (0..self.tracks.len()).collect();
         let left = self.match_pass(&all, &high, &dets, &mut track_of);
-        self.match_pass(&left, &low, &dets, &mut track_of);
+        let left = self.match_pass(&left, &low, &dets, &mut track_of);
+        if let Some(top) = self.recover_mps {
+            let free: Vec<usize> = high.iter().copied().filter(|&di| track_of[di].is_none()).collect();
+            self.recover_pass(t_s, top, &left, &free, &dets, &mut track_of);
+        }
 
         let r = self.meas_sigma_m * self.meas_sigma_m;
         let mut out = Vec::with_capacity(dets.len());
@@ -158,13 +181,23 @@ impl Tracker {
                         a.update(det.pos_m[k], r);
                     }
                     tr.last_s = t_s;
+                    tr.seen_m = det.pos_m;
+                    tr.still_m = tr.pos();
                     tr.hits += 1;
                     ti
                 }
                 None if det.score >= self.high_score => {
                     // Unknown speed: a walker's, about 1.5 m/s, as the velocity's spread.
                     let axes = [Axis::new(det.pos_m[0], r, 2.25), Axis::new(det.pos_m[1], r, 2.25)];
-                    self.tracks.push(Track { id: self.next_id, axes, last_s: t_s, predicted_s: t_s, hits: 1 });
+                    self.tracks.push(Track {
+                        id: self.next_id,
+                        axes,
+                        last_s: t_s,
+                        seen_m: det.pos_m,
+                        still_m: det.pos_m,
+                        predicted_s: t_s,
+                        hits: 1,
+                    });
                     self.next_id += 1;
                     self.tracks.len() - 1
                 }
@@ -182,6 +215,45 @@ impl Tracker {
         out
     }
 
+    /// The recovery pass (see `with_recovery`): least total distance from where each track
+    /// was last seen, inside the gate grown by `top_mps` times the time since.
+    fn recover_pass<T>(
+        &self,
+        t_s: f64,
+        top_mps: f64,
+        tracks: &[usize],
+        cand: &[usize],
+        dets: &[Detection<T>],
+        track_of: &mut [Option<usize>],
+    ) {
+        if tracks.is_empty() || cand.is_empty() {
+            return;
+        }
+        let cost: Vec<Vec<f64>> = tracks
+            .iter()
+            .map(|&ti| {
+                let tr = &self.tracks[ti];
+                let gate = self.gate_m + top_mps * (t_s - tr.last_s).max(0.0);
+                cand.iter()
+                    .map(|&di| {
+                        let d = &dets[di].pos_m;
+                        let dist = (tr.seen_m[0] - d[0]).hypot(tr.seen_m[1] - d[1]);
+                        if dist <= gate {
+                            dist
+                        } else {
+                            f64::INFINITY
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        for (row, col) in assign(&cost).into_iter().enumerate() {
+            if let Some(c) = col {
+                track_of[cand[c]] = Some(tracks[row]);
+            }
+        }
+    }
+
     /// Assigns `cand` detections to `tracks` (indices) by least total distance inside the
     /// gate; records matches in `track_of` and returns the tracks left unmatched.
     fn match_pass<T>(
@@ -197,11 +269,15 @@ impl Tracker {
         let cost: Vec<Vec<f64>> = tracks
             .iter()
             .map(|&ti| {
-                let p = self.tracks[ti].pos();
+                let (p, still) = (self.tracks[ti].pos(), self.tracks[ti].still_m);
                 cand.iter()
                     .map(|&di| {
                         let d = &dets[di].pos_m;
-                        let dist = (p[0] - d[0]).hypot(p[1] - d[1]);
+                        // Walking on at the filter's velocity or standing where it was:
+                        // the nearer of the two. A velocity learnt from two noisy fixes
+                        // of someone standing otherwise carries their track off to a
+                        // neighbour's detection.
+                        let dist = (p[0] - d[0]).hypot(p[1] - d[1]).min((still[0] - d[0]).hypot(still[1] - d[1]));
                         if dist <= self.gate_m {
                             dist
                         } else {
@@ -283,6 +359,37 @@ mod tests {
             }
         }
         assert!(closest < 0.5, "the paths must really come close: {closest}");
+    }
+
+    #[test]
+    fn a_standing_person_keeps_their_track_beside_a_newcomer() {
+        // The robot's settings. A stands at the origin; the first fix is 0.19 m off, so the
+        // filter learns a velocity of about 1 m/s toward where B turns up 0.28 m away.
+        let mut t = Tracker::new(0.6, 1.5).with_noise(0.08, 0.3);
+        assert_eq!(ids(&t.update(0.0, vec![det(0.0, -0.19)])), vec![1]);
+        assert_eq!(ids(&t.update(0.2, vec![det(0.0, 0.0)])), vec![1]);
+        let out = t.update(0.4, vec![det(0.04, 0.28), det(0.0, -0.08)]);
+        assert_eq!(ids(&out), vec![2, 1], "A's track went to B");
+    }
+
+    #[test]
+    fn recovery_finds_a_walker_who_turned_while_hidden() {
+        // Walking east at 1 m/s for a second, hidden for 0.8 s, seen again 0.8 m north of
+        // where they were last seen: 1.1 m from the prediction, out of both gates.
+        let walk = |t: Tracker| {
+            let mut t = t;
+            for k in 0..=10u64 {
+                let s = k as f64 * 0.1;
+                t.update(s, vec![det(s, 0.0)]);
+            }
+            ids(&t.update(1.8, vec![det(1.0, 0.8)]))
+        };
+        assert_eq!(walk(Tracker::new(0.6, 1.5)), vec![2], "without the recovery pass: a new track");
+        assert_eq!(walk(Tracker::new(0.6, 1.5).with_recovery(1.5)), vec![1]);
+        // Not from farther than a walker gets: 0.6 m + 1.5 m/s x 0.8 s = 1.8 m.
+        let mut t = Tracker::new(0.6, 1.5).with_recovery(1.5);
+        t.update(0.0, vec![det(0.0, 0.0)]);
+        assert_eq!(ids(&t.update(0.8, vec![det(0.0, 1.9)])), vec![2]);
     }
 
     #[test]

@@ -1,7 +1,8 @@
 //! `robot-agent eval`: the robot's perception against the simulator's truth. Per frame,
 //! the truth people within the camera's range (and in its image) are matched to the
-//! tracked people by least total distance inside a 0.5 m gate (truth within range matched
-//! to a different track than within the last 1.5 s is an id switch); figures: median and 90th
+//! tracked people inside a 0.5 m gate by the CLEAR MOT rule (a correspondence still in the
+//! gate is kept, the rest by least total distance; truth within range matched to a
+//! different track than within the last 1.5 s is an id switch); figures: median and 90th
 //! percentile floor-position error, the median 3D neck error (per-frame, before
 //! tracking), id switches per 100 truth person-frames, recall and precision.
 
@@ -82,6 +83,39 @@ impl Scorer {
         Scorer { range_m, ..Scorer::default() }
     }
 
+    /// Truth to output by the CLEAR MOT rule (Bernardin and Stiefelhagen, 2008): a truth
+    /// person still within the gate of the track they were matched to last keeps it; the
+    /// rest are matched by least total distance. Without the first step, two people close
+    /// together whose tracks are right would count switches whenever the per-frame
+    /// nearest match flipped between them.
+    fn correspond(
+        &self,
+        out: &Output,
+        truth: &[Truth],
+        truth_xy: &[[f64; 2]],
+        out_xy: &[[f64; 2]],
+    ) -> Vec<Option<usize>> {
+        let mut m: Vec<Option<usize>> = vec![None; truth.len()];
+        let mut taken = vec![false; out_xy.len()];
+        for (ti, t) in truth.iter().enumerate() {
+            let Some(&(track, _)) = self.last_track.get(&t.id) else { continue };
+            let Some(oi) = out.people.iter().position(|p| p.track == track) else { continue };
+            let d = (truth_xy[ti][0] - out_xy[oi][0]).hypot(truth_xy[ti][1] - out_xy[oi][1]);
+            if d <= GATE_M && !taken[oi] {
+                m[ti] = Some(oi);
+                taken[oi] = true;
+            }
+        }
+        let rest_t: Vec<usize> = (0..truth.len()).filter(|&ti| m[ti].is_none()).collect();
+        let rest_o: Vec<usize> = (0..out_xy.len()).filter(|&oi| !taken[oi]).collect();
+        let a: Vec<[f64; 2]> = rest_t.iter().map(|&ti| truth_xy[ti]).collect();
+        let b: Vec<[f64; 2]> = rest_o.iter().map(|&oi| out_xy[oi]).collect();
+        for (k, o) in assign(&cost(&a, &b)).into_iter().enumerate() {
+            m[rest_t[k]] = o.map(|o| rest_o[o]);
+        }
+        m
+    }
+
     /// One processed frame and the truth at its stamp.
     pub fn add(&mut self, out: &Output, truth: &[Truth], model: &site::CameraModel) {
         self.frames += 1;
@@ -96,7 +130,7 @@ impl Scorer {
         let truth_xy: Vec<[f64; 2]> = truth.iter().map(|t| t.pos_m).collect();
         let out_xy: Vec<[f64; 2]> =
             out.people.iter().map(|p| [f64::from(p.pos_map_m[0]), f64::from(p.pos_map_m[1])]).collect();
-        let m = assign(&cost(&truth_xy, &out_xy));
+        let m = self.correspond(out, truth, &truth_xy, &out_xy);
         let mut out_matched = vec![false; out_xy.len()];
         for (ti, oi) in m.iter().enumerate() {
             if let Some(oi) = *oi {
@@ -110,6 +144,15 @@ impl Scorer {
                     // ids rotate; that is not a switch.
                     if let Some((prev, at)) = self.last_track.insert(truth[ti].id, (track, out.stamp_s)) {
                         if prev != track && out.stamp_s - at <= SWITCH_WINDOW_S {
+                            let prev_alive = out.people.iter().any(|p| p.track == prev);
+                            tracing::debug!(
+                                truth = truth[ti].id,
+                                prev,
+                                track,
+                                prev_alive,
+                                stamp = out.stamp_s,
+                                "Id switch"
+                            );
                             self.switches += 1;
                         }
                     }
@@ -164,6 +207,13 @@ impl std::fmt::Display for Figures {
             "{:.0} s, {} frames, keypoints: {}, depth window: {} (10x10), range {:.1} m",
             self.seconds, self.frames, self.keypoints, self.depth_window, self.range_m
         )?;
+        if self.person_frames == 0 {
+            return write!(
+                f,
+                "  no one was in view within {:.1} m: nothing to score (a longer run or a busier scenario)",
+                self.range_m
+            );
+        }
         writeln!(
             f,
             "  position error (map, floor): median {:.3} m (goal < 0.15), p90 {:.3} m; 3D neck median {:.3} m",
@@ -179,5 +229,62 @@ impl std::fmt::Display for Figures {
             "  recall {:.3}, precision {:.3}; depth misses {}, stale transforms {}",
             self.recall, self.precision, self.depth_misses, self.stale_transforms
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Isometry3, Point3};
+    use proto::{MaskState, Person};
+
+    fn frame(t: f64, people: &[(u64, [f32; 2])]) -> Output {
+        Output {
+            stamp_s: t,
+            map_from_camera: Isometry3::identity(),
+            seen: Vec::new(),
+            people: people.iter().map(|&(id, p)| Person::standing(id, p, MaskState::Unknown, 0.9)).collect(),
+        }
+    }
+
+    fn truth(id: u64, p: [f64; 2]) -> Truth {
+        Truth { id, pos_m: p, neck: Point3::new(p[0], p[1], 1.4) }
+    }
+
+    /// Scores frames straight through `correspond` (the switch rule without the camera's
+    /// range test), returning the switches.
+    fn switches(frames: &[(Output, Vec<Truth>)]) -> u64 {
+        let mut s = Scorer::new(4.0);
+        for (out, truth) in frames {
+            let truth_xy: Vec<[f64; 2]> = truth.iter().map(|t| t.pos_m).collect();
+            let out_xy: Vec<[f64; 2]> =
+                out.people.iter().map(|p| [f64::from(p.pos_map_m[0]), f64::from(p.pos_map_m[1])]).collect();
+            for (ti, oi) in s.correspond(out, truth, &truth_xy, &out_xy).into_iter().enumerate() {
+                let Some(oi) = oi else { continue };
+                let track = out.people[oi].track;
+                if let Some((prev, _)) = s.last_track.insert(truth[ti].id, (track, out.stamp_s)) {
+                    s.switches += u64::from(prev != track);
+                }
+            }
+        }
+        s.switches
+    }
+
+    #[test]
+    fn a_kept_correspondence_is_no_switch_but_a_swap_is() {
+        // Two people 0.3 m apart; the tracks follow them with 0.1 m errors toward each
+        // other, so the nearest match would flip in the second frame.
+        let t = vec![truth(1, [0.0, 0.0]), truth(2, [0.3, 0.0])];
+        let right = [
+            (frame(0.0, &[(10, [0.0, 0.0]), (11, [0.3, 0.0])]), t.clone()),
+            (frame(0.2, &[(10, [0.2, 0.0]), (11, [0.1, 0.0])]), t.clone()),
+        ];
+        assert_eq!(switches(&right), 0);
+        // The tracks really trade the two people: each track is out of its gate.
+        let swapped = [
+            (frame(0.0, &[(10, [0.0, 0.0]), (11, [0.3, 0.0])]), t.clone()),
+            (frame(0.2, &[(10, [0.9, 0.0]), (11, [0.0, 0.0])]), vec![truth(1, [0.0, 0.0]), truth(2, [0.9, 0.0])]),
+        ];
+        assert_eq!(switches(&swapped), 2);
     }
 }

@@ -99,7 +99,7 @@ impl Perceiver {
             tf: TfBuffer::new(0.25, 10.0),
             // A 0.6 m gate: the robot sees queues and tables where people stand 0.5-0.7 m
             // apart; modest acceleration noise, as people in view mostly stand or stroll.
-            tracker: Tracker::new(0.6, 1.5).with_noise(0.08, 0.3),
+            tracker: Tracker::new(0.6, 1.5).with_noise(0.08, 0.3).with_recovery(1.5),
             window,
             pending: VecDeque::new(),
             counts: Counts::default(),
@@ -144,6 +144,7 @@ impl Perceiver {
             .iter()
             .filter_map(|k| person_3d(&model, &f.depth, k, self.window, &mut self.counts.depth_misses))
             .collect();
+        let seen = one_per_body(seen);
         let dets =
             seen.iter().map(|s| Detection { pos_m: s.est.pos_m, score: s.est.conf, data: s.est.clone() }).collect();
         let people: Vec<Person> = self
@@ -155,6 +156,26 @@ impl Perceiver {
         self.counts.people_out += people.len() as u64;
         Output { stamp_s: f.stamp_s, map_from_camera, seen, people }
     }
+}
+
+/// Two people's bodies cannot stand closer than this, centre to centre (a torso is about
+/// 0.25 m deep; people in the tightest queues stand 0.35 m apart).
+pub const ONE_BODY_M: f64 = 0.25;
+
+/// One detection per body: a person mostly hidden behind another has the nearer one's
+/// depth under their keypoints and lands on them; of detections closer than
+/// [`ONE_BODY_M`] on the floor the most confident stays. Left in, the second would start
+/// a ghost track beside the real one, and the two trade the person between them.
+pub fn one_per_body(mut seen: Vec<Seen>) -> Vec<Seen> {
+    seen.sort_by(|a, b| b.est.conf.total_cmp(&a.est.conf));
+    let mut kept: Vec<Seen> = Vec::with_capacity(seen.len());
+    for s in seen {
+        let p = s.est.pos_m;
+        if kept.iter().all(|k| (k.est.pos_m[0] - p[0]).hypot(k.est.pos_m[1] - p[1]) >= ONE_BODY_M) {
+            kept.push(s);
+        }
+    }
+    kept
 }
 
 /// One person's keypoints + the depth image to a map-frame person, or None without a
@@ -225,4 +246,32 @@ pub fn person_3d(
         est.facing_conf = 0.9 * c;
     }
     Some(Seen { est, neck_map })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn seen(x: f64, y: f64, conf: f64) -> Seen {
+        let est = Estimate {
+            pos_m: [x, y],
+            facing_rad: 0.0,
+            facing_conf: 0.0,
+            nose_height_m: None,
+            height_m: None,
+            shoulder_m: None,
+            hip_m: None,
+            conf,
+        };
+        Seen { est, neck_map: None }
+    }
+
+    #[test]
+    fn one_detection_per_body_the_most_confident() {
+        // A hidden person's keypoints landed on the one in front (0.05 m apart); a
+        // neighbour 0.4 m away is a body of their own.
+        let kept = one_per_body(vec![seen(1.0, 1.0, 0.6), seen(1.05, 1.0, 0.8), seen(1.0, 1.4, 0.7)]);
+        let at: Vec<([f64; 2], f64)> = kept.iter().map(|s| (s.est.pos_m, s.est.conf)).collect();
+        assert_eq!(at, vec![([1.05, 1.0], 0.8), ([1.0, 1.4], 0.7)]);
+    }
 }

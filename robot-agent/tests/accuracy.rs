@@ -10,7 +10,9 @@ fn site_dir() -> PathBuf {
 }
 
 const WARMUP_S: f64 = 600.0;
-const SECONDS: f64 = 30.0;
+/// Long enough to judge a rate under 1 per 100: about 650 person-frames, where one
+/// switch is 0.15 per 100 (30 s have 84, where one is 1.2).
+const SECONDS: f64 = 120.0;
 const RECORD_S: f64 = 8.0;
 const SEED: u64 = 7;
 
@@ -20,13 +22,12 @@ fn short_scenario_meets_the_goals_live_and_from_its_recording() {
     let live =
         eval_sim(&site_dir(), None, WARMUP_S, SECONDS, Some(SEED), scenario.clone(), Window::Median).expect("eval");
     println!("live:\n{live}");
-    assert!(live.person_frames >= 60, "too few people in view to judge: {live:?}");
+    assert!(live.person_frames >= 400, "too few people in view to judge: {live:?}");
     // The goal: median under 0.15 m.
     assert!(live.median_error_m < 0.15, "{live:?}");
     assert!(live.median_neck_3d_error_m < 0.15, "{live:?}");
-    // The goal is under 1 per 100; this scenario (queues and tables, people 0.5 m
-    // apart) sees 1.2, and 120 s 1.7-2.3, so this only guards against regressions.
-    assert!(live.id_switches_per_100 < 3.0, "{live:?}");
+    // The goal: under 1 per 100 (queues and tables, people 0.35-0.6 m apart).
+    assert!(live.id_switches_per_100 < 1.0, "{live:?}");
     assert!(live.recall > 0.75 && live.precision > 0.9, "{live:?}");
     assert_eq!(live.stale_transforms, 1, "only the last frame waits for a transform that never comes");
 
