@@ -8,11 +8,11 @@ pub mod draw;
 pub mod locate;
 pub mod mask;
 pub mod overlay;
-pub mod pose;
 pub mod posture;
 pub mod tools;
 pub mod video;
-pub mod yolo;
+/// The pose models live in the shared `perception` crate (the robot runs them too).
+pub use perception::{pose, yolo};
 
 use std::collections::HashMap;
 use std::future::Future;

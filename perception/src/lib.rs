@@ -1,11 +1,16 @@
 //! Perception shared by `edge-camera` and `robot-agent`: COCO-17 keypoint conventions,
-//! body geometry (facing from the shoulder line, posture), and a map-frame tracker.
+//! body geometry (facing from the shoulder line, posture), a map-frame tracker, and (with
+//! the `pose` feature) the pose models through ONNX Runtime.
 
 pub mod assign;
 pub mod body;
 pub mod estimate;
 pub mod groups;
+#[cfg(feature = "pose")]
+pub mod pose;
 pub mod track;
+#[cfg(feature = "pose")]
+pub mod yolo;
 
 /// COCO-17 keypoint indices.
 pub mod coco {

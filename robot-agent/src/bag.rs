@@ -39,6 +39,94 @@ const SIM_TRUTH_SCHEMA: &str = "proxemap.SimTruth";
 pub enum Keypoints {
     /// The simulator's keypoint side channel (`/sim/keypoints`); only sim recordings have it.
     Sim,
+    /// The pose model (MoveNet MultiPose by default, as the cameras run it) on the
+    /// recording's colour frames, at [`POSE_INPUT`]; the depth must be registered to the
+    /// colour camera (the same size, as RealSense's aligned depth is).
+    Pose,
+}
+
+impl Keypoints {
+    pub fn label(self) -> &'static str {
+        match self {
+            Keypoints::Sim => "sim (recorded side channel)",
+            Keypoints::Pose => "pose model on the colour frames",
+        }
+    }
+}
+
+/// The perceiver for keypoints from `k`: the pose model's people start tracks from the
+/// score the cameras use for it (0.35; weak ones down to 0.15 continue tracks).
+pub fn perceiver(window: Window, k: Keypoints) -> crate::rgbd::Perceiver {
+    let p = crate::rgbd::Perceiver::new(window);
+    match k {
+        Keypoints::Sim => p,
+        Keypoints::Pose => p.with_scores(0.35, 0.15),
+    }
+}
+
+/// How the pose model cuts a colour frame: one whole-frame run 512 px wide (the input the
+/// cameras' bench found best for people 2-6 m away).
+pub const POSE_INPUT: &str = "full=512";
+
+/// Where a recording's keypoints come from, as `read` runs it.
+enum KeypointSource {
+    Sim,
+    Pose(Box<perception::pose::PoseModel>, perception::pose::PoseConfig),
+}
+
+impl KeypointSource {
+    fn open(k: Keypoints) -> anyhow::Result<KeypointSource> {
+        Ok(match k {
+            Keypoints::Sim => KeypointSource::Sim,
+            Keypoints::Pose => {
+                let model = perception::pose::PoseModel::from_env(2).context("--keypoints pose")?;
+                let cfg = perception::pose::PoseConfig::parse(POSE_INPUT).map_err(anyhow::Error::msg)?;
+                KeypointSource::Pose(Box::new(model), cfg)
+            }
+        })
+    }
+
+    /// The topic that gives a frame its keypoints.
+    fn topic(&self) -> &'static str {
+        match self {
+            KeypointSource::Sim => SIM_KEYPOINTS,
+            KeypointSource::Pose(..) => COLOR,
+        }
+    }
+}
+
+/// An rgb8 (or bgr8) `foxglove.RawImage` as packed RGB.
+fn parse_color(v: &Value) -> Result<Colour, String> {
+    let width = v.get("width").and_then(Value::as_u64).ok_or("no width")? as u32;
+    let height = v.get("height").and_then(Value::as_u64).ok_or("no height")? as u32;
+    let enc = v.get("encoding").and_then(Value::as_str).ok_or("no encoding")?;
+    let step = v.get("step").and_then(Value::as_u64).ok_or("no step")? as usize;
+    let data = base64_decode(v.get("data").and_then(Value::as_str).ok_or("no data")?).ok_or("data not base64")?;
+    let bgr = match enc {
+        "rgb8" => false,
+        "bgr8" => true,
+        other => return Err(format!("colour encoding {other} (want rgb8 or bgr8)")),
+    };
+    let row = width as usize * 3;
+    if step < row || data.len() < step * height as usize || width == 0 || height == 0 {
+        return Err(format!("{} bytes for {width}x{height} step {step}", data.len()));
+    }
+    let mut rgb = Vec::with_capacity(row * height as usize);
+    for j in 0..height as usize {
+        let r = &data[j * step..j * step + row];
+        if bgr {
+            rgb.extend(r.chunks_exact(3).flat_map(|c| [c[2], c[1], c[0]]));
+        } else {
+            rgb.extend_from_slice(r);
+        }
+    }
+    Ok(Colour { width, height, rgb })
+}
+
+struct Colour {
+    width: u32,
+    height: u32,
+    rgb: Vec<u8>,
 }
 
 /// The depth image's encoding in a recording.
@@ -83,14 +171,16 @@ fn proxemap_schema(name: &str) -> Value {
     }
 }
 
-struct Writer {
+/// An MCAP file of the robot's channels (JSON messages, Foxglove schemas): what
+/// `record-sim` writes and `--source mcap` reads.
+pub struct Writer {
     w: mcap::Writer<BufWriter<File>>,
     channels: HashMap<&'static str, u16>,
     seq: u32,
 }
 
 impl Writer {
-    fn create(path: &Path) -> anyhow::Result<Writer> {
+    pub fn create(path: &Path) -> anyhow::Result<Writer> {
         let f = File::create(path).with_context(|| format!("creating {}", path.display()))?;
         let w = mcap::WriteOptions::new()
             .compression(None)
@@ -114,6 +204,48 @@ impl Writer {
             out.channels.insert(topic, cid);
         }
         Ok(out)
+    }
+
+    /// A `foxglove.FrameTransform` on `/tf` (or `/tf_static`).
+    pub fn transform(
+        &mut self,
+        topic: &'static str,
+        t_ns: u64,
+        parent: &str,
+        child: &str,
+        m: &Isometry3<f64>,
+    ) -> anyhow::Result<()> {
+        self.put(topic, t_ns, &transform_json(t_ns, parent, child, m))
+    }
+
+    /// A `foxglove.RawImage` (`rgb8`, `16UC1`, `32FC1`) of rows `step` bytes apart.
+    pub fn image(
+        &mut self,
+        topic: &'static str,
+        t_ns: u64,
+        (width, height): (u32, u32),
+        encoding: &str,
+        step: u32,
+        data: &[u8],
+    ) -> anyhow::Result<()> {
+        let v = json!({"timestamp": stamp(t_ns), "frame_id": CAMERA, "width": width, "height": height,
+                       "encoding": encoding, "step": step, "data": base64(data)});
+        self.put(topic, t_ns, &v)
+    }
+
+    /// The pinhole `foxglove.CameraCalibration` of `i` on `/camera/calibration`.
+    pub fn calibration(&mut self, t_ns: u64, i: &Intrinsics) -> anyhow::Result<()> {
+        let v = json!({"timestamp": stamp(t_ns), "frame_id": CAMERA, "width": i.width, "height": i.height,
+                       "distortion_model": "plumb_bob", "D": [0.0, 0.0, 0.0, 0.0, 0.0],
+                       "K": [i.fx, 0.0, i.cx, 0.0, i.fy, i.cy, 0.0, 0.0, 1.0],
+                       "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+                       "P": [i.fx, 0.0, i.cx, 0.0, 0.0, i.fy, i.cy, 0.0, 0.0, 0.0, 1.0, 0.0]});
+        self.put(CALIBRATION, t_ns, &v)
+    }
+
+    pub fn finish(mut self) -> anyhow::Result<()> {
+        self.w.finish()?;
+        Ok(())
     }
 
     fn put(&mut self, topic: &'static str, t_ns: u64, v: &Value) -> anyhow::Result<()> {
@@ -158,14 +290,14 @@ pub fn record_sim(
     let mut rig = SimRig::new(&site, &rc, scenario, seed, warmup_s)?;
     let mut w = Writer::create(out)?;
     let t0 = ns(rig.t);
-    w.put(TF_STATIC, t0, &transform_json(t0, BASE, CAMERA, &rig.base_from_camera()))?;
+    w.transform(TF_STATIC, t0, BASE, CAMERA, &rig.base_from_camera())?;
     let mut rec = Recorded { frames: 0, transforms: 0, bytes: 0 };
     while rig.t < warmup_s + seconds {
         let (_, events) = rig.step(|| {});
         for ev in events {
             match ev {
                 SimEvent::Tf(t, m) => {
-                    w.put(TF, ns(t), &transform_json(ns(t), MAP, BASE, &m))?;
+                    w.transform(TF, ns(t), MAP, BASE, &m)?;
                     rec.transforms += 1;
                 }
                 SimEvent::Frame(f) => {
@@ -187,21 +319,10 @@ pub fn record_sim(
                                 .collect(),
                         ),
                     };
-                    let image = |enc: &str, step: u32, data: &[u8]| {
-                        json!({"timestamp": stamp(t), "frame_id": CAMERA, "width": i.width, "height": i.height,
-                               "encoding": enc, "step": step, "data": base64(data)})
-                    };
-                    w.put(DEPTH, t, &image(enc, step, &bytes))?;
-                    w.put(COLOR, t, &image("rgb8", i.width * 3, &f.image.rgb))?;
-                    w.put(
-                        CALIBRATION,
-                        t,
-                        &json!({"timestamp": stamp(t), "frame_id": CAMERA, "width": i.width, "height": i.height,
-                                "distortion_model": "plumb_bob", "D": [0.0, 0.0, 0.0, 0.0, 0.0],
-                                "K": [i.fx, 0.0, i.cx, 0.0, i.fy, i.cy, 0.0, 0.0, 1.0],
-                                "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-                                "P": [i.fx, 0.0, i.cx, 0.0, 0.0, i.fy, i.cy, 0.0, 0.0, 0.0, 1.0, 0.0]}),
-                    )?;
+                    let size = (i.width, i.height);
+                    w.image(DEPTH, t, size, enc, step, &bytes)?;
+                    w.image(COLOR, t, size, "rgb8", i.width * 3, &f.image.rgb)?;
+                    w.calibration(t, &i)?;
                     let people: Vec<Value> = f
                         .keypoint_ids
                         .iter()
@@ -220,7 +341,7 @@ pub fn record_sim(
             }
         }
     }
-    w.w.finish()?;
+    w.finish()?;
     rec.bytes = std::fs::metadata(out).map(|m| m.len()).unwrap_or(0);
     Ok(rec)
 }
@@ -248,6 +369,7 @@ struct Partial {
     depth: Option<DepthImage>,
     intrinsics: Option<Intrinsics>,
     keypoints: Option<Vec<[[f32; 3]; 17]>>,
+    colour: Option<Colour>,
 }
 
 fn time_of(v: &Value) -> Option<u64> {
@@ -353,18 +475,20 @@ fn parse_truth(v: &Value) -> Option<Vec<Truth>> {
 }
 
 /// Reads `path` and calls `f` with (log time ns, event) in log-time order. Bad messages
-/// are counted in `bad` and skipped with a warning; a file that is no MCAP is an error.
+/// are counted in `bad` and skipped with a warning; a file that is no MCAP is an error, and
+/// so is `--keypoints pose` without a pose model.
 pub fn read(
     path: &Path,
     keypoints: Keypoints,
     bad: &mut u64,
     mut f: impl FnMut(u64, BagEvent) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
-    let Keypoints::Sim = keypoints;
+    let mut source = KeypointSource::open(keypoints)?;
     let buf = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     let stream = mcap::MessageStream::new(&buf).with_context(|| format!("{} is not an MCAP file", path.display()))?;
     let mut partial: BTreeMap<u64, Partial> = BTreeMap::new();
     let mut warned = false;
+    let kp_topic = source.topic();
     for msg in stream {
         let msg = msg.with_context(|| format!("reading {}", path.display()))?;
         let topic = msg.channel.topic.as_str();
@@ -375,6 +499,9 @@ pub fn read(
                 warned = true;
             }
         };
+        if topic == COLOR && kp_topic != COLOR {
+            continue;
+        }
         let v: Value = match serde_json::from_slice(&msg.data) {
             Ok(v) => v,
             Err(e) => {
@@ -383,9 +510,7 @@ pub fn read(
             }
         };
         let Some(t_ns) = time_of(&v) else {
-            if topic != COLOR {
-                refuse("no timestamp".into());
-            }
+            refuse("no timestamp".into());
             continue;
         };
         let t_s = t_ns as f64 / 1e9;
@@ -401,7 +526,10 @@ pub fn read(
                 Some(people) => f(msg.log_time, BagEvent::Truth { t_s, people })?,
                 None => refuse("bad truth".into()),
             },
-            DEPTH | CALIBRATION | SIM_KEYPOINTS => {
+            DEPTH | CALIBRATION | SIM_KEYPOINTS | COLOR => {
+                if topic == SIM_KEYPOINTS && kp_topic != SIM_KEYPOINTS {
+                    continue;
+                }
                 let p = partial.entry(t_ns).or_default();
                 match topic {
                     DEPTH => match parse_depth(&v) {
@@ -412,20 +540,43 @@ pub fn read(
                         Some(c) => p.intrinsics = Some(c),
                         None => refuse("bad calibration".into()),
                     },
+                    COLOR => match parse_color(&v) {
+                        Ok(c) => p.colour = Some(c),
+                        Err(why) => refuse(why),
+                    },
                     _ => match parse_keypoints(&v) {
                         Some(k) => p.keypoints = Some(k),
                         None => refuse("bad keypoints".into()),
                     },
                 }
-                if p.depth.is_some() && p.intrinsics.is_some() && p.keypoints.is_some() {
-                    let Some(p) = partial.remove(&t_ns) else { continue };
-                    let (Some(depth), Some(intrinsics), Some(keypoints)) = (p.depth, p.intrinsics, p.keypoints) else {
-                        continue;
+                let whole = p.depth.is_some()
+                    && p.intrinsics.is_some()
+                    && match source {
+                        KeypointSource::Sim => p.keypoints.is_some(),
+                        KeypointSource::Pose(..) => p.colour.is_some(),
                     };
+                if whole {
+                    let Some(p) = partial.remove(&t_ns) else { continue };
+                    let (Some(depth), Some(intrinsics)) = (p.depth, p.intrinsics) else { continue };
                     if (depth.width, depth.height) != (intrinsics.width, intrinsics.height) {
                         refuse("depth and calibration sizes differ".into());
                         continue;
                     }
+                    let keypoints = match (&mut source, p.keypoints, p.colour) {
+                        (KeypointSource::Sim, Some(k), _) => k,
+                        (KeypointSource::Pose(model, cfg), _, Some(c)) => {
+                            if (c.width, c.height) != (depth.width, depth.height) {
+                                refuse(format!(
+                                    "colour {}x{} and depth {}x{} differ: the depth must be registered to the colour camera",
+                                    c.width, c.height, depth.width, depth.height
+                                ));
+                                continue;
+                            }
+                            let found = model.detect(&c.rgb, c.width, c.height, cfg).context("pose model")?;
+                            found.into_iter().map(|d| d.keypoints).collect()
+                        }
+                        _ => continue,
+                    };
                     f(msg.log_time, BagEvent::Frame(Frame { stamp_s: t_s, intrinsics, depth, keypoints }))?;
                 }
                 // Parts of frames that never completed, long past, are given up.
@@ -447,7 +598,7 @@ pub fn eval_mcap(
     window: Window,
     range_m: f64,
 ) -> anyhow::Result<crate::eval::Figures> {
-    let mut perceiver = crate::rgbd::Perceiver::new(window);
+    let mut perceiver = perceiver(window, keypoints);
     let mut scorer = crate::eval::Scorer::new(range_m);
     let mut truths: BTreeMap<u64, Vec<Truth>> = BTreeMap::new();
     let mut intr: BTreeMap<u64, Intrinsics> = BTreeMap::new();
@@ -483,7 +634,7 @@ pub fn eval_mcap(
     anyhow::ensure!(first.is_some(), "{}: no complete RGB-D frame", path.display());
     let seconds = last - first.unwrap_or(last);
     let name = format!("{window:?}").to_lowercase();
-    let mut fig = scorer.figures(seconds, "sim (recorded side channel)", &name, perceiver.counts);
+    let mut fig = scorer.figures(seconds, keypoints.label(), &name, perceiver.counts);
     fig.depth_misses = perceiver.counts.depth_misses;
     if bad > 0 {
         tracing::warn!(bad, "Bad messages skipped");
@@ -510,7 +661,7 @@ pub async fn play(
         });
         (r, bad)
     });
-    let mut perceiver = crate::rgbd::Perceiver::new(window);
+    let mut perceiver = perceiver(window, keypoints);
     let start = tokio::time::Instant::now();
     let mut first_log: Option<u64> = None;
     let shift_s = out.sim_now_s();

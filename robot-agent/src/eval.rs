@@ -214,20 +214,31 @@ impl std::fmt::Display for Figures {
                 self.range_m
             );
         }
-        writeln!(
-            f,
-            "  position error (map, floor): median {:.3} m (goal < 0.15), p90 {:.3} m; 3D neck median {:.3} m",
-            self.median_error_m, self.p90_error_m, self.median_neck_3d_error_m
-        )?;
+        if self.matched == 0 {
+            writeln!(f, "  position error: no one tracked was matched to the truth (recall 0)")?;
+        } else {
+            let neck = if self.median_neck_3d_error_m.is_nan() {
+                "no neck seen".to_string()
+            } else {
+                format!("{:.3} m", self.median_neck_3d_error_m)
+            };
+            writeln!(
+                f,
+                "  position error (map, floor): median {:.3} m (goal < 0.15), p90 {:.3} m; 3D neck median {neck}",
+                self.median_error_m, self.p90_error_m
+            )?;
+        }
         writeln!(
             f,
             "  id switches: {} in {} person-frames = {:.2} per 100 (goal < 1)",
             self.id_switches, self.person_frames, self.id_switches_per_100
         )?;
+        let precision =
+            if self.precision.is_nan() { "none output".to_string() } else { format!("{:.3}", self.precision) };
         write!(
             f,
-            "  recall {:.3}, precision {:.3}; depth misses {}, stale transforms {}",
-            self.recall, self.precision, self.depth_misses, self.stale_transforms
+            "  recall {:.3}, precision {}; depth misses {}, stale transforms {}",
+            self.recall, precision, self.depth_misses, self.stale_transforms
         )
     }
 }

@@ -32,7 +32,8 @@ struct RunArgs {
     /// `--source mcap`: times recorded speed; 0 plays as fast as it goes.
     #[arg(long, default_value_t = 1.0)]
     speed: f64,
-    /// `--source mcap`: where colour keypoints come from (`sim`: the recording's side channel).
+    /// `--source mcap`: where colour keypoints come from (`sim`: the recording's side
+    /// channel; `pose`: the pose model on its colour frames).
     #[arg(long, value_enum)]
     keypoints: Option<bag::Keypoints>,
     /// How the 10x10 depth window becomes one depth.

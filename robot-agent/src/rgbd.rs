@@ -106,6 +106,13 @@ impl Perceiver {
         }
     }
 
+    /// Tracker thresholds for a detector's keypoint scores (see `Tracker::with_scores`):
+    /// MoveNet scores real people lower than the simulator's keypoints are.
+    pub fn with_scores(mut self, high: f64, low: f64) -> Perceiver {
+        self.tracker = self.tracker.with_scores(high, low);
+        self
+    }
+
     pub fn push(&mut self, frame: Frame) {
         self.counts.frames_in += 1;
         self.pending.push_back(frame);

@@ -42,7 +42,7 @@ pub enum PoseError {
     Frame(usize, u32, u32),
 }
 
-pub(crate) fn ort_err(e: impl std::fmt::Display) -> PoseError {
+pub fn ort_err(e: impl std::fmt::Display) -> PoseError {
     PoseError::Ort(e.to_string())
 }
 
@@ -114,7 +114,7 @@ pub fn default_paths() -> (PathBuf, PathBuf) {
 
 static ENV: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
 
-pub(crate) fn environment(lib: &Path) -> Result<&'static ort::environment::Environment, PoseError> {
+pub fn environment(lib: &Path) -> Result<&'static ort::environment::Environment, PoseError> {
     ENV.get_or_init(|| {
         ort::init_from(lib).map_err(|e| e.to_string())?.with_name("proxemap").build().map_err(|e| e.to_string())
     })
@@ -124,7 +124,7 @@ pub(crate) fn environment(lib: &Path) -> Result<&'static ort::environment::Envir
 
 /// An ONNX Runtime session of `model` on `threads` intra-op threads, with the runtime
 /// library at `lib` (the pose models and the mask classifier alike).
-pub(crate) fn open_session(model: &Path, lib: &Path, threads: usize) -> Result<Session, PoseError> {
+pub fn open_session(model: &Path, lib: &Path, threads: usize) -> Result<Session, PoseError> {
     if !model.is_file() {
         return Err(PoseError::NoModel(model.to_path_buf()));
     }
@@ -264,7 +264,7 @@ fn views(w: u32, h: u32, cfg: &PoseConfig) -> Vec<View> {
 }
 
 /// Bilinear resize of a crop of an RGB frame to (ow, oh).
-pub(crate) fn resize(rgb: &[u8], w: u32, h: u32, crop: [f32; 4], ow: u32, oh: u32) -> Vec<u8> {
+pub fn resize(rgb: &[u8], w: u32, h: u32, crop: [f32; 4], ow: u32, oh: u32) -> Vec<u8> {
     let (w, h) = (w as usize, h as usize);
     let sx = (crop[2] - crop[0]) / ow as f32;
     let sy = (crop[3] - crop[1]) / oh as f32;
@@ -308,7 +308,7 @@ fn decode(out: &[f32], crop: [f32; 4], min_score: f32) -> Vec<Detected> {
         .collect()
 }
 
-pub(crate) fn iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
+pub fn iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
     let iw = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
     let ih = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
     let inter = iw * ih;
