@@ -155,7 +155,7 @@ async fn run_sim(
         let (caught_up, skipped) = config.clock.catch_up(rig.t, sim::SUB_S);
         if caught_up > rig.t + sim::SUB_S / 2.0 {
             health.dropped(skipped);
-            rig.t = caught_up;
+            rig.skip_to(caught_up);
         }
     }
 }

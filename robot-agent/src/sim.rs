@@ -81,6 +81,17 @@ impl SimRig {
         Intrinsics { width: m.width, height: m.height, fx: m.fx, fy: m.fy, cx: m.cx, cy: m.cy }
     }
 
+    /// Jumps ahead to the tick at or after `t_s` (a robot fallen behind its clock catches
+    /// up instead of drifting); the base stands where it was, the crowd moves on at the
+    /// next frame. Never moves back.
+    pub fn skip_to(&mut self, t_s: f64) {
+        let tick = (t_s / SUB_S).ceil() as u64;
+        if tick > self.tick {
+            self.tick = tick;
+            self.t = tick as f64 * SUB_S;
+        }
+    }
+
     /// One tick: drives the base; returns the distance driven and what the robot emits.
     pub fn step(&mut self, unreachable: impl FnMut()) -> (f64, Vec<SimEvent>) {
         let odo = self.patrol.step(SUB_S, unreachable);
@@ -131,6 +142,25 @@ pub fn planar(x: f64, y: f64, yaw: f64) -> Isometry3<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn skipping_ahead_moves_the_stamps_of_what_follows() {
+        let site = site::Site::load(concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/sites/foodcourt")).expect("site");
+        let rc = site.config.robots[0].clone();
+        let mut rig = SimRig::new(&site, &rc, crowd_sim::Scenario::Crowd, 7, 10.0).expect("rig");
+        rig.step(|| {});
+        rig.skip_to(25.0);
+        rig.skip_to(20.0);
+        let (_, events) = rig.step(|| {});
+        let stamps: Vec<f64> = events
+            .iter()
+            .map(|e| match e {
+                SimEvent::Tf(t, _) => *t,
+                SimEvent::Frame(f) => f.frame.stamp_s,
+            })
+            .collect();
+        assert!(!stamps.is_empty() && stamps.iter().all(|t| (t - (25.0 + SUB_S)).abs() < 1e-9), "{stamps:?}");
+    }
 
     #[test]
     fn the_chain_map_base_camera_is_the_site_camera_pose() {
