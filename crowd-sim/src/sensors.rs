@@ -3,7 +3,7 @@
 
 use nalgebra::{Isometry3, Point3};
 use rand_chacha::ChaCha8Rng;
-use site::CameraModel;
+use site::{CameraModel, Intrinsics};
 
 use rand::SeedableRng;
 
@@ -84,12 +84,7 @@ impl VirtualCamera {
 
 /// A moving RGB-D camera (a robot's head); its pose is given per observation.
 pub struct VirtualRgbd {
-    width: u32,
-    height: u32,
-    fx: f64,
-    fy: f64,
-    cx: f64,
-    cy: f64,
+    pub intrinsics: Intrinsics,
     noise_depth_m: f64,
     range_m: f64,
     noise_px: f64,
@@ -101,25 +96,9 @@ pub struct VirtualRgbd {
 
 impl VirtualRgbd {
     /// Pinhole intrinsics, depth noise (standard deviation) and the depth range.
-    #[allow(clippy::too_many_arguments)] // The intrinsics are the sensor; a struct would only rename them.
-    pub fn new(
-        width: u32,
-        height: u32,
-        fx: f64,
-        fy: f64,
-        cx: f64,
-        cy: f64,
-        noise_depth_m: f64,
-        range_m: f64,
-        seed: u64,
-    ) -> VirtualRgbd {
+    pub fn new(intrinsics: Intrinsics, noise_depth_m: f64, range_m: f64, seed: u64) -> VirtualRgbd {
         VirtualRgbd {
-            width,
-            height,
-            fx,
-            fy,
-            cx,
-            cy,
+            intrinsics,
             noise_depth_m,
             range_m,
             noise_px: DEFAULT_RGBD_NOISE_PX,
@@ -155,15 +134,7 @@ impl VirtualRgbd {
 
     /// The camera model at pose `map_from_camera` (OpenCV axes, as `site::camera_pose`).
     pub fn model_at(&self, map_from_camera: &Isometry3<f64>) -> CameraModel {
-        CameraModel {
-            width: self.width,
-            height: self.height,
-            fx: self.fx,
-            fy: self.fy,
-            cx: self.cx,
-            cy: self.cy,
-            map_from_camera: *map_from_camera,
-        }
+        self.intrinsics.model(*map_from_camera)
     }
 
     /// The people seen from `map_from_camera` now, in id order. Map obstacles do not
@@ -284,6 +255,8 @@ mod tests {
     use crate::skeleton::ANKLE_Z_M;
     use crate::tests::{foodcourt, scripted};
     use site::CameraConfig;
+
+    const VGA: Intrinsics = Intrinsics { width: 640, height: 480, fx: 525.0, fy: 525.0, cx: 320.0, cy: 240.0 };
 
     const L_ANKLE: usize = 15;
     const R_ANKLE: usize = 16;
@@ -426,8 +399,7 @@ mod tests {
         };
         let pose = CameraModel::from_config(&head).map_from_camera;
         let world = scripted(&site, &[&[[7.5, 4.0]], &[[7.5, 7.0]]], 1.0, false);
-        let mut rgbd =
-            VirtualRgbd::new(640, 480, 525.0, 525.0, 320.0, 240.0, 0.0, 4.0, 9).with_noise_px(0.0).with_dropout(0.0);
+        let mut rgbd = VirtualRgbd::new(VGA, 0.0, 4.0, 9).with_noise_px(0.0).with_dropout(0.0);
         let seen = rgbd.observe(&world, &pose);
         assert_eq!(seen.len(), 1, "the person 5.8 m away is beyond range");
         let o = &seen[0];
@@ -449,7 +421,7 @@ mod tests {
         // From 1 m high at 2.8 m, a 58 degree field of view sees about 1.8 m: feet and
         // head are at the edges, so most but perhaps not all joints are in the image.
         assert!(seen_joints >= 12, "{seen_joints}");
-        let mut noisy = VirtualRgbd::new(640, 480, 525.0, 525.0, 320.0, 240.0, 0.05, 4.0, 9);
+        let mut noisy = VirtualRgbd::new(VGA, 0.05, 4.0, 9);
         let depths: Vec<f64> = (0..100)
             .flat_map(|_| noisy.observe(&world, &pose))
             .filter(|o| o.keypoints[11][2] > 0.0)

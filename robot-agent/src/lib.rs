@@ -360,17 +360,15 @@ pub fn eval_sim(
 /// The robot's simulated head camera: its intrinsics follow from the site's field of view.
 pub fn head_camera(rc: &site::RobotConfig, seed: u64) -> VirtualRgbd {
     let fx = f64::from(CAM_W) / 2.0 / (rc.hfov_rad / 2.0).tan();
-    VirtualRgbd::new(
-        CAM_W,
-        CAM_H,
+    let intrinsics = site::Intrinsics {
+        width: CAM_W,
+        height: CAM_H,
         fx,
-        fx,
-        f64::from(CAM_W) / 2.0,
-        f64::from(CAM_H) / 2.0,
-        0.02,
-        rc.range_m,
-        seed ^ 0x5eed_0b07,
-    )
+        fy: fx,
+        cx: f64::from(CAM_W) / 2.0,
+        cy: f64::from(CAM_H) / 2.0,
+    };
+    VirtualRgbd::new(intrinsics, 0.02, rc.range_m, seed ^ 0x5eed_0b07)
 }
 
 /// A robot on patrol: the zig-zag waypoints, the path to the next one, and the base.

@@ -24,29 +24,7 @@ pub const NECK_BEHIND_SURFACE_M: f64 = 0.10;
 pub const CONSISTENT_M: f64 = 0.3;
 
 /// Pinhole intrinsics of the (depth-aligned) colour camera.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Intrinsics {
-    pub width: u32,
-    pub height: u32,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-}
-
-impl Intrinsics {
-    pub fn model(&self, map_from_camera: Isometry3<f64>) -> CameraModel {
-        CameraModel {
-            width: self.width,
-            height: self.height,
-            fx: self.fx,
-            fy: self.fy,
-            cx: self.cx,
-            cy: self.cy,
-            map_from_camera,
-        }
-    }
-}
+pub use site::Intrinsics;
 
 /// One aligned colour + depth frame with its people's keypoints ((u, v, score) each).
 #[derive(Debug, Clone)]

@@ -77,8 +77,7 @@ impl SimRig {
     }
 
     pub fn intrinsics(&self) -> Intrinsics {
-        let m = self.eye.model_at(&Isometry3::identity());
-        Intrinsics { width: m.width, height: m.height, fx: m.fx, fy: m.fy, cx: m.cx, cy: m.cy }
+        self.eye.intrinsics
     }
 
     /// Jumps ahead to the tick at or after `t_s` (a robot fallen behind its clock catches

@@ -4,6 +4,32 @@ use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaterni
 
 use crate::CameraConfig;
 
+/// Pinhole intrinsics (pixels).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Intrinsics {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+}
+
+impl Intrinsics {
+    /// The camera with these intrinsics placed at `map_from_camera`.
+    pub fn model(&self, map_from_camera: Isometry3<f64>) -> CameraModel {
+        CameraModel {
+            width: self.width,
+            height: self.height,
+            fx: self.fx,
+            fy: self.fy,
+            cx: self.cx,
+            cy: self.cy,
+            map_from_camera,
+        }
+    }
+}
+
 /// Intrinsics plus the camera's pose in the map frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CameraModel {

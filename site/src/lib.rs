@@ -8,7 +8,7 @@ mod config;
 mod grid;
 mod map;
 
-pub use camera::{camera_pose, CameraModel};
+pub use camera::{camera_pose, CameraModel, Intrinsics};
 pub use config::*;
 pub use grid::GridGeometry;
 pub use map::{Occupancy, OccupancyMap};
