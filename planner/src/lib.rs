@@ -20,6 +20,7 @@ mod compare;
 mod dose;
 mod floor;
 mod heat;
+mod improve;
 mod lanes;
 mod order;
 mod plans;

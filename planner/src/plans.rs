@@ -5,6 +5,7 @@
 use crate::dose::DoseModel;
 use crate::floor::{Floor, RouteStats};
 use crate::heat::demand;
+use crate::improve::{improve, Joins};
 use crate::lanes::{areas, cover, ends, lanes, regions, Axis, Bounds, Lane, Visit};
 use crate::order::{order_greedy, order_regions};
 use crate::route::Scratch;
@@ -213,6 +214,28 @@ pub fn proxemap_variant(
         return Err(PlanError::HeatSize { got: need.len(), want: g.len() });
     }
     let c = g.resolution_m;
+    let (ls, regs) = variant_lanes(floor, need, variant);
+    let start = snapped(floor, start)?;
+    let order = match variant.order {
+        Order::Regions => order_regions(floor, &ls, &regs, model, start),
+        Order::Greedy => order_greedy(floor, &ls, model, start),
+    };
+    let label = format!("proxemap/{}", variant.label());
+    let step = |i: u32, j: u32| {
+        let need = need[g.index(i, j)];
+        let speed = model.crossing_speed_mps(need, c);
+        Step { dwell_s: if need > 0.0 { c / speed } else { 0.0 }, speed_mps: speed, spray: need > 0.0, ..blank() }
+    };
+    let chained = build(floor, model, start, &label, &ls, &order, step)?;
+    let mut joins = Joins::new(floor, model, &ls, start);
+    let better = improve(&mut joins, &order);
+    let improved = build(floor, model, start, &label, &ls, &better, step)?;
+    Ok(if improved.cost.time_s < chained.cost.time_s { improved } else { chained })
+}
+
+/// The lanes of `variant` over the cells `need` holds, and their boustrophedon regions.
+pub(crate) fn variant_lanes(floor: &Floor, need: &[f64], variant: Variant) -> (Vec<Lane>, Vec<Vec<usize>>) {
+    let g = *floor.grid();
     let needy = |i: u32, j: u32| floor.is_floor(i, j) && need[g.index(i, j)] > 0.0;
     let bridge = |i: u32, j: u32| floor.is_floor(i, j);
     let gap = variant.max_gap_cells;
@@ -243,17 +266,7 @@ pub fn proxemap_variant(
             add(y);
         }
     }
-    let start = snapped(floor, start)?;
-    let order = match variant.order {
-        Order::Regions => order_regions(floor, &ls, &regs, model, start),
-        Order::Greedy => order_greedy(floor, &ls, model, start),
-    };
-    let label = format!("proxemap/{}", variant.label());
-    build(floor, model, start, &label, &ls, &order, |i, j| {
-        let need = need[g.index(i, j)];
-        let speed = model.crossing_speed_mps(need, c);
-        Step { dwell_s: if need > 0.0 { c / speed } else { 0.0 }, speed_mps: speed, spray: need > 0.0, ..blank() }
-    })
+    (ls, regs)
 }
 
 /// The baseline zig-zag: lanes of every floor cell along rows, in boustrophedon regions.
