@@ -102,11 +102,11 @@ impl<'a> Joins<'a> {
                 pts.extend(path);
                 pts
             });
-            pts.map_or(f64::INFINITY, |pts| polyline_s(self.model, &pts, None, hb))
+            pts.map_or(f64::INFINITY, |pts| best_path(self.floor, self.model, pts, None, hb).1)
         } else {
             let (cell_a, _, ha) = self.end(from, true);
             match self.route(cell_a, cell_b) {
-                Some(pts) => polyline_s(self.model, &pts, Some(ha), hb),
+                Some(pts) => best_path(self.floor, self.model, pts, Some(ha), hb).1,
                 None => f64::INFINITY,
             }
         };
@@ -114,23 +114,11 @@ impl<'a> Joins<'a> {
         t
     }
 
-    /// The polyline from cell `a`'s centre to cell `b`'s along the floor.
+    /// The routed polyline from cell `a`'s centre to cell `b`'s (see [`routed`]).
     fn route(&mut self, a: usize, b: usize) -> Option<Vec<[f64; 2]>> {
         let (lo, hi) = (a.min(b), a.max(b));
-        let g = *self.floor.grid();
-        let w = g.width as usize;
-        let centre = |k: usize| g.centre((k % w) as u32, (k / w) as u32);
         if !self.routes.contains_key(&(lo, hi)) {
-            let (p, q) = (centre(lo), centre(hi));
-            let pts = if lo == hi {
-                Some(vec![p])
-            } else {
-                self.floor.route_with(&mut self.scratch, p, q, f64::INFINITY).map(|(path, _)| {
-                    let mut pts = vec![p];
-                    pts.extend(path);
-                    pts
-                })
-            };
+            let pts = routed(self.floor, &mut self.scratch, lo, hi);
             self.routes.insert((lo, hi), pts);
         }
         let mut pts = self.routes.get(&(lo, hi)).cloned().flatten()?;
@@ -186,6 +174,7 @@ impl<'a> Joins<'a> {
     }
 
     /// The estimated time of all joins of `tour`, from the start.
+    #[cfg(test)]
     pub(crate) fn tour_s(&mut self, tour: &[Visit]) -> f64 {
         let mut prev = START;
         let mut t = 0.0;
@@ -195,6 +184,60 @@ impl<'a> Joins<'a> {
         }
         t
     }
+}
+
+/// The route between the centres of cells `a` and `b` (grid indices) as a polyline, both
+/// ends included, always searched from the lower index, so that a join driven backwards
+/// takes the same path; `None` when they are not connected.
+pub(crate) fn routed(floor: &Floor, scratch: &mut Scratch, a: usize, b: usize) -> Option<Vec<[f64; 2]>> {
+    let g = floor.grid();
+    let w = g.width as usize;
+    let centre = |k: usize| g.centre((k % w) as u32, (k / w) as u32);
+    let (lo, hi) = (a.min(b), a.max(b));
+    let (p, q) = (centre(lo), centre(hi));
+    let mut pts = if lo == hi {
+        vec![p]
+    } else {
+        let (path, _) = floor.route_with(scratch, p, q, f64::INFINITY)?;
+        let mut pts = vec![p];
+        pts.extend(path);
+        pts
+    };
+    if a != lo {
+        pts.reverse();
+    }
+    Some(pts)
+}
+
+/// The path a join takes and its estimated seconds: the cheapest of `routed` (the
+/// shortest route, from its first point to its last) and the two rectilinear L paths
+/// between the same ends (along x then y, along y then x) whose legs are on the floor.
+/// Shortest is not fastest: a stop costs a second of ramps, so running on a few cells to
+/// turn once beats cutting across with two turns.
+pub(crate) fn best_path(
+    floor: &Floor,
+    model: &DoseModel,
+    routed: Vec<[f64; 2]>,
+    h0: Option<[f64; 2]>,
+    hb: [f64; 2],
+) -> (Vec<[f64; 2]>, f64) {
+    let t = polyline_s(model, &routed, h0, hb);
+    let (Some(&p), Some(&q)) = (routed.first(), routed.last()) else { return (routed, t) };
+    let mut best = (routed, t);
+    for corner in [[q[0], p[1]], [p[0], q[1]]] {
+        if dist(corner, p) < 1e-9 || dist(corner, q) < 1e-9 {
+            continue;
+        }
+        if !(floor.segment_clear(p, corner) && floor.segment_clear(corner, q)) {
+            continue;
+        }
+        let path = vec![p, corner, q];
+        let t = polyline_s(model, &path, h0, hb);
+        if t < best.1 - EPS_S {
+            best = (path, t);
+        }
+    }
+    best
 }
 
 /// Estimated seconds along the polyline `pts` from heading `h0` (`None`: at rest) into a
@@ -253,7 +296,8 @@ pub(crate) fn improve(joins: &mut Joins, tour: &[Visit]) -> Vec<Visit> {
     }
     let mut in_tour = vec![false; joins.lanes.len()];
     tour.iter().for_each(|v| in_tour[v.lane] = true);
-    let mut s = Search { t: tour.iter().map(|&v| node(v)).collect(), pos: Vec::new(), near: joins.nearest(NEAR, &in_tour) };
+    let mut s =
+        Search { t: tour.iter().map(|&v| node(v)).collect(), pos: Vec::new(), near: joins.nearest(NEAR, &in_tour) };
     s.reindex(joins.lanes.len());
     for _ in 0..MAX_PASSES {
         let mut gained = false;
@@ -276,7 +320,7 @@ pub(crate) fn improve(joins: &mut Joins, tour: &[Visit]) -> Vec<Visit> {
 }
 
 /// Lane starts tried after each lane end in `improve`.
-const NEAR: usize = 10;
+const NEAR: usize = 20;
 
 struct Search {
     /// The tour.
@@ -445,7 +489,7 @@ mod tests {
         let m = model();
         let (e, n, w) = ([1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]);
         let tri = 2.0 * (0.1f64).sqrt(); // 0.1 m from rest to rest at 1 m/s^2
-        // (polyline, heading in, heading out, seconds)
+                                         // (polyline, heading in, heading out, seconds)
         let cases: [(&[[f64; 2]], Option<[f64; 2]>, [f64; 2], f64); 5] = [
             // A U-turn onto the next line: brake, turn, 0.1 m, turn, set off.
             (&[[0.0, 0.0], [0.0, 0.1]], Some(e), w, 0.5 + 0.5 + tri + 0.5 + 0.5),
@@ -467,6 +511,31 @@ mod tests {
                 let r = polyline_s(&m, &back, Some([-hb[0], -hb[1]]), [-h[0], -h[1]]);
                 assert!((r - got).abs() < 1e-9, "{pts:?} backwards: {r} != {got}");
             }
+        }
+    }
+
+    #[test]
+    fn joins_run_on_to_turn_once_rather_than_cut_across() {
+        // From the end of an east lane at (0, 0) to a north lane starting at (3, 2): the
+        // diagonal turns twice, running east to column 3 and turning north once is
+        // cheaper. With a block at (3, 0) that L is off the floor, and so is the other
+        // one (north first, then east, then a second turn north) more expensive than the
+        // diagonal.
+        let m = model();
+        // (floor art, path's corners)
+        let cases: [(&str, Vec<[f64; 2]>); 2] = [
+            ("....\n....\n....", vec![[0.05, 0.05], [0.35, 0.05], [0.35, 0.25]]),
+            ("....\n....\n...#", vec![[0.05, 0.05], [0.35, 0.25]]),
+        ];
+        for (art, want) in cases {
+            let floor = floor_from_art(art);
+            let mut s = Scratch::new(floor.grid().len());
+            let g = *floor.grid();
+            let pts = routed(&floor, &mut s, g.index(0, 0), g.index(3, 2)).expect("connected");
+            let (path, t) = best_path(&floor, &m, pts.clone(), Some([1.0, 0.0]), [0.0, 1.0]);
+            let close = path.len() == want.len() && path.iter().zip(&want).all(|(a, b)| dist(*a, *b) < 1e-9);
+            assert!(close, "{art:?}: {path:?}");
+            assert!(t <= polyline_s(&m, &pts, Some([1.0, 0.0]), [0.0, 1.0]) + 1e-12, "{art:?}: dearer than the route");
         }
     }
 

@@ -3,9 +3,9 @@
 //! `proxemap` (needy cells only, in lanes ordered to save turns and dead travel).
 
 use crate::dose::DoseModel;
-use crate::floor::{Floor, RouteStats};
+use crate::floor::{Floor, RouteKind, RouteStats};
 use crate::heat::demand;
-use crate::improve::{improve, Joins};
+use crate::improve::{best_path, improve, routed, Joins};
 use crate::lanes::{areas, cover, ends, lanes, regions, Axis, Bounds, Lane, Visit};
 use crate::order::{order_greedy, order_regions};
 use crate::route::Scratch;
@@ -312,6 +312,7 @@ fn build(
     let mut sprayed = vec![false; floor.grid().len()];
     let mut pos = start;
     let mut at: Option<(u32, u32)> = None;
+    let mut heading: Option<[f64; 2]> = None;
     // A start beside the floor (a robot pressed against furniture) first steps onto it.
     let on_floor = floor.cell_of(start).is_some_and(|(i, j)| floor.is_floor(i, j));
     if let Some((i, j)) = floor.snap(start).filter(|_| !on_floor) {
@@ -324,16 +325,28 @@ fn build(
         let (entry, _) = ends(lane, v.forward);
         let adjacent = at.is_some_and(|(i, j)| i.abs_diff(entry.0) + j.abs_diff(entry.1) <= 1);
         if !adjacent {
+            // The path the local search costed (`improve::best_path`): between lanes the
+            // route searched from the lower cell, from the start the route from there.
             let target = floor.centre(entry.0, entry.1);
-            let (path, kind) = floor
-                .route_with(&mut scratch, pos, target, f64::INFINITY)
-                .ok_or(PlanError::Unreachable { cell: [entry.0, entry.1] })?;
-            routes.add(kind);
-            for &wp in &path[..path.len().saturating_sub(1)] {
+            let unreachable = PlanError::Unreachable { cell: [entry.0, entry.1] };
+            let path = match (at, heading) {
+                (Some(c), Some(_)) => {
+                    let g = floor.grid();
+                    routed(floor, &mut scratch, g.index(c.0, c.1), g.index(entry.0, entry.1)).ok_or(unreachable)?
+                }
+                _ => {
+                    let (path, _) = floor.route_with(&mut scratch, pos, target, f64::INFINITY).ok_or(unreachable)?;
+                    std::iter::once(pos).chain(path).collect()
+                }
+            };
+            let (path, _) = best_path(floor, model, path, heading, lane.axis.unit(v.forward));
+            routes.add(if path.len() <= 2 { RouteKind::Direct } else { RouteKind::Around });
+            for &wp in &path[1..path.len().saturating_sub(1)] {
                 let (i, j) = floor.cell_of(wp).unwrap_or(entry);
                 steps.push(Step { cell: [i, j], pos_map_m: wp, speed_mps: top, ..blank() });
             }
         }
+        heading = Some(lane.axis.unit(v.forward));
         for (i, j) in lane.cells(v.forward) {
             let centre = floor.centre(i, j);
             // Lanes of two axes may cross: a cell sprayed once is passed the next time.
