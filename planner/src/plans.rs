@@ -226,10 +226,10 @@ pub fn proxemap_variant(
         let speed = model.crossing_speed_mps(need, c);
         Step { dwell_s: if need > 0.0 { c / speed } else { 0.0 }, speed_mps: speed, spray: need > 0.0, ..blank() }
     };
-    let chained = build(floor, model, start, &label, &ls, &order, step)?;
+    let chained = build(floor, model, start, &label, &ls, &order, true, step)?;
     let mut joins = Joins::new(floor, model, &ls, start);
     let better = improve(&mut joins, &order);
-    let improved = build(floor, model, start, &label, &ls, &better, step)?;
+    let improved = build(floor, model, start, &label, &ls, &better, true, step)?;
     Ok(if improved.cost.time_s < chained.cost.time_s { improved } else { chained })
 }
 
@@ -282,7 +282,7 @@ fn zigzag(
     let start = snapped(floor, start)?;
     let regs = regions(&ls);
     let order = order_regions(floor, &ls, &regs, model, start);
-    build(floor, model, start, label, &ls, &order, step)
+    build(floor, model, start, label, &ls, &order, false, step)
 }
 
 /// Where a plan starts: `start` itself on the floor, else refused when too far from it.
@@ -295,7 +295,10 @@ fn blank() -> Step {
 }
 
 /// Lays the visits out as steps, with transits between lanes that are not adjacent, and
-/// costs the result.
+/// costs the result. Transits are the shortest routes, or with `shaped` the paths the
+/// local search costed (the cheaper of the route and the L paths, `improve::best_path`);
+/// the paper's zig-zags keep the shortest routes.
+#[allow(clippy::too_many_arguments)]
 fn build(
     floor: &Floor,
     model: &DoseModel,
@@ -303,6 +306,7 @@ fn build(
     label: &str,
     lanes: &[Lane],
     order: &[Visit],
+    shaped: bool,
     step: impl Fn(u32, u32) -> Step,
 ) -> Result<Plan, PlanError> {
     let top = model.top_speed();
@@ -330,7 +334,7 @@ fn build(
             let target = floor.centre(entry.0, entry.1);
             let unreachable = PlanError::Unreachable { cell: [entry.0, entry.1] };
             let path = match (at, heading) {
-                (Some(c), Some(_)) => {
+                (Some(c), Some(_)) if shaped => {
                     let g = floor.grid();
                     routed(floor, &mut scratch, g.index(c.0, c.1), g.index(entry.0, entry.1)).ok_or(unreachable)?
                 }
@@ -339,7 +343,7 @@ fn build(
                     std::iter::once(pos).chain(path).collect()
                 }
             };
-            let (path, _) = best_path(floor, model, path, heading, lane.axis.unit(v.forward));
+            let path = if shaped { best_path(floor, model, path, heading, lane.axis.unit(v.forward)).0 } else { path };
             routes.add(if path.len() <= 2 { RouteKind::Direct } else { RouteKind::Around });
             for &wp in &path[1..path.len().saturating_sub(1)] {
                 let (i, j) = floor.cell_of(wp).unwrap_or(entry);
