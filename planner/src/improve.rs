@@ -490,7 +490,8 @@ mod tests {
         let (e, n, w) = ([1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]);
         let tri = 2.0 * (0.1f64).sqrt(); // 0.1 m from rest to rest at 1 m/s^2
                                          // (polyline, heading in, heading out, seconds)
-        let cases: [(&[[f64; 2]], Option<[f64; 2]>, [f64; 2], f64); 5] = [
+        type Case<'a> = (&'a [[f64; 2]], Option<[f64; 2]>, [f64; 2], f64);
+        let cases: [Case; 5] = [
             // A U-turn onto the next line: brake, turn, 0.1 m, turn, set off.
             (&[[0.0, 0.0], [0.0, 0.1]], Some(e), w, 0.5 + 0.5 + tri + 0.5 + 0.5),
             // An L onto a lane of the other axis: brake, turn, set off along it.

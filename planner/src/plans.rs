@@ -111,6 +111,10 @@ impl Variant {
 /// 0.843 on map 3, as fractions of `paper`'s time), so it is tried alongside. Greedy
 /// chaining of X and Y lanes wins on some heats of the 200 m^2 map (0.856 vs 0.864 and
 /// 0.828 vs 0.834 on seeds 2 and 3), so those two are tried too.
+///
+/// Every variant's chaining is then improved by local search (`improve.rs`: 2-opt and
+/// Or-opt on the estimated join times, joins shaped as the cheaper of the route and an
+/// L), and the better of the chained and the improved plan by the simulator is kept.
 pub const VARIANTS: [Variant; 10] = {
     const fn v(lanes: Lanes, max_gap_cells: u32) -> Variant {
         Variant { lanes, order: Order::Regions, max_gap_cells }
@@ -364,4 +368,52 @@ fn build(
     }
     let cost = simulate(model, floor.grid().resolution_m, start, &steps).cost;
     Ok(Plan { label: label.to_string(), start_m: start, steps, cost, routes })
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::*;
+    use crate::heat::synthetic_heat;
+
+    #[test]
+    fn the_local_search_keeps_every_needy_cell_sprayed_once_and_never_slows_a_plan() {
+        let site = site::Site::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt"))
+            .expect("demo site loads");
+        let floor = Floor::of_site(&site);
+        let model = DoseModel::for_cleaner(&site.config.cleaning, &site.config.cleaners[0]);
+        let heat = synthetic_heat(&site.grid, &site.config.sim, 7);
+        let need = demand(&floor, &model, &heat).expect("demand");
+        let g = *floor.grid();
+        let c = g.resolution_m;
+        let start = [1.0, 1.0];
+        let step = |i: u32, j: u32| {
+            let n = need[g.index(i, j)];
+            let speed = model.crossing_speed_mps(n, c);
+            Step { dwell_s: if n > 0.0 { c / speed } else { 0.0 }, speed_mps: speed, spray: n > 0.0, ..blank() }
+        };
+        for v in [VARIANTS[0], VARIANTS[8]] {
+            let (ls, regs) = variant_lanes(&floor, &need, v);
+            let order = match v.order {
+                Order::Regions => order_regions(&floor, &ls, &regs, &model, start),
+                Order::Greedy => order_greedy(&floor, &ls, &model, start),
+            };
+            let mut joins = Joins::new(&floor, &model, &ls, start);
+            let better = improve(&mut joins, &order);
+            let (before, after) = (joins.tour_s(&order), joins.tour_s(&better));
+            assert!(after <= before + 1e-9, "{}: joins {after} s > {before} s", v.label());
+            let chained = build(&floor, &model, start, "chained", &ls, &order, true, step).expect("chained");
+            let plan = proxemap_variant(&floor, &model, &need, start, v).expect("plan");
+            assert!(plan.cost.time_s <= chained.cost.time_s, "{}: slower than its chaining", v.label());
+            let mut sprayed: Vec<[u32; 2]> = plan.steps.iter().filter(|s| s.spray).map(|s| s.cell).collect();
+            sprayed.sort_unstable();
+            let mut needy: Vec<[u32; 2]> = (0..g.len())
+                .filter(|&k| floor.mask()[k] && need[k] > 0.0)
+                .map(|k| [(k as u32) % g.width, (k as u32) / g.width])
+                .collect();
+            needy.sort_unstable();
+            assert_eq!(sprayed, needy, "{}: every needy cell sprayed once, nothing else", v.label());
+        }
+    }
 }
