@@ -129,12 +129,18 @@ pub(crate) fn lanes(
 /// The chosen lanes are then trimmed at their ends where the cells are wanted by no one
 /// or already covered by a chosen lane of the other axis. Returns the X lanes and the Y
 /// lanes, each sorted by line then position.
+///
+/// With `weights`, the cover is the cheapest instead of the smallest: each run costs
+/// `lane_s` and `cell_s` per bridged cell, and each wanted cell in both a chosen X and a
+/// chosen Y run `cell_s` more (it is crossed twice), a minimum cut (`cheapest_cover`).
+/// The smallest cover of the demo floor crosses 15% of its needy cells twice.
 pub(crate) fn cover(
     b: Bounds,
     g: &GridGeometry,
     want: impl Fn(u32, u32) -> bool + Copy,
     bridge: impl Fn(u32, u32) -> bool + Copy,
     max_gap: u32,
+    weights: Option<CoverCost>,
 ) -> (Vec<Lane>, Vec<Lane>) {
     let xs = lanes(b, Axis::X, want, bridge, max_gap);
     let ys = lanes(b, Axis::Y, want, bridge, max_gap);
@@ -182,6 +188,16 @@ pub(crate) fn cover(
             }
         }
     }
+    if let Some(w) = weights {
+        // By cost: a run costs its ends and its bridged cells, a cell in two chosen runs
+        // its second crossing.
+        let cost = |l: &Lane| w.lane_s + w.cell_s * l.cells(true).filter(|&(i, j)| !want(i, j)).count() as f64;
+        let wx: Vec<f64> = xs.iter().map(cost).collect();
+        let wy: Vec<f64> = ys.iter().map(cost).collect();
+        let (chosen_x, chosen_y) = cheapest_cover(&adj, &wx, &wy, w.cell_s);
+        zx = chosen_x.iter().map(|c| !c).collect();
+        zy = chosen_y;
+    }
     let mut cx: Vec<Lane> = xs.iter().enumerate().filter(|(k, _)| !zx[*k]).map(|(_, l)| *l).collect();
     let mut cy: Vec<Lane> = ys.iter().enumerate().filter(|(k, _)| zy[*k]).map(|(_, l)| *l).collect();
     // Trim the Y lanes by the X lanes, then the X lanes by what the Y lanes still hold:
@@ -201,6 +217,130 @@ pub(crate) fn cover(
     }
     trim(&mut cx, g, want, &held);
     (cx, cy)
+}
+
+/// What a lane costs beyond its cells, for [`cover`] by cost.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct CoverCost {
+    /// Seconds of a lane's two ends: the join to the next lane.
+    pub lane_s: f64,
+    /// Seconds to cross a cell at top speed: a bridged cell, or a cell crossed twice.
+    pub cell_s: f64,
+}
+
+/// The cheapest cover of the bipartite graph `adj` (left runs to right runs, one edge
+/// per wanted cell): run costs `wx` and `wy`, and `both` more for each edge with both ends
+/// chosen. A minimum s-t cut (Dinic): a left run is chosen when on the sink side, a right
+/// run when on the source side; an uncovered edge is an infinite cut, a doubly covered
+/// one cuts `both`. Returns which runs of each side are chosen.
+fn cheapest_cover(adj: &[Vec<usize>], wx: &[f64], wy: &[f64], both: f64) -> (Vec<bool>, Vec<bool>) {
+    let (nx, ny) = (wx.len(), wy.len());
+    let (s, t) = (nx + ny, nx + ny + 1);
+    let mut f = Flow::new(nx + ny + 2);
+    for (x, &w) in wx.iter().enumerate() {
+        f.add(s, x, w, 0.0);
+    }
+    for (y, &w) in wy.iter().enumerate() {
+        f.add(nx + y, t, w, 0.0);
+    }
+    for (x, ys) in adj.iter().enumerate() {
+        for &y in ys {
+            f.add(x, nx + y, f64::INFINITY, both);
+        }
+    }
+    f.max_flow(s, t);
+    let source = f.reachable(s);
+    ((0..nx).map(|x| !source[x]).collect(), (0..ny).map(|y| source[nx + y]).collect())
+}
+
+/// A flow network for `cheapest_cover`: edges in pairs, `e ^ 1` the reverse of `e`.
+struct Flow {
+    first: Vec<usize>,
+    to: Vec<usize>,
+    next: Vec<usize>,
+    cap: Vec<f64>,
+}
+
+impl Flow {
+    fn new(n: usize) -> Flow {
+        Flow { first: vec![usize::MAX; n], to: Vec::new(), next: Vec::new(), cap: Vec::new() }
+    }
+
+    fn add(&mut self, a: usize, b: usize, cap: f64, back: f64) {
+        for (u, v, c) in [(a, b, cap), (b, a, back)] {
+            self.to.push(v);
+            self.cap.push(c);
+            self.next.push(self.first[u]);
+            self.first[u] = self.to.len() - 1;
+        }
+    }
+
+    fn levels(&self, s: usize) -> Vec<usize> {
+        let mut level = vec![usize::MAX; self.first.len()];
+        level[s] = 0;
+        let mut queue = std::collections::VecDeque::from([s]);
+        while let Some(u) = queue.pop_front() {
+            let mut e = self.first[u];
+            while e != usize::MAX {
+                let v = self.to[e];
+                if self.cap[e] > 1e-12 && level[v] == usize::MAX {
+                    level[v] = level[u] + 1;
+                    queue.push_back(v);
+                }
+                e = self.next[e];
+            }
+        }
+        level
+    }
+
+    fn reachable(&self, s: usize) -> Vec<bool> {
+        self.levels(s).iter().map(|&l| l != usize::MAX).collect()
+    }
+
+    fn max_flow(&mut self, s: usize, t: usize) {
+        loop {
+            let level = self.levels(s);
+            if level[t] == usize::MAX {
+                return;
+            }
+            let mut it = self.first.clone();
+            while self.push(s, t, &level, &mut it) > 1e-12 {}
+        }
+    }
+
+    /// One augmenting path of the level graph, depth first, iteratively.
+    fn push(&mut self, s: usize, t: usize, level: &[usize], it: &mut [usize]) -> f64 {
+        let mut path: Vec<usize> = Vec::new();
+        let mut u = s;
+        loop {
+            if u == t {
+                let f = path.iter().map(|&e| self.cap[e]).fold(f64::INFINITY, f64::min);
+                for &e in &path {
+                    self.cap[e] -= f;
+                    self.cap[e ^ 1] += f;
+                }
+                return f;
+            }
+            let mut advanced = false;
+            while it[u] != usize::MAX {
+                let e = it[u];
+                let v = self.to[e];
+                if self.cap[e] > 1e-12 && level[v] == level[u] + 1 {
+                    path.push(e);
+                    u = v;
+                    advanced = true;
+                    break;
+                }
+                it[u] = self.next[e];
+            }
+            if !advanced {
+                // Dead end: retreat and skip the edge that led here.
+                let Some(e) = path.pop() else { return 0.0 };
+                u = self.to[e ^ 1];
+                it[u] = self.next[it[u]];
+            }
+        }
+    }
 }
 
 /// Drops lane ends whose cells are not wanted or are `held` elsewhere, and lanes left
@@ -433,7 +573,7 @@ mod tests {
             let bridge = |i: u32, j: u32| cells[g.index(i, j)] != '#';
             assert_eq!(lanes(Bounds::all(&g), Axis::X, want_cell, bridge, 0).len(), nx, "{rows:?}");
             assert_eq!(lanes(Bounds::all(&g), Axis::Y, want_cell, bridge, 0).len(), ny, "{rows:?}");
-            let (x, y) = cover(Bounds::all(&g), &g, want_cell, bridge, 0);
+            let (x, y) = cover(Bounds::all(&g), &g, want_cell, bridge, 0, None);
             assert_eq!((x.len(), y.len()), want, "{rows:?}");
             let mut times = vec![0; g.len()];
             for l in x.iter().chain(&y) {
@@ -446,6 +586,37 @@ mod tests {
                 assert!(w.contains(&times[k]), "{rows:?}: cell {k} in {} lanes", times[k]);
             }
             assert_eq!(times.iter().filter(|t| **t == 2).count(), twice, "{rows:?}");
+        }
+    }
+
+    #[test]
+    fn the_cheapest_cover_weighs_lanes_against_cells_crossed_twice() {
+        // A column through two rows: the smallest cover is the two rows and the column,
+        // crossing twice; when a crossing costs as much as a lane, four row lanes (the
+        // column's ends as lanes of one cell) are cheaper.
+        let rows = ["...x...", "xxxxxxx", "xxxxxxx", "...x..."];
+        let (g, cells) = art(&rows);
+        let want = |i: u32, j: u32| cells[g.index(i, j)] == 'x';
+        let bridge = |i: u32, j: u32| cells[g.index(i, j)] != '#';
+        // (weights, lanes (X, Y), cells in two lanes)
+        let cases = [
+            (None, (2, 1), 2),
+            (Some(CoverCost { lane_s: 2.63, cell_s: 0.1 }), (2, 1), 2),
+            (Some(CoverCost { lane_s: 1.0, cell_s: 1.0 }), (4, 0), 0),
+        ];
+        for (w, want_lanes, want_twice) in cases {
+            let (x, y) = cover(Bounds::all(&g), &g, want, bridge, 0, w);
+            let mut times = vec![0; g.len()];
+            for l in x.iter().chain(&y) {
+                for (i, j) in l.cells(true) {
+                    times[g.index(i, j)] += 1;
+                }
+            }
+            for k in 0..g.len() {
+                assert_eq!(times[k] > 0, cells[k] == 'x', "{w:?}: cell {k} covered {} times", times[k]);
+            }
+            assert_eq!((x.len(), y.len()), want_lanes, "{w:?}");
+            assert_eq!(times.iter().filter(|t| **t == 2).count(), want_twice, "{w:?}");
         }
     }
 

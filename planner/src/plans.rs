@@ -6,7 +6,7 @@ use crate::dose::DoseModel;
 use crate::floor::{Floor, RouteKind, RouteStats};
 use crate::heat::demand;
 use crate::improve::{best_path, improve, routed, Joins};
-use crate::lanes::{areas, cover, ends, lanes, regions, Axis, Bounds, Lane, Visit};
+use crate::lanes::{areas, cover, ends, lanes, regions, Axis, Bounds, CoverCost, Lane, Visit};
 use crate::order::{order_greedy, order_regions};
 use crate::route::Scratch;
 use crate::sim::{simulate, PlanCost, Step};
@@ -63,6 +63,9 @@ pub enum Lanes {
     /// (a minimum vertex cover of runs against cells), so each part of the floor is swept
     /// the way its obstacles and heat leave the longest lanes.
     Cover,
+    /// Lanes of both axes, the cheapest cover instead of the smallest: a lane costs its
+    /// ends (a U-turn's time) and its bridged cells, a cell crossed twice its crossing.
+    CheapCover,
 }
 
 /// One way of making a `proxemap` plan.
@@ -88,7 +91,7 @@ impl Variant {
     pub fn all() -> Vec<Variant> {
         let mut out = Vec::new();
         for order in [Order::Regions, Order::Greedy] {
-            for lanes in [Lanes::X, Lanes::Y, Lanes::PerArea, Lanes::Cover] {
+            for lanes in [Lanes::X, Lanes::Y, Lanes::PerArea, Lanes::Cover, Lanes::CheapCover] {
                 for max_gap_cells in [0, 4, 8, 15, 30] {
                     out.push(Variant { lanes, order, max_gap_cells });
                 }
@@ -112,6 +115,13 @@ impl Variant {
 /// chaining of X and Y lanes wins on some heats of the 200 m^2 map (0.856 vs 0.864 and
 /// 0.828 vs 0.834 on seeds 2 and 3), so those two are tried too.
 ///
+/// The smallest cover crosses many needy cells twice where its X and Y lanes cross (1605
+/// of 10 527 on map 2, seed 2: 160 s); `CheapCover` weighs a lane (a U-turn's 2.6 s)
+/// against those crossings, with 9% more lanes and a fifth of the crossings, and wins on
+/// some heats (map 2 seed 2: 0.863 vs 0.903 for `Cover`; map 3 seed 3: 0.817 vs 0.819
+/// for the best before). It took the places of regions X and per-area lanes at gap 8,
+/// which won on none of the nine Table 1 heats tried (seeds 1-3, maps 1-3).
+///
 /// Every variant's chaining is then improved by local search (`improve.rs`: 2-opt and
 /// Or-opt on the estimated join times, joins shaped as the cheaper of the route and an
 /// L), and the better of the chained and the improved plan by the simulator is kept.
@@ -123,9 +133,7 @@ pub const VARIANTS: [Variant; 10] = {
         Variant { lanes, order: Order::Greedy, max_gap_cells }
     }
     [
-        v(Lanes::X, 8),
         v(Lanes::Y, 8),
-        v(Lanes::PerArea, 8),
         v(Lanes::X, 15),
         v(Lanes::Y, 15),
         v(Lanes::PerArea, 15),
@@ -133,6 +141,8 @@ pub const VARIANTS: [Variant; 10] = {
         g(Lanes::Y, 15),
         g(Lanes::Cover, 15),
         g(Lanes::Cover, 30),
+        v(Lanes::CheapCover, 15),
+        g(Lanes::CheapCover, 15),
     ]
 };
 
@@ -218,7 +228,7 @@ pub fn proxemap_variant(
         return Err(PlanError::HeatSize { got: need.len(), want: g.len() });
     }
     let c = g.resolution_m;
-    let (ls, regs) = variant_lanes(floor, need, variant);
+    let (ls, regs) = variant_lanes(floor, model, need, variant);
     let start = snapped(floor, start)?;
     let order = match variant.order {
         Order::Regions => order_regions(floor, &ls, &regs, model, start),
@@ -238,7 +248,12 @@ pub fn proxemap_variant(
 }
 
 /// The lanes of `variant` over the cells `need` holds, and their boustrophedon regions.
-pub(crate) fn variant_lanes(floor: &Floor, need: &[f64], variant: Variant) -> (Vec<Lane>, Vec<Vec<usize>>) {
+pub(crate) fn variant_lanes(
+    floor: &Floor,
+    model: &DoseModel,
+    need: &[f64],
+    variant: Variant,
+) -> (Vec<Lane>, Vec<Vec<usize>>) {
     let g = *floor.grid();
     let needy = |i: u32, j: u32| floor.is_floor(i, j) && need[g.index(i, j)] > 0.0;
     let bridge = |i: u32, j: u32| floor.is_floor(i, j);
@@ -264,8 +279,16 @@ pub(crate) fn variant_lanes(floor: &Floor, need: &[f64], variant: Variant) -> (V
                 add(if y.len() < x.len() { y } else { x });
             }
         }
-        Lanes::Cover => {
-            let (x, y) = cover(Bounds::all(&g), &g, needy, bridge, gap);
+        Lanes::Cover | Lanes::CheapCover => {
+            let top = model.top_speed();
+            let c = g.resolution_m;
+            // A lane's ends cost about a U-turn onto the next line: two stops, half a turn
+            // and a cell's move from rest to rest.
+            let weights = (variant.lanes == Lanes::CheapCover).then(|| CoverCost {
+                lane_s: top / model.accel() + model.turn_time_s(std::f64::consts::PI) + model.move_time_s(c, top),
+                cell_s: c / top,
+            });
+            let (x, y) = cover(Bounds::all(&g), &g, needy, bridge, gap, weights);
             add(x);
             add(y);
         }
@@ -394,7 +417,7 @@ mod tests {
             Step { dwell_s: if n > 0.0 { c / speed } else { 0.0 }, speed_mps: speed, spray: n > 0.0, ..blank() }
         };
         for v in [VARIANTS[0], VARIANTS[8]] {
-            let (ls, regs) = variant_lanes(&floor, &need, v);
+            let (ls, regs) = variant_lanes(&floor, &model, &need, v);
             let order = match v.order {
                 Order::Regions => order_regions(&floor, &ls, &regs, &model, start),
                 Order::Greedy => order_greedy(&floor, &ls, &model, start),
