@@ -95,32 +95,50 @@ impl KeypointSource {
     }
 }
 
+/// A `foxglove.RawImage` as read: its size, encoding and rows of `width * bpp` bytes.
+struct RawImage {
+    width: u32,
+    height: u32,
+    encoding: String,
+    step: usize,
+    bpp: usize,
+    data: Vec<u8>,
+}
+
+impl RawImage {
+    /// Parses `v`; `bpp` gives the bytes per pixel of an encoding, or None for one that
+    /// `what` (an image kind, "depth" or "colour") does not take (`want` lists those).
+    fn parse(v: &Value, what: &str, want: &str, bpp: impl Fn(&str) -> Option<usize>) -> Result<RawImage, String> {
+        let width = v.get("width").and_then(Value::as_u64).ok_or("no width")? as u32;
+        let height = v.get("height").and_then(Value::as_u64).ok_or("no height")? as u32;
+        let enc = v.get("encoding").and_then(Value::as_str).ok_or("no encoding")?;
+        let step = v.get("step").and_then(Value::as_u64).ok_or("no step")? as usize;
+        let data = base64_decode(v.get("data").and_then(Value::as_str).ok_or("no data")?).ok_or("data not base64")?;
+        let bpp = bpp(enc).ok_or_else(|| format!("{what} encoding {enc} (want {want})"))?;
+        if step < width as usize * bpp || data.len() < step * height as usize || width == 0 || height == 0 {
+            return Err(format!("{} bytes for {width}x{height} step {step}", data.len()));
+        }
+        Ok(RawImage { width, height, encoding: enc.to_string(), step, bpp, data })
+    }
+
+    fn rows(&self) -> impl Iterator<Item = &[u8]> {
+        let row = self.width as usize * self.bpp;
+        (0..self.height as usize).map(move |j| &self.data[j * self.step..j * self.step + row])
+    }
+}
+
 /// An rgb8 (or bgr8) `foxglove.RawImage` as packed RGB.
 fn parse_color(v: &Value) -> Result<Colour, String> {
-    let width = v.get("width").and_then(Value::as_u64).ok_or("no width")? as u32;
-    let height = v.get("height").and_then(Value::as_u64).ok_or("no height")? as u32;
-    let enc = v.get("encoding").and_then(Value::as_str).ok_or("no encoding")?;
-    let step = v.get("step").and_then(Value::as_u64).ok_or("no step")? as usize;
-    let data = base64_decode(v.get("data").and_then(Value::as_str).ok_or("no data")?).ok_or("data not base64")?;
-    let bgr = match enc {
-        "rgb8" => false,
-        "bgr8" => true,
-        other => return Err(format!("colour encoding {other} (want rgb8 or bgr8)")),
-    };
-    let row = width as usize * 3;
-    if step < row || data.len() < step * height as usize || width == 0 || height == 0 {
-        return Err(format!("{} bytes for {width}x{height} step {step}", data.len()));
-    }
-    let mut rgb = Vec::with_capacity(row * height as usize);
-    for j in 0..height as usize {
-        let r = &data[j * step..j * step + row];
-        if bgr {
+    let raw = RawImage::parse(v, "colour", "rgb8 or bgr8", |e| matches!(e, "rgb8" | "bgr8").then_some(3))?;
+    let mut rgb = Vec::with_capacity(raw.width as usize * 3 * raw.height as usize);
+    for r in raw.rows() {
+        if raw.encoding == "bgr8" {
             rgb.extend(r.chunks_exact(3).flat_map(|c| [c[2], c[1], c[0]]));
         } else {
             rgb.extend_from_slice(r);
         }
     }
-    Ok(Colour { width, height, rgb })
+    Ok(Colour { width: raw.width, height: raw.height, rgb })
 }
 
 struct Colour {
@@ -280,14 +298,7 @@ pub fn record_sim(
     out: &Path,
 ) -> anyhow::Result<Recorded> {
     let site = site::Site::load(site_dir)?;
-    let rc = match robot {
-        Some(id) => site.config.robots.iter().find(|r| r.id == id),
-        None => site.config.robots.first(),
-    }
-    .context("no such robot in the site")?
-    .clone();
-    let seed = seed.unwrap_or(site.config.sim.seed);
-    let mut rig = SimRig::new(&site, &rc, scenario, seed, warmup_s)?;
+    let (_, mut rig) = SimRig::of_robot(&site, robot, scenario, seed, warmup_s)?;
     let mut w = Writer::create(out)?;
     let t0 = ns(rig.t);
     w.transform(TF_STATIC, t0, BASE, CAMERA, &rig.base_from_camera())?;
@@ -397,28 +408,19 @@ fn parse_transform(v: &Value) -> Option<(String, String, Isometry3<f64>)> {
 }
 
 fn parse_depth(v: &Value) -> Result<DepthImage, String> {
-    let width = v.get("width").and_then(Value::as_u64).ok_or("no width")? as u32;
-    let height = v.get("height").and_then(Value::as_u64).ok_or("no height")? as u32;
-    let enc = v.get("encoding").and_then(Value::as_str).ok_or("no encoding")?;
-    let step = v.get("step").and_then(Value::as_u64).ok_or("no step")? as usize;
-    let data = base64_decode(v.get("data").and_then(Value::as_str).ok_or("no data")?).ok_or("data not base64")?;
-    let bpp = match enc {
-        "16UC1" | "mono16" => 2,
-        "32FC1" => 4,
-        other => return Err(format!("depth encoding {other} (want 16UC1 or 32FC1)")),
-    };
-    if step < width as usize * bpp || data.len() < step * height as usize || width == 0 || height == 0 {
-        return Err(format!("{} bytes for {width}x{height} step {step}", data.len()));
-    }
-    let rows = (0..height as usize).map(|j| &data[j * step..j * step + width as usize * bpp]);
-    let data = if bpp == 2 {
-        DepthData::Mm16(rows.flat_map(|r| r.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]]))).collect())
+    let raw = RawImage::parse(v, "depth", "16UC1 or 32FC1", |e| match e {
+        "16UC1" | "mono16" => Some(2),
+        "32FC1" => Some(4),
+        _ => None,
+    })?;
+    let data = if raw.bpp == 2 {
+        DepthData::Mm16(raw.rows().flat_map(|r| r.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]]))).collect())
     } else {
         DepthData::M32(
-            rows.flat_map(|r| r.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))).collect(),
+            raw.rows().flat_map(|r| r.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))).collect(),
         )
     };
-    Ok(DepthImage { width, height, data })
+    Ok(DepthImage { width: raw.width, height: raw.height, data })
 }
 
 fn parse_calibration(v: &Value) -> Option<Intrinsics> {

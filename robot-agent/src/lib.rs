@@ -317,15 +317,8 @@ pub fn eval_sim(
     window: depth::Window,
 ) -> anyhow::Result<eval::Figures> {
     let site = Site::load(site_dir)?;
-    let rc = match robot {
-        Some(id) => site.config.robots.iter().find(|r| r.id == id),
-        None => site.config.robots.first(),
-    }
-    .context("no such robot in the site")?
-    .clone();
-    let seed = seed.unwrap_or(site.config.sim.seed);
     // The crowd fills the site for `warmup_s` before the robot starts.
-    let mut rig = sim::SimRig::new(&site, &rc, scenario, seed, warmup_s)?;
+    let (rc, mut rig) = sim::SimRig::of_robot(&site, robot, scenario, seed, warmup_s)?;
     let mut perceiver = rgbd::Perceiver::new(window);
     perceiver.tf.insert(tf::BASE, tf::CAMERA, None, rig.base_from_camera());
     let range_m = rc.range_m.min(5.0);

@@ -3,6 +3,7 @@
 //! transform (10 Hz, as localisation would) and every `1 / fps` an image pair, stamped
 //! between two transforms, so the consumer must interpolate.
 
+use anyhow::Context;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use site::Site;
 
@@ -65,6 +66,25 @@ impl SimRig {
             tick: tick0,
             frame_every,
         })
+    }
+
+    /// The rig of `robot` (default: the site's first) with the crowd of `seed` (default:
+    /// the site's), the robot starting at `t0`; also the robot's configuration.
+    pub fn of_robot(
+        site: &Site,
+        robot: Option<&str>,
+        scenario: Scenario,
+        seed: Option<u64>,
+        t0: f64,
+    ) -> anyhow::Result<(site::RobotConfig, SimRig)> {
+        let rc = match robot {
+            Some(id) => site.config.robots.iter().find(|r| r.id == id),
+            None => site.config.robots.first(),
+        }
+        .context("no such robot in the site")?
+        .clone();
+        let rig = SimRig::new(site, &rc, scenario, seed.unwrap_or(site.config.sim.seed), t0)?;
+        Ok((rc, rig))
     }
 
     /// The head camera on the base: up `camera_height_m`, pitched down.
