@@ -112,8 +112,24 @@ impl Drop for Proc {
     }
 }
 
-/// A loopback TCP port that was free a moment ago.
+/// A loopback TCP port that was free a moment ago, below Linux's ephemeral range (32768 and
+/// up): the kernel hands ephemeral ports to every `:0` listener and outgoing connection, so
+/// one picked from there can be taken by another process before the test's router binds it
+/// (the router then exits and everything waiting on it hangs). Each test process starts at
+/// its own offset and never offers a port twice.
 pub fn free_port() -> u16 {
+    use std::sync::atomic::{AtomicU32, Ordering};
+    const LOW: u32 = 20_000;
+    const SPAN: u32 = 12_000;
+    static NEXT: AtomicU32 = AtomicU32::new(0);
+    let start = std::process::id().wrapping_mul(7_919) % SPAN;
+    for _ in 0..SPAN {
+        let k = NEXT.fetch_add(1, Ordering::Relaxed);
+        let port = (LOW + (start + k) % SPAN) as u16;
+        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
+            return port;
+        }
+    }
     std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).expect("free port")
 }
 
@@ -124,7 +140,13 @@ pub async fn client(endpoint: &str) -> zenoh::Session {
     c.insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]")).expect("connect");
     c.insert_json5("connect/timeout_ms", "-1").expect("timeout");
     c.insert_json5("scouting/multicast/enabled", "false").expect("scouting");
-    tokio::time::timeout(Duration::from_secs(30), zenoh::open(c)).await.expect("open in time").expect("open")
+    // zenoh's open blocks its thread until connected, so the deadline is kept from outside it.
+    let open = tokio::task::spawn_blocking(move || zenoh::Wait::wait(zenoh::open(c)));
+    tokio::time::timeout(Duration::from_secs(30), open)
+        .await
+        .unwrap_or_else(|_| panic!("no router answered at {endpoint} within 30 s"))
+        .expect("open task")
+        .expect("open")
 }
 
 /// Gets `selector` and decodes the first good reply; retries until `deadline` passes.
