@@ -43,7 +43,7 @@ pub struct Table1 {
 }
 
 /// The busy hour's heat for `seed`: `minutes` of the crowd, person-seconds per cell.
-fn heat(site: &Site, seed: u64, minutes: f64) -> Vec<f64> {
+pub fn busy_heat(site: &Site, seed: u64, minutes: f64) -> Vec<f64> {
     let mut w = crowd_sim::World::new(site, crowd_sim::Scenario::Crowd, seed);
     w.advance_to(minutes * 60.0);
     // As the hub plans: soiling under `min_soil` is not worth a visit yet.
@@ -51,42 +51,66 @@ fn heat(site: &Site, seed: u64, minutes: f64) -> Vec<f64> {
     w.truth_density().iter().map(|&c| if f64::from(c) >= min_soil { f64::from(c) } else { 0.0 }).collect()
 }
 
-/// Builds the table; seeds run on parallel threads.
-pub fn table1(site: &Site, seeds: &[u64], minutes: f64) -> anyhow::Result<Table1> {
-    let model = match site.config.cleaners.first() {
+/// The dose model of the site's first cleaner (a 1 m/s, 1 m/s^2 base if it has none).
+pub fn model(site: &Site) -> DoseModel {
+    match site.config.cleaners.first() {
         Some(c) => DoseModel::for_cleaner(&site.config.cleaning, c),
         None => DoseModel::new(&site.config.cleaning, 1.0, 1.0),
-    };
+    }
+}
+
+/// One of the table's sub-maps: the free floor west of `east_m`.
+pub struct SubMap {
+    pub name: String,
+    /// The sub-map's east edge, map frame.
+    pub east_m: f64,
+    pub map_m2: f64,
+    pub floor: Floor,
+}
+
+/// The table's three sub-maps of the site.
+pub fn sub_maps(site: &Site) -> Vec<SubMap> {
     let g = site.grid;
     let free = g.free_cells(&site.map);
-    let floors: Vec<(String, f64, f64, Floor)> = MAPS
-        .iter()
+    MAPS.iter()
         .map(|&(name, east_m)| {
             let mask: Vec<bool> = (0..g.len())
                 .map(|k| free[k] && g.centre((k as u32) % g.width, (k as u32) / g.width)[0] < g.origin_m[0] + east_m)
                 .collect();
             let width_m = (f64::from(g.width) * g.resolution_m).min(east_m);
-            let east = g.origin_m[0] + width_m;
-            (name.to_string(), east, width_m * f64::from(g.height) * g.resolution_m, Floor::from_mask(g, mask))
+            SubMap {
+                name: name.to_string(),
+                east_m: g.origin_m[0] + width_m,
+                map_m2: width_m * f64::from(g.height) * g.resolution_m,
+                floor: Floor::from_mask(g, mask),
+            }
         })
-        .collect();
+        .collect()
+}
+
+/// Where the sub-map's cleaners start: 1 m in from its south-west and south-east corners.
+pub fn starts(site: &Site, m: &SubMap) -> Vec<[f64; 2]> {
+    let g = site.grid;
+    [[g.origin_m[0] + 1.0, g.origin_m[1] + 1.0], [m.east_m - 1.0, g.origin_m[1] + 1.0]]
+        .iter()
+        .map(|&p| m.floor.snap(p).map(|(i, j)| g.centre(i, j)).unwrap_or(p))
+        .collect()
+}
+
+/// Builds the table; seeds run on parallel threads.
+pub fn table1(site: &Site, seeds: &[u64], minutes: f64) -> anyhow::Result<Table1> {
+    let model = model(site);
+    let floors = sub_maps(site);
     let per_seed: Vec<anyhow::Result<Vec<Comparison>>> = std::thread::scope(|s| {
         let handles: Vec<_> = seeds
             .iter()
             .map(|&seed| {
                 let floors = &floors;
                 s.spawn(move || -> anyhow::Result<Vec<Comparison>> {
-                    let h = heat(site, seed, minutes);
+                    let h = busy_heat(site, seed, minutes);
                     floors
                         .iter()
-                        .map(|(_, east, _, floor)| {
-                            let starts: Vec<[f64; 2]> =
-                                [[g.origin_m[0] + 1.0, g.origin_m[1] + 1.0], [east - 1.0, g.origin_m[1] + 1.0]]
-                                    .iter()
-                                    .map(|&p| floor.snap(p).map(|(i, j)| g.centre(i, j)).unwrap_or(p))
-                                    .collect();
-                            compare(floor, &model, &h, &starts).map_err(anyhow::Error::from)
-                        })
+                        .map(|m| compare(&m.floor, &model, &h, &starts(site, m)).map_err(anyhow::Error::from))
                         .collect()
                 })
             })
@@ -101,7 +125,7 @@ pub fn table1(site: &Site, seeds: &[u64], minutes: f64) -> anyhow::Result<Table1
     let rows = floors
         .iter()
         .enumerate()
-        .map(|(m, (name, _, map_m2, floor))| {
+        .map(|(m, sub)| {
             let all: Vec<&Comparison> = per_seed.iter().map(|c| &c[m]).collect();
             let mean = |f: &dyn Fn(&Comparison) -> f64| all.iter().map(|c| f(c)).sum::<f64>() / n;
             let costed = |f: &dyn Fn(&Comparison) -> Costed| Costed {
@@ -110,11 +134,11 @@ pub fn table1(site: &Site, seeds: &[u64], minutes: f64) -> anyhow::Result<Table1
             };
             let (u, p, x) = (costed(&|c| c.uniform), costed(&|c| c.paper), costed(&|c| c.proxemap));
             let (one, two) = (mean(&|c| c.makespan_one_min), mean(&|c| c.makespan_split_min));
-            let floor_cells = floor.mask().iter().filter(|f| **f).count() as f64;
+            let floor_cells = sub.floor.mask().iter().filter(|f| **f).count() as f64;
             Row {
-                map: name.clone(),
-                map_m2: *map_m2,
-                floor_m2: floor_cells * g.resolution_m * g.resolution_m,
+                map: sub.name.clone(),
+                map_m2: sub.map_m2,
+                floor_m2: floor_cells * site.grid.resolution_m * site.grid.resolution_m,
                 uniform: u,
                 paper: p,
                 proxemap: x,
