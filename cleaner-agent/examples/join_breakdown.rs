@@ -1,7 +1,7 @@
 //! Where a Table 1 sub-map's `proxemap` time goes, beside `paper`'s: the needy cells
 //! crossed at top speed, the joins between lanes (U-turns onto the next line and
 //! longer transits), and the rest (ramps into and out of the lanes, bridged cells,
-//! slower hot cells). It ends with what the plan would cost if no transit cost more
+//! slower hot cells, the turns of L joins). It ends with what the plan would cost if no transit cost more
 //! than the mean U-turn: about the most any reordering of its lanes could give.
 //!
 //! cargo run --release -p cleaner-agent --example join_breakdown -- [SITE] [MAP 1-3] [SEED] [MINUTES]
@@ -45,10 +45,10 @@ fn main() -> anyhow::Result<()> {
     let rest = x.cost.time_s - cross - b.uturn_s - b.transit_s;
     println!("  needy cells at top speed {cross:7.1} s");
     println!(
-        "  {} lanes; {} U-turn joins {:6.1} s; {} transits {:6.1} s",
-        b.lanes, b.uturns, b.uturn_s, b.transits, b.transit_s
+        "  {} lanes; {} U-turn joins {:6.1} s; {} transits {:6.1} s; {} L joins (in the lanes' time)",
+        b.lanes, b.uturns, b.uturn_s, b.transits, b.transit_s, b.ls
     );
-    println!("  ramps, bridged and hot cells {rest:7.1} s");
+    println!("  ramps, L turns, bridged and hot cells {rest:7.1} s");
     let mean_uturn = if b.uturns > 0 { b.uturn_s / b.uturns as f64 } else { 0.0 };
     let bound = x.cost.time_s - b.over_s(mean_uturn);
     println!(
@@ -61,6 +61,8 @@ fn main() -> anyhow::Result<()> {
 
 struct Breakdown {
     lanes: usize,
+    /// Lanes that set off from the last one's last cell along the other axis.
+    ls: usize,
     uturns: usize,
     uturn_s: f64,
     transits: usize,
@@ -78,7 +80,8 @@ impl Breakdown {
 
 /// Lanes are runs of three or more steps one cell apart in one direction; a join is
 /// the time from one lane's last step to the next one's first, a U-turn when the next
-/// lane starts beside the last one's end and runs the other way.
+/// lane starts beside the last one's end and runs the other way, an L when the next
+/// lane sets off from the last one's last cell (its stop and turn are in the lanes' time).
 fn breakdown(steps: &[Step], model: &planner::DoseModel, c: f64, start: [f64; 2]) -> Breakdown {
     let sim = simulate(model, c, start, steps);
     let dir = |k: usize| {
@@ -103,11 +106,17 @@ fn breakdown(steps: &[Step], model: &planner::DoseModel, c: f64, start: [f64; 2]
         k = e + 1;
     }
     let mut b =
-        Breakdown { lanes: lanes.len(), uturns: 0, uturn_s: 0.0, transits: 0, transit_s: 0.0, each: Vec::new() };
+        Breakdown { lanes: lanes.len(), ls: 0, uturns: 0, uturn_s: 0.0, transits: 0, transit_s: 0.0, each: Vec::new() };
     for w in lanes.windows(2) {
         let ((_, end, d0), (first, _, d1)) = (w[0], w[1]);
         let (p, q) = (steps[end].cell, steps[first].cell);
         let apart = (i64::from(p[0]) - i64::from(q[0])).abs() + (i64::from(p[1]) - i64::from(q[1])).abs();
+        if first <= end {
+            // An L: the next lane sets off from this one's last cell, its one turn and
+            // stop counted in the lanes' time.
+            b.ls += 1;
+            continue;
+        }
         let t = sim.done_s[first] - sim.done_s[end];
         if apart == 1 && d1 == (-d0.0, -d0.1) {
             b.uturns += 1;

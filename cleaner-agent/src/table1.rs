@@ -99,6 +99,8 @@ pub fn starts(site: &Site, m: &SubMap) -> Vec<[f64; 2]> {
 
 /// Builds the table; seeds run on parallel threads.
 pub fn table1(site: &Site, seeds: &[u64], minutes: f64) -> anyhow::Result<Table1> {
+    anyhow::ensure!(!seeds.is_empty(), "Table 1 needs at least one seed");
+    anyhow::ensure!(minutes.is_finite() && minutes > 0.0, "Table 1 needs a crowd of some minutes, not {minutes}");
     let model = model(site);
     let floors = sub_maps(site);
     let per_seed: Vec<anyhow::Result<Vec<Comparison>>> = std::thread::scope(|s| {

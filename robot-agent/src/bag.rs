@@ -95,6 +95,11 @@ impl KeypointSource {
     }
 }
 
+/// The longest side of an image a recording may hold, pixels.
+const MAX_SIDE_PX: u32 = 8192;
+/// How much longer one side of an image may be than the other.
+const MAX_ASPECT: u32 = 8;
+
 /// A `foxglove.RawImage` as read: its size, encoding and rows of `width * bpp` bytes.
 struct RawImage {
     width: u32,
@@ -109,15 +114,28 @@ impl RawImage {
     /// Parses `v`; `bpp` gives the bytes per pixel of an encoding, or None for one that
     /// `what` (an image kind, "depth" or "colour") does not take (`want` lists those).
     fn parse(v: &Value, what: &str, want: &str, bpp: impl Fn(&str) -> Option<usize>) -> Result<RawImage, String> {
-        let width = v.get("width").and_then(Value::as_u64).ok_or("no width")? as u32;
-        let height = v.get("height").and_then(Value::as_u64).ok_or("no height")? as u32;
+        let side = |k: &str| -> Result<u32, String> {
+            let n = v.get(k).and_then(Value::as_u64).ok_or(format!("no {k}"))?;
+            u32::try_from(n)
+                .ok()
+                .filter(|n| (1..=MAX_SIDE_PX).contains(n))
+                .ok_or(format!("{k} {n} (want 1-{MAX_SIDE_PX})"))
+        };
+        let (width, height) = (side("width")?, side("height")?);
+        if width.max(height) > MAX_ASPECT * width.min(height) {
+            return Err(format!("{width}x{height} is no camera image (sides more than {MAX_ASPECT}:1)"));
+        }
         let enc = v.get("encoding").and_then(Value::as_str).ok_or("no encoding")?;
-        let step = v.get("step").and_then(Value::as_u64).ok_or("no step")? as usize;
+        let step = v.get("step").and_then(Value::as_u64).ok_or("no step")?;
         let data = base64_decode(v.get("data").and_then(Value::as_str).ok_or("no data")?).ok_or("data not base64")?;
         let bpp = bpp(enc).ok_or_else(|| format!("{what} encoding {enc} (want {want})"))?;
-        if step < width as usize * bpp || data.len() < step * height as usize || width == 0 || height == 0 {
-            return Err(format!("{} bytes for {width}x{height} step {step}", data.len()));
-        }
+        // Sides are bounded, so the row fits; a step beyond the data is refused below.
+        let row = width as usize * bpp;
+        let fits = usize::try_from(step).ok().and_then(|st| st.checked_mul(height as usize).map(|n| (st, n)));
+        let step = match fits {
+            Some((st, n)) if st >= row && data.len() >= n => st,
+            _ => return Err(format!("{} bytes for {width}x{height} step {step}", data.len())),
+        };
         Ok(RawImage { width, height, encoding: enc.to_string(), step, bpp, data })
     }
 
@@ -385,7 +403,7 @@ struct Partial {
 
 fn time_of(v: &Value) -> Option<u64> {
     let t = v.get("timestamp")?;
-    Some(t.get("sec")?.as_u64()? * 1_000_000_000 + t.get("nsec")?.as_u64()?)
+    t.get("sec")?.as_u64()?.checked_mul(1_000_000_000)?.checked_add(t.get("nsec")?.as_u64()?)
 }
 
 fn f64s(v: &Value) -> Option<Vec<f64>> {
@@ -582,7 +600,7 @@ pub fn read(
                     f(msg.log_time, BagEvent::Frame(Frame { stamp_s: t_s, intrinsics, depth, keypoints }))?;
                 }
                 // Parts of frames that never completed, long past, are given up.
-                while partial.first_key_value().is_some_and(|(k, _)| *k + 2_000_000_000 < t_ns) {
+                while partial.first_key_value().is_some_and(|(k, _)| k.saturating_add(2_000_000_000) < t_ns) {
                     partial.pop_first();
                     refuse("incomplete frame".into());
                 }
@@ -644,6 +662,9 @@ pub fn eval_mcap(
     Ok(fig)
 }
 
+/// A log time this far past the last one is wild, not a pause of the recording.
+const MAX_GAP_NS: u64 = 3_600_000_000_000;
+
 /// `--source mcap`: plays a recording into the robot's outputs at `speed` times recorded
 /// speed (0: as fast as it goes).
 pub async fn play(
@@ -665,7 +686,7 @@ pub async fn play(
     });
     let mut perceiver = perceiver(window, keypoints);
     let start = tokio::time::Instant::now();
-    let mut first_log: Option<u64> = None;
+    let (mut last_log, mut played_ns, mut time_jumps): (Option<u64>, u64, u64) = (None, 0, 0);
     let shift_s = out.sim_now_s();
     let mut first_stamp: Option<f64> = None;
     while let Some((log_ns, ev)) = rx.recv().await {
@@ -674,9 +695,21 @@ pub async fn play(
             perceiver.tf.insert(parent, child, None, *m);
             continue;
         }
-        let f0 = *first_log.get_or_insert(log_ns);
+        // Paced by the recording's log times; a log time more than `MAX_GAP_NS` past the
+        // last one is wild (no recording pauses that long): it is counted, not waited for,
+        // and the next message is paced from the last sane time.
+        let gap = last_log.map_or(0, |l| log_ns.saturating_sub(l));
+        if gap > MAX_GAP_NS {
+            if time_jumps == 0 {
+                tracing::warn!(gap_s = gap as f64 / 1e9, "A message's log time jumps ahead; not waited for");
+            }
+            time_jumps += 1;
+        } else {
+            played_ns += gap;
+            last_log = Some(log_ns);
+        }
         if speed > 0.0 {
-            let due = std::time::Duration::from_secs_f64(log_ns.saturating_sub(f0) as f64 / 1e9 / speed);
+            let due = std::time::Duration::from_secs_f64(played_ns as f64 / 1e9 / speed);
             tokio::time::sleep_until(start + due).await;
         }
         // Recorded stamps are moved to now, keeping their spacing.
@@ -706,6 +739,58 @@ pub async fn play(
     out.counts(&perceiver.counts);
     let (r, bad) = reader.join().map_err(|_| anyhow::anyhow!("MCAP reader panicked"))?;
     health.add("bag_bad_messages", bad);
+    health.add("bag_time_jumps", time_jumps);
     r?;
     Ok(perceiver.counts)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn image(encoding: &str, width: u64, height: u64, step: u64, data: &[u8]) -> Value {
+        serde_json::json!({"timestamp": {"sec": 1, "nsec": 0}, "frame_id": "camera", "width": width,
+            "height": height, "encoding": encoding, "step": step, "data": base64(data)})
+    }
+
+    #[test]
+    fn images_are_read_row_by_row() {
+        // Two rows of one pixel, each row padded to 4 bytes.
+        let d = parse_depth(&image("16UC1", 1, 2, 4, &[0xe8, 0x03, 0, 0, 0xd0, 0x07, 0, 0])).expect("depth");
+        assert_eq!((d.width, d.height), (1, 2));
+        let c = parse_color(&image("bgr8", 1, 2, 4, &[1, 2, 3, 0, 4, 5, 6, 0])).expect("colour");
+        assert_eq!(c.rgb, vec![3, 2, 1, 6, 5, 4]);
+    }
+
+    #[test]
+    fn images_whose_sizes_do_not_add_up_are_refused_not_a_panic() {
+        let four = [0u8; 4];
+        for (enc, bpp) in [("16UC1", 2), ("rgb8", 3)] {
+            let cases = [
+                // A step whose product with the height overflows.
+                image(enc, 1, 2, 1 << 63, &four),
+                // A width past u32 that `as u32` would have cut to 640.
+                image(enc, (1 << 32) + 640, 1, 2 * bpp, &four),
+                // A sliver: a 1x20000 colour frame would have asked the pose model for gigabytes.
+                image(enc, 1, 20_000, bpp, &vec![0u8; 20_000 * bpp as usize]),
+                image(enc, 100, 1000, 100 * bpp, &vec![0u8; 100_000 * bpp as usize]),
+                image(enc, 0, 2, bpp, &four),
+                // A step shorter than a row, and data shorter than the rows.
+                image(enc, 2, 1, bpp, &[0u8; 8]),
+                image(enc, 1, 2, bpp, &vec![0u8; bpp as usize]),
+            ];
+            for v in cases {
+                let r = if enc == "rgb8" { parse_color(&v).map(|_| ()) } else { parse_depth(&v).map(|_| ()) };
+                assert!(r.is_err(), "{v}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_timestamp_past_u64_nanoseconds_is_no_timestamp() {
+        let t = |sec: u64, nsec: u64| serde_json::json!({"timestamp": {"sec": sec, "nsec": nsec}});
+        assert_eq!(time_of(&t(2, 5)), Some(2_000_000_005));
+        assert_eq!(time_of(&t(18_446_744_074, 0)), None);
+        assert_eq!(time_of(&t(18_446_744_073, 709_551_616)), None);
+    }
 }

@@ -39,7 +39,8 @@ pub struct Proc {
 }
 
 impl Proc {
-    /// Starts `name` with `args`; its stderr goes to `$TMPDIR/proxemap-test-<name>-<pid>.log`.
+    /// Starts `name` with `args`; its stderr goes to `$TMPDIR/proxemap-test-<name>-<pid>-<n>.log`
+    /// (`n` counts the starts of this test binary).
     pub fn start(name: &str, args: &[&str]) -> Proc {
         Proc::spawn(name, &bin(name), args)
     }
@@ -50,11 +51,11 @@ impl Proc {
     }
 
     fn spawn(name: &str, program: &Path, args: &[&str]) -> Proc {
-        let log = std::env::temp_dir().join(format!(
-            "proxemap-test-{name}-{}-{}.log",
-            std::process::id(),
-            args.join("_").len()
-        ));
+        // One log per start: a process restarted with the same arguments keeps its
+        // predecessor's log beside its own.
+        static STARTS: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+        let n = STARTS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let log = std::env::temp_dir().join(format!("proxemap-test-{name}-{}-{n}.log", std::process::id()));
         let err = std::fs::File::create(&log).expect("log file");
         let child = Command::new(program)
             .args(args)
@@ -138,15 +139,13 @@ pub async fn client(endpoint: &str) -> zenoh::Session {
     let mut c = zenoh::Config::default();
     c.insert_json5("mode", "\"client\"").expect("mode");
     c.insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]")).expect("connect");
-    c.insert_json5("connect/timeout_ms", "-1").expect("timeout");
+    // Zenoh's own deadline: open gives up and fails after it. (An outer timeout alone
+    // would not do: open blocks its thread, and the test's runtime waits for that thread
+    // when the test fails.)
+    c.insert_json5("connect/timeout_ms", "30000").expect("timeout");
     c.insert_json5("scouting/multicast/enabled", "false").expect("scouting");
-    // zenoh's open blocks its thread until connected, so the deadline is kept from outside it.
     let open = tokio::task::spawn_blocking(move || zenoh::Wait::wait(zenoh::open(c)));
-    tokio::time::timeout(Duration::from_secs(30), open)
-        .await
-        .unwrap_or_else(|_| panic!("no router answered at {endpoint} within 30 s"))
-        .expect("open task")
-        .expect("open")
+    open.await.expect("open task").unwrap_or_else(|e| panic!("no router answered at {endpoint} within 30 s: {e}"))
 }
 
 /// Gets `selector` and decodes the first good reply; retries until `deadline` passes.
