@@ -11,7 +11,7 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::{BufReader, BufWriter, Read, Seek};
 use std::path::Path;
 
 use anyhow::Context;
@@ -504,8 +504,18 @@ pub fn read(
     mut f: impl FnMut(u64, BagEvent) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
     let mut source = KeypointSource::open(keypoints)?;
-    let buf = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let stream = mcap::MessageStream::new(&buf).with_context(|| format!("{} is not an MCAP file", path.display()))?;
+    // Streamed from the file: a recording of RGB-D frames runs to gigabytes. No record
+    // is longer than the file, which bounds what a corrupt length can make it allocate.
+    let opened = File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let len = opened.metadata().with_context(|| format!("reading {}", path.display()))?.len();
+    let mut file = BufReader::new(opened);
+    let mut magic = [0u8; 8];
+    let is_mcap = file.read_exact(&mut magic).is_ok() && magic == mcap::MAGIC;
+    anyhow::ensure!(is_mcap, "{} is not an MCAP file", path.display());
+    file.rewind().with_context(|| format!("reading {}", path.display()))?;
+    let limit = usize::try_from(len).unwrap_or(usize::MAX);
+    let options = mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(limit);
+    let stream = mcap::io::MessageReader::new_with_options(file, options);
     let mut partial: BTreeMap<u64, Partial> = BTreeMap::new();
     let mut warned = false;
     let kp_topic = source.topic();

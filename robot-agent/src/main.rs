@@ -92,8 +92,10 @@ struct SimRun {
     /// Simulated seconds of crowd before the robot starts (the site fills up).
     #[arg(long, default_value_t = 600.0)]
     warmup: f64,
+    /// Seed of the simulated crowd (default: the site's).
     #[arg(long)]
     seed: Option<u64>,
+    /// `crowd`, or one walker: `walk:x0,y0;x1,y1;...[@speed]`.
     #[arg(long, default_value = "crowd")]
     scenario: String,
 }
