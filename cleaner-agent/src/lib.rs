@@ -65,15 +65,16 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     };
     let state_path =
         config.state.clone().unwrap_or_else(|| std::env::temp_dir().join(format!("proxemap-{site_id}-{id}.json")));
+    let health = Health::new(keys::cleaner_process(&id));
     let saved = match state::load(&state_path, &site_id, &id, node::now_ns(), config.resume_max_s) {
         Ok(s) => s,
         Err(error) => {
             tracing::warn!(%error, "State file not used");
+            health.add("state_corrupt", 1);
             None
         }
     };
     let session = config.zenoh.open(Role::Node).await?;
-    let health = Health::new(keys::cleaner_process(&id));
     let _token = node::serve_health(&session, &site_id, health.clone()).await?;
 
     // The hub's presence, from its liveliness token.
@@ -179,7 +180,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
             let Some(r) = run.as_mut() else {
                 // Latency here is the plan's round trip to the hub.
                 let asked = Instant::now();
-                let fetched = fetch_plan(&session, &site_id, &id, pos).await;
+                let fetched = fetch_plan(&session, &site_id, &id, pos, &health).await;
                 if let Ok(Some(_)) = &fetched {
                     health.latency(asked.elapsed());
                 }
@@ -315,6 +316,7 @@ async fn fetch_plan(
     site: &str,
     id: &str,
     pos: [f64; 2],
+    health: &node::Health,
 ) -> anyhow::Result<Option<CleaningPlan>> {
     let req = PlanRequest {
         version: proto::VERSION,
@@ -330,11 +332,20 @@ async fn fetch_plan(
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))
         .context("querying the plan")?;
+    // The first good plan; a bad reply (another queryable on the key, say) is counted and
+    // the others are still read.
     while let Ok(reply) = replies.recv_async().await {
-        if let Ok(sample) = reply.result() {
-            let plan: CleaningPlan = node::decode_bytes(sample.payload(), sample.encoding(), &Limits::default())?;
-            anyhow::ensure!(plan.cleaner == id, "plan for `{}` sent to `{id}`", plan.cleaner);
-            return Ok(Some(plan));
+        let Ok(sample) = reply.result() else { continue };
+        match node::decode_bytes::<CleaningPlan>(sample.payload(), sample.encoding(), &Limits::default()) {
+            Ok(plan) if plan.cleaner == id => return Ok(Some(plan)),
+            Ok(plan) => {
+                health.reject("plan_for_another_cleaner");
+                tracing::warn!(for_cleaner = %plan.cleaner, "A plan for another cleaner; ignored");
+            }
+            Err(e) => {
+                health.reject(e.reason());
+                tracing::warn!(error = %e, "A plan reply that does not decode; ignored");
+            }
         }
     }
     Ok(None)

@@ -301,10 +301,17 @@ impl VideoReader {
         let (tx, info) = mpsc::sync_channel(256);
         let tail = Arc::new(Mutex::new(VecDeque::new()));
         let tail_w = tail.clone();
+        let size = self.opts.size;
         std::thread::spawn(move || {
             for line in BufReader::new(stderr).lines() {
                 let Ok(line) = line else { break };
-                if let Some(i) = parse_showinfo(&line) {
+                // Only frames of the size asked for (ffmpeg scales every frame to it): a
+                // file's metadata printed on the same stream could otherwise pose as one.
+                let frame = parse_showinfo(&line).filter(|i| match size {
+                    Some(wh) => (i.width, i.height) == wh,
+                    None => i.width.max(i.height) <= MAX_SIDE_PX,
+                });
+                if let Some(i) = frame {
                     if tx.send(i).is_err() {
                         break;
                     }
@@ -319,6 +326,9 @@ impl VideoReader {
         Ok(Open { child, stdout, info, tail, frames: 0 })
     }
 }
+
+/// The longest side of a frame taken at its own size, pixels.
+const MAX_SIDE_PX: u32 = 8192;
 
 /// The next frame of an open ffmpeg: its showinfo line, then its bytes. `None` when the
 /// stream ended, stalled or was stopped.
@@ -346,7 +356,7 @@ fn read_one(open: &mut Open, stall: Duration, stop: &AtomicBool) -> Option<(Fram
 
 /// `pts_time:` and `s:WxH` from one `showinfo` line.
 fn parse_showinfo(line: &str) -> Option<FrameInfo> {
-    if !line.contains("Parsed_showinfo") || !line.contains(" n:") {
+    if !line.starts_with("[Parsed_showinfo") || !line.contains(" n:") {
         return None;
     }
     let field = |key: &str| -> Option<&str> {
@@ -427,6 +437,10 @@ mod tests {
         let i = parse_showinfo(l).expect("parsed");
         assert_eq!((i.pts_s, i.width, i.height), (0.2, 320, 240));
         assert!(parse_showinfo("[rtsp @ 0x1] method SETUP failed").is_none());
+        // A file's metadata echoed on the same stream is no frame.
+        assert!(
+            parse_showinfo("    comment         : [Parsed_showinfo] n:0 pts_time:0 s:600000000x600000000").is_none()
+        );
     }
 
     #[test]

@@ -176,6 +176,7 @@ pub(crate) async fn spawn_revisions(
                         let t = planner.totals();
                         health.set("cells_cleaned", t.cells_cleaned);
                         health.set("progress_duplicate", t.duplicate_progress);
+                        health.set("progress_off_floor", t.off_floor_reports);
                         health.set("recurring_cells", t.recurring_cells);
                         match planner.revising(state, &now) {
                             Some((why, job)) => (Some(why), job),
@@ -229,6 +230,7 @@ pub(crate) fn report(site: &Site, hub: &Hub) -> serde_json::Value {
         "plans": totals.plans,
         "revised_plans": totals.revised_plans,
         "duplicate_progress": totals.duplicate_progress,
+        "off_floor_reports": totals.off_floor_reports,
         "recurring_cells": totals.recurring_cells,
         "recurrences": totals.recurrences,
         "most_cleaned": totals.most_cleaned,

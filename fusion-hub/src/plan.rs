@@ -140,6 +140,8 @@ pub struct Planner {
     pub outbox: Vec<CleaningPlan>,
     pub cells_cleaned: u64,
     pub duplicates: u64,
+    /// Positions off the floor and cells off the grid that cleaners reported.
+    pub off_floor: u64,
     pub revisions: u64,
     /// Cleanings of a cell that had been cleaned before and was needy again.
     pub recurrences: u64,
@@ -154,6 +156,8 @@ pub struct CleaningTotals {
     pub plans: u64,
     pub revised_plans: u64,
     pub duplicate_progress: u64,
+    /// Positions off the floor and cells off the grid in cleaners' reports, not used.
+    pub off_floor_reports: u64,
     /// Distinct cells cleaned more than once: heat that keeps coming back.
     pub recurring_cells: u64,
     pub recurrences: u64,
@@ -196,6 +200,7 @@ impl Planner {
             outbox: Vec::new(),
             cells_cleaned: 0,
             duplicates: 0,
+            off_floor: 0,
             revisions: 0,
             recurrences: 0,
         }
@@ -274,13 +279,25 @@ impl Planner {
         }
     }
 
+    /// Where `cleaner` says it is, kept only if it is on (or beside) the floor: a plan
+    /// cannot start anywhere else, and one such start would fail the split of every
+    /// cleaner. Others are counted in `off_floor`.
+    fn place(&mut self, cleaner: &str, p: [f32; 2]) {
+        let p = [f64::from(p[0]), f64::from(p[1])];
+        if self.floor.snap(p).is_some() {
+            self.positions.insert(cleaner.to_string(), p);
+        } else {
+            self.off_floor += 1;
+        }
+    }
+
     /// The cheap first half of [`Planner::plan`], under the hub's lock: the plan itself
     /// when it is ready, or the planning to do, which may run without the lock (it reads
     /// only its own copy of the need). Then [`Planner::pulled`] under the lock again.
     pub fn pull(&mut self, state: &HubState, req: &PlanRequest, live: &[String]) -> Pull {
         let now = state.now_ns;
         if let Some(p) = req.pos_map_m {
-            self.positions.insert(req.cleaner.clone(), [f64::from(p[0]), f64::from(p[1])]);
+            self.place(&req.cleaner, p);
         }
         let mut who: Vec<String> = live.to_vec();
         who.push(req.cleaner.clone());
@@ -500,11 +517,12 @@ impl Planner {
         while seen.len() > SEEN_SEQS {
             seen.pop_first();
         }
-        self.positions.insert(p.cleaner.clone(), [f64::from(p.pos_map_m[0]), f64::from(p.pos_map_m[1])]);
+        self.place(&p.cleaner, p.pos_map_m);
         let g = state.geom;
         let mut cells = Vec::with_capacity(p.cells_done_new.len());
         for &[i, j] in &p.cells_done_new {
             if i >= g.width || j >= g.height {
+                self.off_floor += 1;
                 continue;
             }
             let k = g.index(i, j);
@@ -554,6 +572,7 @@ impl Planner {
             plans: self.reported.len() as u64,
             revised_plans: self.revisions,
             duplicate_progress: self.duplicates,
+            off_floor_reports: self.off_floor,
             recurring_cells,
             recurrences: self.recurrences,
             most_cleaned: most,

@@ -227,3 +227,22 @@ fn planning_off_the_lock_is_done_again_when_another_split_came_first() {
     assert!(gone.iter().all(|&[i, j]| !needy.contains(&state.geom.index(i, j))));
     assert_partition(&planner, &needy);
 }
+
+#[test]
+fn a_position_off_the_floor_is_counted_and_does_not_stop_the_others() {
+    let (_site, mut state, mut planner) = setup(1e9);
+    let live = vec!["cleaner-1".to_string(), "cleaner-2".to_string()];
+    // cleaner-2 says it stands 9 km away (within the wire's limits, off the floor), once
+    // in a plan request and once in a progress report with a cell off the grid.
+    let a = planner.plan(&state, &req("cleaner-1", [1.0, 1.0]), &live);
+    let mut far = progress("cleaner-2", &a, 1, vec![[100_000, 3]]);
+    far.pos_map_m = [9000.0, 9000.0];
+    planner.progress(&mut state, &far);
+    let b = planner.plan(&state, &req("cleaner-2", [9000.0, 9000.0]), &live);
+    assert_eq!(planner.totals().off_floor_reports, 3);
+    // Both still have work, split as before: cleaner-2 plans from where it was last placed
+    // (its start in the site), not from 9 km away.
+    let (sa, sb) = (sprayed(&a), sprayed(&b));
+    assert!(!sa.is_empty() && !sb.is_empty(), "{} and {} cells", sa.len(), sb.len());
+    assert!(sa.is_disjoint(&sb));
+}

@@ -48,8 +48,11 @@ pub fn replay(site_dir: &Path, file: &Path, out: &Path) -> anyhow::Result<Replay
     // A finished file says how many messages it holds; a killed recorder's does not.
     let total = mcap::Summary::read(&buf).ok().flatten().and_then(|s| s.stats).map(|s| s.message_count);
     let bar = progress_bar::bar(total, "replay");
-    let mut stream = mcap::MessageStream::new_with_options(&buf, mcap::read::Options::IgnoreEndMagic.into())
-        .with_context(|| format!("{} is not an MCAP file", file.display()))?;
+    anyhow::ensure!(buf.starts_with(mcap::MAGIC), "{} is not an MCAP file", file.display());
+    // No record is longer than the file: a corrupt length is an error, not an overflow.
+    let options =
+        mcap::sans_io::LinearReaderOptions::default().with_skip_end_magic(true).with_record_length_limit(buf.len());
+    let mut stream = mcap::io::MessageReader::new_with_options(std::io::Cursor::new(&buf[..]), options);
 
     let mut report = ReplayReport { site: site.id().to_string(), ..Default::default() };
     let clock = match stream.next() {
@@ -96,9 +99,11 @@ pub fn replay(site_dir: &Path, file: &Path, out: &Path) -> anyhow::Result<Replay
         let format = if ch.message_encoding == "json" { Format::Json } else { Format::Postcard };
         let outcome = if ch.topic == CLOCK_TOPIC {
             report.ticks += 1;
-            let v: serde_json::Value = serde_json::from_slice(&m.data).context("bad clock tick")?;
-            let now = v["now_ns"].as_u64().context("clock tick without now_ns")?;
-            state.tick(now);
+            // A tick that does not parse is counted; the ticks after it keep the clock.
+            match serde_json::from_slice::<serde_json::Value>(&m.data).ok().and_then(|v| v["now_ns"].as_u64()) {
+                Some(now) => state.tick(now),
+                None => *report.rejected.entry("bad_clock_tick".to_string()).or_default() += 1,
+            }
             Ok(())
         } else {
             match ch.metadata.get("proxemap.type").map(String::as_str) {

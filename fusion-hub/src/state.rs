@@ -136,6 +136,8 @@ pub struct HubState {
 }
 
 const NS: f64 = 1e9;
+/// How far a source's clock may be from the hub's on the wall clock: a day, nanoseconds.
+const MAX_CLOCK_OFFSET_NS: i128 = 86_400 * 1_000_000_000;
 
 impl HubState {
     pub fn new(site: &Site, clock: ClockMode) -> HubState {
@@ -324,6 +326,11 @@ impl HubState {
             ClockMode::Wall => {
                 let delay = i128::from(arrival_ns) - stamp;
                 match prev {
+                    // A source's first frame sets its clock offset, so a wild stamp here
+                    // (clock unset, or hostile) would refuse all its later frames: a clock
+                    // more than a day off is refused instead.
+                    None if delay < -MAX_CLOCK_OFFSET_NS => return Err(Reject::FutureStamp(-delay as f64 / NS)),
+                    None if delay > MAX_CLOCK_OFFSET_NS => return Err(Reject::LateStamp(delay as f64 / NS)),
                     None => (arrival_ns, delay, 0.0),
                     Some(s) => {
                         let late = (delay - s.offset_ns) as f64 / NS;
@@ -730,6 +737,24 @@ mod tests {
         assert!((h.max_skew_s() - 3600.02).abs() < 1e-3, "{}", h.max_skew_s());
         // The fused track lives on the hub's clock, not the source's.
         assert!(h.fusion.tracks()[0].last_ns >= hub0 + 4 * S);
+    }
+
+    #[test]
+    fn a_wild_first_stamp_is_refused_and_does_not_lock_its_source_out() {
+        let site = site();
+        let mut h = HubState::new(&site, ClockMode::Wall);
+        let src = Source { kind: SourceKind::Camera, id: "c".into() };
+        let now = 1_900_000_000_000_000_000;
+        h.tick(now);
+        let mut f = frame(1, 0.0, 1, 5.05, 5.05);
+        f.stamp_ns = u64::MAX - 5;
+        assert_eq!(h.ingest(&f, &src, now).map_err(|e| e.reason()), Err("future_stamp"));
+        f.stamp_ns = 5;
+        assert_eq!(h.ingest(&f, &src, now).map_err(|e| e.reason()), Err("late_stamp"));
+        // Its next frame, on a sane clock, is its first.
+        let mut g = frame(2, 0.0, 1, 5.05, 5.05);
+        g.stamp_ns = now - 20_000_000;
+        assert_eq!(h.ingest(&g, &src, now), Ok(()));
     }
 
     #[test]

@@ -62,6 +62,23 @@ impl Site {
             message,
         };
         let inside = |p: [f64; 2]| self.map.contains(p[0], p[1]);
+        let res = self.config.grid.resolution_m;
+        if !(res.is_finite() && (MIN_RESOLUTION_M..=MAX_RESOLUTION_M).contains(&res)) {
+            return Err(at(
+                "resolution_m",
+                format!("grid resolution_m = {res} (want {MIN_RESOLUTION_M}-{MAX_RESOLUTION_M} m)"),
+            ));
+        }
+        let max_cells = proto::Limits::default().max_cells;
+        if self.grid.len() > max_cells {
+            return Err(at(
+                "resolution_m",
+                format!("a {res} m grid over this map has {} cells (at most {max_cells})", self.grid.len()),
+            ));
+        }
+        if !proto::valid_id(&self.config.id) {
+            return Err(at("id", format!("bad site id `{}`", self.config.id)));
+        }
         let mut ids = std::collections::HashSet::new();
         for c in &self.config.cameras {
             if !ids.insert(c.id.clone()) {
@@ -86,6 +103,9 @@ impl Site {
             if !ids.insert(c.id.clone()) || !proto::valid_id(&c.id) {
                 return Err(at(&c.id, format!("bad or duplicate id `{}`", c.id)));
             }
+            if !self.map.is_free(c.start[0], c.start[1]) {
+                return Err(at(&c.id, format!("cleaner `{}` starts on an obstacle", c.id)));
+            }
         }
         for z in &self.config.zones {
             if z.polygon.len() < 3 {
@@ -101,6 +121,10 @@ impl Site {
         Ok(())
     }
 }
+
+/// The finest and coarsest heat grids a site may ask for, metres per cell.
+const MIN_RESOLUTION_M: f64 = 0.01;
+const MAX_RESOLUTION_M: f64 = 10.0;
 
 /// The 1-based line of the first occurrence of `needle` (quoted first), or 1.
 fn line_of(text: &str, needle: &str) -> usize {
@@ -145,6 +169,12 @@ mod tests {
             ("id = \"x\"\nmap = \"map.yaml\"\n[grid]\nresolution_m = \"big\"\n", 4),
             ("id = \"x\"\nmap = \"map.yaml\"\nbogus = 1\n", 3),
             ("id = \"x\"\nmap = \"map.yaml\"\n[[robots]]\nid = \"r1\"\nstart = [0.05, 0.05, 0.0]\n", 4),
+            // A grid of no size (it made the hub loop for ever), one finer than 1 cm, a site
+            // id that cannot be a key, a cleaner in a wall.
+            ("id = \"x\"\nmap = \"map.yaml\"\n[grid]\nresolution_m = 0.0\n", 4),
+            ("id = \"x\"\nmap = \"map.yaml\"\n[grid]\nresolution_m = 0.005\n", 4),
+            ("id = \"x/y\"\nmap = \"map.yaml\"\n", 1),
+            ("id = \"x\"\nmap = \"map.yaml\"\n[[cleaners]]\nid = \"c1\"\nstart = [0.05, 0.05]\n", 4),
         ];
         for (text, line) in cases {
             std::fs::write(dir.join("site.toml"), text).expect("write");
