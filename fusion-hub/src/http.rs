@@ -237,6 +237,10 @@ fn label(s: &str) -> String {
 }
 
 /// Subscribes to robot poses, cleaner progress and alerts; each updates the board.
+/// Robots and cleaners the dashboard shows at most (each of its own key): ids past these
+/// are not kept, so made-up ids cannot grow it without end.
+const MAX_SHOWN: usize = 256;
+
 async fn watch_published(session: &zenoh::Session, app: &Arc<App>) -> anyhow::Result<()> {
     let limits = Limits::default();
     let sub = |key: String| {
@@ -250,11 +254,17 @@ async fn watch_published(session: &zenoh::Session, app: &Arc<App>) -> anyhow::Re
     tokio::spawn(async move {
         while let Ok(s) = poses.recv_async().await {
             match node::decode_bytes::<RobotPose>(s.payload(), s.encoding(), &limits) {
-                Ok(p) => {
+                Ok(p) if s.key_expr().as_str() == keys::robot_pose(&a.site_id, &p.robot) => {
                     let mut b = a.board();
+                    if b.robots.len() >= MAX_SHOWN && !b.robots.contains_key(&p.robot) {
+                        continue;
+                    }
                     let r = b.robots.entry(p.robot.clone()).or_default();
                     r.yaw_rad = Some(p.pose.yaw_rad);
                     r.moved(p.pose.pos_map_m, p.stamp_ns);
+                }
+                Ok(p) => {
+                    tracing::debug!(key = %s.key_expr(), robot = %p.robot, "Dashboard skipped a pose on another robot's key")
                 }
                 Err(error) => tracing::debug!(key = %s.key_expr(), %error, "Dashboard skipped a robot pose"),
             }
@@ -265,8 +275,11 @@ async fn watch_published(session: &zenoh::Session, app: &Arc<App>) -> anyhow::Re
     tokio::spawn(async move {
         while let Ok(s) = progress.recv_async().await {
             match node::decode_bytes::<Progress>(s.payload(), s.encoding(), &limits) {
-                Ok(p) => {
+                Ok(p) if s.key_expr().as_str() == keys::progress(&a.site_id, &p.cleaner) => {
                     let mut b = a.board();
+                    if b.cleaners.len() >= MAX_SHOWN && !b.cleaners.contains_key(&p.cleaner) {
+                        continue;
+                    }
                     let c = b.cleaners.entry(p.cleaner.clone()).or_default();
                     c.state = serde_json::to_value(p.state).ok().and_then(|v| v.as_str().map(str::to_string));
                     c.plan_id = Some(p.plan_id);
@@ -274,6 +287,9 @@ async fn watch_published(session: &zenoh::Session, app: &Arc<App>) -> anyhow::Re
                     c.cells_total = p.cells_total;
                     c.litres_used = p.litres_used;
                     c.moved(p.pos_map_m, p.stamp_ns);
+                }
+                Ok(p) => {
+                    tracing::debug!(key = %s.key_expr(), cleaner = %p.cleaner, "Dashboard skipped progress on another cleaner's key")
                 }
                 Err(error) => tracing::debug!(key = %s.key_expr(), %error, "Dashboard skipped a progress message"),
             }
