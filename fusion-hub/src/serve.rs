@@ -215,6 +215,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                     h.rec.views(&h.state);
                     health.set("fused_tracks_opened", h.state.fusion.opened());
                     health.set("late_frames", h.state.late_frames);
+                    health.set("clock_resyncs", h.state.resyncs);
                     health.set("max_clock_skew_ms", (h.state.max_skew_s() * 1e3) as u64);
                     let totals = h.planner.totals();
                     health.set("people_now", u64::from(h.state.people_now()));

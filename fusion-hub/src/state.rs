@@ -130,14 +130,20 @@ pub struct HubState {
     pub frames: u64,
     /// Frames accepted although later than the source's usual delay by over 1 s.
     pub late_frames: u64,
+    /// Per source, frames refused in a row as `stamp_regress`.
+    regressions: BTreeMap<Source, u32>,
+    /// Sources whose clock was learned again after `RESYNC_AFTER` regressions in a row.
+    pub resyncs: u64,
     splat: Vec<(usize, f32)>,
     /// Hub clock, nanoseconds.
     pub now_ns: u64,
 }
 
 const NS: f64 = 1e9;
-/// How far a source's clock may be from the hub's on the wall clock: a day, nanoseconds.
-const MAX_CLOCK_OFFSET_NS: i128 = 86_400 * 1_000_000_000;
+/// Frames in a row refused as `stamp_regress` after which a source's clock is learned
+/// again from the next one: a wild stamp (or a clock set back) must not shut a source
+/// out for good.
+const RESYNC_AFTER: u32 = 20;
 
 impl HubState {
     pub fn new(site: &Site, clock: ClockMode) -> HubState {
@@ -196,6 +202,8 @@ impl HubState {
             outbox: Vec::new(),
             frames: 0,
             late_frames: 0,
+            regressions: BTreeMap::new(),
+            resyncs: 0,
             splat: Vec::new(),
             now_ns: 0,
         }
@@ -303,9 +311,16 @@ impl HubState {
                 return Err(Reject::StaleSeq { seq: frame.seq, last: s.last_seq });
             }
             if frame.stamp_ns < s.last_stamp_ns {
-                return Err(Reject::StampRegress((s.last_stamp_ns - frame.stamp_ns) as f64 / NS));
+                let run = self.regressions.entry(frame.source.clone()).or_default();
+                *run += 1;
+                if *run <= RESYNC_AFTER {
+                    return Err(Reject::StampRegress((s.last_stamp_ns - frame.stamp_ns) as f64 / NS));
+                }
             }
         }
+        // Past `RESYNC_AFTER` regressions in a row the source's clock starts again here.
+        let resync = self.regressions.get(&frame.source).is_some_and(|&r| r > RESYNC_AFTER);
+        let prev = if resync { None } else { prev };
         for p in &frame.people {
             let [x, y] = p.pos_map_m;
             if self.geom.cell_of(f64::from(x), f64::from(y)).is_none() {
@@ -326,11 +341,6 @@ impl HubState {
             ClockMode::Wall => {
                 let delay = i128::from(arrival_ns) - stamp;
                 match prev {
-                    // A source's first frame sets its clock offset, so a wild stamp here
-                    // (clock unset, or hostile) would refuse all its later frames: a clock
-                    // more than a day off is refused instead.
-                    None if delay < -MAX_CLOCK_OFFSET_NS => return Err(Reject::FutureStamp(-delay as f64 / NS)),
-                    None if delay > MAX_CLOCK_OFFSET_NS => return Err(Reject::LateStamp(delay as f64 / NS)),
                     None => (arrival_ns, delay, 0.0),
                     Some(s) => {
                         let late = (delay - s.offset_ns) as f64 / NS;
@@ -360,6 +370,9 @@ impl HubState {
             frame.source.clone(),
             SourceState { last_seq: frame.seq, last_stamp_ns: frame.stamp_ns, offset_ns },
         );
+        if self.regressions.remove(&frame.source).is_some_and(|r| r > RESYNC_AFTER) {
+            self.resyncs += 1;
+        }
         self.frames += 1;
         let idx = self.fusion.update(&frame.source, aligned_ns, &frame.people);
         if self.cfg.heatmap_mode == HeatMode::Replot {
@@ -740,21 +753,32 @@ mod tests {
     }
 
     #[test]
-    fn a_wild_first_stamp_is_refused_and_does_not_lock_its_source_out() {
+    fn a_wild_stamp_does_not_lock_its_source_out() {
         let site = site();
         let mut h = HubState::new(&site, ClockMode::Wall);
         let src = Source { kind: SourceKind::Camera, id: "c".into() };
         let now = 1_900_000_000_000_000_000;
         h.tick(now);
+        // A first frame stamped near the end of time sets the source's clock there.
         let mut f = frame(1, 0.0, 1, 5.05, 5.05);
         f.stamp_ns = u64::MAX - 5;
-        assert_eq!(h.ingest(&f, &src, now).map_err(|e| e.reason()), Err("future_stamp"));
-        f.stamp_ns = 5;
-        assert_eq!(h.ingest(&f, &src, now).map_err(|e| e.reason()), Err("late_stamp"));
-        // Its next frame, on a sane clock, is its first.
-        let mut g = frame(2, 0.0, 1, 5.05, 5.05);
-        g.stamp_ns = now - 20_000_000;
-        assert_eq!(h.ingest(&g, &src, now), Ok(()));
+        assert_eq!(h.ingest(&f, &src, now), Ok(()));
+        // Its sane frames after it regress, RESYNC_AFTER of them refused; then its clock
+        // is learned again and it is heard.
+        for seq in 2..2 + u64::from(RESYNC_AFTER) {
+            let mut g = frame(seq, 0.0, 1, 5.05, 5.05);
+            g.stamp_ns = now + seq;
+            assert_eq!(h.ingest(&g, &src, now + seq).map_err(|e| e.reason()), Err("stamp_regress"), "seq {seq}");
+        }
+        let seq = 2 + u64::from(RESYNC_AFTER);
+        let mut g = frame(seq, 0.0, 1, 5.05, 5.05);
+        g.stamp_ns = now + seq;
+        assert_eq!(h.ingest(&g, &src, now + seq), Ok(()));
+        assert_eq!(h.resyncs, 1);
+        // And it is judged on its new clock from then on.
+        let mut late = frame(seq + 1, 0.0, 1, 5.05, 5.05);
+        late.stamp_ns = now + seq + 1;
+        assert_eq!(h.ingest(&late, &src, now + 60_000_000_000).map_err(|e| e.reason()), Err("late_stamp"));
     }
 
     #[test]
