@@ -236,11 +236,11 @@ fn label(s: &str) -> String {
     s.replace('\\', "\\\\").replace('"', "\\\"").replace('\n', "\\n")
 }
 
-/// Subscribes to robot poses, cleaner progress and alerts; each updates the board.
 /// Robots and cleaners the dashboard shows at most (each of its own key): ids past these
 /// are not kept, so made-up ids cannot grow it without end.
 const MAX_SHOWN: usize = 256;
 
+/// Subscribes to robot poses, cleaner progress and alerts; each updates the board.
 async fn watch_published(session: &zenoh::Session, app: &Arc<App>) -> anyhow::Result<()> {
     let limits = Limits::default();
     let sub = |key: String| {
