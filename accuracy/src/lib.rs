@@ -104,7 +104,10 @@ pub fn evaluate(
     let site = Site::load(site_dir)?;
     let mut world = World::new(&site, scenario.clone(), seed);
     let mut hub = HubState::new(&site, ClockMode::Source);
-    let mut truth = HubState::new(&site, ClockMode::Source);
+    // The truth is fed as a source of its own, which no site file names.
+    let mut truth_site = site.clone();
+    truth_site.config.hub.accept_unknown_sources = true;
+    let mut truth = HubState::new(&truth_site, ClockMode::Source);
     let mut cams: Vec<(String, u32, VirtualCamera, edge_camera::Pipeline)> = site
         .config
         .cameras

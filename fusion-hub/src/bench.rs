@@ -106,7 +106,11 @@ async fn latency(site_dir: &std::path::Path, samples: usize) -> anyhow::Result<V
     let hub = tokio::spawn(crate::run(config, async move {
         let _ = stopped.await;
     }));
-    let key = keys::detections("foodcourt", SourceKind::Camera, "bench");
+    // One of the site's own cameras: the hub takes only sources its site names.
+    let site = Site::load(site_dir)?;
+    let cam =
+        site.config.cameras.first().map(|c| c.id.clone()).ok_or_else(|| anyhow::anyhow!("the site has no camera"))?;
+    let key = keys::detections("foodcourt", SourceKind::Camera, &cam);
     let tracks_key = keys::tracks("foodcourt");
     let mut out = Vec::new();
     let deadline = Instant::now() + Duration::from_secs(60);
@@ -119,7 +123,7 @@ async fn latency(site_dir: &std::path::Path, samples: usize) -> anyhow::Result<V
         let x = 1.0 + (seq % 140) as f32 * 0.1;
         let frame = DetectionFrame {
             version: 1,
-            source: Source { kind: SourceKind::Camera, id: "bench".into() },
+            source: Source { kind: SourceKind::Camera, id: cam.clone() },
             seq,
             stamp_ns: node::now_ns(),
             robot_pose: None,

@@ -117,6 +117,15 @@ impl Lanes {
         }
     }
 
+    /// The health counter a sample on `key` counts under: its source's for sources of the
+    /// site file, `other` for every other key.
+    pub fn counter_of(&self, key: &str) -> String {
+        match self.lane_of(key) {
+            name if name == OTHER => "other".to_string(),
+            name => name,
+        }
+    }
+
     /// Called by the subscriber for every sample: never blocks, refuses what is over the
     /// lane's rate or queue (counted).
     pub fn offer(&self, sample: Sample) {

@@ -46,12 +46,22 @@ enum Command {
         max: Option<f32>,
     },
     /// Sends hostile payloads on the detection keys at a live hub (reached through the
-    /// Zenoh flags before the command) and checks it refused and counted every one.
+    /// Zenoh flags before the command) and checks it refused and counted every one; with
+    /// `--valid-hostile`, well-formed but hostile peers (invented ids, stamps far off,
+    /// query and progress floods) beside honest cameras, and checks the hub's invariants.
     Fuzz {
         #[arg(long, default_value_t = 1_000_000)]
         count: u64,
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        #[arg(long)]
+        valid_hostile: bool,
+        /// Distinct invented camera ids (`--valid-hostile`).
+        #[arg(long, default_value_t = 10_000)]
+        invented_ids: u64,
+        /// Honest frames per second from each site camera (`--valid-hostile`).
+        #[arg(long, default_value_t = 10.0)]
+        honest_hz: f64,
     },
     /// Runs the site at twice its load for a while, printing memory and latency.
     Soak {
@@ -99,7 +109,17 @@ async fn main() -> anyhow::Result<()> {
             println!("{}", serde_json::to_string(&r)?);
             Ok(())
         }
-        Some(Command::Fuzz { count, seed }) => {
+        Some(Command::Fuzz { count, seed, valid_hostile: true, invented_ids, honest_hz }) => {
+            let site = site::Site::load(&a.site)?;
+            let session = a.zenoh.open(node::Role::Node).await?;
+            let args = fusion_hub::hostile::HostileArgs { count, invented_ids, honest_hz, seed };
+            let r = fusion_hub::hostile::valid_hostile(&session, &site, &args).await?;
+            println!("{}", serde_json::to_string_pretty(&r)?);
+            let v = r.violations();
+            anyhow::ensure!(v.is_empty(), "the hub broke its invariants: {v:?}");
+            Ok(())
+        }
+        Some(Command::Fuzz { count, seed, .. }) => {
             let site = site::Site::load(&a.site)?;
             let session = a.zenoh.open(node::Role::Node).await?;
             let r = fusion_hub::fuzz::fuzz(&session, &site, count, seed).await?;

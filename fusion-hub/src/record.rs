@@ -4,9 +4,11 @@
 //! `proxemap/**` because a replay must see the inputs exactly as the hub consumed them:
 //! in the hub's order, with the arrival times the hub used and the clock ticks it applied.
 //! A second subscriber would see its own order and its own times. Every hub input is
-//! handed to the recorder while the hub's lock is held, so the file order is the order
-//! the state saw. The writer runs on its own thread behind a bounded channel; when the
-//! disk falls behind, the hub waits (an input is never dropped from a recording).
+//! staged with the recorder while the hub's lock is held, so the file order is the order
+//! the state saw, and handed to the writer's bounded channel once the lock is released:
+//! when the disk falls behind, the task that recorded waits, not the hub's lock (an input
+//! is never dropped from a recording). At most `MAX_CHANNELS` channels are opened; inputs
+//! on keys past it go on `KEYED_TOPIC` with their key inside.
 //!
 //! Channels: every raw wire message on a channel named by its Zenoh key, in its own
 //! encoding (`postcard`, or `json` when a peer sent JSON), metadata `proxemap.type` and
@@ -47,6 +49,24 @@ pub const FLUSH_EVERY: Duration = Duration::from_millis(500);
 pub const GRID_EVERY_S: u64 = 5;
 /// Events waiting for the writer thread before the hub waits for it.
 const QUEUE: usize = 8192;
+/// Channels one recording opens at most (MCAP ids are u16): a peer inventing keys must
+/// not end the recording. Past it, an input goes on `KEYED_TOPIC` with its key inside,
+/// so replay still sees it, and a view of an invented robot or cleaner is not recorded.
+pub const MAX_CHANNELS: usize = 4096;
+/// The one channel of inputs on keys past `MAX_CHANNELS`: each message is a `Keyed`
+/// (postcard), encoding `proxemap.keyed`.
+pub const KEYED_TOPIC: &str = "/hub/keyed_input";
+pub const KEYED_ENCODING: &str = "proxemap.keyed";
+
+/// An input recorded on `KEYED_TOPIC`: its key, wire type and encoding ride along.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Keyed {
+    pub key: String,
+    /// `DetectionFrame` or `Progress`.
+    pub ty: String,
+    pub json: bool,
+    pub payload: Vec<u8>,
+}
 
 /// `proxemap.role` of the channels replay reads back.
 pub const ROLE_INPUT: &str = "hub_input";
@@ -102,6 +122,12 @@ pub enum Event {
 #[derive(Debug, Default)]
 pub struct Recorder {
     tx: Mutex<Option<SyncSender<Event>>>,
+    /// Events handed over under the hub's lock, in the state's order, waiting to go to
+    /// the writer once the lock is released (`deliver`): a slow disk makes the task that
+    /// recorded wait, never the hub's lock.
+    staged: Mutex<Vec<Event>>,
+    /// Held while staged events go to the writer, so two deliveries keep their order.
+    delivering: Mutex<()>,
     thread: Mutex<Option<JoinHandle<anyhow::Result<u64>>>>,
     /// The hub seconds of the last people and the last grids recorded.
     last_view_sec: Mutex<(u64, u64)>,
@@ -125,6 +151,8 @@ impl Recorder {
             .context("starting the recorder thread")?;
         Ok(Arc::new(Recorder {
             tx: Mutex::new(Some(tx)),
+            staged: Mutex::new(Vec::new()),
+            delivering: Mutex::new(()),
             thread: Mutex::new(Some(thread)),
             last_view_sec: Mutex::new((0, 0)),
         }))
@@ -134,14 +162,34 @@ impl Recorder {
         self.tx.lock().unwrap_or_else(|p| p.into_inner()).is_some()
     }
 
-    /// Hands `ev` to the writer, waiting while its queue is full. After the writer failed
-    /// (its error is logged when it ends) or the recording was closed, does nothing.
+    /// Takes `ev` in the state's order; it goes to the writer at the next `deliver`.
+    /// Never waits, so it may be called under the hub's lock.
     pub fn send(&self, ev: Event) {
+        if self.is_on() {
+            self.staged.lock().unwrap_or_else(|p| p.into_inner()).push(ev);
+        }
+    }
+
+    /// Hands every staged event to the writer, in order, waiting while its queue is full.
+    /// Called with the hub's lock released (`serve::HubGuard` does it on unlock). After the
+    /// writer failed (its error is logged when it ends) or the recording was closed, the
+    /// events are dropped.
+    pub fn deliver(&self) {
+        let _order = self.delivering.lock().unwrap_or_else(|p| p.into_inner());
+        let events = std::mem::take(&mut *self.staged.lock().unwrap_or_else(|p| p.into_inner()));
+        if events.is_empty() {
+            return;
+        }
         let mut tx = self.tx.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some(t) = tx.as_ref() {
+        let Some(t) = tx.clone() else { return };
+        // The sender is cloned so the queue's wait happens without `tx` held.
+        drop(tx);
+        for ev in events {
             if t.send(ev).is_err() {
                 tracing::error!("The recorder stopped; recording ends here");
+                tx = self.tx.lock().unwrap_or_else(|p| p.into_inner());
                 *tx = None;
+                return;
             }
         }
     }
@@ -184,6 +232,7 @@ impl Recorder {
 
     /// Stops taking events; what was sent is still written. Call `finish` to wait for it.
     pub fn close(&self) {
+        self.deliver();
         self.tx.lock().unwrap_or_else(|p| p.into_inner()).take();
     }
 
@@ -280,6 +329,30 @@ impl McapOut {
         encoding: &str,
         schema: Option<&str>,
         meta: &[(&str, &str)],
+    ) -> anyhow::Result<Option<u16>> {
+        if let Some(&id) = self.channels.get(&(topic.to_string(), encoding.to_string())) {
+            return Ok(Some(id));
+        }
+        if self.channels.len() >= MAX_CHANNELS {
+            return Ok(None);
+        }
+        let schema_id = match schema {
+            Some(s) => self.schema(s)?,
+            None => 0,
+        };
+        let meta: BTreeMap<String, String> = meta.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        let id = self.w.add_channel(schema_id, topic, encoding, &meta)?;
+        self.channels.insert((topic.to_string(), encoding.to_string()), id);
+        Ok(Some(id))
+    }
+
+    /// The channel of one of the hub's own topics, opened before the table can fill.
+    fn own_channel(
+        &mut self,
+        topic: &str,
+        encoding: &str,
+        schema: Option<&str>,
+        meta: &[(&str, &str)],
     ) -> anyhow::Result<u16> {
         if let Some(&id) = self.channels.get(&(topic.to_string(), encoding.to_string())) {
             return Ok(id);
@@ -306,9 +379,13 @@ impl McapOut {
         Ok(())
     }
 
+    /// A view on one of the JSON topics; once the channel table is full, views on new
+    /// topics are left out (they are for looking at, replay does not read them).
     fn json(&mut self, topic: &str, schema: &str, log_ns: u64, v: &Value) -> anyhow::Result<()> {
-        let ch = self.channel(topic, "json", Some(schema), &[])?;
-        self.put(ch, log_ns, log_ns, &serde_json::to_vec(v)?)
+        match self.channel(topic, "json", Some(schema), &[])? {
+            Some(ch) => self.put(ch, log_ns, log_ns, &serde_json::to_vec(v)?),
+            None => Ok(()),
+        }
     }
 
     fn raw(
@@ -321,14 +398,31 @@ impl McapOut {
         payload: &[u8],
     ) -> anyhow::Result<()> {
         let enc = encoding_name(format);
-        let ch = self.channel(key, enc, None, &[("proxemap.type", ty), ("proxemap.role", role)])?;
-        self.put(ch, log_ns, log_ns, payload)
+        match self.channel(key, enc, None, &[("proxemap.type", ty), ("proxemap.role", role)])? {
+            Some(ch) => self.put(ch, log_ns, log_ns, payload),
+            None if role == ROLE_INPUT => {
+                let ch = self.own_channel(KEYED_TOPIC, KEYED_ENCODING, None, &[("proxemap.role", ROLE_INPUT)])?;
+                let keyed = Keyed {
+                    key: key.to_string(),
+                    ty: ty.to_string(),
+                    json: format == Format::Json,
+                    payload: payload.to_vec(),
+                };
+                let bytes = postcard::to_stdvec(&keyed)?;
+                self.put(ch, log_ns, log_ns, &bytes)
+            }
+            None => Ok(()),
+        }
     }
 
     fn session(&mut self, site_id: &str, clock: ClockMode) -> anyhow::Result<()> {
         let clock = clock_name(clock);
         let v = json!({"site": site_id, "clock": clock, "version": proto::VERSION});
-        self.json(SESSION_TOPIC, "proxemap.Session", 0, &v)?;
+        let ch = self.own_channel(SESSION_TOPIC, "json", Some("proxemap.Session"), &[])?;
+        self.put(ch, 0, 0, &serde_json::to_vec(&v)?)?;
+        // Opened first, so they exist however many keys peers invent.
+        self.own_channel(CLOCK_TOPIC, "json", Some("proxemap.Clock"), &[("proxemap.role", ROLE_INPUT)])?;
+        self.own_channel(KEYED_TOPIC, KEYED_ENCODING, None, &[("proxemap.role", ROLE_INPUT)])?;
         let metadata = [("site".to_string(), site_id.to_string()), ("clock".to_string(), clock.to_string())];
         self.w.write_metadata(&mcap::records::Metadata { name: "proxemap".into(), metadata: metadata.into() })?;
         Ok(())
@@ -355,7 +449,8 @@ impl McapOut {
                 }
             }
             Event::Tick { now_ns } => {
-                let ch = self.channel(CLOCK_TOPIC, "json", Some("proxemap.Clock"), &[("proxemap.role", ROLE_INPUT)])?;
+                let ch =
+                    self.own_channel(CLOCK_TOPIC, "json", Some("proxemap.Clock"), &[("proxemap.role", ROLE_INPUT)])?;
                 self.put(ch, now_ns, now_ns, &serde_json::to_vec(&json!({"now_ns": now_ns}))?)?;
             }
             Event::RobotPose { key, format, payload, arrival_ns } => {
@@ -437,6 +532,7 @@ pub async fn record_bus(session: &zenoh::Session, site_id: &str, rec: Arc<Record
                 payload: sample.payload().to_bytes().to_vec(),
                 arrival_ns: node::now_ns(),
             });
+            r.deliver();
         }
     });
     let alerts = session
@@ -450,6 +546,7 @@ pub async fn record_bus(session: &zenoh::Session, site_id: &str, rec: Arc<Record
             match proto::decode_with::<Alert>(&sample.payload().to_bytes(), format, &limits) {
                 Ok(alert) if alert.raised_by != proto::keys::HUB_PROCESS => {
                     rec.send(Event::Alert { key: sample.key_expr().as_str().to_string(), alert });
+                    rec.deliver();
                 }
                 Ok(_) => {}
                 Err(error) => tracing::debug!(%error, "Unreadable alert not recorded"),

@@ -16,7 +16,7 @@ use serde::Serialize;
 use site::Site;
 
 use crate::plan::Planner;
-use crate::record::{CLOCK_TOPIC, ROLE_INPUT, SESSION_TOPIC};
+use crate::record::{Keyed, CLOCK_TOPIC, KEYED_TOPIC, ROLE_INPUT, SESSION_TOPIC};
 use crate::state::{Family, HubState};
 use crate::{input, ClockMode};
 
@@ -96,7 +96,6 @@ pub fn replay(site_dir: &Path, file: &Path, out: &Path) -> anyhow::Result<Replay
         if ch.metadata.get("proxemap.role").map(String::as_str) != Some(ROLE_INPUT) {
             continue;
         }
-        let format = if ch.message_encoding == "json" { Format::Json } else { Format::Postcard };
         let outcome = if ch.topic == CLOCK_TOPIC {
             report.ticks += 1;
             // A tick that does not parse is counted; the ticks after it keep the clock.
@@ -105,20 +104,21 @@ pub fn replay(site_dir: &Path, file: &Path, out: &Path) -> anyhow::Result<Replay
                 None => *report.rejected.entry("bad_clock_tick".to_string()).or_default() += 1,
             }
             Ok(())
-        } else {
-            match ch.metadata.get("proxemap.type").map(String::as_str) {
-                Some("DetectionFrame") => {
-                    report.detections += 1;
-                    let r = input::detection(&mut state, &ch.topic, &m.data, format, clock, m.log_time, &limits);
-                    report.accepted += u64::from(r.is_ok());
-                    r.map(|_| ())
+        } else if ch.topic == KEYED_TOPIC {
+            match postcard::from_bytes::<Keyed>(&m.data) {
+                Ok(k) => {
+                    let format = if k.json { Format::Json } else { Format::Postcard };
+                    let input =
+                        Input { key: &k.key, ty: Some(k.ty.as_str()), format, data: &k.payload, log_ns: m.log_time };
+                    feed(&mut state, &mut planner, &mut report, clock, &limits, input)
                 }
-                Some("Progress") => {
-                    report.progress += 1;
-                    input::progress(&mut state, &mut planner, &ch.topic, &m.data, format, &limits)
-                }
-                _ => Ok(()),
+                Err(e) => Err((e.to_string(), "bad_keyed_input")),
             }
+        } else {
+            let format = if ch.message_encoding == "json" { Format::Json } else { Format::Postcard };
+            let ty = ch.metadata.get("proxemap.type").map(String::as_str);
+            let input = Input { key: &ch.topic, ty, format, data: &m.data, log_ns: m.log_time };
+            feed(&mut state, &mut planner, &mut report, clock, &limits, input)
         };
         if let Err((_, reason)) = outcome {
             *report.rejected.entry(reason.to_string()).or_default() += 1;
@@ -130,6 +130,39 @@ pub fn replay(site_dir: &Path, file: &Path, out: &Path) -> anyhow::Result<Replay
     report.end_ns = state.now_ns;
     write(out, &site, &state, &planner, &alerts, &report).with_context(|| format!("writing to {}", out.display()))?;
     Ok(report)
+}
+
+/// One recorded hub input.
+struct Input<'a> {
+    key: &'a str,
+    ty: Option<&'a str>,
+    format: Format,
+    data: &'a [u8],
+    log_ns: u64,
+}
+
+/// Feeds one recorded input to the state, as the live hub did.
+fn feed(
+    state: &mut HubState,
+    planner: &mut Planner,
+    report: &mut ReplayReport,
+    clock: crate::ClockMode,
+    limits: &Limits,
+    i: Input<'_>,
+) -> Result<(), input::Refused> {
+    match i.ty {
+        Some("DetectionFrame") => {
+            report.detections += 1;
+            let r = input::detection(state, i.key, i.data, i.format, clock, i.log_ns, limits);
+            report.accepted += u64::from(r.is_ok());
+            r.map(|_| ())
+        }
+        Some("Progress") => {
+            report.progress += 1;
+            input::progress(state, planner, i.key, i.data, i.format, limits)
+        }
+        _ => Ok(()),
+    }
 }
 
 /// Every window of both families as JSON and PNG, every window's statistics, the alerts

@@ -1,5 +1,6 @@
 //! The hub's Zenoh side: subscribers feeding `HubState`, queryables reading it.
 
+use std::collections::BTreeMap;
 use std::future::Future;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
@@ -12,6 +13,7 @@ use zenoh::bytes::Encoding;
 use zenoh::key_expr::KeyExpr;
 use zenoh::query::Query;
 
+use crate::clock::HubClock;
 use crate::intake::{self, Lanes};
 use crate::plan::Planner;
 use crate::record::{Event, Recorder};
@@ -22,14 +24,53 @@ use crate::{ClockMode, Config};
 pub(crate) struct Hub {
     pub(crate) state: HubState,
     pub(crate) planner: Planner,
+    /// Ticker rounds so far (every `TICK`): statistics are computed at most once per round.
+    pub(crate) round: u64,
+    /// Every window's statistics as of a round.
+    stats: Option<(u64, Arc<BTreeMap<String, proto::Stats>>)>,
     /// Every input is recorded while this lock is held, so the file has the state's order.
     pub(crate) rec: Arc<Recorder>,
 }
 
 pub(crate) type Shared = Arc<Mutex<Hub>>;
 
-pub(crate) fn lock(h: &Shared) -> MutexGuard<'_, Hub> {
-    h.lock().unwrap_or_else(|p| p.into_inner())
+/// How often the ticker moves the wall clock, publishes alerts and sets health.
+const TICK: Duration = Duration::from_millis(200);
+
+/// The hub's lock. Events recorded while it is held are handed to the recorder's writer
+/// when it is released, so a slow disk never holds the lock (`Recorder::deliver`).
+pub(crate) struct HubGuard<'a> {
+    guard: Option<MutexGuard<'a, Hub>>,
+}
+
+impl std::ops::Deref for HubGuard<'_> {
+    type Target = Hub;
+    fn deref(&self) -> &Hub {
+        self.guard.as_deref().expect("held until dropped")
+    }
+}
+
+impl std::ops::DerefMut for HubGuard<'_> {
+    fn deref_mut(&mut self) -> &mut Hub {
+        self.guard.as_deref_mut().expect("held until dropped")
+    }
+}
+
+impl Drop for HubGuard<'_> {
+    fn drop(&mut self) {
+        if let Some(g) = self.guard.take() {
+            let rec = g.rec.clone();
+            drop(g);
+            rec.deliver();
+        }
+    }
+}
+
+/// Takes the hub's lock. A panic under it (a bug: input is checked before it changes
+/// anything) leaves the state as the last complete step left it, which is what the lock
+/// then hands on.
+pub(crate) fn lock(h: &Shared) -> HubGuard<'_> {
+    HubGuard { guard: Some(h.lock().unwrap_or_else(|p| p.into_inner())) }
 }
 
 /// Runs the hub until `shutdown` resolves, then writes its outputs.
@@ -46,11 +87,14 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let restored = config.resilience.snapshot.as_ref().is_some_and(|path| restore_snapshot(path, &mut state, &health));
     let mut planner = Planner::new(&site);
     planner.number_plans_from(node::now_ns() / 1000);
-    let hub: Shared = Arc::new(Mutex::new(Hub { state, planner, rec: rec.clone() }));
+    let hub: Shared = Arc::new(Mutex::new(Hub { state, planner, round: 0, stats: None, rec: rec.clone() }));
     let limits = Limits::default();
     let clock = config.clock;
+    // Arrivals and ticks on the monotonic clock anchored once: an NTP step on this
+    // machine must not move every source's delay at once.
+    let hub_clock = HubClock::start();
     if clock == ClockMode::Wall {
-        let now_ns = node::now_ns();
+        let now_ns = hub_clock.now_ns();
         let mut h = lock(&hub);
         h.rec.send(Event::Tick { now_ns });
         h.state.tick(now_ns);
@@ -64,25 +108,28 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let history = clock == ClockMode::Source || restored;
     let _detections = intake::subscribe(&session, &site_id, lanes.clone(), health.clone(), history).await?;
     let drain = {
-        let (hub, health, site_id) = (hub.clone(), health.clone(), site_id.clone());
+        let (hub, health, lanes_c) = (hub.clone(), health.clone(), lanes.clone());
         tokio::spawn(lanes.clone().drain(move |sample| {
-            let outcome = take_detection(&hub, &sample, clock, &limits);
+            let outcome = take_detection(&hub, &sample, clock, &hub_clock, &limits);
             // Counted once handled, so a reader of health sees its effect too.
-            match outcome {
+            match &outcome {
                 Err((error, reason)) => {
                     tracing::debug!(key = %sample.key_expr(), %error, "Rejected detection frame");
                     health.reject(reason);
                 }
                 // Stamp to arrival means something only when stamps are wall time.
                 Ok(stamp_ns) if clock == ClockMode::Wall => {
-                    health.latency(Duration::from_nanos(node::now_ns().saturating_sub(stamp_ns)))
+                    health.latency(Duration::from_nanos(node::now_ns().saturating_sub(*stamp_ns)))
                 }
                 Ok(_) => {}
             }
-            match keys::parse_detections(&site_id, sample.key_expr().as_str()) {
-                Some((kind, id)) => health.frame_in_from(&format!("{}/{id}", kind.as_str())),
-                None => health.frame_in(),
+            // Sources of the site file have their own counters; every other key shares one,
+            // so invented ids cannot grow the health reply.
+            let counter = lanes_c.counter_of(sample.key_expr().as_str());
+            if outcome.is_ok() {
+                health.accepted_from(&counter);
             }
+            health.frame_in_from(&counter);
         }))
     };
     let snapshots = config.resilience.snapshot.clone().map(|path| {
@@ -106,9 +153,9 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                 let (payload, format) = (sample.payload().to_bytes(), node::format_of(sample.encoding()));
                 let outcome = {
                     let mut h = lock(&hub);
-                    let Hub { state, planner, rec } = &mut *h;
+                    let Hub { state, planner, rec, .. } = &mut *h;
                     if rec.is_on() {
-                        let arrival_ns = node::now_ns();
+                        let arrival_ns = hub_clock.now_ns();
                         rec.send(Event::Progress {
                             key: key.to_string(),
                             format,
@@ -146,14 +193,11 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         move |query: Query| {
             let (hub, site_id) = (hub.clone(), site_id.clone());
             async move {
-                let names = lock(&hub).state.window_names();
-                for name in names {
-                    let key = keys::stats(&site_id, &name);
+                let all = lock(&hub).stats();
+                for (name, stats) in all.iter() {
+                    let key = keys::stats(&site_id, name);
                     if intersects(&query, &key) {
-                        let stats = lock(&hub).state.stats(&name);
-                        if let Some(stats) = stats {
-                            node::reply(&query, &key, &stats).await;
-                        }
+                        node::reply(&query, &key, stats).await;
                     }
                 }
             }
@@ -204,11 +248,12 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         tokio::spawn(async move {
             let mut n = 0u64;
             loop {
-                tokio::time::sleep(Duration::from_millis(200)).await;
+                tokio::time::sleep(TICK).await;
                 let (h, alerts) = {
                     let mut h = lock(&hub);
+                    h.round += 1;
                     if clock == ClockMode::Wall {
-                        let now_ns = node::now_ns();
+                        let now_ns = hub_clock.now_ns();
                         h.rec.send(Event::Tick { now_ns });
                         h.state.tick(now_ns);
                     }
@@ -216,6 +261,12 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                     health.set("fused_tracks_opened", h.state.fusion.opened());
                     health.set("late_frames", h.state.late_frames);
                     health.set("clock_resyncs", h.state.resyncs);
+                    health.set("seq_resets", h.state.seq_resets);
+                    health.set("sources_forgotten", h.state.sources_forgotten);
+                    health.set("sources", h.state.source_count() as u64);
+                    health.set("fused_tracks", h.state.fusion.tracks().len() as u64);
+                    health.set("fusion_capped", h.state.fusion.capped());
+                    health.set_rss();
                     health.set("max_clock_skew_ms", (h.state.max_skew_s() * 1e3) as u64);
                     let totals = h.planner.totals();
                     health.set("people_now", u64::from(h.state.people_now()));
@@ -330,17 +381,48 @@ async fn declare(
     session.declare_queryable(key).await.map_err(|e| anyhow::anyhow!("declaring queryable {key}: {e}"))
 }
 
-/// Serves each query of `q` with `f`, one task per query.
+/// Queries of one key family answered at once; the rest wait in the queryable's queue,
+/// so a flood of queries costs a bounded amount of work and memory.
+const QUERIES_IN_FLIGHT: usize = 4;
+
+/// Serves each query of `q` with `f`, at most `QUERIES_IN_FLIGHT` at a time.
 fn spawn_queries<F, Fut>(q: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>, f: F)
 where
     F: Fn(Query) -> Fut + Send + 'static,
     Fut: Future<Output = ()> + Send + 'static,
 {
+    let permits = Arc::new(tokio::sync::Semaphore::new(QUERIES_IN_FLIGHT));
     tokio::spawn(async move {
         while let Ok(query) = q.recv_async().await {
-            tokio::spawn(f(query));
+            let Ok(permit) = permits.clone().acquire_owned().await else { return };
+            let work = f(query);
+            tokio::spawn(async move {
+                work.await;
+                drop(permit);
+            });
         }
     });
+}
+
+impl Hub {
+    /// Every window's statistics, computed at most once per ticker round (DBSCAN and the
+    /// zone sums are not rerun per query).
+    fn stats(&mut self) -> Arc<BTreeMap<String, proto::Stats>> {
+        match &self.stats {
+            Some((round, all)) if *round == self.round => all.clone(),
+            _ => {
+                let all: BTreeMap<String, proto::Stats> = self
+                    .state
+                    .window_names()
+                    .into_iter()
+                    .filter_map(|w| self.state.stats(&w).map(|s| (w, s)))
+                    .collect();
+                let all = Arc::new(all);
+                self.stats = Some((self.round, all.clone()));
+                all
+            }
+        }
+    }
 }
 
 fn intersects(query: &Query, key: &str) -> bool {
@@ -416,12 +498,13 @@ fn take_detection(
     hub: &Shared,
     sample: &zenoh::sample::Sample,
     clock: ClockMode,
+    hub_clock: &HubClock,
     limits: &Limits,
-) -> Result<u64, (String, &'static str)> {
+) -> Result<u64, crate::input::Refused> {
     let key = sample.key_expr().as_str();
     let (payload, format) = (sample.payload().to_bytes(), node::format_of(sample.encoding()));
     let mut h = lock(hub);
-    let arrival_ns = node::now_ns();
+    let arrival_ns = hub_clock.now_ns();
     if h.rec.is_on() {
         h.rec.send(Event::Detection { key: key.to_string(), format, payload: payload.to_vec(), arrival_ns });
     }

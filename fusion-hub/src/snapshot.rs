@@ -14,7 +14,7 @@ use crate::state::Persisted;
 
 const MAGIC: &[u8; 8] = b"PXMSNAP\0";
 /// Bumped whenever `Persisted` changes shape; an older file is refused, not misread.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 const HEADER: usize = 8 + 4 + 8 + 4;
 
 /// Why a snapshot could not be read; `reason()` names its health counter.
@@ -111,8 +111,12 @@ mod tests {
     use crate::ClockMode;
     use proto::{DetectionFrame, MaskState, Person, Posture, Source, SourceKind};
 
+    /// The demo site, taking sources it does not name (the tests' camera "c").
     fn site() -> site::Site {
-        site::Site::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt")).expect("site")
+        let mut s =
+            site::Site::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt")).expect("site");
+        s.config.hub.accept_unknown_sources = true;
+        s
     }
 
     fn frame(seq: u64, x: f32) -> DetectionFrame {

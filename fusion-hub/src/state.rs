@@ -8,6 +8,7 @@ use site::{GridGeometry, HeatMode, HubConfig, Site, ZoneConfig};
 
 use crate::alerts::{AlertBook, Transition};
 use crate::analytics::{self, RiskConfig};
+use crate::clock::{Bounds, Resync, SourceClocks};
 use crate::fusion::{FusedTrack, Fusion, FusionConfig};
 use crate::grid::gaussian_splat;
 use crate::kernel::{size_factor, Sigmas, StencilCache};
@@ -32,6 +33,8 @@ pub enum Reject {
     LateStamp(f64),
     #[error("stamp runs backwards by {0:.3} s")]
     StampRegress(f64),
+    #[error("already {0} sources not in the site file are being heard")]
+    SourceLimit(usize),
 }
 
 impl Reject {
@@ -44,17 +47,9 @@ impl Reject {
             Reject::FutureStamp(_) => "future_stamp",
             Reject::LateStamp(_) => "late_stamp",
             Reject::StampRegress(_) => "stamp_regress",
+            Reject::SourceLimit(_) => "source_limit",
         }
     }
-}
-
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-struct SourceState {
-    last_seq: u64,
-    last_stamp_ns: u64,
-    /// Hub time minus source stamp, at the least-delayed frame seen (learned per source,
-    /// so skewed clocks are aligned rather than trusted).
-    offset_ns: i128,
 }
 
 /// The part of `HubState` that frames build up: what a snapshot holds.
@@ -68,7 +63,7 @@ pub struct Persisted {
     risk: Windows,
     soil: Vec<f32>,
     fusion: Fusion,
-    sources: BTreeMap<Source, SourceState>,
+    sources: SourceClocks,
     samples: Samples,
     ticks: u64,
     book: AlertBook,
@@ -120,7 +115,7 @@ pub struct HubState {
     known: Vec<Source>,
     zones: Vec<ZoneConfig>,
     zone_cells: Vec<Vec<usize>>,
-    sources: BTreeMap<Source, SourceState>,
+    sources: SourceClocks,
     samples: Samples,
     ticks: u64,
     rules: Vec<site::AlertRule>,
@@ -130,20 +125,23 @@ pub struct HubState {
     pub frames: u64,
     /// Frames accepted although later than the source's usual delay by over 1 s.
     pub late_frames: u64,
-    /// Per source, frames refused in a row as `stamp_regress`.
-    regressions: BTreeMap<Source, u32>,
-    /// Sources whose clock was learned again after `RESYNC_AFTER` regressions in a row.
+    /// Sources whose clock was learned again after a step (`clock.rs`).
     pub resyncs: u64,
+    /// Sources whose numbering started again below the old one (a restart).
+    pub seq_resets: u64,
+    /// Sources not in the site file forgotten to make room (`MAX_OTHER_SOURCES`).
+    pub sources_forgotten: u64,
     splat: Vec<(usize, f32)>,
     /// Hub clock, nanoseconds.
     pub now_ns: u64,
 }
 
 const NS: f64 = 1e9;
-/// Frames in a row refused as `stamp_regress` after which a source's clock is learned
-/// again from the next one: a wild stamp (or a clock set back) must not shut a source
-/// out for good.
-const RESYNC_AFTER: u32 = 20;
+/// Sources not named in the site file whose clocks the hub keeps at most: a peer that
+/// invents ids must not grow the hub. Past it the one unseen longest is forgotten if it
+/// has been idle `OTHER_SOURCE_IDLE_NS`, else the new one is refused (`source_limit`).
+pub const MAX_OTHER_SOURCES: usize = 64;
+const OTHER_SOURCE_IDLE_NS: u64 = 10_000_000_000;
 
 impl HubState {
     pub fn new(site: &Site, clock: ClockMode) -> HubState {
@@ -182,6 +180,7 @@ impl HubState {
                 still_age_s: hub.track_still_age_s,
                 fresh_s: 0.5,
                 settle_s: hub.replot_settle_s,
+                ..Default::default()
             }),
             risk_cfg: RiskConfig {
                 tau_dist: hub.tau_dist,
@@ -194,7 +193,7 @@ impl HubState {
             known,
             zones,
             zone_cells,
-            sources: BTreeMap::new(),
+            sources: SourceClocks::default(),
             samples: Samples::new(max_window),
             ticks: 0,
             rules: site.config.alerts.clone(),
@@ -202,8 +201,9 @@ impl HubState {
             outbox: Vec::new(),
             frames: 0,
             late_frames: 0,
-            regressions: BTreeMap::new(),
             resyncs: 0,
+            seq_resets: 0,
+            sources_forgotten: 0,
             splat: Vec::new(),
             now_ns: 0,
         }
@@ -302,76 +302,34 @@ impl HubState {
         if &frame.source != key_source {
             return Err(Reject::SourceMismatch { named: frame.source.clone(), key: key_source.clone() });
         }
-        if !self.cfg.accept_unknown_sources && !self.known.contains(&frame.source) {
+        let known = self.known.contains(&frame.source);
+        if !self.cfg.accept_unknown_sources && !known {
             return Err(Reject::UnknownSource(frame.source.clone()));
         }
-        let prev = self.sources.get(&frame.source);
-        if let Some(s) = prev {
-            if frame.seq <= s.last_seq {
-                return Err(Reject::StaleSeq { seq: frame.seq, last: s.last_seq });
-            }
-            if frame.stamp_ns < s.last_stamp_ns {
-                let run = self.regressions.entry(frame.source.clone()).or_default();
-                *run += 1;
-                if *run <= RESYNC_AFTER {
-                    return Err(Reject::StampRegress((s.last_stamp_ns - frame.stamp_ns) as f64 / NS));
-                }
-            }
-        }
-        // Past `RESYNC_AFTER` regressions in a row the source's clock starts again here.
-        let resync = self.regressions.get(&frame.source).is_some_and(|&r| r > RESYNC_AFTER);
-        let prev = if resync { None } else { prev };
         for p in &frame.people {
             let [x, y] = p.pos_map_m;
             if self.geom.cell_of(f64::from(x), f64::from(y)).is_none() {
                 return Err(Reject::OutsideMap(x, y));
             }
         }
-        let stamp = i128::from(frame.stamp_ns);
-        let (aligned_ns, offset_ns, late_s) = match self.clock {
-            // Replays and time-scaled runs: the stamps are the clock, so a gap is just
-            // time passing; only a frame far behind the clock is refused.
-            ClockMode::Source => {
-                let behind = (i128::from(self.now_ns) - stamp) as f64 / NS;
-                if self.now_ns > 0 && behind > self.cfg.max_late_s {
-                    return Err(Reject::LateStamp(behind));
-                }
-                (frame.stamp_ns, 0, behind.max(0.0))
-            }
-            ClockMode::Wall => {
-                let delay = i128::from(arrival_ns) - stamp;
-                match prev {
-                    None => (arrival_ns, delay, 0.0),
-                    Some(s) => {
-                        let late = (delay - s.offset_ns) as f64 / NS;
-                        if late < -self.cfg.max_future_s {
-                            return Err(Reject::FutureStamp(-late));
-                        }
-                        if late > self.cfg.max_late_s {
-                            return Err(Reject::LateStamp(late));
-                        }
-                        // The offset follows the least-delayed frames, creeping up 1 ms
-                        // a frame so a source whose clock slows is followed too.
-                        let offset = delay.min(s.offset_ns + 1_000_000);
-                        let aligned = (stamp + offset).clamp(0, i128::from(arrival_ns)) as u64;
-                        (aligned, offset, late.max(0.0))
-                    }
-                }
-            }
-        };
-        if late_s > 1.0 {
+        if !known && self.sources.get(&frame.source).is_none() {
+            self.make_room_for_another_source()?;
+        }
+        let bounds = Bounds { mode: self.clock, max_future_s: self.cfg.max_future_s, max_late_s: self.cfg.max_late_s };
+        let admitted =
+            self.sources.admit(&bounds, &frame.source, frame.seq, frame.stamp_ns, arrival_ns, self.now_ns)?;
+        match admitted.resync {
+            Some(Resync::Clock) => self.resyncs += 1,
+            Some(Resync::Seq) => self.seq_resets += 1,
+            None => {}
+        }
+        if admitted.late_s > 1.0 {
             self.late_frames += 1;
         }
+        let aligned_ns = admitted.aligned_ns;
         // On the source clock, an accepted frame moves time; a refused one never does.
         if self.clock == ClockMode::Source {
-            self.tick(frame.stamp_ns);
-        }
-        self.sources.insert(
-            frame.source.clone(),
-            SourceState { last_seq: frame.seq, last_stamp_ns: frame.stamp_ns, offset_ns },
-        );
-        if self.regressions.remove(&frame.source).is_some_and(|r| r > RESYNC_AFTER) {
-            self.resyncs += 1;
+            self.tick(aligned_ns);
         }
         self.frames += 1;
         let idx = self.fusion.update(&frame.source, aligned_ns, &frame.people);
@@ -444,14 +402,39 @@ impl HubState {
         Ok(())
     }
 
+    /// Sources whose clocks the hub keeps.
+    pub fn source_count(&self) -> usize {
+        self.sources.len()
+    }
+
     /// The last accepted sequence number of each source.
     pub fn last_seqs(&self) -> BTreeMap<Source, u64> {
         self.sources.iter().map(|(s, st)| (s.clone(), st.last_seq)).collect()
     }
 
+    /// A source not in the site file is about to be heard for the first time: past
+    /// `MAX_OTHER_SOURCES` the longest unseen of the others goes if it has been idle
+    /// long enough, else the newcomer is refused.
+    fn make_room_for_another_source(&mut self) -> Result<(), Reject> {
+        let known = &self.known;
+        let other = |s: &Source| !known.contains(s);
+        if self.sources.iter().filter(|(s, _)| other(s)).count() < MAX_OTHER_SOURCES {
+            return Ok(());
+        }
+        let idle_before = self.now_ns.saturating_sub(OTHER_SOURCE_IDLE_NS);
+        match self.sources.stalest(other) {
+            Some(s) if self.sources.get(&s).is_some_and(|c| c.seen_ns < idle_before) => {
+                self.sources.remove(&s);
+                self.sources_forgotten += 1;
+                Ok(())
+            }
+            _ => Err(Reject::SourceLimit(MAX_OTHER_SOURCES)),
+        }
+    }
+
     /// Largest clock offset between any source and the hub, seconds (health).
     pub fn max_skew_s(&self) -> f64 {
-        self.sources.values().map(|s| (s.offset_ns as f64 / NS).abs()).fold(0.0, f64::max)
+        self.sources.iter().map(|(_, s)| (s.offset_ns as f64 / NS).abs()).fold(0.0, f64::max)
     }
 
     /// Cleaned cells lose their soiling.
@@ -701,8 +684,12 @@ mod tests {
     use proto::{MaskState, Person, SourceKind};
     use rand::{Rng, SeedableRng};
 
+    /// The demo site, taking sources it does not name (the tests' camera "c").
     fn site() -> Site {
-        Site::load(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt")).expect("site")
+        let mut s = Site::load(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt"))
+            .expect("site");
+        s.config.hub.accept_unknown_sources = true;
+        s
     }
 
     fn frame(seq: u64, t_s: f64, track: u64, x: f32, y: f32) -> DetectionFrame {
@@ -752,33 +739,79 @@ mod tests {
         assert!(h.fusion.tracks()[0].last_ns >= hub0 + 4 * S);
     }
 
+    /// The hub's own clock stepping (an NTP correction on a hub that read the wall clock
+    /// for arrivals) moves every source's delay at once: each is learned again within
+    /// seconds, none is refused for good, and a snapshot carries no lockout.
     #[test]
-    fn a_wild_stamp_does_not_lock_its_source_out() {
+    fn a_hub_clock_step_of_60_s_either_way_shuts_no_source_out() {
+        let site = site();
+        const S: u64 = 1_000_000_000;
+        let hub0 = 1_900_000_000 * S;
+        for step in [60 * S as i128, -(60 * S as i128)] {
+            let mut h = HubState::new(&site, ClockMode::Wall);
+            let srcs: Vec<Source> =
+                ["a", "b"].iter().map(|id| Source { kind: SourceKind::Camera, id: (*id).into() }).collect();
+            let mut heard_again = [None; 2];
+            for k in 0..100u64 {
+                let t = hub0 + k * S / 10;
+                // From 5 s on the hub reads its arrivals 60 s off.
+                let arrival = if k >= 50 { (i128::from(t) + step) as u64 } else { t } + 20_000_000;
+                h.tick(arrival);
+                for (n, src) in srcs.iter().enumerate() {
+                    let mut f = frame(k + 1, 0.0, n as u64 + 1, 5.05 + n as f32, 5.05);
+                    f.source = src.clone();
+                    f.stamp_ns = t;
+                    let ok = h.ingest(&f, src, arrival).is_ok();
+                    if k >= 50 && ok && heard_again[n].is_none() {
+                        heard_again[n] = Some(k - 50);
+                    }
+                }
+            }
+            for (n, k) in heard_again.iter().enumerate() {
+                // Within 2 s of frames (the goal is 6 s).
+                assert!(k.is_some_and(|k| k <= 20), "step {step}: source {n} heard again after {k:?} frames");
+            }
+            assert_eq!(h.resyncs, 2, "step {step}");
+        }
+    }
+
+    /// Ten thousand invented source ids: the hub keeps clocks for at most
+    /// `MAX_OTHER_SOURCES` of them, and the site's own source is heard throughout.
+    #[test]
+    fn invented_source_ids_do_not_grow_the_hub() {
         let site = site();
         let mut h = HubState::new(&site, ClockMode::Wall);
-        let src = Source { kind: SourceKind::Camera, id: "c".into() };
-        let now = 1_900_000_000_000_000_000;
-        h.tick(now);
-        // A first frame stamped near the end of time sets the source's clock there.
-        let mut f = frame(1, 0.0, 1, 5.05, 5.05);
-        f.stamp_ns = u64::MAX - 5;
-        assert_eq!(h.ingest(&f, &src, now), Ok(()));
-        // Its sane frames after it regress, RESYNC_AFTER of them refused; then its clock
-        // is learned again and it is heard.
-        for seq in 2..2 + u64::from(RESYNC_AFTER) {
-            let mut g = frame(seq, 0.0, 1, 5.05, 5.05);
-            g.stamp_ns = now + seq;
-            assert_eq!(h.ingest(&g, &src, now + seq).map_err(|e| e.reason()), Err("stamp_regress"), "seq {seq}");
+        let honest = Source { kind: SourceKind::Camera, id: site.config.cameras[0].id.clone() };
+        let hub0 = 1_900_000_000_000_000_000u64;
+        let (mut refused, mut honest_ok) = (0, 0);
+        for k in 0..10_000u64 {
+            let now = hub0 + k * 1_000_000;
+            h.tick(now);
+            let src = Source { kind: SourceKind::Camera, id: format!("x{k}") };
+            let mut f = frame(1, 0.0, 1, 5.05, 5.05);
+            f.source = src.clone();
+            f.stamp_ns = now;
+            if h.ingest(&f, &src, now).map_err(|e| e.reason()) == Err("source_limit") {
+                refused += 1;
+            }
+            if k % 10 == 0 {
+                let mut g = frame(k + 1, 0.0, 9, 12.05, 5.05);
+                g.source = honest.clone();
+                g.stamp_ns = now;
+                honest_ok += usize::from(h.ingest(&g, &honest, now).is_ok());
+            }
         }
-        let seq = 2 + u64::from(RESYNC_AFTER);
-        let mut g = frame(seq, 0.0, 1, 5.05, 5.05);
-        g.stamp_ns = now + seq;
-        assert_eq!(h.ingest(&g, &src, now + seq), Ok(()));
-        assert_eq!(h.resyncs, 1);
-        // And it is judged on its new clock from then on.
-        let mut late = frame(seq + 1, 0.0, 1, 5.05, 5.05);
-        late.stamp_ns = now + seq + 1;
-        assert_eq!(h.ingest(&late, &src, now + 60_000_000_000).map_err(|e| e.reason()), Err("late_stamp"));
+        assert_eq!(honest_ok, 1000, "every honest frame kept");
+        assert!(h.sources.len() <= MAX_OTHER_SOURCES + 1, "{} sources kept", h.sources.len());
+        assert!(refused >= 9_000, "{refused}");
+        // Idle ones make room again.
+        h.tick(hub0 + 60_000_000_000);
+        let src = Source { kind: SourceKind::Camera, id: "late".into() };
+        let mut f = frame(1, 0.0, 1, 5.05, 5.05);
+        f.source = src.clone();
+        f.stamp_ns = hub0 + 60_000_000_000;
+        assert_eq!(h.ingest(&f, &src, hub0 + 60_000_000_000), Ok(()));
+        assert_eq!(h.sources_forgotten, 1);
     }
 
     #[test]

@@ -12,6 +12,9 @@ use proto::keys;
 pub const LATENCY_BUCKETS_MS: [u64; 12] = [1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000];
 /// Counter-name prefix of the per-source frame counts.
 pub const FRAMES_IN_PREFIX: &str = "frames_in.";
+/// Counter-name prefix of the per-source accepted-frame counts (the hub's sources of
+/// the site file).
+pub const FRAMES_ACCEPTED_PREFIX: &str = "frames_accepted.";
 /// Counter-name prefix of the latency histogram's cumulative buckets.
 pub const LATENCY_BUCKET_PREFIX: &str = "latency_ms_le.";
 pub const LATENCY_COUNT: &str = "latency_ms_count";
@@ -55,6 +58,19 @@ impl Health {
     pub fn frame_in_from(&self, source: &str) {
         self.frame_in();
         self.add(&format!("{FRAMES_IN_PREFIX}{source}"), 1);
+    }
+
+    /// Counts one frame accepted from `source` (`camera/cam-1`) in
+    /// `frames_accepted.<source>`.
+    pub fn accepted_from(&self, source: &str) {
+        self.add(&format!("{FRAMES_ACCEPTED_PREFIX}{source}"), 1);
+    }
+
+    /// Sets `rss_kb` to this process's resident memory (Linux; elsewhere nothing).
+    pub fn set_rss(&self) {
+        if let Some(kb) = rss_kb() {
+            self.set("rss_kb", kb);
+        }
     }
 
     /// Adds one latency observation to the histogram kept in the counters
@@ -136,4 +152,11 @@ pub async fn serve_health(
         }
     });
     Ok(token)
+}
+
+/// This process's resident set size in KiB, from `/proc/self/statm`.
+pub fn rss_kb() -> Option<u64> {
+    let statm = std::fs::read_to_string("/proc/self/statm").ok()?;
+    let pages: u64 = statm.split_whitespace().nth(1)?.parse().ok()?;
+    Some(pages * 4)
 }

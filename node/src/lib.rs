@@ -9,7 +9,7 @@ mod time;
 mod wire;
 
 pub use args::{Role, SimArgs, ZenohArgs};
-pub use health::{serve_health, Health, LATENCY_BUCKETS_MS};
+pub use health::{rss_kb, serve_health, Health, FRAMES_ACCEPTED_PREFIX, LATENCY_BUCKETS_MS};
 pub use metrics::prometheus_text;
 pub use replay::{replay_publisher, ReplayArgs, HEARTBEAT};
 pub use time::{now_ns, seq_base, shutdown_signal, Clock, SimClock, WallClock};

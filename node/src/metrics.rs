@@ -3,7 +3,7 @@
 
 use std::fmt::Write;
 
-use crate::health::{FRAMES_IN_PREFIX, LATENCY_BUCKET_PREFIX, LATENCY_COUNT, LATENCY_SUM_US};
+use crate::health::{FRAMES_ACCEPTED_PREFIX, FRAMES_IN_PREFIX, LATENCY_BUCKET_PREFIX, LATENCY_COUNT, LATENCY_SUM_US};
 
 /// `h` as Prometheus text: frames in (total and by source), frames out, drops, rejects by
 /// reason, the latency histogram, uptime, and every other counter as `proxemap_<name>`.
@@ -27,6 +27,17 @@ pub fn prometheus_text(h: &proto::Health) -> String {
         })
         .collect();
     metric("proxemap_frames_in_by_source_total", "counter", "Frames received, by source.", &by_source);
+    let accepted: Vec<(String, String)> = h
+        .counters
+        .iter()
+        .filter_map(|(k, v)| {
+            let source = k.strip_prefix(FRAMES_ACCEPTED_PREFIX)?;
+            Some((format!("process=\"{p}\",source=\"{}\"", label(source)), v.to_string()))
+        })
+        .collect();
+    if !accepted.is_empty() {
+        metric("proxemap_frames_accepted_by_source_total", "counter", "Frames accepted, by source.", &accepted);
+    }
     metric("proxemap_frames_out_total", "counter", "Frames sent.", &one(h.frames_out.to_string()));
     metric("proxemap_drops_total", "counter", "Inputs or outputs dropped.", &one(h.drops.to_string()));
     let rejected: Vec<(String, String)> = h
@@ -62,7 +73,7 @@ pub fn prometheus_text(h: &proto::Health) -> String {
         h.uptime_s
     );
     for (k, v) in &h.counters {
-        if k.starts_with(FRAMES_IN_PREFIX) || k.starts_with("latency_") {
+        if k.starts_with(FRAMES_IN_PREFIX) || k.starts_with(FRAMES_ACCEPTED_PREFIX) || k.starts_with("latency_") {
             continue;
         }
         let name = format!("proxemap_{}", metric_name(k));

@@ -51,7 +51,7 @@ pub fn parse_detections(site: &str, key: &str) -> Option<(SourceKind, String)> {
         "robot" => SourceKind::Robot,
         _ => return None,
     };
-    (!id.contains('/')).then(|| (kind, id.to_string()))
+    crate::valid_id(id).then(|| (kind, id.to_string()))
 }
 
 /// Payload: `RobotPose`.
@@ -78,7 +78,7 @@ pub fn progress_any(site: &str) -> String {
 pub fn parse_progress(site: &str, key: &str) -> Option<String> {
     let rest = key.strip_prefix(&format!("{ROOT}/{site}/cleaner/"))?;
     let id = rest.strip_suffix("/progress")?;
-    (!id.contains('/')).then(|| id.to_string())
+    crate::valid_id(id).then(|| id.to_string())
 }
 
 /// Payload: `Alert`.
@@ -182,6 +182,12 @@ mod tests {
         assert_eq!(parse_detections("s", "proxemap/s/detections/drone/x"), None);
         assert_eq!(parse_detections("t", &k), None);
         assert_eq!(parse_progress("s", &progress("s", "c-1")), Some("c-1".into()));
+        // Ids that are not valid ids are no keys of ours, whatever a peer puts there.
+        let long = "x".repeat(65);
+        for bad in [long.as_str(), "a b", "a*", ""] {
+            assert_eq!(parse_detections("s", &format!("proxemap/s/detections/camera/{bad}")), None, "{bad:?}");
+            assert_eq!(parse_progress("s", &format!("proxemap/s/cleaner/{bad}/progress")), None, "{bad:?}");
+        }
         assert_eq!(parse_cleaner_alive("s", &health("s", &cleaner_process("c-9"))), Some("c-9".into()));
         assert_eq!(parse_cleaner_alive("s", &health("s", HUB_PROCESS)), None);
         // A sub-chunk wildcard: `*` alone would be a literal inside a chunk.

@@ -102,7 +102,8 @@ pub struct HubConfig {
     pub max_future_s: f64,
     /// A frame arriving this much later than its source's usual delay is refused.
     pub max_late_s: f64,
-    /// Accept frames from sources not named in this file.
+    /// Accept frames from sources not named in this file (off unless a site says so: the
+    /// hub keeps clocks for at most 64 such sources, `state::MAX_OTHER_SOURCES`).
     pub accept_unknown_sources: bool,
 }
 
@@ -142,7 +143,7 @@ impl Default for HubConfig {
             risk_bandwidth_max_m: 2.0,
             max_future_s: 5.0,
             max_late_s: 10.0,
-            accept_unknown_sources: true,
+            accept_unknown_sources: false,
         }
     }
 }

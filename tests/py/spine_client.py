@@ -2,7 +2,7 @@
 """A third-party producer and operator, written with the `eclipse-zenoh` package.
 
 Connects to a running fusion-hub at tcp/127.0.0.1:7447 (or argv[1]), puts the README's JSON
-detection frame on proxemap/<site>/detections/camera/cam-x, and checks through the hub's
+detection frame on proxemap/<site>/detections/camera/cam-2, and checks through the hub's
 JSON queryables that the heat and the counters change; then puts a malformed frame and
 checks that only the rejected-input counter changes. Exits non-zero on any failure.
 """
@@ -14,11 +14,11 @@ import zenoh
 
 ENDPOINT = sys.argv[1] if len(sys.argv) > 1 else "tcp/127.0.0.1:7447"
 SITE = "foodcourt"
-DET = f"proxemap/{SITE}/detections/camera/cam-x"
+DET = f"proxemap/{SITE}/detections/camera/cam-2"
 
 
 def frame(seq):
-    return {"version": 1, "source": {"kind": "camera", "id": "cam-x"}, "seq": seq,
+    return {"version": 1, "source": {"kind": "camera", "id": "cam-2"}, "seq": seq,
             "stamp_ns": 1765600000000000000 + seq * 100_000_000,
             "people": [{"track": 7, "pos_map_m": [3.2, 4.1], "facing_rad": 1.57, "facing_conf": 0.9,
                         "height_m": 1.5, "shoulder_m": 0.4, "hip_m": 0.3, "posture": "standing",

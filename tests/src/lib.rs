@@ -45,12 +45,21 @@ impl Proc {
         Proc::spawn(name, &bin(name), args)
     }
 
+    /// Starts `name` with `args` and extra environment variables (e.g. `LD_PRELOAD`).
+    pub fn start_with_env(name: &str, args: &[&str], env: &[(&str, &str)]) -> Proc {
+        Proc::spawn_env(name, &bin(name), args, env)
+    }
+
     /// Starts a program found on PATH (a third-party tool), logging the same way.
     pub fn start_external(program: &str, args: &[&str]) -> Proc {
         Proc::spawn(program, Path::new(program), args)
     }
 
     fn spawn(name: &str, program: &Path, args: &[&str]) -> Proc {
+        Proc::spawn_env(name, program, args, &[])
+    }
+
+    fn spawn_env(name: &str, program: &Path, args: &[&str], env: &[(&str, &str)]) -> Proc {
         // One log per start: a process restarted with the same arguments keeps its
         // predecessor's log beside its own.
         static STARTS: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
@@ -59,6 +68,7 @@ impl Proc {
         let err = std::fs::File::create(&log).expect("log file");
         let child = Command::new(program)
             .args(args)
+            .envs(env.iter().copied())
             .current_dir(root())
             .stdout(Stdio::null())
             .stderr(err)

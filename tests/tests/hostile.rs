@@ -116,3 +116,48 @@ async fn a_flooding_source_does_not_starve_another() {
     assert_eq!(counter(&h, "frames_missed"), 0);
     assert!(hub.stop(), "hub did not exit cleanly");
 }
+
+/// A copy of the food court that takes sources it does not name (the worst case for
+/// invented ids), in a temporary directory.
+fn open_site() -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("proxemap-open-site-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("site dir");
+    for e in std::fs::read_dir(tests::foodcourt()).expect("site") {
+        let e = e.expect("entry");
+        std::fs::copy(e.path(), dir.join(e.file_name())).expect("copy");
+    }
+    let toml = std::fs::read_to_string(dir.join("site.toml")).expect("site.toml");
+    let open = toml.replace("accept_unknown_sources = false", "accept_unknown_sources = true");
+    assert_ne!(open, toml, "the site file no longer says accept_unknown_sources = false");
+    std::fs::write(dir.join("site.toml"), open).expect("site.toml");
+    dir
+}
+
+/// Valid but hostile peers (issue 17, item 7), in short (the full run is `fusion-hub
+/// fuzz --valid-hostile --count 1000000`): invented ids, stamps far off, people on the
+/// map's edges, query and progress floods, beside honest cameras, on a hub that takes
+/// unknown sources. Every honest frame kept, queries answered, memory and health bounded,
+/// no invented cleaner with a plan.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn valid_but_hostile_peers_break_no_invariant() {
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let _r = start_plain_router(&[&ep]);
+    let site_dir = open_site();
+    let site_s = site_dir.to_str().expect("utf-8");
+    let args = ["--site", site_s, "--mode", "client", "--connect", &ep, "--listen", "tcp/127.0.0.1:0"];
+    let mut hub = tests::Proc::start("fusion-hub", &args);
+    let s = client(&ep).await;
+    hub_health(&s).await;
+    // Warm up: the hub's memory and health as a running hub has them.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let site = site::Site::load(&site_dir).expect("site");
+    let a = fusion_hub::hostile::HostileArgs { count: 30_000, invented_ids: 10_000, honest_hz: 10.0, seed: 3 };
+    let r = fusion_hub::hostile::valid_hostile(&s, &site, &a).await.expect("hostile run");
+    println!("{}", serde_json::to_string_pretty(&r).expect("json"));
+    assert!(hub.is_running(), "the hub died");
+    assert!(r.honest.iter().all(|(_, sent, _)| *sent >= 10), "the honest cameras sent too little to judge: {r:?}");
+    assert!(r.queries_sent > 100 && r.progress_sent > 100, "the floods were too weak: {r:?}");
+    assert_eq!(r.violations(), Vec::<String>::new(), "{r:?}");
+    assert!(hub.stop(), "hub did not exit cleanly");
+}

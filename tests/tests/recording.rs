@@ -96,7 +96,7 @@ fn group_frame(seq: u64) -> DetectionFrame {
         .collect();
     DetectionFrame {
         version: proto::VERSION,
-        source: Source { kind: SourceKind::Camera, id: "group".into() },
+        source: Source { kind: SourceKind::Camera, id: "cam-2".into() },
         seq,
         stamp_ns: node::now_ns(),
         robot_pose: None,
@@ -139,7 +139,7 @@ async fn a_live_recording_reads_in_python_and_replays_to_the_live_heatmap() {
     );
 
     // 12 s of the injected group at 5 Hz, one JSON frame, one payload that is not a frame.
-    let group_key = keys::detections("foodcourt", SourceKind::Camera, "group");
+    let group_key = keys::detections("foodcourt", SourceKind::Camera, "cam-2");
     for seq in 1..=60 {
         put(&s, &group_key, proto::encode(&group_frame(seq), Format::Postcard), Format::Postcard).await;
         tokio::time::sleep(Duration::from_millis(200)).await;
@@ -248,7 +248,7 @@ async fn a_killed_recorder_leaves_what_it_wrote_readable() {
     );
     let s = client(&ep).await;
     let _ = health(&s).await;
-    let key = keys::detections("foodcourt", SourceKind::Camera, "group");
+    let key = keys::detections("foodcourt", SourceKind::Camera, "cam-2");
     for seq in 1..=25 {
         put(&s, &key, proto::encode(&group_frame(seq), Format::Postcard), Format::Postcard).await;
         tokio::time::sleep(Duration::from_millis(40)).await;
