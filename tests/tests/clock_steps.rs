@@ -49,11 +49,14 @@ fn accepted(h: &proto::Health, id: &str) -> u64 {
     counter(h, &format!("frames_accepted.camera/{id}"))
 }
 
-/// Waits until `id`'s accepted count passes `past`; gives how long that took.
-async fn heard_again(s: &zenoh::Session, id: &str, past: u64, within: Duration) -> Option<Duration> {
+/// Waits until cam-1's clock has been learned again (a resync counted) and a frame of
+/// its new clock accepted; gives how long that took.
+async fn heard_again(s: &zenoh::Session, before: &proto::Health, within: Duration) -> Option<Duration> {
     let t0 = Instant::now();
+    let resyncs = |h: &proto::Health| counter(h, "clock_resyncs") + counter(h, "seq_resets");
     while t0.elapsed() < within {
-        if accepted(&hub_health(s).await, id) > past {
+        let h = hub_health(s).await;
+        if resyncs(&h) > resyncs(before) && accepted(&h, "cam-1") > accepted(before, "cam-1") {
             return Some(t0.elapsed());
         }
         tokio::time::sleep(Duration::from_millis(100)).await;
@@ -70,20 +73,21 @@ fn hub(ep: &str, clock: &str) -> Proc {
 }
 
 /// Steps cam-1's clock by `step_s` while cam-2 runs on; gives how long cam-1 went
-/// unheard after the step, and checks cam-2 was never refused meanwhile.
+/// unheard after the step, and checks every frame of cam-2 was kept meanwhile.
 async fn step_and_time(s: &zenoh::Session, skew: &AtomicI64, step_s: i64, within: Duration) -> Duration {
     tokio::time::sleep(Duration::from_secs(2)).await;
     let before = hub_health(s).await;
     skew.fetch_add(step_s * S, Ordering::Relaxed);
-    // The frames in flight before the step are still accepted: look past them.
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let past = accepted(&hub_health(s).await, "cam-1");
-    let took = heard_again(s, "cam-1", past, within).await;
+    let took = heard_again(s, &before, within).await;
     let after = hub_health(s).await;
     let took =
         took.unwrap_or_else(|| panic!("cam-1 not heard again within {within:?} of a {step_s} s step: {after:?}"));
-    let cam2 = accepted(&after, "cam-2") - accepted(&before, "cam-2");
-    assert!(cam2 >= 15, "cam-2 was refused while cam-1's clock stepped: {cam2} frames kept; {after:?}");
+    let delta = |h: &proto::Health, name: &str| counter(h, name) - counter(&before, name);
+    let (cam2_in, cam2_kept) = (delta(&after, "frames_in.camera/cam-2"), delta(&after, "frames_accepted.camera/cam-2"));
+    assert!(
+        cam2_in >= 5 && cam2_kept == cam2_in,
+        "cam-2 refused while cam-1's clock stepped: {cam2_kept} of {cam2_in}; {after:?}"
+    );
     took
 }
 
