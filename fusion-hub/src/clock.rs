@@ -4,14 +4,16 @@
 //! frames, the bounds on how far ahead or behind a frame may be, and how a source whose
 //! clock or numbering stepped is learned again.
 //!
-//! A source is never refused for good. Frames refused for their clock or sequence
-//! (`stale_seq`, `stamp_regress`, `future_stamp`, `late_stamp`) are watched: once a run
-//! of them agrees on a new clock (sequence and stamps rising, and on the wall clock the
-//! same offset to the hub within `AGREE_NS`) for `RESYNC_FRAMES` frames over
-//! `RESYNC_SPAN_NS`, the source's clock and numbering are taken from that run
-//! (`clock_resyncs`; `seq_resets` when its numbering went back: a camera rebooted with its
-//! clock behind). A replay buffer's burst of old frames never agrees on one offset (it
-//! arrives faster than it was stamped), so recovery is not mistaken for a step.
+//! A source is never refused for good. Frames refused for their clock (`stamp_regress`,
+//! `future_stamp`, `late_stamp`) are watched: once a run of them agrees on a new clock
+//! (sequence and stamps rising, and on the wall clock the same offset to the hub within
+//! `AGREE_NS`) for `RESYNC_FRAMES` frames over `RESYNC_SPAN_NS`, the source's clock is
+//! taken from that run (`clock_resyncs`). A replay buffer's burst of old frames never
+//! agrees on one offset (it arrives faster than it was stamped), so recovery is not
+//! mistaken for a step. A frame from another Zenoh publisher than the source's last (a
+//! restarted camera: a new session) starts its numbering and stamp order again
+//! (`seq_resets`); a frame seen already (`stale_seq`, as a replay buffer resends them
+//! under their own publisher's id) never re-learns anything.
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -68,6 +70,9 @@ pub struct SourceClock {
     /// Arrival time of the last accepted frame (on the source clock: whether the source
     /// is still sending while another's stamps leap ahead).
     pub arrived_ns: u64,
+    /// The Zenoh publisher (session and entity) of its last accepted frame, where the
+    /// sample said: a new one is a restarted source, whose numbering starts again.
+    pub publisher: Option<String>,
     /// Frames refused in a row that agree on a new clock.
     #[serde(skip)]
     run: Option<Run>,
@@ -82,8 +87,6 @@ struct Run {
     last_stamp_ns: u64,
     /// Least offset (reference minus stamp) seen in the run.
     offset_ns: i128,
-    /// Whether the run's numbering is below the source's.
-    seq_back: bool,
 }
 
 /// A frame's clock accepted: where it goes in hub time and how late it was.
@@ -92,15 +95,18 @@ pub struct Admitted {
     pub aligned_ns: u64,
     pub late_s: f64,
     /// The source's clock was learned again with this frame.
-    pub resync: Option<Resync>,
+    pub resync: bool,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Resync {
-    /// The clock stepped; the numbering went on.
-    Clock,
-    /// The numbering started again below the old one (a restart).
-    Seq,
+/// One frame as its clock is judged: its numbering and stamp, when it arrived and what
+/// the hub's clock read, and the Zenoh publisher that sent it (where the sample says).
+#[derive(Debug, Clone, Copy)]
+pub struct Framing<'a> {
+    pub seq: u64,
+    pub stamp_ns: u64,
+    pub arrival_ns: u64,
+    pub now_ns: u64,
+    pub publisher: Option<&'a str>,
 }
 
 /// The bounds frames are judged by.
@@ -113,9 +119,12 @@ pub struct Bounds {
 
 /// Every source's clock.
 #[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
-#[serde(transparent)]
 pub struct SourceClocks {
     sources: BTreeMap<Source, SourceClock>,
+    /// Sources whose clock was learned again after a step.
+    pub resyncs: u64,
+    /// Sources heard from a new publisher with their numbering started again (restarts).
+    pub seq_resets: u64,
 }
 
 impl SourceClocks {
@@ -142,15 +151,8 @@ impl SourceClocks {
     /// Judges one frame's sequence and stamp from `source`, which arrived at `arrival_ns`
     /// when the hub's clock read `now_ns`. Accepted, the source's clock moves on; refused,
     /// only the watch for a new clock does.
-    pub fn admit(
-        &mut self,
-        b: &Bounds,
-        source: &Source,
-        seq: u64,
-        stamp_ns: u64,
-        arrival_ns: u64,
-        now_ns: u64,
-    ) -> Result<Admitted, Reject> {
+    pub fn admit(&mut self, b: &Bounds, source: &Source, f: Framing<'_>) -> Result<Admitted, Reject> {
+        let Framing { seq, stamp_ns, arrival_ns, now_ns, publisher } = f;
         let reference = match b.mode {
             ClockMode::Wall => arrival_ns,
             ClockMode::Source => now_ns,
@@ -162,27 +164,45 @@ impl SourceClocks {
         let Some(s) = self.sources.get_mut(source) else {
             let (mut c, admitted) = first(b, seq, stamp_ns, reference, lead_bound)?;
             c.arrived_ns = arrival_ns;
+            c.publisher = publisher.map(str::to_string);
             self.sources.insert(source.clone(), c);
             return Ok(admitted);
         };
+        // Another publisher on the source's key: the source restarted (a replay buffer
+        // resends a session's frames under that session's own id). Its numbering and
+        // stamps start again; its clock offset stays until its frames say otherwise.
+        if let (Some(new), Some(old)) = (publisher, s.publisher.as_deref()) {
+            if new != old {
+                self.seq_resets += u64::from(seq <= s.last_seq);
+                s.publisher = Some(new.to_string());
+                s.last_seq = 0;
+                s.last_stamp_ns = 0;
+                s.run = None;
+            }
+        }
         match judge(b, s, seq, stamp_ns, reference, lead_bound) {
             Ok((offset_ns, admitted)) => {
+                let publisher = publisher.map(str::to_string).or(s.publisher.take());
                 *s = SourceClock {
                     last_seq: seq,
                     last_stamp_ns: stamp_ns,
                     offset_ns,
                     seen_ns: reference,
                     arrived_ns: arrival_ns,
+                    publisher,
                     run: None,
                 };
                 Ok(admitted)
             }
+            // A frame seen already is never a new clock.
+            Err(reject @ Reject::StaleSeq { .. }) => Err(reject),
             Err(reject) => match watch(b, s, seq, stamp_ns, reference) {
-                Some((mut c, resync)) => {
+                Some(mut c) => {
                     let aligned_ns = align(b, c.offset_ns, stamp_ns, reference);
                     c.arrived_ns = arrival_ns;
                     *s = c;
-                    Ok(Admitted { aligned_ns, late_s: 0.0, resync: Some(resync) })
+                    self.resyncs += 1;
+                    Ok(Admitted { aligned_ns, late_s: 0.0, resync: true })
                 }
                 None => Err(reject),
             },
@@ -244,9 +264,16 @@ fn first(
             (0, stamp_ns, behind.max(0.0))
         }
     };
-    let c =
-        SourceClock { last_seq: seq, last_stamp_ns: stamp_ns, offset_ns, seen_ns: reference, arrived_ns: 0, run: None };
-    Ok((c, Admitted { aligned_ns, late_s, resync: None }))
+    let c = SourceClock {
+        last_seq: seq,
+        last_stamp_ns: stamp_ns,
+        offset_ns,
+        seen_ns: reference,
+        arrived_ns: 0,
+        publisher: None,
+        run: None,
+    };
+    Ok((c, Admitted { aligned_ns, late_s, resync: false }))
 }
 
 /// Judges a frame of a known source: order, then lead and lag. Gives the new offset.
@@ -280,7 +307,7 @@ fn judge(
             let offset = delay.min(s.offset_ns + 1_000_000);
             Ok((
                 offset,
-                Admitted { aligned_ns: align(b, offset, stamp_ns, reference), late_s: late.max(0.0), resync: None },
+                Admitted { aligned_ns: align(b, offset, stamp_ns, reference), late_s: late.max(0.0), resync: false },
             ))
         }
         ClockMode::Source => {
@@ -297,7 +324,7 @@ fn judge(
                 Admitted {
                     aligned_ns: align(b, s.offset_ns, stamp_ns, reference),
                     late_s: behind.max(0.0),
-                    resync: None,
+                    resync: false,
                 },
             ))
         }
@@ -306,7 +333,7 @@ fn judge(
 
 /// Watches a refused frame for a new clock; gives the source's new clock once a run of
 /// refused frames agrees on one.
-fn watch(b: &Bounds, s: &mut SourceClock, seq: u64, stamp_ns: u64, reference: u64) -> Option<(SourceClock, Resync)> {
+fn watch(b: &Bounds, s: &mut SourceClock, seq: u64, stamp_ns: u64, reference: u64) -> Option<SourceClock> {
     // On the source clock a frame behind the hub's clock is old, not a new clock: only a
     // step ahead or a restart of stamps or numbering is learned again.
     if b.mode == ClockMode::Source && seq > s.last_seq && stamp_ns >= s.last_stamp_ns {
@@ -328,7 +355,6 @@ fn watch(b: &Bounds, s: &mut SourceClock, seq: u64, stamp_ns: u64, reference: u6
             last_seq: seq,
             last_stamp_ns: stamp_ns,
             offset_ns: r.offset_ns.min(offset),
-            seq_back: r.seq_back || seq <= s.last_seq,
             ..r
         },
         _ => Run {
@@ -338,7 +364,6 @@ fn watch(b: &Bounds, s: &mut SourceClock, seq: u64, stamp_ns: u64, reference: u6
             last_seq: seq,
             last_stamp_ns: stamp_ns,
             offset_ns: offset,
-            seq_back: seq <= s.last_seq,
         },
     };
     let span = match b.mode {
@@ -354,9 +379,16 @@ fn watch(b: &Bounds, s: &mut SourceClock, seq: u64, stamp_ns: u64, reference: u6
         // The run goes on from the hub's clock as it reads now.
         ClockMode::Source => offset,
     };
-    let c =
-        SourceClock { last_seq: seq, last_stamp_ns: stamp_ns, offset_ns, seen_ns: reference, arrived_ns: 0, run: None };
-    Some((c, if run.seq_back { Resync::Seq } else { Resync::Clock }))
+    let c = SourceClock {
+        last_seq: seq,
+        last_stamp_ns: stamp_ns,
+        offset_ns,
+        seen_ns: reference,
+        arrived_ns: 0,
+        publisher: s.publisher.clone(),
+        run: None,
+    };
+    Some(c)
 }
 
 #[cfg(test)]
@@ -370,6 +402,10 @@ mod tests {
 
     fn cam(id: &str) -> Source {
         Source { kind: SourceKind::Camera, id: id.into() }
+    }
+
+    fn fr(seq: u64, stamp_ns: u64, arrival_ns: u64, now_ns: u64) -> Framing<'static> {
+        Framing { seq, stamp_ns, arrival_ns, now_ns, publisher: None }
     }
 
     fn bounds(mode: ClockMode) -> Bounds {
@@ -394,8 +430,8 @@ mod tests {
                     ClockMode::Wall => arrival,
                     ClockMode::Source => HUB0 + k * 100 * MS,
                 };
-                match c.admit(b, &cam(id), seq0 + k, stamp, arrival, now) {
-                    Ok(a) if a.resync.is_some() => "resync",
+                match c.admit(b, &cam(id), fr(seq0 + k, stamp, arrival, now)) {
+                    Ok(a) if a.resync => "resync",
                     Ok(_) => "ok",
                     Err(e) => e.reason(),
                 }
@@ -427,32 +463,61 @@ mod tests {
         }
     }
 
+    /// A camera at 10 Hz from publisher `publisher`, frames `steps` numbered from `seq0`
+    /// at `back_s` behind the hub's clock; gives each frame's outcome.
+    fn session(
+        c: &mut SourceClocks,
+        b: &Bounds,
+        publisher: &str,
+        seq0: u64,
+        steps: std::ops::Range<u64>,
+        back_s: u64,
+    ) -> Vec<&'static str> {
+        steps
+            .map(|k| {
+                let t = HUB0 + k * 100 * MS;
+                let arrival = t + 20 * MS;
+                let now = if b.mode == ClockMode::Wall { arrival } else { t };
+                let f = Framing {
+                    seq: seq0 + k,
+                    stamp_ns: t - back_s * S,
+                    arrival_ns: arrival,
+                    now_ns: now,
+                    publisher: Some(publisher),
+                };
+                match c.admit(b, &cam("a"), f) {
+                    Ok(a) if a.resync => "resync",
+                    Ok(_) => "ok",
+                    Err(e) => e.reason(),
+                }
+            })
+            .collect()
+    }
+
     #[test]
-    fn a_camera_rebooted_with_its_numbering_and_clock_behind_is_heard_again() {
+    fn a_camera_restarted_with_its_numbering_behind_is_heard_again_and_a_replay_is_not() {
         for mode in [ClockMode::Wall, ClockMode::Source] {
             let b = bounds(mode);
             let mut c = SourceClocks::default();
-            assert!(outcomes(&mut c, &b, "a", 1_000_000, 0..50, 0).iter().all(|o| *o == "ok"));
-            // Rebooted: numbering from 1, clock 30 s behind.
-            let out: Vec<_> = (50..100)
-                .map(|k| {
-                    let arrival = HUB0 + k * 100 * MS + 20 * MS;
-                    let stamp = HUB0 + k * 100 * MS - 30 * S;
-                    let now = if mode == ClockMode::Wall { arrival } else { HUB0 + k * 100 * MS };
-                    match c.admit(&b, &cam("a"), k - 49, stamp, arrival, now) {
-                        Ok(a) => match a.resync {
-                            Some(Resync::Seq) => "seq_reset",
-                            Some(Resync::Clock) => "resync",
-                            None => "ok",
-                        },
-                        Err(e) => e.reason(),
-                    }
-                })
-                .collect();
-            let k = out.iter().position(|o| *o == "seq_reset").unwrap_or_else(|| panic!("{mode:?}: {out:?}"));
-            assert!(k < 20 && out[..k].iter().all(|o| *o == "stale_seq"), "{mode:?}: {out:?}");
-            assert!(out[k + 1..].iter().all(|o| *o == "ok"), "{mode:?}: {out:?}");
+            assert!(session(&mut c, &b, "zid-1:7", 1_000_000, 0..50, 0).iter().all(|o| *o == "ok"));
+            // Its replay buffer resends frames the hub has: refused, however many.
+            let again = session(&mut c, &b, "zid-1:7", 1_000_000 - 50, 50..100, 0);
+            assert!(again.iter().all(|o| *o == "stale_seq"), "{mode:?}: {again:?}");
+            // Restarted: a new session numbering from 1, the same clock.
+            let out = session(&mut c, &b, "zid-2:7", 0, 100..150, 0);
+            assert!(out.iter().all(|o| *o == "ok"), "{mode:?}: {out:?}");
+            assert_eq!((c.seq_resets, c.resyncs), (1, 0), "{mode:?}");
         }
+        // On the wall clock it may also come back with its clock behind: heard again
+        // once its frames agree on the new clock.
+        let b = bounds(ClockMode::Wall);
+        let mut c = SourceClocks::default();
+        assert!(session(&mut c, &b, "zid-1:7", 1_000_000, 0..50, 0).iter().all(|o| *o == "ok"));
+        let out = session(&mut c, &b, "zid-3:7", 0, 50..100, 30);
+        let k = out.iter().position(|o| *o == "resync").unwrap_or_else(|| panic!("{out:?}"));
+        assert!(k < 20 && out[..k].iter().all(|o| *o == "late_stamp"), "{out:?}");
+        assert!(out[k + 1..].iter().all(|o| *o == "ok"), "{out:?}");
+        assert_eq!((c.seq_resets, c.resyncs), (1, 1));
     }
 
     #[test]
@@ -468,14 +533,14 @@ mod tests {
         for k in 0..600u64 {
             let stamp = cut0 + k * 100 * MS;
             let arrival = back + k * MS;
-            results.push(c.admit(&b, &cam("a"), 51 + k, stamp, arrival, arrival).map(|a| a.resync));
+            results.push(c.admit(&b, &cam("a"), fr(51 + k, stamp, arrival, arrival)).map(|a| a.resync));
         }
-        assert!(results.iter().all(|r| !matches!(r, Ok(Some(_)))), "recovery taken for a clock step");
+        assert!(results.iter().all(|r| !matches!(r, Ok(true))), "recovery taken for a clock step");
         // Live frames resume on the old clock and are accepted.
         for k in 0..20u64 {
             let stamp = back + 600 * MS + k * 100 * MS;
-            let r = c.admit(&b, &cam("a"), 700 + k, stamp, stamp + 20 * MS, stamp + 20 * MS);
-            assert_eq!(r.map(|a| a.resync), Ok(None), "live frame {k}");
+            let r = c.admit(&b, &cam("a"), fr(700 + k, stamp, stamp + 20 * MS, stamp + 20 * MS));
+            assert_eq!(r.map(|a| a.resync), Ok(false), "live frame {k}");
         }
     }
 
@@ -486,11 +551,11 @@ mod tests {
         assert!(outcomes(&mut c, &b, "a", 1, 0..20, 0).iter().all(|o| *o == "ok"));
         // A new source's first frame a day ahead of the hub's clock, while "a" sends.
         let now = HUB0 + 2 * S;
-        let r = c.admit(&b, &cam("wild"), 1, now + 86_400 * S, now, now);
+        let r = c.admit(&b, &cam("wild"), fr(1, now + 86_400 * S, now, now));
         assert_eq!(r.map_err(|e| e.reason()), Err("future_stamp"));
         // And another source's: "wild" was never accepted, so only "a" is sending.
-        c.admit(&b, &cam("b"), 1, now, now, now).expect("b's first frame");
-        let r = c.admit(&b, &cam("a"), 100, now + 86_400 * S, now, now);
+        c.admit(&b, &cam("b"), fr(1, now, now, now)).expect("b's first frame");
+        let r = c.admit(&b, &cam("a"), fr(100, now + 86_400 * S, now, now));
         assert_eq!(r.map_err(|e| e.reason()), Err("future_stamp"));
         // The honest source goes on.
         assert!(outcomes(&mut c, &b, "a", 200, 20..40, 0).iter().all(|o| *o == "ok"));
@@ -502,8 +567,8 @@ mod tests {
     fn on_the_source_clock_a_lone_source_may_leap() {
         let b = bounds(ClockMode::Source);
         let mut c = SourceClocks::default();
-        assert!(c.admit(&b, &cam("a"), 1, HUB0, HUB0, HUB0).is_ok());
-        let r = c.admit(&b, &cam("a"), 2, HUB0 + 60 * S, HUB0 + 60 * S, HUB0);
+        assert!(c.admit(&b, &cam("a"), fr(1, HUB0, HUB0, HUB0)).is_ok());
+        let r = c.admit(&b, &cam("a"), fr(2, HUB0 + 60 * S, HUB0 + 60 * S, HUB0));
         assert_eq!(r.map(|a| a.aligned_ns), Ok(HUB0 + 60 * S));
     }
 
@@ -512,7 +577,7 @@ mod tests {
         let b = bounds(ClockMode::Wall);
         let mut c = SourceClocks::default();
         // A first frame stamped near the end of time sets the source's clock there.
-        assert!(c.admit(&b, &cam("a"), 1, u64::MAX - 5, HUB0, HUB0).is_ok());
+        assert!(c.admit(&b, &cam("a"), fr(1, u64::MAX - 5, HUB0, HUB0)).is_ok());
         let out = outcomes(&mut c, &b, "a", 2, 0..30, 0);
         let k = heard_again_after(&out).expect("heard again");
         assert!(k <= 12 && out.iter().skip(k).all(|o| *o == "ok"), "{out:?}");
@@ -533,7 +598,7 @@ mod tests {
         let mut c = SourceClocks::default();
         for (k, id) in ["a", "b", "c"].iter().enumerate() {
             let t = HUB0 + k as u64 * S;
-            c.admit(&b, &cam(id), 1, t, t, t).expect("first frame");
+            c.admit(&b, &cam(id), fr(1, t, t, t)).expect("first frame");
         }
         assert_eq!(c.stalest(|s| s.id != "a"), Some(cam("b")));
         assert_eq!(c.forget_idle(HUB0 + 2 * S, |s| s.id != "a"), 1);

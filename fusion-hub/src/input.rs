@@ -11,24 +11,28 @@ use crate::ClockMode;
 /// Why an input changed nothing: a message, and the health counter it counts under.
 pub type Refused = (String, &'static str);
 
-/// Decodes, validates and ingests one detection payload that arrived on `key` at
-/// `arrival_ns` (hub time). On the wall clock the arrival also moves the hub clock first.
-pub fn detection(
-    state: &mut HubState,
-    key: &str,
-    payload: &[u8],
-    format: Format,
-    clock: ClockMode,
-    arrival_ns: u64,
-    limits: &Limits,
-) -> Result<u64, Refused> {
+/// One detection payload as it arrived: on `key`, at `arrival_ns` (hub time), from the
+/// Zenoh publisher `publisher` where the sample said.
+#[derive(Debug, Clone, Copy)]
+pub struct Arrived<'a> {
+    pub key: &'a str,
+    pub payload: &'a [u8],
+    pub format: Format,
+    pub arrival_ns: u64,
+    pub publisher: Option<&'a str>,
+}
+
+/// Decodes, validates and ingests one detection payload. On the wall clock the arrival
+/// also moves the hub clock first.
+pub fn detection(state: &mut HubState, a: Arrived<'_>, clock: ClockMode, limits: &Limits) -> Result<u64, Refused> {
+    let Arrived { key, payload, format, arrival_ns, publisher } = a;
     let (kind, id) =
         keys::parse_detections(&state.site_id, key).ok_or_else(|| (format!("bad key {key}"), "bad_key"))?;
     let frame: DetectionFrame = proto::decode_with(payload, format, limits).map_err(|e| (e.to_string(), e.reason()))?;
     if clock == ClockMode::Wall {
         state.tick(arrival_ns);
     }
-    state.ingest(&frame, &Source { kind, id }, arrival_ns).map_err(|e| (e.to_string(), e.reason()))?;
+    state.ingest_from(&frame, &Source { kind, id }, arrival_ns, publisher).map_err(|e| (e.to_string(), e.reason()))?;
     Ok(frame.stamp_ns)
 }
 

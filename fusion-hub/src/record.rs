@@ -72,18 +72,23 @@ pub struct Keyed {
 pub const ROLE_INPUT: &str = "hub_input";
 /// The topic of the hub's clock ticks (JSON `{"now_ns": u64}`).
 pub const CLOCK_TOPIC: &str = "/hub/clock";
+/// The topic of the publishers inputs come from (JSON `{"key", "publisher"}`), written
+/// when a key's publisher changes.
+pub const PUBLISHER_TOPIC: &str = "/hub/publisher";
 /// The topic of the session header (JSON `{"site", "clock"}`), the first message.
 pub const SESSION_TOPIC: &str = "/hub/session";
 
 /// Something to record.
 #[derive(Debug)]
 pub enum Event {
-    /// A detection payload the hub consumed (accepted or not), as it came.
+    /// A detection payload the hub consumed (accepted or not), as it came, and the Zenoh
+    /// publisher that sent it.
     Detection {
         key: String,
         format: Format,
         payload: Vec<u8>,
         arrival_ns: u64,
+        publisher: Option<String>,
     },
     /// A progress payload the hub consumed.
     Progress {
@@ -276,6 +281,8 @@ struct McapOut {
     path: PathBuf,
     schemas: HashMap<String, u16>,
     channels: HashMap<(String, String), u16>,
+    /// The publisher last recorded per key.
+    publishers: HashMap<String, String>,
     messages: u64,
     limits: Limits,
 }
@@ -297,6 +304,7 @@ impl McapOut {
             path,
             schemas: HashMap::new(),
             channels: HashMap::new(),
+            publishers: HashMap::new(),
             messages: 0,
             limits: Limits::default(),
         })
@@ -415,6 +423,23 @@ impl McapOut {
         }
     }
 
+    /// Records which Zenoh publisher the next inputs on `key` come from, when it changed
+    /// (replay gives the hub the same publishers, so restarts count the same).
+    fn publisher(&mut self, key: &str, publisher: Option<String>, log_ns: u64) -> anyhow::Result<()> {
+        let Some(p) = publisher else { return Ok(()) };
+        if self.publishers.get(key) == Some(&p) {
+            return Ok(());
+        }
+        let ch =
+            self.own_channel(PUBLISHER_TOPIC, "json", Some("proxemap.Publisher"), &[("proxemap.role", ROLE_INPUT)])?;
+        self.put(ch, log_ns, log_ns, &serde_json::to_vec(&json!({"key": key, "publisher": p}))?)?;
+        // Bounded: past the cap, every change is written again (still exact for replay).
+        if self.publishers.len() < MAX_CHANNELS || self.publishers.contains_key(key) {
+            self.publishers.insert(key.to_string(), p);
+        }
+        Ok(())
+    }
+
     fn session(&mut self, site_id: &str, clock: ClockMode) -> anyhow::Result<()> {
         let clock = clock_name(clock);
         let v = json!({"site": site_id, "clock": clock, "version": proto::VERSION});
@@ -422,6 +447,7 @@ impl McapOut {
         self.put(ch, 0, 0, &serde_json::to_vec(&v)?)?;
         // Opened first, so they exist however many keys peers invent.
         self.own_channel(CLOCK_TOPIC, "json", Some("proxemap.Clock"), &[("proxemap.role", ROLE_INPUT)])?;
+        self.own_channel(PUBLISHER_TOPIC, "json", Some("proxemap.Publisher"), &[("proxemap.role", ROLE_INPUT)])?;
         self.own_channel(KEYED_TOPIC, KEYED_ENCODING, None, &[("proxemap.role", ROLE_INPUT)])?;
         let metadata = [("site".to_string(), site_id.to_string()), ("clock".to_string(), clock.to_string())];
         self.w.write_metadata(&mcap::records::Metadata { name: "proxemap".into(), metadata: metadata.into() })?;
@@ -430,7 +456,8 @@ impl McapOut {
 
     fn event(&mut self, ev: Event) -> anyhow::Result<()> {
         match ev {
-            Event::Detection { key, format, payload, arrival_ns } => {
+            Event::Detection { key, format, payload, arrival_ns, publisher } => {
+                self.publisher(&key, publisher, arrival_ns)?;
                 self.raw(&key, format, "DetectionFrame", ROLE_INPUT, arrival_ns, &payload)?;
                 // A robot's frames carry its pose: the robot shows in the scene too.
                 if let Ok(f) = proto::decode_with::<DetectionFrame>(&payload, format, &self.limits) {
@@ -496,6 +523,7 @@ fn proxemap_schema(name: &str) -> Value {
     let s = json!({"type": "string"});
     let props = match name {
         "proxemap.Clock" => json!({"now_ns": int}),
+        "proxemap.Publisher" => json!({"key": s, "publisher": s}),
         _ => json!({"site": s, "clock": s, "version": int}),
     };
     json!({"title": name, "type": "object", "properties": props})

@@ -16,7 +16,7 @@ use serde::Serialize;
 use site::Site;
 
 use crate::plan::Planner;
-use crate::record::{Keyed, CLOCK_TOPIC, KEYED_TOPIC, ROLE_INPUT, SESSION_TOPIC};
+use crate::record::{Keyed, CLOCK_TOPIC, KEYED_TOPIC, PUBLISHER_TOPIC, ROLE_INPUT, SESSION_TOPIC};
 use crate::state::{Family, HubState};
 use crate::{input, ClockMode};
 
@@ -81,6 +81,8 @@ pub fn replay(site_dir: &Path, file: &Path, out: &Path) -> anyhow::Result<Replay
     let mut planner = Planner::new(&site);
     let limits = Limits::default();
     let mut alerts: Vec<Alert> = Vec::new();
+    // The publisher each key's inputs come from, as recorded.
+    let mut publishers: BTreeMap<String, String> = BTreeMap::new();
     for m in stream {
         let m = match m {
             Ok(m) => m,
@@ -104,12 +106,29 @@ pub fn replay(site_dir: &Path, file: &Path, out: &Path) -> anyhow::Result<Replay
                 None => *report.rejected.entry("bad_clock_tick".to_string()).or_default() += 1,
             }
             Ok(())
+        } else if ch.topic == PUBLISHER_TOPIC {
+            let v: Option<(String, String)> = serde_json::from_slice::<serde_json::Value>(&m.data)
+                .ok()
+                .and_then(|v| Some((v["key"].as_str()?.to_string(), v["publisher"].as_str()?.to_string())));
+            match v {
+                Some((key, p)) => {
+                    publishers.insert(key, p);
+                    Ok(())
+                }
+                None => Err(("a publisher record that does not parse".to_string(), "bad_publisher_record")),
+            }
         } else if ch.topic == KEYED_TOPIC {
             match postcard::from_bytes::<Keyed>(&m.data) {
                 Ok(k) => {
                     let format = if k.json { Format::Json } else { Format::Postcard };
-                    let input =
-                        Input { key: &k.key, ty: Some(k.ty.as_str()), format, data: &k.payload, log_ns: m.log_time };
+                    let input = Input {
+                        key: &k.key,
+                        ty: Some(k.ty.as_str()),
+                        format,
+                        data: &k.payload,
+                        log_ns: m.log_time,
+                        publisher: publishers.get(&k.key).map(String::as_str),
+                    };
                     feed(&mut state, &mut planner, &mut report, clock, &limits, input)
                 }
                 Err(e) => Err((e.to_string(), "bad_keyed_input")),
@@ -117,7 +136,8 @@ pub fn replay(site_dir: &Path, file: &Path, out: &Path) -> anyhow::Result<Replay
         } else {
             let format = if ch.message_encoding == "json" { Format::Json } else { Format::Postcard };
             let ty = ch.metadata.get("proxemap.type").map(String::as_str);
-            let input = Input { key: &ch.topic, ty, format, data: &m.data, log_ns: m.log_time };
+            let publisher = publishers.get(&ch.topic).map(String::as_str);
+            let input = Input { key: &ch.topic, ty, format, data: &m.data, log_ns: m.log_time, publisher };
             feed(&mut state, &mut planner, &mut report, clock, &limits, input)
         };
         if let Err((_, reason)) = outcome {
@@ -139,6 +159,7 @@ struct Input<'a> {
     format: Format,
     data: &'a [u8],
     log_ns: u64,
+    publisher: Option<&'a str>,
 }
 
 /// Feeds one recorded input to the state, as the live hub did.
@@ -153,7 +174,14 @@ fn feed(
     match i.ty {
         Some("DetectionFrame") => {
             report.detections += 1;
-            let r = input::detection(state, i.key, i.data, i.format, clock, i.log_ns, limits);
+            let a = input::Arrived {
+                key: i.key,
+                payload: i.data,
+                format: i.format,
+                arrival_ns: i.log_ns,
+                publisher: i.publisher,
+            };
+            let r = input::detection(state, a, clock, limits);
             report.accepted += u64::from(r.is_ok());
             r.map(|_| ())
         }

@@ -260,8 +260,8 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                     h.rec.views(&h.state);
                     health.set("fused_tracks_opened", h.state.fusion.opened());
                     health.set("late_frames", h.state.late_frames);
-                    health.set("clock_resyncs", h.state.resyncs);
-                    health.set("seq_resets", h.state.seq_resets);
+                    health.set("clock_resyncs", h.state.resyncs());
+                    health.set("seq_resets", h.state.seq_resets());
                     health.set("sources_forgotten", h.state.sources_forgotten);
                     health.set("sources", h.state.source_count() as u64);
                     health.set("fused_tracks", h.state.fusion.tracks().len() as u64);
@@ -503,10 +503,18 @@ fn take_detection(
 ) -> Result<u64, crate::input::Refused> {
     let key = sample.key_expr().as_str();
     let (payload, format) = (sample.payload().to_bytes(), node::format_of(sample.encoding()));
+    let publisher = sample.source_info().map(|i| format!("{}:{}", i.source_id().zid(), i.source_id().eid()));
     let mut h = lock(hub);
     let arrival_ns = hub_clock.now_ns();
     if h.rec.is_on() {
-        h.rec.send(Event::Detection { key: key.to_string(), format, payload: payload.to_vec(), arrival_ns });
+        h.rec.send(Event::Detection {
+            key: key.to_string(),
+            format,
+            payload: payload.to_vec(),
+            arrival_ns,
+            publisher: publisher.clone(),
+        });
     }
-    crate::input::detection(&mut h.state, key, &payload, format, clock, arrival_ns, limits)
+    let a = crate::input::Arrived { key, payload: &payload, format, arrival_ns, publisher: publisher.as_deref() };
+    crate::input::detection(&mut h.state, a, clock, limits)
 }

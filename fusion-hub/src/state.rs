@@ -8,7 +8,7 @@ use site::{GridGeometry, HeatMode, HubConfig, Site, ZoneConfig};
 
 use crate::alerts::{AlertBook, Transition};
 use crate::analytics::{self, RiskConfig};
-use crate::clock::{Bounds, Resync, SourceClocks};
+use crate::clock::{Bounds, Framing, SourceClocks};
 use crate::fusion::{FusedTrack, Fusion, FusionConfig};
 use crate::grid::gaussian_splat;
 use crate::kernel::{size_factor, Sigmas, StencilCache};
@@ -125,10 +125,6 @@ pub struct HubState {
     pub frames: u64,
     /// Frames accepted although later than the source's usual delay by over 1 s.
     pub late_frames: u64,
-    /// Sources whose clock was learned again after a step (`clock.rs`).
-    pub resyncs: u64,
-    /// Sources whose numbering started again below the old one (a restart).
-    pub seq_resets: u64,
     /// Sources not in the site file forgotten to make room (`MAX_OTHER_SOURCES`).
     pub sources_forgotten: u64,
     splat: Vec<(usize, f32)>,
@@ -201,8 +197,6 @@ impl HubState {
             outbox: Vec::new(),
             frames: 0,
             late_frames: 0,
-            resyncs: 0,
-            seq_resets: 0,
             sources_forgotten: 0,
             splat: Vec::new(),
             now_ns: 0,
@@ -299,6 +293,19 @@ impl HubState {
     /// Validates a decoded frame against the key it came on, the site and the source's
     /// clock, then fuses its people. A refused frame changes nothing.
     pub fn ingest(&mut self, frame: &DetectionFrame, key_source: &Source, arrival_ns: u64) -> Result<(), Reject> {
+        self.ingest_from(frame, key_source, arrival_ns, None)
+    }
+
+    /// `ingest` of a frame that the Zenoh publisher `publisher` sent (its session and
+    /// entity, from the sample's source info): a new publisher on a source's key is the
+    /// source restarted, whose numbering starts again.
+    pub fn ingest_from(
+        &mut self,
+        frame: &DetectionFrame,
+        key_source: &Source,
+        arrival_ns: u64,
+        publisher: Option<&str>,
+    ) -> Result<(), Reject> {
         if &frame.source != key_source {
             return Err(Reject::SourceMismatch { named: frame.source.clone(), key: key_source.clone() });
         }
@@ -316,13 +323,8 @@ impl HubState {
             self.make_room_for_another_source()?;
         }
         let bounds = Bounds { mode: self.clock, max_future_s: self.cfg.max_future_s, max_late_s: self.cfg.max_late_s };
-        let admitted =
-            self.sources.admit(&bounds, &frame.source, frame.seq, frame.stamp_ns, arrival_ns, self.now_ns)?;
-        match admitted.resync {
-            Some(Resync::Clock) => self.resyncs += 1,
-            Some(Resync::Seq) => self.seq_resets += 1,
-            None => {}
-        }
+        let framing = Framing { seq: frame.seq, stamp_ns: frame.stamp_ns, arrival_ns, now_ns: self.now_ns, publisher };
+        let admitted = self.sources.admit(&bounds, &frame.source, framing)?;
         if admitted.late_s > 1.0 {
             self.late_frames += 1;
         }
@@ -400,6 +402,16 @@ impl HubState {
         self.late_frames = p.late_frames;
         self.now_ns = p.now_ns;
         Ok(())
+    }
+
+    /// Sources whose clock was learned again after a step (`clock.rs`).
+    pub fn resyncs(&self) -> u64 {
+        self.sources.resyncs
+    }
+
+    /// Sources heard from a new publisher with their numbering started again (restarts).
+    pub fn seq_resets(&self) -> u64 {
+        self.sources.seq_resets
     }
 
     /// Sources whose clocks the hub keeps.
@@ -771,7 +783,7 @@ mod tests {
                 // Within 2 s of frames (the goal is 6 s).
                 assert!(k.is_some_and(|k| k <= 20), "step {step}: source {n} heard again after {k:?} frames");
             }
-            assert_eq!(h.resyncs, 2, "step {step}");
+            assert_eq!(h.resyncs(), 2, "step {step}");
         }
     }
 
