@@ -3,14 +3,11 @@
 
 pub mod alerts;
 pub mod analytics;
-pub mod bench;
 mod cleaning;
 pub mod clock;
 pub mod foxglove;
 pub mod fusion;
-pub mod fuzz;
 pub mod grid;
-pub mod hostile;
 pub mod http;
 pub mod input;
 pub mod intake;
@@ -21,7 +18,6 @@ pub mod render;
 pub mod replay;
 mod serve;
 pub mod snapshot;
-pub mod soak;
 pub mod state;
 pub mod stats;
 pub mod views;

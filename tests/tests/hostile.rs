@@ -1,5 +1,5 @@
 //! Hostile input (issue 8, part 4), against a real hub behind a real router: a short fuzz
-//! run (the long one is `fusion-hub fuzz --count 1000000`) must leave the hub running with
+//! run (the long one is `proxemap-tools hub-fuzz --count 1000000`) must leave the hub running with
 //! every payload refused and counted and its heat unmoved; and a source flooding its key
 //! must not starve another source's frames.
 
@@ -48,7 +48,7 @@ async fn fuzzed_payloads_are_all_refused_and_counted_and_heat_stays() {
     wait_accepted(&s, 40, Duration::from_secs(30)).await;
     let heat = hub_heatmaps(&s).await;
     let site = site::Site::load(tests::foodcourt()).expect("site");
-    let r = fusion_hub::fuzz::fuzz(&s, &site, 20_000, 7).await.expect("fuzz run");
+    let r = proxemap_tools::fuzz::fuzz(&s, &site, 20_000, 7).await.expect("fuzz run");
     println!("{}", serde_json::to_string_pretty(&r).expect("json"));
     assert!(hub.is_running(), "the hub died under fuzzing");
     assert_eq!(r.rejected, r.sent, "{r:?}");
@@ -134,8 +134,8 @@ fn open_site() -> std::path::PathBuf {
     dir
 }
 
-/// Valid but hostile peers (issue 17, item 7), in short (the full run is `fusion-hub
-/// fuzz --valid-hostile --count 1000000`): invented ids, stamps far off, people on the
+/// Valid but hostile peers (issue 17, item 7), in short (the full run is
+/// `proxemap-tools hub-fuzz --valid-hostile --count 1000000`): invented ids, stamps far off, people on the
 /// map's edges, query and progress floods, beside honest cameras, on a hub that takes
 /// unknown sources. Every honest frame kept, queries answered, memory and health bounded,
 /// no invented cleaner with a plan.
@@ -152,8 +152,8 @@ async fn valid_but_hostile_peers_break_no_invariant() {
     // Warm up: the hub's memory and health as a running hub has them.
     tokio::time::sleep(Duration::from_secs(2)).await;
     let site = site::Site::load(&site_dir).expect("site");
-    let a = fusion_hub::hostile::HostileArgs { count: 30_000, invented_ids: 10_000, honest_hz: 10.0, seed: 3 };
-    let r = fusion_hub::hostile::valid_hostile(&s, &site, &a).await.expect("hostile run");
+    let a = proxemap_tools::hostile::HostileArgs { count: 30_000, invented_ids: 10_000, honest_hz: 10.0, seed: 3 };
+    let r = proxemap_tools::hostile::valid_hostile(&s, &site, &a).await.expect("hostile run");
     println!("{}", serde_json::to_string_pretty(&r).expect("json"));
     assert!(hub.is_running(), "the hub died");
     assert!(r.honest.iter().all(|(_, sent, _)| *sent >= 10), "the honest cameras sent too little to judge: {r:?}");

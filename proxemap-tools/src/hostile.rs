@@ -1,4 +1,4 @@
-//! `fusion-hub fuzz --valid-hostile`: well-formed but hostile peers against a live hub.
+//! `proxemap-tools hub-fuzz --valid-hostile`: well-formed but hostile peers against a live hub.
 //! While the site's own cameras send honest frames at their rate, it sends valid frames
 //! from thousands of invented camera ids (stamps far off, people at the map's edges, full
 //! frames), progress for cells never leased from invented and real cleaner ids, and floods

@@ -1,4 +1,4 @@
-//! `fusion-hub soak`: the whole site at `--load` times its nominal load (twice by
+//! `proxemap-tools hub-soak`: the whole site at `--load` times its nominal load (twice by
 //! default: twice the cameras and robots, twice their frame rate, twice the arrivals) for
 //! `--minutes`, on real processes. Every `--every-s` it prints one line: the hub's and
 //! the sources' resident memory, frames per second, detection latency (capture stamp to
@@ -109,7 +109,7 @@ pub async fn soak(site_dir: &Path, args: &SoakArgs) -> anyhow::Result<f64> {
         |name: &str| -> anyhow::Result<Stdio> { Ok(std::fs::File::create(dir.join(format!("{name}.log")))?.into()) };
     let mut kids = Kids(Vec::new());
     kids.0.push(
-        Command::new(&exe)
+        Command::new(bin_dir.join("fusion-hub"))
             .args(["--site", dir_s, "--listen", &ep])
             .stdout(Stdio::null())
             .stderr(log("fusion-hub")?)

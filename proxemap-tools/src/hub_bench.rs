@@ -1,4 +1,4 @@
-//! `fusion-hub bench`: splat throughput with the full personal-space kernel at the site's
+//! `proxemap-tools hub-bench`: splat throughput with the full personal-space kernel at the site's
 //! resolution, the memory-bound ceiling of the same work measured in the same run, and
 //! detection-to-queryable latency through an in-process hub on loopback.
 
@@ -8,7 +8,7 @@ use proto::{keys, DetectionFrame, Format, MaskState, Person, Posture, Source, So
 use rand::{Rng, SeedableRng};
 use site::Site;
 
-use crate::kernel::{size_factor, Sigmas, StencilCache};
+use fusion_hub::kernel::{size_factor, Sigmas, StencilCache};
 
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct BenchReport {
@@ -93,17 +93,17 @@ async fn latency(site_dir: &std::path::Path, samples: usize) -> anyhow::Result<V
     let s = zenoh::open(c).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     let locator =
         s.info().locators().await.first().map(|l| l.to_string()).ok_or_else(|| anyhow::anyhow!("no locator"))?;
-    let config = crate::Config {
+    let config = fusion_hub::Config {
         site_dir: site_dir.to_path_buf(),
         zenoh: node::ZenohArgs { connect: vec![locator], listen: vec!["tcp/127.0.0.1:0".into()], ..Default::default() },
         out: None,
-        clock: crate::ClockMode::Wall,
+        clock: fusion_hub::ClockMode::Wall,
         record: None,
         http: None,
         resilience: Default::default(),
     };
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let hub = tokio::spawn(crate::run(config, async move {
+    let hub = tokio::spawn(fusion_hub::run(config, async move {
         let _ = stopped.await;
     }));
     // One of the site's own cameras: the hub takes only sources its site names.

@@ -1,4 +1,4 @@
-//! `fusion-hub fuzz`: hostile input against a live hub. Sends malformed payloads on the
+//! `proxemap-tools hub-fuzz`: hostile input against a live hub. Sends malformed payloads on the
 //! detection keys (random bytes, truncated and mutated valid frames, huge counts, bad
 //! JSON, frames naming another source) and then checks, through the hub's own health and
 //! heatmap queryables, that the hub still answers, counted every payload as a reject, and

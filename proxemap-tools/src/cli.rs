@@ -1,0 +1,180 @@
+//! The subcommands of `proxemap-tools` and what each runs.
+
+use std::path::Path;
+
+use anyhow::Context;
+
+#[derive(Debug, clap::Subcommand)]
+pub enum Command {
+    /// Sends hostile payloads on the detection keys at a live hub and checks it refused and
+    /// counted every one; with `--valid-hostile`, well-formed but hostile peers (invented
+    /// ids, stamps far off, query and progress floods) beside honest cameras, checking the
+    /// hub's invariants.
+    HubFuzz {
+        #[arg(long, default_value_t = 1_000_000)]
+        count: u64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        #[arg(long)]
+        valid_hostile: bool,
+        /// Distinct invented camera ids (`--valid-hostile`).
+        #[arg(long, default_value_t = 10_000)]
+        invented_ids: u64,
+        /// Honest frames per second from each site camera (`--valid-hostile`).
+        #[arg(long, default_value_t = 10.0)]
+        honest_hz: f64,
+    },
+    /// Runs the site at twice its load for a while (real processes), printing memory and
+    /// latency.
+    HubSoak {
+        #[command(flatten)]
+        soak: proxemap_tools::soak::SoakArgs,
+    },
+    /// Measures the hub's splat throughput, its memory-bound ceiling and loopback latency.
+    HubBench {
+        #[arg(long, default_value_t = 20_000)]
+        observations: usize,
+        #[arg(long, default_value_t = 200)]
+        samples: usize,
+        #[arg(long)]
+        json: bool,
+    },
+    /// The whole pipeline on one simulated clock against the crowd's ground truth.
+    Accuracy {
+        #[arg(long, default_value_t = 5.0)]
+        minutes: f64,
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+        /// `crowd`, or `walk:x0,y0;x1,y1;...[@speed]`.
+        #[arg(long, default_value = "crowd")]
+        scenario: String,
+        /// Leave the patrol robot out (cameras only).
+        #[arg(long)]
+        no_robot: bool,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Costs the uniform, paper and proxemap plans over one heat, and the split among N
+    /// cleaners.
+    PlanBench {
+        #[command(flatten)]
+        args: PlanBenchArgs,
+    },
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum Base {
+    /// The site's first cleaner's speed and acceleration.
+    Site,
+    /// The robot paper's baseline base (`DoseModel::default()`).
+    Paper,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct PlanBenchArgs {
+    /// Heatmap JSON (the hub's format); default: a synthetic food-court heat.
+    #[arg(long)]
+    heat: Option<std::path::PathBuf>,
+    /// Seed of the synthetic heat.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    #[arg(long, default_value_t = 2)]
+    cleaners: usize,
+    #[arg(long, value_enum, default_value = "site")]
+    base: Base,
+    /// Also list every proxemap variant.
+    #[arg(long)]
+    variants: bool,
+    #[arg(long)]
+    json: bool,
+}
+
+pub async fn run(command: Command, site_dir: &Path, zenoh: node::ZenohArgs) -> anyhow::Result<()> {
+    match command {
+        Command::HubFuzz { count, seed, valid_hostile, invented_ids, honest_hz } => {
+            let site = site::Site::load(site_dir)?;
+            let session = zenoh.open(node::Role::Node).await?;
+            if valid_hostile {
+                let args = proxemap_tools::hostile::HostileArgs { count, invented_ids, honest_hz, seed };
+                let r = proxemap_tools::hostile::valid_hostile(&session, &site, &args).await?;
+                println!("{}", serde_json::to_string_pretty(&r)?);
+                let v = r.violations();
+                anyhow::ensure!(v.is_empty(), "the hub broke its invariants: {v:?}");
+            } else {
+                let r = proxemap_tools::fuzz::fuzz(&session, &site, count, seed).await?;
+                println!("{}", serde_json::to_string_pretty(&r)?);
+                anyhow::ensure!(r.ok(), "the hub did not refuse and count every payload, or its heat moved");
+            }
+            Ok(())
+        }
+        Command::HubSoak { soak } => proxemap_tools::soak::soak(site_dir, &soak).await.map(|_| ()),
+        Command::HubBench { observations, samples, json } => {
+            let r = proxemap_tools::hub_bench::bench(site_dir, observations, samples).await?;
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                print!("{}", r.table());
+            }
+            Ok(())
+        }
+        Command::Accuracy { minutes, seed, scenario, no_robot, json } => {
+            let scenario = crowd_sim::Scenario::parse(&scenario)?;
+            let f = accuracy::evaluate(site_dir, minutes, seed, scenario, !no_robot)?;
+            if json {
+                println!("{}", serde_json::to_string(&f)?);
+            } else {
+                print!("{}", accuracy_table(&f));
+            }
+            Ok(())
+        }
+        Command::PlanBench { args } => plan_bench(site_dir, &args),
+    }
+}
+
+fn accuracy_table(f: &accuracy::Figures) -> String {
+    let mut out = format!("{:<24} {:>10}  goal\n", "figure", "value");
+    let rows = [
+        ("count error median %", f.count_err_pct_median, "< 5 per window"),
+        ("count error max %", f.count_err_pct_max, ""),
+        ("true people (mean)", f.true_people_mean, ""),
+        ("fused people (mean)", f.fused_people_mean, ""),
+        ("position error median m", f.pos_err_median_m, "< 0.15"),
+        ("position error p90 m", f.pos_err_p90_m, ""),
+        ("double counted %", f.double_count_pct, "< 2"),
+        ("missed %", f.missed_pct, ""),
+        ("heat correlation", f.heat_corr, ">= 0.95"),
+    ];
+    for (name, v, goal) in rows {
+        out.push_str(&format!("{name:<24} {v:>10.3}  {goal}\n"));
+    }
+    out
+}
+
+fn plan_bench(site_dir: &Path, args: &PlanBenchArgs) -> anyhow::Result<()> {
+    use planner::{bench, extra_starts, heat_from_json, synthetic_heat, DoseModel, Floor};
+    let site = site::Site::load(site_dir).with_context(|| format!("loading {}", site_dir.display()))?;
+    let (heat, label) = match &args.heat {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            let heat = heat_from_json(&text, &site.grid).with_context(|| format!("in {}", path.display()))?;
+            (heat, path.display().to_string())
+        }
+        None => (synthetic_heat(&site.grid, &site.config.sim, args.seed), format!("synthetic (seed {})", args.seed)),
+    };
+    let cleaning = &site.config.cleaning;
+    let model = match (args.base, site.config.cleaners.first()) {
+        (Base::Site, Some(c)) => DoseModel::for_cleaner(cleaning, c),
+        _ => DoseModel::new(cleaning, DoseModel::default().max_speed_mps, DoseModel::default().accel_mps2),
+    };
+    let floor = Floor::of_site(&site);
+    let configured: Vec<[f64; 2]> = site.config.cleaners.iter().map(|c| c.start).collect();
+    let starts = extra_starts(&floor, &configured, args.cleaners.max(1));
+    let start = *starts.first().context("no start position")?;
+    let report = bench(site.id(), &label, &floor, &model, &heat, start, &starts, args.variants)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        print!("{}", report.table());
+    }
+    Ok(())
+}

@@ -1,0 +1,8 @@
+//! proxemap-tools: what measures and attacks a Proxemap deployment, kept out of the
+//! deployed binaries (`fusion-hub`, `edge-camera`, `robot-agent`, `cleaner-agent`,
+//! `proxemap-router` link none of it). The `proxemap-tools` command runs each.
+
+pub mod fuzz;
+pub mod hostile;
+pub mod hub_bench;
+pub mod soak;
