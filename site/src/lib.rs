@@ -7,6 +7,7 @@ mod camera;
 mod config;
 mod grid;
 mod map;
+mod rules;
 
 pub use camera::{camera_pose, CameraModel, Intrinsics};
 pub use config::*;
@@ -118,7 +119,7 @@ impl Site {
                 return Err(at("[sim]", format!("sim point ({}, {}) is not free floor", p[0], p[1])));
             }
         }
-        Ok(())
+        rules::check(&self.config, text, file)
     }
 }
 
@@ -158,6 +159,17 @@ mod tests {
         assert_eq!(site.config.sim.seats.len(), 48);
     }
 
+    const SEATING: &str = "[[zones]]\nid = \"seating\"\npolygon = [[1.0, 1.0], [3.0, 1.0], [3.0, 3.0]]\n";
+
+    /// A site with windows 1 s and 10 s, a zone `seating` and one alert rule (family on
+    /// line 9, window 10, zone 11, raise 12, clear 13, hold_s 14).
+    fn rule(family: &str, window: &str, zone: &str, raise: f64, clear: f64) -> String {
+        format!(
+            "id = \"x\"\nmap = \"map.yaml\"\n[hub]\nwindows_s = [1, 10]\n{SEATING}[[alerts]]\nfamily = \"{family}\"\n\
+             window = \"{window}\"\nzone = \"{zone}\"\nraise = {raise:?}\nclear = {clear:?}\nhold_s = 5.0\n"
+        )
+    }
+
     #[test]
     fn a_bad_site_file_names_file_and_line() {
         let dir = std::env::temp_dir().join(format!("proxemap-site-{}", std::process::id()));
@@ -165,7 +177,7 @@ mod tests {
         for f in ["map.yaml", "map.pgm"] {
             std::fs::copy(foodcourt().join(f), dir.join(f)).expect("copy map");
         }
-        let cases = [
+        let cases: [(&str, usize); 17] = [
             ("id = \"x\"\nmap = \"map.yaml\"\n[grid]\nresolution_m = \"big\"\n", 4),
             ("id = \"x\"\nmap = \"map.yaml\"\nbogus = 1\n", 3),
             ("id = \"x\"\nmap = \"map.yaml\"\n[[robots]]\nid = \"r1\"\nstart = [0.05, 0.05, 0.0]\n", 4),
@@ -175,12 +187,29 @@ mod tests {
             ("id = \"x\"\nmap = \"map.yaml\"\n[grid]\nresolution_m = 0.005\n", 4),
             ("id = \"x/y\"\nmap = \"map.yaml\"\n", 1),
             ("id = \"x\"\nmap = \"map.yaml\"\n[[cleaners]]\nid = \"c1\"\nstart = [0.05, 0.05]\n", 4),
+            // Configuration that would silently do nothing: windows of no length or named
+            // twice, alert rules on a family, window or zone that does not exist, a rule
+            // that could never clear, two zones of one id.
+            ("id = \"x\"\nmap = \"map.yaml\"\n[hub]\nwindows_s = [\n  1,\n  0,\n]\n", 6),
+            ("id = \"x\"\nmap = \"map.yaml\"\n[hub]\nwindows_s = [5, 10,\n  5]\n", 5),
+            (&rule("heat", "10s", "seating", 1.5, 0.8), 9),
+            (&rule("risk", "30s", "seating", 1.5, 0.8), 10),
+            (&rule("risk", "10s", "nowhere", 1.5, 0.8), 11),
+            (&rule("risk", "10s", "seating", 0.8, 0.8), 12),
+            (&rule("risk", "10s", "seating", 0.5, 0.8), 12),
+            (&rule("risk", "all", "seating", 1.5, 0.8).replace("hold_s = 5.0", "hold_s = -1.0"), 14),
+            (&rule("risk", "1s", "seating", 1.5, 0.8).replace("windows_s = [1, 10]", "windows_s = [5, 10]"), 10),
+            (&(rule("risk", "10s", "seating", 1.5, 0.8) + SEATING), 16),
         ];
         for (text, line) in cases {
             std::fs::write(dir.join("site.toml"), text).expect("write");
             let err = Site::load(&dir).expect_err("refused").to_string();
             assert!(err.contains(&format!("site.toml:{line}:")), "{err}");
         }
+        // The rule itself, where everything it names exists, loads.
+        std::fs::write(dir.join("site.toml"), rule("risk", "10s", "seating", 1.5, 0.8)).expect("write");
+        let site = Site::load(&dir).expect("a good rule loads");
+        assert_eq!(site.config.alerts.len(), 1);
         std::fs::remove_dir_all(&dir).ok();
     }
 }
