@@ -43,14 +43,18 @@ impl SnapshotError {
 
 /// Encodes `p` in the file layout above.
 pub fn encode(p: &Persisted) -> anyhow::Result<Vec<u8>> {
-    let payload = postcard::to_stdvec(p)?;
+    Ok(with_header(&postcard::to_stdvec(p)?))
+}
+
+/// A payload behind the header.
+fn with_header(payload: &[u8]) -> Vec<u8> {
     let mut out = Vec::with_capacity(HEADER + payload.len());
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
     out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-    out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
-    out.extend_from_slice(&payload);
-    Ok(out)
+    out.extend_from_slice(&crc32fast::hash(payload).to_le_bytes());
+    out.extend_from_slice(payload);
+    out
 }
 
 /// Decodes a snapshot file's bytes; `path` only names it in errors.
@@ -108,6 +112,7 @@ pub fn read(path: &Path) -> Result<Option<Persisted>, SnapshotError> {
 mod tests {
     use super::*;
     use crate::state::HubState;
+    use crate::windows::Windows;
     use crate::ClockMode;
     use proto::{DetectionFrame, MaskState, Person, Posture, Source, SourceKind};
 
@@ -192,5 +197,45 @@ mod tests {
         // A snapshot of another clock mode is refused by the state itself.
         let mut wall = HubState::new(&site, ClockMode::Wall);
         assert!(wall.restore(first.persisted()).is_err());
+    }
+
+    /// A snapshot whose windows are not the site's is refused whole: one of a site whose
+    /// `windows_s` has changed since (it had been restored as it was: the site's `10s`
+    /// answered nothing and its alert rules were skipped), and one whose heat slabs are
+    /// half the grid (restored, it panicked on the next frame).
+    #[test]
+    fn a_snapshot_of_another_window_layout_is_refused() {
+        let site = site();
+        let src = Source { kind: SourceKind::Camera, id: "cam-1".into() };
+        let mut other = site.clone();
+        other.config.hub.windows_s = vec![1, 5, 60];
+        let mut before = HubState::new(&other, ClockMode::Source);
+        for f in (1..=30).map(|k| frame(k, 3.0 + 0.05 * k as f32)) {
+            before.ingest(&f, &src, 0).expect("accepted");
+        }
+        let mut hub = HubState::new(&site, ClockMode::Source);
+        let why = hub.restore(decode(&encode(&before.persisted()).expect("encoded"), "t").expect("decodes"));
+        assert_eq!(why, Err("snapshot windows [1s, 5s, 60s, all], the site's [1s, 5s, 10s, all]".to_string()));
+        assert_eq!(hub.window_names(), ["1s", "5s", "10s", "all"]);
+
+        // The same site's snapshot with its heat windows replaced by ones of half the cells:
+        // the payload is the site id, cell count and clock, then the heat windows.
+        let mut ok = HubState::new(&site, ClockMode::Source);
+        ok.ingest(&frame(1, 3.0), &src, 0).expect("accepted");
+        let p = ok.persisted();
+        let payload = postcard::to_stdvec(&p).expect("payload");
+        let head = postcard::to_stdvec(&(&ok.site_id, ok.geom.len(), true)).expect("head");
+        let (_, rest) = postcard::take_from_bytes::<Windows>(&payload[head.len()..]).expect("heat windows");
+        let half = Windows::new(ok.geom.len() / 2, &site.config.hub.windows_s);
+        let spliced = [head, postcard::to_stdvec(&half).expect("half"), rest.to_vec()].concat();
+        let damaged = decode(&with_header(&spliced), "t").expect("a well-formed file");
+        let mut hub = HubState::new(&site, ClockMode::Source);
+        let why = hub.restore(damaged).expect_err("refused");
+        assert!(why.starts_with("snapshot windows of 10000 cells"), "{why}");
+        // Refused, the state is the site's own and takes the next frame, in the grid's
+        // upper half too.
+        let mut far = frame(2, 14.0);
+        far.people[0].pos_map_m = [14.0, 11.0];
+        hub.ingest(&far, &src, 0).expect("accepted");
     }
 }

@@ -380,7 +380,8 @@ impl HubState {
         }
     }
 
-    /// Takes a snapshot's state back; refuses one made for another site, grid or clock.
+    /// Takes a snapshot's state back; refuses one made for another site, grid, clock or
+    /// window layout.
     pub fn restore(&mut self, p: Persisted) -> Result<(), String> {
         if p.site_id != self.site_id || p.cells != self.geom.len() || p.soil.len() != self.geom.len() {
             return Err(format!("snapshot is of site {} with {} cells, not this site's grid", p.site_id, p.cells));
@@ -388,6 +389,8 @@ impl HubState {
         if p.clock != (self.clock == ClockMode::Source) {
             return Err("snapshot was taken on the other clock mode".into());
         }
+        p.heat.check_layout(&self.heat)?;
+        p.risk.check_layout(&self.risk)?;
         let cfg = self.fusion.cfg;
         self.heat = p.heat;
         self.risk = p.risk;

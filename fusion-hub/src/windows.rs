@@ -52,6 +52,37 @@ impl Windows {
         &self.specs
     }
 
+    /// Whether `self` (restored from a snapshot) has the layout of `site` (made from the
+    /// site file): the same windows, cells and longest window, a running sum per window
+    /// and every slab of the cell count, and no more completed seconds than the longest
+    /// window holds. Anything else would answer other windows than the site names, or
+    /// index past a slab.
+    pub fn check_layout(&self, site: &Windows) -> Result<(), String> {
+        let names = |w: &Windows| w.specs.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", ");
+        if self.specs != site.specs || self.max_len_s != site.max_len_s {
+            return Err(format!("snapshot windows [{}], the site's [{}]", names(self), names(site)));
+        }
+        if self.n != site.n {
+            return Err(format!("snapshot windows of {} cells, the site's of {}", self.n, site.n));
+        }
+        if self.sums.len() != self.specs.len() {
+            return Err(format!("snapshot holds {} running sums for {} windows", self.sums.len(), self.specs.len()));
+        }
+        let slabs =
+            self.sums.iter().chain(self.current.iter().map(|(_, v)| v)).chain(self.history.iter().map(|(_, v)| v));
+        if let Some(bad) = slabs.map(Vec::len).find(|&len| len != self.n) {
+            return Err(format!("snapshot holds a slab of {bad} cells in windows of {}", self.n));
+        }
+        if self.history.len() > self.max_len_s as usize {
+            return Err(format!(
+                "snapshot holds {} seconds for a longest window of {} s",
+                self.history.len(),
+                self.max_len_s
+            ));
+        }
+        Ok(())
+    }
+
     /// Window `name` as of the last `advance`: its completed seconds plus the current one.
     pub fn get(&self, name: &str) -> Option<Vec<f32>> {
         let k = self.specs.iter().position(|s| s.name == name)?;
@@ -143,5 +174,39 @@ mod tests {
             assert_eq!(w.get("5s").unwrap()[1], 0.0);
         }
         assert!(w.get("7s").is_none());
+    }
+
+    /// A restored layout must be the site's: windows, cells, sums and slabs.
+    #[test]
+    fn a_restored_layout_must_be_the_sites() {
+        let site = Windows::new(4, &[1, 5, 10]);
+        let mut used = Windows::new(4, &[1, 5, 10]);
+        for sec in 100..130 {
+            used.advance(sec);
+            used.add(&[(3, 1.0)], 1.0);
+        }
+        let mut short_sums = used.clone();
+        short_sums.sums.pop();
+        let mut short_slab = used.clone();
+        short_slab.history.back_mut().expect("history").1.pop();
+        let mut long_history = used.clone();
+        long_history.history.extend((0..10).map(|k| (k, vec![0.0; 4])));
+        // (restored windows, expected error's start or None for accepted)
+        let cases: [(&Windows, Option<&str>); 7] = [
+            (&used, None),
+            (&site, None),
+            (&Windows::new(4, &[1, 5, 60]), Some("snapshot windows [1s, 5s, 60s, all], the site's [1s, 5s, 10s, all]")),
+            (&Windows::new(3, &[1, 5, 10]), Some("snapshot windows of 3 cells")),
+            (&short_sums, Some("snapshot holds 3 running sums for 4 windows")),
+            (&short_slab, Some("snapshot holds a slab of 3 cells")),
+            (&long_history, Some("snapshot holds 19 seconds")),
+        ];
+        for (k, (restored, want)) in cases.into_iter().enumerate() {
+            match (restored.check_layout(&site), want) {
+                (Ok(()), None) => {}
+                (Err(e), Some(w)) => assert!(e.starts_with(w), "case {k}: {e}"),
+                (got, want) => panic!("case {k}: {got:?}, want {want:?}"),
+            }
+        }
     }
 }
