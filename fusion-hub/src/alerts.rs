@@ -4,6 +4,11 @@
 
 use std::collections::BTreeMap;
 
+use proto::{Alert, AlertState};
+
+use crate::fusion::FusedTrack;
+use crate::state::{Family, HubState};
+
 /// What happened to an alert key at one evaluation.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Transition {
@@ -64,6 +69,95 @@ impl AlertBook {
     /// Keys currently raised.
     pub fn raised(&self) -> impl Iterator<Item = (&str, u64)> {
         self.keys.iter().filter_map(|(k, s)| s.raised.map(|id| (k.as_str(), id)))
+    }
+}
+
+impl HubState {
+    /// Feeds every rule's levels through the hysteresis book; events go to `outbox`.
+    pub(crate) fn evaluate_alerts(&mut self, present: &[FusedTrack]) {
+        const TILE: u32 = 10;
+        let g = self.geom;
+        for rule in self.rules.clone() {
+            let Some(family) = Family::parse(&rule.family) else { continue };
+            let Some(cells) = self.grid(family, &rule.window) else { continue };
+            // (key, level, hottest cell's centre, zone, radius for "who is there")
+            let mut areas: Vec<(String, f64, [f64; 2], Option<String>)> = Vec::new();
+            match &rule.zone {
+                Some(z) => {
+                    let Some(k) = self.zones.iter().position(|zz| &zz.id == z) else { continue };
+                    let best = self.zone_cells[k].iter().copied().max_by(|a, b| cells[*a].total_cmp(&cells[*b]));
+                    if let Some(c) = best {
+                        let w = g.width as usize;
+                        let pos = g.centre((c % w) as u32, (c / w) as u32);
+                        areas.push((
+                            format!("{}/{}/zone:{z}", rule.family, rule.window),
+                            f64::from(cells[c]),
+                            pos,
+                            Some(z.clone()),
+                        ));
+                    }
+                }
+                None => {
+                    for tj in 0..g.height.div_ceil(TILE) {
+                        for ti in 0..g.width.div_ceil(TILE) {
+                            let mut best = (0.0f32, (ti * TILE, tj * TILE));
+                            for j in tj * TILE..((tj + 1) * TILE).min(g.height) {
+                                for i in ti * TILE..((ti + 1) * TILE).min(g.width) {
+                                    let v = cells[g.index(i, j)];
+                                    if v > best.0 {
+                                        best = (v, (i, j));
+                                    }
+                                }
+                            }
+                            let pos = g.centre(best.1 .0, best.1 .1);
+                            let zone = self.zones.iter().find(|z| z.contains(pos[0], pos[1])).map(|z| z.id.clone());
+                            areas.push((
+                                format!("{}/{}/tile:{ti},{tj}", rule.family, rule.window),
+                                f64::from(best.0),
+                                pos,
+                                zone,
+                            ));
+                        }
+                    }
+                }
+            }
+            for (key, level, pos, zone) in areas {
+                let Some(tr) = self.book.step(&key, level, rule.raise, rule.clear, rule.hold_s, self.now_ns) else {
+                    continue;
+                };
+                let (state, id, threshold) = match tr {
+                    Transition::Raised { id } => (AlertState::Raised, id, rule.raise),
+                    Transition::Cleared { id } => (AlertState::Cleared, id, rule.clear),
+                };
+                let people: Vec<u64> = present
+                    .iter()
+                    .filter(|t| match &rule.zone {
+                        Some(z) => self.zones.iter().any(|zz| &zz.id == z && zz.contains(t.pos_m[0], t.pos_m[1])),
+                        None => (t.pos_m[0] - pos[0]).hypot(t.pos_m[1] - pos[1]) <= 2.0,
+                    })
+                    .map(|t| t.id)
+                    .collect();
+                let verb = if state == AlertState::Raised { "over" } else { "back under" };
+                self.outbox.push(Alert {
+                    version: proto::VERSION,
+                    id,
+                    stamp_ns: self.now_ns,
+                    raised_by: proto::keys::HUB_PROCESS.to_string(),
+                    state,
+                    zone,
+                    pos_map_m: [pos[0] as f32, pos[1] as f32],
+                    level: level as f32,
+                    threshold: threshold as f32,
+                    window: rule.window.clone(),
+                    message: format!(
+                        "{} {} {verb} {threshold} at ({:.1}, {:.1}): {level:.2}",
+                        rule.family, rule.window, pos[0], pos[1]
+                    ),
+                    family: rule.family.clone(),
+                    people,
+                });
+            }
+        }
     }
 }
 

@@ -10,7 +10,13 @@
 use std::io::Write;
 use std::path::Path;
 
-use crate::state::Persisted;
+use crate::alerts::AlertBook;
+use crate::clock::SourceClocks;
+use crate::fusion::Fusion;
+use crate::state::HubState;
+use crate::stats::Samples;
+use crate::windows::Windows;
+use crate::ClockMode;
 
 const MAGIC: &[u8; 8] = b"PXMSNAP\0";
 /// Bumped whenever `Persisted` changes shape; an older file is refused, not misread.
@@ -105,6 +111,75 @@ pub fn read(path: &Path) -> Result<Option<Persisted>, SnapshotError> {
         Ok(bytes) => decode(&bytes, &name).map(Some),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
         Err(source) => Err(SnapshotError::Io { path: name, source }),
+    }
+}
+
+/// The part of `HubState` that frames build up: what a snapshot holds.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Persisted {
+    site_id: String,
+    cells: usize,
+    /// Whether the windows ran on the source clock.
+    clock: bool,
+    heat: Windows,
+    risk: Windows,
+    soil: Vec<f32>,
+    fusion: Fusion,
+    sources: SourceClocks,
+    samples: Samples,
+    ticks: u64,
+    book: AlertBook,
+    frames: u64,
+    late_frames: u64,
+    now_ns: u64,
+}
+
+impl HubState {
+    /// What frames have built up, for a snapshot (the rest comes from the site file).
+    pub fn persisted(&self) -> Persisted {
+        Persisted {
+            site_id: self.site_id.clone(),
+            cells: self.geom.len(),
+            clock: self.clock == ClockMode::Source,
+            heat: self.heat.clone(),
+            risk: self.risk.clone(),
+            soil: self.soil.clone(),
+            fusion: self.fusion.clone(),
+            sources: self.sources.clone(),
+            samples: self.samples.clone(),
+            ticks: self.ticks,
+            book: self.book.clone(),
+            frames: self.frames,
+            late_frames: self.late_frames,
+            now_ns: self.now_ns,
+        }
+    }
+
+    /// Takes a snapshot's state back; refuses one made for another site, grid, clock or
+    /// window layout.
+    pub fn restore(&mut self, p: Persisted) -> Result<(), String> {
+        if p.site_id != self.site_id || p.cells != self.geom.len() || p.soil.len() != self.geom.len() {
+            return Err(format!("snapshot is of site {} with {} cells, not this site's grid", p.site_id, p.cells));
+        }
+        if p.clock != (self.clock == ClockMode::Source) {
+            return Err("snapshot was taken on the other clock mode".into());
+        }
+        p.heat.check_layout(&self.heat)?;
+        p.risk.check_layout(&self.risk)?;
+        let cfg = self.fusion.cfg;
+        self.heat = p.heat;
+        self.risk = p.risk;
+        self.soil = p.soil;
+        self.fusion = p.fusion;
+        self.fusion.cfg = cfg;
+        self.sources = p.sources;
+        self.samples = p.samples;
+        self.ticks = p.ticks;
+        self.book = p.book;
+        self.frames = p.frames;
+        self.late_frames = p.late_frames;
+        self.now_ns = p.now_ns;
+        Ok(())
     }
 }
 

@@ -5,6 +5,10 @@ use std::collections::{BTreeMap, VecDeque};
 
 use proto::{MaskState, Posture};
 
+use crate::analytics;
+use crate::fusion::FusedTrack;
+use crate::state::HubState;
+
 pub const POSTURES: [Posture; 6] =
     [Posture::Standing, Posture::Sitting, Posture::Walking, Posture::Lying, Posture::Other, Posture::Unknown];
 
@@ -147,6 +151,89 @@ impl Samples {
                 a
             }
         }
+    }
+}
+
+impl HubState {
+    /// A window's statistics: counts, masks, postures, groups (DBSCAN), violations and
+    /// zones, now and aggregated over the window.
+    pub fn stats(&self, window: &str) -> Option<proto::Stats> {
+        let spec = self.heat.specs().iter().find(|s| s.name == window)?.clone();
+        let cells = self.heat.get(window)?;
+        let agg = self.samples.window(self.now_ns / 1_000_000_000, spec.len_s);
+        let present: Vec<&FusedTrack> = self.fusion.present(self.now_ns).collect();
+        let points: Vec<[f64; 2]> = present.iter().map(|t| t.pos_m).collect();
+        let labels = analytics::dbscan(&points, self.cfg.dbscan_eps_m, self.cfg.dbscan_min_samples);
+        let mut groups: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+        for (k, l) in labels.iter().enumerate() {
+            if let Some(l) = l {
+                groups.entry(*l).or_default().push(k);
+            }
+        }
+        let groups_now = groups
+            .values()
+            .map(|m| {
+                let n = m.len() as f64;
+                proto::Group {
+                    size: m.len() as u32,
+                    centroid_m: [
+                        (m.iter().map(|&k| points[k][0]).sum::<f64>() / n) as f32,
+                        (m.iter().map(|&k| points[k][1]).sum::<f64>() / n) as f32,
+                    ],
+                    members: m.iter().map(|&k| present[k].id).collect(),
+                }
+            })
+            .collect();
+        let pairs = analytics::violations(&points, self.cfg.violation_m);
+        let mut violators: Vec<usize> = pairs.iter().flat_map(|&(a, b)| [a, b]).collect();
+        violators.sort_unstable();
+        violators.dedup();
+        let mut postures = BTreeMap::new();
+        let mut masks = [0u32; 3];
+        for t in &present {
+            *postures.entry(posture_name(t.person.posture).to_string()).or_insert(0u32) += 1;
+            masks[match t.person.mask {
+                proto::MaskState::Masked => 0,
+                proto::MaskState::Unmasked => 1,
+                proto::MaskState::Unknown => 2,
+            }] += 1;
+        }
+        let zones = self
+            .zones
+            .iter()
+            .enumerate()
+            .map(|(k, z)| proto::ZoneStats {
+                zone: z.id.clone(),
+                people_now: present.iter().filter(|t| z.contains(t.pos_m[0], t.pos_m[1])).count() as u32,
+                people_mean: agg.mean(agg.zone_sum.get(k).copied().unwrap_or(0)),
+                people_peak: agg.zone_peak.get(k).copied().unwrap_or(0),
+                heat: self.zone_cells[k].iter().map(|&c| cells[c]).sum(),
+            })
+            .collect();
+        Some(proto::Stats {
+            version: proto::VERSION,
+            window: window.to_string(),
+            stamp_ns: self.now_ns,
+            seconds: agg.seconds,
+            people_now: present.len() as u32,
+            people_mean: agg.mean(agg.people_sum),
+            people_peak: agg.people_peak,
+            frames: self.frames,
+            sources: self.sources.len() as u32,
+            masked: masks[0],
+            unmasked: masks[1],
+            mask_unknown: masks[2],
+            mask_share: agg.mask_share(),
+            postures,
+            posture_share: agg.posture_share(),
+            groups_now,
+            groups_mean: agg.mean(agg.groups_sum),
+            group_size_max: agg.max_group,
+            violations_now: pairs.iter().map(|&(a, b)| [present[a].id, present[b].id]).collect(),
+            violations_mean: agg.mean(agg.violations_sum),
+            violators_now: violators.len() as u32,
+            zones,
+        })
     }
 }
 
