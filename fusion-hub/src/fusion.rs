@@ -132,7 +132,7 @@ impl Fusion {
         &mut self.tracks
     }
 
-    /// Tracks seen within `fresh_s` of `now_ns`: the people present now.
+    /// Tracks seen within `max_age_s` (at most 1 s) of `now_ns`: the people present now.
     pub fn present(&self, now_ns: u64) -> impl Iterator<Item = &FusedTrack> {
         let fresh = (self.cfg.max_age_s.min(1.0) * 1e9) as u64;
         self.tracks.iter().filter(move |t| now_ns.saturating_sub(t.last_ns) <= fresh)

@@ -177,7 +177,11 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     }
 
     for family in [Family::Heat, Family::Risk] {
-        let q = declare(&session, &format!("proxemap/{site_id}/{}/*", family.name())).await?;
+        let every = match family {
+            Family::Heat => keys::heatmap(&site_id, "*"),
+            Family::Risk => keys::risk(&site_id, "*"),
+        };
+        let q = declare(&session, &every).await?;
         spawn_queries(q, {
             let (hub, site) = (hub.clone(), site.clone());
             move |query: Query| {
@@ -187,7 +191,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         });
     }
 
-    let stats_q = declare(&session, &format!("proxemap/{site_id}/stats/*")).await?;
+    let stats_q = declare(&session, &keys::stats(&site_id, "*")).await?;
     spawn_queries(stats_q, {
         let (hub, site_id) = (hub.clone(), site_id.clone());
         move |query: Query| {

@@ -156,11 +156,8 @@ pub async fn hub_health(s: &zenoh::Session, site: &str) -> anyhow::Result<Health
 }
 
 async fn heatmaps(s: &zenoh::Session, site: &str) -> anyhow::Result<Vec<Heatmap>> {
-    let replies = s
-        .get(format!("proxemap/{site}/heatmap/all"))
-        .timeout(Duration::from_secs(5))
-        .await
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let replies =
+        s.get(keys::heatmap(site, "all")).timeout(Duration::from_secs(5)).await.map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut out = Vec::new();
     while let Ok(r) = replies.recv_async().await {
         if let Ok(sample) = r.result() {
