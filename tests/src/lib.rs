@@ -9,6 +9,7 @@ use std::time::Duration;
 
 pub mod noloss;
 pub mod scene;
+pub mod video;
 
 use proto::{Format, Limits, Validate};
 use serde::de::DeserializeOwned;

@@ -5,91 +5,28 @@
 //! field exists in it, and the decoder refuses trailing bytes) on the camera's own key,
 //! far smaller than any picture; the camera's health answers decode too.
 
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use proto::{keys, DetectionFrame, Format, Health, SourceKind};
-use tests::deploy::{deploy_config, start_plain_router};
-use tests::{bin, client, free_port, get, Proc};
-
-fn vtest() -> PathBuf {
-    let p = std::env::var_os("PROXEMAP_VTEST").map(PathBuf::from).unwrap_or_else(|| {
-        PathBuf::from(std::env::var_os("HOME").expect("HOME")).join(".cache/proxemap/video/vtest.avi")
-    });
-    assert!(p.is_file(), "{}: run deploy/setup-video (deploy/test does)", p.display());
-    p
-}
-
-/// The food court with one more camera, `cam-v`, for vtest.avi (the site needs it listed;
-/// its place comes from the calibration, see below).
-fn site_with_video_camera(dir: &std::path::Path) -> PathBuf {
-    let site = dir.join("site");
-    std::fs::create_dir_all(&site).expect("site dir");
-    for f in ["site.toml", "map.pgm", "map.yaml"] {
-        std::fs::copy(tests::foodcourt().join(f), site.join(f)).expect("copy the site");
-    }
-    let mut toml = std::fs::read_to_string(site.join("site.toml")).expect("site.toml");
-    toml.push_str(
-        "\n[[cameras]]\nid = \"cam-v\"\npos_map_m = [0.2, 0.2, 3.2]\nyaw_rad = 0.655\npitch_rad = 0.3\n\
-         width = 768\nheight = 576\nfx = 1400.0\nfy = 1400.0\ncx = 384.0\ncy = 288.0\nfps = 10.0\n\
-         source = \"sim\"\nsees = [[0.0, 0.2], [16.0, 0.2], [16.0, 12.3], [0.0, 12.3]]\n",
-    );
-    std::fs::write(site.join("site.toml"), toml).expect("write site.toml");
-    site
-}
+use tests::deploy::start_plain_router;
+use tests::video::{calibrate_vtest, site_with_video_camera, video_camera_args};
+use tests::{client, free_port, get, Proc};
 
 /// The smallest picture anyone would send, a 32x32 grey crop, is larger than this.
 const MAX_FRAME_BYTES: usize = 1024;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_video_camera_publishes_only_numbers() {
-    let video = vtest();
     let dir = std::env::temp_dir().join(format!("proxemap-privacy-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
-    let cal = dir.join("vtest-calibration.json");
-    // The camera's own automatic calibration, on the first 120 frames.
-    let st = std::process::Command::new(bin("edge-camera"))
-        .args(["calibrate", "--video"])
-        .arg(&video)
-        .args(["--frames", "120", "--pose", "full=256", "--out"])
-        .arg(&cal)
-        .status()
-        .expect("edge-camera calibrate");
-    assert!(st.success(), "edge-camera calibrate failed");
-    // The plaza's people stand 20-30 m from its camera, more than the food court's 16 m:
-    // the calibration places the camera 12 m west of the map looking east, so they land on it.
-    let mut c: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&cal).expect("read")).expect("json");
-    c["pos_m"] = serde_json::json!([-12.0, 6.15]);
-    c["yaw_rad"] = serde_json::json!(0.0);
-    std::fs::write(&cal, c.to_string()).expect("write calibration");
-
+    let cal = calibrate_vtest(&dir);
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     let router = start_plain_router(&[&ep]);
     let s = client(&ep).await;
     let sub = s.declare_subscriber("**").await.expect("subscribe **");
-    let device = deploy_config("device-plain.json5");
     let site = site_with_video_camera(&dir);
-    let mut cam = Proc::start(
-        "edge-camera",
-        &[
-            "--id",
-            "cam-v",
-            "--site",
-            site.to_str().expect("utf-8"),
-            "--source",
-            "video",
-            "--video",
-            video.to_str().expect("utf-8"),
-            "--calibration",
-            cal.to_str().expect("utf-8"),
-            "--mask-every",
-            "1",
-            "--config",
-            device.to_str().expect("utf-8"),
-            "--connect",
-            &ep,
-        ],
-    );
+    let args = video_camera_args(&site, &cal, &ep, &["--mask-every", "1"]);
+    let mut cam = Proc::start("edge-camera", &args.iter().map(String::as_str).collect::<Vec<_>>());
     let want = keys::detections("foodcourt", SourceKind::Camera, "cam-v");
     let (mut frames, mut people, mut bytes_max) = (0u32, 0usize, 0usize);
     let until = Instant::now() + Duration::from_secs(90);

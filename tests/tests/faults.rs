@@ -1,6 +1,7 @@
 //! Nothing is lost through faults (issue 8, part 3). Real processes and a real router:
-//! the deterministic simulated camera (cam-1, fixed seed, a fixed number of frames), the
-//! hub on the source clock, and faults made by the test. Each test records every frame
+//! the deterministic simulated camera (cam-1, fixed seed, a fixed number of frames; once
+//! the real-video camera on the real clip instead), the hub on the source clock, and
+//! faults made by the test. Each test records every frame
 //! the camera sent and checks that the hub accepted exactly that many (each once: the hub
 //! refuses a sequence number it has, and its count equals the frames sent) and that its
 //! heat equals the same frames replayed in order into a hub that saw no fault.
@@ -15,6 +16,7 @@ use tests::noloss::{
     assert_same_heat, camera_args, counter, hub_health, hub_heatmaps, record, reference, rejected, start_hub,
     wait_accepted, wait_recorded, Record, SITE,
 };
+use tests::video::{calibrate_vtest, site_with_video_camera, video_camera_args, VIDEO_CAMERA};
 use tests::{bin, client, free_port, Proc};
 
 /// The real router with the deploy configuration for a plain-TCP site.
@@ -52,22 +54,50 @@ async fn every_frame_once(s: &zenoh::Session, rec: &Arc<Mutex<Record>>, n: u64, 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn router_killed_and_restarted_loses_no_frame() {
     const N: u64 = 200; // 20 s at 10 fps
+    let epoch = node::now_ns().to_string();
+    router_killed_and_restarted("cam-1", N, 20, |ep| camera(ep, N, &epoch)).await;
+}
+
+/// The same with the real-video camera on the real clip: it publishes through the same
+/// replay buffer as the simulated one.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn router_killed_under_a_video_camera_loses_no_frame() {
+    const N: u64 = 150; // 15 s of the clip at its own 10 fps, less the frames pose skips
+    let dir = std::env::temp_dir().join(format!("proxemap-faults-video-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let cal = calibrate_vtest(&dir);
+    let site = site_with_video_camera(&dir);
+    let frames = N.to_string();
+    // Pose on every other frame, no mask classifier: the frames between carry the tracks.
+    let extra = ["--max-frames", frames.as_str(), "--pose", "full=256", "--pose-every", "2", "--mask-every", "0"];
+    router_killed_and_restarted(VIDEO_CAMERA, N, 5, |ep| {
+        let args = video_camera_args(&site, &cal, ep, &extra);
+        Proc::start("edge-camera", &args.iter().map(String::as_str).collect::<Vec<_>>())
+    })
+    .await;
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A camera (`id`, publishing `n` frames, started by `start_camera` on the router's
+/// endpoint) runs while the router is SIGKILLed once a fifth of its frames are in and
+/// restarted 5 s later on the same endpoint; at least `min_recovered` frames must come
+/// from its replay buffer, every frame once.
+async fn router_killed_and_restarted(id: &str, n: u64, min_recovered: u64, start_camera: impl FnOnce(&str) -> Proc) {
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     let r = router(std::slice::from_ref(&ep));
     let mut hub = start_hub(&ep, &[]);
     let s = client(&ep).await;
     hub_health(&s).await;
-    let (_rec_sub, rec) = record(&s, &keys::detections(SITE, SourceKind::Camera, "cam-1")).await;
-    let epoch = node::now_ns().to_string();
-    let mut cam = camera(&ep, N, &epoch);
-    wait_accepted(&s, 40, Duration::from_secs(60)).await;
+    let (_rec_sub, rec) = record(&s, &keys::detections(SITE, SourceKind::Camera, id)).await;
+    let mut cam = start_camera(&ep);
+    wait_accepted(&s, n / 5, Duration::from_secs(90)).await;
     r.kill9();
     tokio::time::sleep(Duration::from_secs(5)).await;
     assert!(cam.is_running() && hub.is_running(), "a client exited without its router");
     // Every client (hub, camera, this test's recorder) reconnects by itself.
     let _r2 = router(std::slice::from_ref(&ep));
     // The frames sent while the router was away came from the camera's replay buffer.
-    every_frame_once(&s, &rec, N, Duration::from_secs(90), 20).await;
+    every_frame_once(&s, &rec, n, Duration::from_secs(90), min_recovered).await;
     assert!(cam.stop() && hub.stop(), "processes did not exit cleanly");
 }
 
