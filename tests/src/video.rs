@@ -6,9 +6,6 @@ use std::path::{Path, PathBuf};
 
 use crate::bin;
 
-/// The id of the camera the clip is played on.
-pub const VIDEO_CAMERA: &str = "cam-v";
-
 /// The clip: `$PROXEMAP_VTEST`, else the cache deploy/setup-video fills.
 pub fn vtest() -> PathBuf {
     let p = std::env::var_os("PROXEMAP_VTEST").map(PathBuf::from).unwrap_or_else(|| {
@@ -57,13 +54,13 @@ pub fn calibrate_vtest(dir: &Path) -> PathBuf {
     cal
 }
 
-/// `edge-camera` flags playing the clip as `cam-v` of `site`, placed by `calibration`, a
-/// client of `router` with the deploy configuration for a plain-TCP site; then `extra`.
-pub fn video_camera_args(site: &Path, calibration: &Path, router: &str, extra: &[&str]) -> Vec<String> {
+/// `edge-camera` flags playing the clip as camera `id` of `site`, placed by `calibration`,
+/// a client of `router` with the deploy configuration for a plain-TCP site; then `extra`.
+pub fn video_camera_args(site: &Path, id: &str, calibration: &Path, router: &str, extra: &[&str]) -> Vec<String> {
     let device = crate::deploy::deploy_config("device-plain.json5");
     let mut args: Vec<String> = [
         "--id",
-        VIDEO_CAMERA,
+        id,
         "--site",
         site.to_str().expect("utf-8"),
         "--source",

@@ -25,7 +25,7 @@ async fn a_video_camera_publishes_only_numbers() {
     let s = client(&ep).await;
     let sub = s.declare_subscriber("**").await.expect("subscribe **");
     let site = site_with_video_camera(&dir);
-    let args = video_camera_args(&site, &cal, &ep, &["--mask-every", "1"]);
+    let args = video_camera_args(&site, "cam-v", &cal, &ep, &["--mask-every", "1"]);
     let mut cam = Proc::start("edge-camera", &args.iter().map(String::as_str).collect::<Vec<_>>());
     let want = keys::detections("foodcourt", SourceKind::Camera, "cam-v");
     let (mut frames, mut people, mut bytes_max) = (0u32, 0usize, 0usize);

@@ -10,14 +10,14 @@ use std::process::Command;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use proto::{keys, SourceKind};
+use proto::{keys, Health, SourceKind};
 use tests::deploy::start_plain_router;
 use tests::noloss::{
     assert_same_heat, camera_args, counter, hub_health, hub_heatmaps, record, reference, rejected, start_hub,
     wait_accepted, wait_recorded, Record, SITE,
 };
-use tests::video::{calibrate_vtest, site_with_video_camera, video_camera_args, VIDEO_CAMERA};
-use tests::{bin, client, free_port, Proc};
+use tests::video::{calibrate_vtest, video_camera_args};
+use tests::{bin, client, free_port, get, Proc};
 
 /// The real router with the deploy configuration for a plain-TCP site.
 fn router(endpoints: &[String]) -> Proc {
@@ -55,40 +55,40 @@ async fn every_frame_once(s: &zenoh::Session, rec: &Arc<Mutex<Record>>, n: u64, 
 async fn router_killed_and_restarted_loses_no_frame() {
     const N: u64 = 200; // 20 s at 10 fps
     let epoch = node::now_ns().to_string();
-    router_killed_and_restarted("cam-1", N, 20, |ep| camera(ep, N, &epoch)).await;
+    router_killed_and_restarted(N, |ep| camera(ep, N, &epoch)).await;
 }
 
-/// The same with the real-video camera on the real clip: it publishes through the same
-/// replay buffer as the simulated one.
+/// The same with the real-video camera on the real clip, playing cam-1 (so the hub knows
+/// it and tells recovered frames): it publishes through the same replay buffer as the
+/// simulated camera.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn router_killed_under_a_video_camera_loses_no_frame() {
     const N: u64 = 150; // 15 s of the clip at its own 10 fps, less the frames pose skips
     let dir = std::env::temp_dir().join(format!("proxemap-faults-video-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let cal = calibrate_vtest(&dir);
-    let site = site_with_video_camera(&dir);
     let frames = N.to_string();
     // Pose on every other frame, no mask classifier: the frames between carry the tracks.
     let extra = ["--max-frames", frames.as_str(), "--pose", "full=256", "--pose-every", "2", "--mask-every", "0"];
-    router_killed_and_restarted(VIDEO_CAMERA, N, 5, |ep| {
-        let args = video_camera_args(&site, &cal, ep, &extra);
+    router_killed_and_restarted(N, |ep| {
+        let args = video_camera_args(&tests::foodcourt(), "cam-1", &cal, ep, &extra);
         Proc::start("edge-camera", &args.iter().map(String::as_str).collect::<Vec<_>>())
     })
     .await;
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A camera (`id`, publishing `n` frames, started by `start_camera` on the router's
+/// Camera cam-1 (publishing `n` frames, started by `start_camera` on the router's
 /// endpoint) runs while the router is SIGKILLed once a fifth of its frames are in and
-/// restarted 5 s later on the same endpoint; at least `min_recovered` frames must come
-/// from its replay buffer, every frame once.
-async fn router_killed_and_restarted(id: &str, n: u64, min_recovered: u64, start_camera: impl FnOnce(&str) -> Proc) {
+/// restarted 5 s later on the same endpoint; every frame must come once, and at least 20
+/// (2 s of them) from its replay buffer.
+async fn router_killed_and_restarted(n: u64, start_camera: impl FnOnce(&str) -> Proc) {
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     let r = router(std::slice::from_ref(&ep));
     let mut hub = start_hub(&ep, &[]);
     let s = client(&ep).await;
     hub_health(&s).await;
-    let (_rec_sub, rec) = record(&s, &keys::detections(SITE, SourceKind::Camera, id)).await;
+    let (_rec_sub, rec) = record(&s, &keys::detections(SITE, SourceKind::Camera, "cam-1")).await;
     let mut cam = start_camera(&ep);
     wait_accepted(&s, n / 5, Duration::from_secs(90)).await;
     r.kill9();
@@ -97,7 +97,10 @@ async fn router_killed_and_restarted(id: &str, n: u64, min_recovered: u64, start
     // Every client (hub, camera, this test's recorder) reconnects by itself.
     let _r2 = router(std::slice::from_ref(&ep));
     // The frames sent while the router was away came from the camera's replay buffer.
-    every_frame_once(&s, &rec, n, Duration::from_secs(90), min_recovered).await;
+    every_frame_once(&s, &rec, n, Duration::from_secs(90), 20).await;
+    // The camera counts what it published, each with its latency, and stopped at its budget.
+    let h: Health = get(&s, &keys::health(SITE, &keys::camera_process("cam-1")), None, Duration::from_secs(20)).await;
+    assert_eq!((h.frames_out, counter(&h, "latency_ms_count")), (n, n), "camera health {h:?}");
     assert!(cam.stop() && hub.stop(), "processes did not exit cleanly");
 }
 
