@@ -1,6 +1,7 @@
 //! Nothing is lost through faults (issue 8, part 3). Real processes and a real router:
-//! the deterministic simulated camera (cam-1, fixed seed, a fixed number of frames), the
-//! hub on the source clock, and faults made by the test. Each test records every frame
+//! the deterministic simulated camera (cam-1, fixed seed, a fixed number of frames; once
+//! the real-video camera on the real clip instead), the hub on the source clock, and
+//! faults made by the test. Each test records every frame
 //! the camera sent and checks that the hub accepted exactly that many (each once: the hub
 //! refuses a sequence number it has, and its count equals the frames sent) and that its
 //! heat equals the same frames replayed in order into a hub that saw no fault.
@@ -9,13 +10,14 @@ use std::process::Command;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use proto::{keys, SourceKind};
+use proto::{keys, Health, SourceKind};
 use tests::deploy::start_plain_router;
 use tests::noloss::{
     assert_same_heat, camera_args, counter, hub_health, hub_heatmaps, record, reference, rejected, start_hub,
     wait_accepted, wait_recorded, Record, SITE,
 };
-use tests::{bin, client, free_port, Proc};
+use tests::video::{calibrate_vtest, video_camera_args};
+use tests::{bin, client, free_port, get, Proc};
 
 /// The real router with the deploy configuration for a plain-TCP site.
 fn router(endpoints: &[String]) -> Proc {
@@ -52,22 +54,53 @@ async fn every_frame_once(s: &zenoh::Session, rec: &Arc<Mutex<Record>>, n: u64, 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn router_killed_and_restarted_loses_no_frame() {
     const N: u64 = 200; // 20 s at 10 fps
+    let epoch = node::now_ns().to_string();
+    router_killed_and_restarted(N, |ep| camera(ep, N, &epoch)).await;
+}
+
+/// The same with the real-video camera on the real clip, playing cam-1 (so the hub knows
+/// it and tells recovered frames): it publishes through the same replay buffer as the
+/// simulated camera.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn router_killed_under_a_video_camera_loses_no_frame() {
+    const N: u64 = 150; // 15 s of the clip at its own 10 fps, less the frames pose skips
+    let dir = std::env::temp_dir().join(format!("proxemap-faults-video-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let cal = calibrate_vtest(&dir);
+    let frames = N.to_string();
+    // Pose on every other frame, no mask classifier: the frames between carry the tracks.
+    let extra = ["--max-frames", frames.as_str(), "--pose", "full=256", "--pose-every", "2", "--mask-every", "0"];
+    router_killed_and_restarted(N, |ep| {
+        let args = video_camera_args(&tests::foodcourt(), "cam-1", &cal, ep, &extra);
+        Proc::start("edge-camera", &args.iter().map(String::as_str).collect::<Vec<_>>())
+    })
+    .await;
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Camera cam-1 (publishing `n` frames, started by `start_camera` on the router's
+/// endpoint) runs while the router is SIGKILLed once a fifth of its frames are in and
+/// restarted 5 s later on the same endpoint; every frame must come once, and at least 20
+/// (2 s of them) from its replay buffer.
+async fn router_killed_and_restarted(n: u64, start_camera: impl FnOnce(&str) -> Proc) {
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     let r = router(std::slice::from_ref(&ep));
     let mut hub = start_hub(&ep, &[]);
     let s = client(&ep).await;
     hub_health(&s).await;
     let (_rec_sub, rec) = record(&s, &keys::detections(SITE, SourceKind::Camera, "cam-1")).await;
-    let epoch = node::now_ns().to_string();
-    let mut cam = camera(&ep, N, &epoch);
-    wait_accepted(&s, 40, Duration::from_secs(60)).await;
+    let mut cam = start_camera(&ep);
+    wait_accepted(&s, n / 5, Duration::from_secs(90)).await;
     r.kill9();
     tokio::time::sleep(Duration::from_secs(5)).await;
     assert!(cam.is_running() && hub.is_running(), "a client exited without its router");
     // Every client (hub, camera, this test's recorder) reconnects by itself.
     let _r2 = router(std::slice::from_ref(&ep));
     // The frames sent while the router was away came from the camera's replay buffer.
-    every_frame_once(&s, &rec, N, Duration::from_secs(90), 20).await;
+    every_frame_once(&s, &rec, n, Duration::from_secs(90), 20).await;
+    // The camera counts what it published, each with its latency, and stopped at its budget.
+    let h: Health = get(&s, &keys::health(SITE, &keys::camera_process("cam-1")), None, Duration::from_secs(20)).await;
+    assert_eq!((h.frames_out, counter(&h, "latency_ms_count")), (n, n), "camera health {h:?}");
     assert!(cam.stop() && hub.stop(), "processes did not exit cleanly");
 }
 
