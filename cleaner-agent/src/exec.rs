@@ -105,6 +105,7 @@ mod tests {
         CleaningPlan {
             version: proto::VERSION,
             plan_id: 7,
+            hub_epoch: 1,
             cleaner: "c".into(),
             stamp_ns: 0,
             lease_until_ns: 0,

@@ -1,15 +1,27 @@
 //! Progress that must reach the hub: buffered while the hub is away, re-sent when it
 //! comes back (with the reports sent just before it left, which it may have missed),
-//! bounded. The hub drops the copies it already has by (cleaner, seq).
+//! bounded. The hub drops the copies it already has by (cleaner, seq). The [`Sender`]
+//! sends it while the hub's liveliness token is up, at most `SEND_RATE_HZ` reports a
+//! second (well inside the hub's per-cleaner lane), so a backlog after an outage is
+//! never refused as a flood.
 
 use std::collections::VecDeque;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Duration;
 
-use proto::Progress;
+use node::Health;
+use proto::{keys, Format, Progress};
+use tokio::sync::{watch, Notify};
+use zenoh::bytes::Encoding;
+use zenoh::qos::CongestionControl;
+use zenoh::sample::SampleKind;
 
 /// At most this many reports wait; beyond it the oldest are dropped and counted.
 pub const MAX_PENDING: usize = 20_000;
 /// Reports sent less than this long before the hub went away are sent again.
 pub const RESEND_WINDOW_NS: u64 = 5_000_000_000;
+/// Reports sent a second at most (the hub's lane takes 50).
+pub const SEND_RATE_HZ: f64 = 20.0;
 
 #[derive(Debug, Default, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Outbox {
@@ -48,6 +60,125 @@ impl Outbox {
         }
         while self.recent.front().is_some_and(|(t, _)| now_ns.saturating_sub(*t) > RESEND_WINDOW_NS) {
             self.recent.pop_front();
+        }
+    }
+}
+
+/// The outbox shared by the executor, which fills it, and the [`Sender`].
+#[derive(Debug, Default)]
+pub struct Shared {
+    outbox: Mutex<Outbox>,
+    notify: Notify,
+}
+
+impl Shared {
+    pub fn new(o: Outbox) -> Arc<Shared> {
+        Arc::new(Shared { outbox: Mutex::new(o), notify: Notify::new() })
+    }
+
+    fn lock(&self) -> MutexGuard<'_, Outbox> {
+        self.outbox.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    pub fn push(&self, p: Progress) {
+        self.lock().push(p);
+        self.notify.notify_one();
+    }
+
+    /// A copy for the state file.
+    pub fn copy(&self) -> Outbox {
+        self.lock().clone()
+    }
+
+    /// Waits up to `max` for the sender to empty it (at shutdown).
+    pub async fn drain(&self, max: Duration) {
+        let until = tokio::time::Instant::now() + max;
+        while self.lock().next().is_some() && tokio::time::Instant::now() < until {
+            self.notify.notify_one();
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+}
+
+/// Sends the outbox in order while the hub is there; when it goes away, the reports it
+/// may have missed are queued again.
+pub struct Sender {
+    session: zenoh::Session,
+    key: String,
+    shared: Arc<Shared>,
+    hub: watch::Receiver<bool>,
+    health: Arc<Health>,
+}
+
+impl Sender {
+    /// Follows the hub's presence (its liveliness token) for `id`'s progress key.
+    pub async fn new(
+        session: &zenoh::Session,
+        site_id: &str,
+        id: &str,
+        shared: Arc<Shared>,
+        health: Arc<Health>,
+    ) -> anyhow::Result<Sender> {
+        let (tx, hub) = watch::channel(false);
+        let sub = session
+            .liveliness()
+            .declare_subscriber(keys::health(site_id, keys::HUB_PROCESS))
+            .history(true)
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        tokio::spawn(async move {
+            while let Ok(s) = sub.recv_async().await {
+                tx.send_replace(s.kind() == SampleKind::Put);
+            }
+        });
+        Ok(Sender { session: session.clone(), key: keys::progress(site_id, id), shared, hub, health })
+    }
+
+    pub async fn run(mut self) {
+        let mut was_up = false;
+        let pace = Duration::from_secs_f64(1.0 / SEND_RATE_HZ);
+        loop {
+            tokio::select! {
+                _ = self.shared.notify.notified() => {}
+                _ = self.hub.changed() => {}
+                _ = tokio::time::sleep(Duration::from_millis(500)) => {}
+            }
+            let up = *self.hub.borrow();
+            if up != was_up {
+                let pending = {
+                    let mut o = self.shared.lock();
+                    o.hub_lost();
+                    o.pending.len()
+                };
+                tracing::info!(hub = up, pending, "Hub presence changed");
+                was_up = up;
+            }
+            if !up {
+                continue;
+            }
+            loop {
+                let Some(p) = self.shared.lock().next().cloned() else { break };
+                let sent = self
+                    .session
+                    .put(&self.key, proto::encode(&p, Format::Postcard))
+                    .encoding(Encoding::from(Format::POSTCARD_MIME))
+                    .congestion_control(CongestionControl::Block)
+                    .await;
+                if let Err(error) = sent {
+                    tracing::warn!(%error, "Progress not sent");
+                    break;
+                }
+                let more = {
+                    let mut o = self.shared.lock();
+                    o.sent(node::now_ns());
+                    o.next().is_some()
+                };
+                self.health.frame_out();
+                if more {
+                    tokio::time::sleep(pace).await;
+                }
+            }
+            self.health.set("progress_dropped", self.shared.lock().dropped);
         }
     }
 }

@@ -79,4 +79,40 @@ mod tests {
         assert!(load(&dir.join("missing.json"), "foodcourt", "c", 0, 60.0).expect("ok").is_none());
         std::fs::remove_dir_all(&dir).ok();
     }
+
+    #[test]
+    fn a_state_file_from_before_hub_epochs_still_resumes() {
+        let dir = std::env::temp_dir().join(format!("cleaner-state-old-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join("c.json");
+        let plan = proto::CleaningPlan {
+            version: proto::VERSION,
+            plan_id: 12,
+            hub_epoch: 4242,
+            cleaner: "c".into(),
+            stamp_ns: 0,
+            lease_until_ns: 0,
+            resolution_m: 0.1,
+            steps: vec![proto::PlanStep { cell: [1, 0], pos_map_m: [0.15, 0.05], dwell_s: 0.2, speed_mps: 0.5 }],
+        };
+        let run = Run::new(plan, &planner::DoseModel::default(), [0.05, 0.05]);
+        let s = Saved {
+            site: "foodcourt".into(),
+            cleaner: "c".into(),
+            saved_ns: 100_000_000_000,
+            pos_map_m: [1.0, 2.0],
+            seq: 42,
+            run: Some(run),
+            outbox: Outbox::default(),
+        };
+        // The file as a cleaner wrote it before plans carried their hub's epoch.
+        let json = String::from_utf8(serde_json::to_vec(&s).expect("json")).expect("utf-8");
+        let old = json.replace(r#""hub_epoch":4242,"#, "");
+        assert_ne!(old, json);
+        std::fs::write(&path, old).expect("write");
+        let back = load(&path, "foodcourt", "c", 101_000_000_000, 60.0).expect("readable").expect("resumed");
+        let plan = back.run.expect("the plan").plan;
+        assert_eq!((plan.plan_id, plan.hub_epoch, back.seq), (12, 0, 42));
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

@@ -1,9 +1,11 @@
-//! The hub's cleaning side on Zenoh: the plan queryable (a cleaner pulls when idle),
+//! The hub's cleaning side on Zenoh: the plan queryable (a live cleaner pulls when idle),
 //! the live cleaners from their liveliness tokens, revisions published on the cleaners'
-//! plan keys, and the `cleaning` object of `report.json`.
+//! plan keys, the lease table written beside the snapshot and taken up by a restored hub,
+//! and the `cleaning` object of `report.json`.
 
 use std::collections::BTreeSet;
-use std::sync::{Arc, Mutex};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Duration;
 
 use node::Health;
@@ -12,14 +14,68 @@ use site::Site;
 use zenoh::query::Query;
 use zenoh::sample::SampleKind;
 
-use crate::plan::Pull;
-use crate::record::Event;
+use crate::lease::LeaseBook;
+use crate::plan::{Planner, Pull};
+use crate::record::{Event, Recorder};
 use crate::serve::{lock, Hub, Shared};
 
-/// The cleaners whose liveliness tokens are up, as the liveliness subscriber sees them.
-pub(crate) type Live = Arc<Mutex<BTreeSet<String>>>;
+/// Sets up the planner of a starting hub: plans numbered from the wall clock in
+/// microseconds in this run's epoch and, when the hub was restored from its snapshot,
+/// the leases its predecessor wrote beside it taken up (a restored hub honours the
+/// leases its cleaners hold). The leases taken up are recorded as the plans they are.
+pub(crate) fn start(planner: &mut Planner, config: &crate::Config, restored: bool, rec: &Recorder, health: &Health) {
+    planner.lease_file = config.resilience.snapshot.as_deref().map(lease_file);
+    if let (Some(path), true) = (planner.lease_file.clone(), restored) {
+        match read_leases(&path) {
+            Ok(None) => {}
+            Ok(Some(book)) => match planner.resume(book) {
+                Ok(n) => {
+                    health.add("leases_restored", n as u64);
+                    tracing::info!(path = %path.display(), leases = n, "Leases taken up");
+                }
+                Err(why) => refuse_leases(&path, &why, health),
+            },
+            Err(why) => refuse_leases(&path, &why, health),
+        }
+    }
+    planner.number_plans_from(node::now_ns() / 1000);
+    for plan in planner.held_plans() {
+        rec.send(Event::Plan { key: keys::plan(&planner.site_id, &plan.cleaner), plan });
+    }
+    tracing::info!(epoch = planner.epoch(), "Plans numbered in this hub's epoch");
+}
 
-/// Answers a cleaner's pull with its plan, and publishes the others' revised plans.
+/// Where the lease table of the snapshot at `snapshot` lives.
+pub fn lease_file(snapshot: &Path) -> PathBuf {
+    let mut name = snapshot.as_os_str().to_os_string();
+    name.push(".leases");
+    PathBuf::from(name)
+}
+
+fn read_leases(path: &Path) -> Result<Option<LeaseBook>, String> {
+    match std::fs::read(path) {
+        Ok(bytes) => serde_json::from_slice(&bytes).map(Some).map_err(|e| e.to_string()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+fn refuse_leases(path: &Path, why: &str, health: &Health) {
+    health.reject("lease_file_corrupt");
+    tracing::error!(path = %path.display(), error = %why, "Lease table refused: leases start empty");
+}
+
+/// Writes the lease table to a temporary file renamed over `path`.
+fn write_leases(path: &Path, book: &LeaseBook) -> anyhow::Result<()> {
+    let tmp = path.with_extension("leases.tmp");
+    std::fs::write(&tmp, serde_json::to_vec(book)?)?;
+    std::fs::rename(&tmp, path)?;
+    Ok(())
+}
+
+/// Answers a live cleaner's pull with its plan, and publishes the others' revised plans.
+/// A cleaner without a liveliness token gets an error reply and no lease, and nothing
+/// moves (`plan_not_live`).
 pub(crate) async fn answer_plan(
     query: &Query,
     hub: &Shared,
@@ -50,33 +106,47 @@ pub(crate) async fn answer_plan(
         return None;
     }
     let live = live_now(session, site_id).await;
-    let plan = make_plan(hub, &req, &live, &keys::plan(site_id, &cleaner)).await;
+    let Some((plan, revised)) = make_plan(hub, &req, &live, site_id).await else {
+        health.reject("plan_not_live");
+        tracing::warn!(%cleaner, live = live.len(), "Plan asked for a cleaner without a liveliness token");
+        if let Err(error) = query.reply_err(format!("{cleaner} has no liveliness token: no plan")).await {
+            tracing::debug!(%error, "Reply not sent");
+        }
+        return None;
+    };
     health.add("plans_out", 1);
     tracing::info!(%cleaner, plan = plan.plan_id, steps = plan.steps.len(), live = live.len(), "Plan handed out");
     node::reply(query, &keys::plan(site_id, &cleaner), &plan).await;
-    publish_revisions(session, hub, site_id, health).await;
+    publish_revisions(session, revised, site_id, health).await;
     Some(plan)
 }
 
 /// Tries to plan without the lock this many times before planning under it.
 const PLAN_TRIES: usize = 3;
 
-/// `req`'s plan, recorded on `key` under the lock that commits it. The planning (seconds
-/// for a whole floor) runs on a blocking thread on a copy of the need, not under the
-/// hub's lock, so frames, progress and queries go on meanwhile; if another split was
-/// committed in between, it is planned again.
-async fn make_plan(hub: &Shared, req: &PlanRequest, live: &[String], key: &str) -> CleaningPlan {
+/// `req`'s plan and the others' revised ones, recorded under the lock that commits
+/// them; `None` when `req`'s cleaner is not live. The planning (seconds for a whole floor)
+/// runs on a blocking thread on a copy of the need, not under the hub's lock, so frames,
+/// progress and queries go on meanwhile; if another split was committed in between, it
+/// is planned again.
+async fn make_plan(
+    hub: &Shared,
+    req: &PlanRequest,
+    live: &[String],
+    site_id: &str,
+) -> Option<(CleaningPlan, Vec<CleaningPlan>)> {
     let taken = |h: &mut Hub, plan: CleaningPlan| {
-        h.rec.send(Event::Plan { key: key.to_string(), plan: plan.clone() });
-        plan
+        h.rec.send(Event::Plan { key: keys::plan(site_id, &plan.cleaner), plan: plan.clone() });
+        (plan, take_outbox(h, site_id))
     };
     for _ in 0..PLAN_TRIES {
         let job = {
             let mut h = lock(hub);
             let Hub { state, planner, .. } = &mut *h;
             match planner.pull(state, req, live) {
-                Pull::Ready(p) => return taken(&mut h, p),
+                Pull::Ready(p) => return Some(taken(&mut h, p)),
                 Pull::Work(job) => job,
+                Pull::NotLive => return None,
             }
         };
         let Ok((job, made)) = tokio::task::spawn_blocking(move || {
@@ -90,13 +160,13 @@ async fn make_plan(hub: &Shared, req: &PlanRequest, live: &[String], key: &str) 
         let mut h = lock(hub);
         let Hub { state, planner, .. } = &mut *h;
         if let Some(p) = planner.pulled(state, req, &job, made) {
-            return taken(&mut h, p);
+            return Some(taken(&mut h, p));
         }
     }
     let mut h = lock(hub);
     let Hub { state, planner, .. } = &mut *h;
-    let p = planner.plan(state, req, live);
-    taken(&mut h, p)
+    let p = planner.plan(state, req, live)?;
+    Some(taken(&mut h, p))
 }
 
 /// The cleaners alive now, asked of the liveliness tokens directly.
@@ -116,17 +186,19 @@ async fn live_now(session: &zenoh::Session, site_id: &str) -> Vec<String> {
     live
 }
 
-/// Publishes the plans the planner revised for cleaners that did not ask.
-async fn publish_revisions(session: &zenoh::Session, hub: &Shared, site_id: &str, health: &Health) {
-    let out = {
-        let mut h = lock(hub);
-        let out = std::mem::take(&mut h.planner.outbox);
-        // Revised plans go on the wire too: recorded like the pulled ones.
-        for plan in &out {
-            h.rec.send(Event::Plan { key: keys::plan(site_id, &plan.cleaner), plan: plan.clone() });
-        }
-        out
-    };
+/// The plans the planner revised for cleaners that did not ask, recorded under the
+/// caller's lock (the one that committed them), so a replay holds the leases the live
+/// hub held when each later report came.
+fn take_outbox(h: &mut Hub, site_id: &str) -> Vec<CleaningPlan> {
+    let out = std::mem::take(&mut h.planner.outbox);
+    for plan in &out {
+        h.rec.send(Event::Plan { key: keys::plan(site_id, &plan.cleaner), plan: plan.clone() });
+    }
+    out
+}
+
+/// Publishes revised plans on their cleaners' plan keys.
+async fn publish_revisions(session: &zenoh::Session, out: Vec<CleaningPlan>, site_id: &str, health: &Health) {
     for plan in out {
         let key = keys::plan(site_id, &plan.cleaner);
         match node::publish(session, &key, &plan, Format::Postcard).await {
@@ -140,14 +212,14 @@ async fn publish_revisions(session: &zenoh::Session, hub: &Shared, site_id: &str
 }
 
 /// Follows the cleaners' liveliness and, once a second, revises the plans when one is
-/// lost, one without a lease reports work, or a new hot spot appears.
+/// lost, one without a lease reports work, or a new hot spot appears, and writes the
+/// lease table when it changed.
 pub(crate) async fn spawn_revisions(
     session: &zenoh::Session,
     hub: Shared,
     site_id: String,
     health: Arc<Health>,
 ) -> anyhow::Result<tokio::task::JoinHandle<()>> {
-    let live: Live = Arc::default();
     let sub = session
         .liveliness()
         .declare_subscriber(keys::cleaners_alive(&site_id))
@@ -156,54 +228,89 @@ pub(crate) async fn spawn_revisions(
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let session = session.clone();
     Ok(tokio::spawn(async move {
+        let mut live: BTreeSet<String> = BTreeSet::new();
         let mut tick = tokio::time::interval(Duration::from_secs(1));
+        // The first tick is at once: give the liveliness history a second to come, or a
+        // restored hub would drop every lease it took up.
+        tick.tick().await;
         loop {
             tokio::select! {
                 sample = sub.recv_async() => {
                     let Ok(sample) = sample else { break };
                     let Some(id) = keys::parse_cleaner_alive(&site_id, sample.key_expr().as_str()) else { continue };
-                    let mut l = live.lock().unwrap_or_else(|p| p.into_inner());
                     match sample.kind() {
-                        SampleKind::Put => l.insert(id),
-                        SampleKind::Delete => l.remove(&id),
+                        SampleKind::Put => live.insert(id),
+                        SampleKind::Delete => live.remove(&id),
                     };
+                    let now: Vec<String> = live.iter().cloned().collect();
+                    lock(&hub).planner.set_live(&now);
                 }
                 _ = tick.tick() => {
-                    let now: Vec<String> = live.lock().unwrap_or_else(|p| p.into_inner()).iter().cloned().collect();
-                    let (why, job) = {
-                        let mut h = lock(&hub);
-                        let Hub { state, planner, .. } = &mut *h;
-                        let t = planner.totals();
-                        health.set("cells_cleaned", t.cells_cleaned);
-                        health.set("progress_duplicate", t.duplicate_progress);
-                        health.set("progress_off_floor", t.off_floor_reports);
-                        health.set("recurring_cells", t.recurring_cells);
-                        match planner.revising(state, &now) {
-                            Some((why, job)) => (Some(why), job),
-                            None => (None, None),
-                        }
-                    };
-                    // The planning runs off the lock, as a pull's does; a split committed
-                    // meanwhile makes this one stale, and the next tick decides again.
-                    let why = match job {
-                        Some(job) => match tokio::task::spawn_blocking(move || { let made = job.run(); (job, made) }).await {
-                            Ok((job, made)) => {
-                                let mut h = lock(&hub);
-                                let Hub { state, planner, .. } = &mut *h;
-                                planner.revised(state, &job, made).then_some(why).flatten()
-                            }
-                            Err(_) => None,
-                        },
-                        None => why,
-                    };
-                    if let Some(why) = why {
-                        tracing::info!(?why, live = now.len(), "Revising plans");
-                        publish_revisions(&session, &hub, &site_id, &health).await;
-                    }
+                    let now: Vec<String> = live.iter().cloned().collect();
+                    revise(&session, &hub, &site_id, &health, &now).await;
+                    write_lease_table(&hub, &health).await;
                 }
             }
         }
     }))
+}
+
+/// One tick's revision: decided under the lock, planned off it, committed (and recorded)
+/// under it again unless a split was committed meanwhile, then published.
+async fn revise(session: &zenoh::Session, hub: &Shared, site_id: &str, health: &Health, live: &[String]) {
+    let (why, job) = {
+        let mut h = lock(hub);
+        let Hub { state, planner, .. } = &mut *h;
+        set_gauges(health, planner);
+        match planner.revising(state, live) {
+            Some((why, job)) => (why, job),
+            None => return,
+        }
+    };
+    let out = match job {
+        Some(job) => match tokio::task::spawn_blocking(move || (job.run(), job)).await {
+            Ok((made, job)) => {
+                let mut h = lock(hub);
+                let Hub { state, planner, .. } = &mut *h;
+                if !planner.revised(state, &job, made) {
+                    return;
+                }
+                take_outbox(&mut h, site_id)
+            }
+            Err(_) => return,
+        },
+        None => take_outbox(&mut lock(hub), site_id),
+    };
+    tracing::info!(?why, live = live.len(), "Revising plans");
+    publish_revisions(session, out, site_id, health).await;
+}
+
+fn set_gauges(health: &Health, planner: &Planner) {
+    let t = planner.totals();
+    health.set("cells_cleaned", t.cells_cleaned);
+    health.set("progress_duplicate", t.duplicate_progress);
+    health.set("progress_off_floor", t.off_floor_reports);
+    health.set("progress_refused_cells", t.refused_cells);
+    health.set("recurring_cells", t.recurring_cells);
+    health.set("cleaners_over_limit", planner.ledger.counts.over_limit);
+}
+
+/// Writes the lease table beside the snapshot when it changed (taken under the lock,
+/// written off it); a failed write is counted and tried again at the next tick.
+async fn write_lease_table(hub: &Shared, health: &Arc<Health>) {
+    let (path, book) = {
+        let mut h = lock(hub);
+        let Some(path) = h.planner.lease_file.clone() else { return };
+        let Some(book) = h.planner.lease_book() else { return };
+        (path, book)
+    };
+    let p = path.clone();
+    let written = tokio::task::spawn_blocking(move || write_leases(&p, &book)).await;
+    if let Ok(Err(error)) | Err(error) = written.map_err(anyhow::Error::from) {
+        health.add("lease_file_errors", 1);
+        tracing::warn!(path = %path.display(), %error, "Lease table not written");
+        lock(hub).planner.leases.unwritten();
+    }
 }
 
 /// The `cleaning` object of `report.json`: the planners on the heat of the whole run
@@ -231,6 +338,8 @@ pub(crate) fn report(site: &Site, hub: &Hub) -> serde_json::Value {
         "revised_plans": totals.revised_plans,
         "duplicate_progress": totals.duplicate_progress,
         "off_floor_reports": totals.off_floor_reports,
+        "refused_cells": totals.refused_cells,
+        "unknown_cleaner_reports": totals.unknown_cleaner_reports,
         "recurring_cells": totals.recurring_cells,
         "recurrences": totals.recurrences,
         "most_cleaned": totals.most_cleaned,

@@ -1,8 +1,9 @@
-//! The hub's inputs as bytes: one detection or progress payload applied to the state.
+//! The hub's inputs as bytes: one detection or progress payload applied to the state
+//! (and, for a replay, the plans the live hub handed out).
 //! The live hub (`serve.rs`) and `replay` both go through these functions, so a replay
 //! runs exactly the code the live hub ran.
 
-use proto::{keys, DetectionFrame, Format, Limits, Progress, Source};
+use proto::{keys, CleaningPlan, DetectionFrame, Format, Limits, Progress, Source};
 
 use crate::plan::Planner;
 use crate::state::HubState;
@@ -32,8 +33,8 @@ pub fn detection(
     Ok(frame.stamp_ns)
 }
 
-/// Decodes one cleaner progress payload from `key` and applies it (cleaned cells lose
-/// their soiling).
+/// Decodes one cleaner progress payload from `key` and applies it: the cells its sender
+/// may report lose their soiling (`Planner::progress` says which, and what is refused).
 pub fn progress(
     state: &mut HubState,
     planner: &mut Planner,
@@ -46,8 +47,22 @@ pub fn progress(
     if keys::parse_progress(&state.site_id, key).as_deref() != Some(p.cleaner.as_str()) {
         return Err((format!("progress of {:?} on key {key}", p.cleaner), "source_mismatch"));
     }
-    if !planner.progress(state, &p) {
+    if !planner.progress(state, &p)? {
         tracing::debug!(%key, seq = p.seq, "Duplicate progress ignored");
     }
+    Ok(())
+}
+
+/// A plan the live hub handed out, as recorded: a replay's planner holds it as the live
+/// one did, so later progress is checked against the same leases.
+pub fn plan(
+    state: &HubState,
+    planner: &mut Planner,
+    payload: &[u8],
+    format: Format,
+    limits: &Limits,
+) -> Result<(), Refused> {
+    let p: CleaningPlan = proto::decode_with(payload, format, limits).map_err(|e| (e.to_string(), e.reason()))?;
+    planner.adopt(state, p);
     Ok(())
 }

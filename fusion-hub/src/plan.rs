@@ -1,22 +1,24 @@
 //! Cleaning plans from the soiling map with the `planner` crate: the outstanding needy
 //! cells split among the live cleaners so their makespans balance (each one's position
-//! and travel counted), each plan a lease on its sprayed cells, revised plans when a
-//! cleaner is lost or a new hot spot appears, and progress (deduplicated) closing the loop.
+//! and travel counted), each plan a lease on its sprayed cells (`lease.rs`), revised plans
+//! when a cleaner is lost or a new hot spot appears, and progress, checked against its
+//! sender's lease and accounted once (`ledger.rs`), closing the loop.
 //!
 //! Invariant: a cell is in at most one lease. Every split starts from the leases it
-//! replaces released, and `planner::split` gives each cell to one cleaner.
+//! replaces released, and `planner::split` gives each cell to one cleaner. Only live
+//! cleaners (a liveliness token) are planned for.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
-use planner::{demand, split, Cleaner, DoseModel, Floor, Plan};
+use planner::{demand, Cleaner, DoseModel, Floor, Plan};
 use proto::{CleaningPlan, PlanRequest, Progress};
 use site::{CleaningConfig, PlannerKind, Site};
 
+pub use crate::job::Job;
+use crate::lease::{LeaseBook, Leases};
+use crate::ledger::{Ledger, Report, Seq};
 use crate::state::HubState;
-
-/// Progress sequence numbers remembered per cleaner for deduplication.
-const SEEN_SEQS: usize = 4096;
 
 /// The base assumed for a cleaner that is not in `site.toml`: the robot paper's.
 fn unknown_base(cfg: &CleaningConfig) -> DoseModel {
@@ -24,127 +26,36 @@ fn unknown_base(cfg: &CleaningConfig) -> DoseModel {
     DoseModel { turn_s_per_90: cfg.turn_s_per_90, ..DoseModel::new(cfg, d.max_speed_mps, d.accel_mps2) }
 }
 
-/// One cleaner's lease: the cells it is to spray, until it stops reporting.
-#[derive(Debug, Clone)]
-struct Lease {
-    plan: CleaningPlan,
-    /// Sprayed cells not yet reported done.
-    cells: BTreeSet<usize>,
-    until_ns: u64,
-    /// Whether its cleaner has reported progress on it.
-    started: bool,
-}
-
-/// What [`Planner::pull`] found: a plan ready to hand out, or planning to do first.
+/// What [`Planner::pull`] found: a plan ready to hand out, planning to do first, or a
+/// cleaner that is not live (it gets nothing, and nothing moves).
 pub enum Pull {
     Ready(CleaningPlan),
     Work(Job),
+    NotLive,
 }
 
-/// A split to plan: the need and the cleaners, copied out of the planner so the
-/// seconds of planning need not hold the hub's lock.
-pub struct Job {
-    who: Vec<String>,
-    need: Vec<f64>,
-    cleaners: Vec<Cleaner>,
-    kind: PlannerKind,
-    max_plan_s: f64,
-    floor: Arc<Floor>,
-    /// [`Planner::splits`] when it was made.
-    splits: u64,
-}
-
-impl Job {
-    /// One plan per cleaner of the job (in order; missing ones have nothing). `proxemap`
-    /// plans are cut to `max_plan_s` so cleaners follow fresh soiling; the paper's
-    /// baselines are one whole pass, as the paper's robot makes (a cut zig-zag planned
-    /// again from where it stopped would start the nearest region over).
-    pub fn run(&self) -> Vec<Plan> {
-        match self.kind {
-            PlannerKind::Proxemap => match split(&self.floor, &self.need, &self.cleaners) {
-                Ok(s) => s.plans.into_iter().zip(&self.cleaners).map(|(p, c)| self.cut(&c.model, p)).collect(),
-                Err(error) => {
-                    tracing::warn!(%error, "No split");
-                    Vec::new()
-                }
-            },
-            // The paper's baselines clean the whole floor with one robot: the first
-            // cleaner gets it, the others wait for the next pull.
-            PlannerKind::Paper | PlannerKind::Uniform => {
-                let Some(c) = self.cleaners.first() else { return Vec::new() };
-                if !self.need.iter().any(|n| *n > 0.0) {
-                    return Vec::new();
-                }
-                let made = if self.kind == PlannerKind::Paper {
-                    // The dose rule is linear in heat, so the need is a heat of its own.
-                    planner::paper(&self.floor, &c.model, &self.need, c.pos_map_m)
-                } else {
-                    planner::uniform(&self.floor, &c.model, c.pos_map_m)
-                };
-                match made {
-                    Ok(p) => vec![p],
-                    Err(error) => {
-                        tracing::warn!(%error, "No plan");
-                        Vec::new()
-                    }
-                }
-            }
-        }
-    }
-
-    /// The longest prefix of `p` that fits in `max_plan_s`.
-    fn cut(&self, model: &DoseModel, mut p: Plan) -> Plan {
-        if p.cost.time_s <= self.max_plan_s || p.steps.is_empty() {
-            return p;
-        }
-        let res = self.floor.grid().resolution_m;
-        let fits = |n: usize| planner::simulate(model, res, p.start_m, &p.steps[..n]).cost.time_s <= self.max_plan_s;
-        let (mut lo, mut hi) = (1usize, p.steps.len());
-        while lo < hi {
-            let mid = (lo + hi).div_ceil(2);
-            if fits(mid) {
-                lo = mid;
-            } else {
-                hi = mid - 1;
-            }
-        }
-        p.steps.truncate(lo);
-        p.cost = planner::simulate(model, res, p.start_m, &p.steps).cost;
-        p
-    }
-}
-
-/// Leases, cleaner positions, deduplicated progress and what cleaning has done.
+/// Splits, leases and what cleaning has done.
 pub struct Planner {
+    pub(crate) site_id: String,
     cfg: CleaningConfig,
     floor: Arc<Floor>,
     models: BTreeMap<String, DoseModel>,
-    positions: BTreeMap<String, [f64; 2]>,
-    leases: BTreeMap<String, Lease>,
-    next_plan_id: u64,
+    pub(crate) leases: Leases,
+    pub(crate) ledger: Ledger,
     /// Splits committed so far: a [`Job`] made before another split was committed is
     /// stale and is made again.
     splits: u64,
     /// Needy cells at the last split: newer ones make a new hot spot.
     known: Vec<bool>,
-    seen: BTreeMap<String, BTreeSet<u64>>,
-    /// Cleaners reporting work without a lease.
+    /// Cleaners reporting work on a plan the hub does not hold for them.
     orphans: BTreeSet<String>,
-    /// Latest (litres, seconds, cells) reported per (cleaner, plan).
-    reported: BTreeMap<(String, u64), (f64, f64, u32)>,
-    /// Times each cell was reported cleaned.
-    clean_count: Vec<u32>,
-    /// Soiling removed by cleaning, per cell: soil + cleared is all the dwell seen.
-    cleared: Vec<f32>,
     /// Revised plans for cleaners that did not ask, to publish on their plan keys.
     pub outbox: Vec<CleaningPlan>,
-    pub cells_cleaned: u64,
-    pub duplicates: u64,
-    /// Positions off the floor and cells off the grid that cleaners reported.
-    pub off_floor: u64,
     pub revisions: u64,
-    /// Cleanings of a cell that had been cleaned before and was needy again.
-    pub recurrences: u64,
+    /// Plan queries from cleaners without a liveliness token.
+    pub not_live: u64,
+    /// Where the lease table is written (beside the snapshot), if anywhere.
+    pub(crate) lease_file: Option<std::path::PathBuf>,
 }
 
 /// Totals over every cleaner and plan.
@@ -158,6 +69,10 @@ pub struct CleaningTotals {
     pub duplicate_progress: u64,
     /// Positions off the floor and cells off the grid in cleaners' reports, not used.
     pub off_floor_reports: u64,
+    /// Cells in reports that were not their sender's to report, not used.
+    pub refused_cells: u64,
+    /// Reports from cleaners the hub does not know, not used.
+    pub unknown_cleaner_reports: u64,
     /// Distinct cells cleaned more than once: heat that keeps coming back.
     pub recurring_cells: u64,
     pub recurrences: u64,
@@ -172,8 +87,8 @@ pub enum Revision {
     CleanerLost,
     /// New needy cells outside every plan.
     HotSpot,
-    /// A cleaner reports cleaning without holding a lease (it resumed a plan after a
-    /// restart that its lease did not survive).
+    /// A cleaner reports cleaning on a plan the hub does not hold for it (it resumed a
+    /// plan after a restart that its lease did not survive).
     CleanerJoined,
 }
 
@@ -181,41 +96,41 @@ impl Planner {
     pub fn new(site: &Site) -> Planner {
         let cfg = site.config.cleaning.clone();
         let models = site.config.cleaners.iter().map(|c| (c.id.clone(), DoseModel::for_cleaner(&cfg, c))).collect();
-        let positions = site.config.cleaners.iter().map(|c| (c.id.clone(), c.start)).collect();
-        let n = site.grid.len();
         Planner {
+            site_id: site.id().to_string(),
             cfg,
             floor: Arc::new(Floor::of_site(site)),
             models,
-            positions,
-            leases: BTreeMap::new(),
-            next_plan_id: 1,
+            leases: Leases::new(),
+            ledger: Ledger::new(site),
             splits: 0,
-            known: vec![false; n],
-            seen: BTreeMap::new(),
+            known: vec![false; site.grid.len()],
             orphans: BTreeSet::new(),
-            reported: BTreeMap::new(),
-            clean_count: vec![0; n],
-            cleared: vec![0.0; n],
             outbox: Vec::new(),
-            cells_cleaned: 0,
-            duplicates: 0,
-            off_floor: 0,
             revisions: 0,
-            recurrences: 0,
+            not_live: 0,
+            lease_file: None,
         }
     }
 
-    /// Numbers the plans from `first` on. The live hub starts from the wall clock in
-    /// microseconds, so a restarted hub's plans are newer than the ones its predecessor
-    /// handed out: a cleaner switches only to a plan numbered above its current one, and
-    /// pulls only a plan numbered unlike its last.
+    /// Numbers this hub's plans from `first` on (the live hub starts from the wall clock
+    /// in microseconds). A cleaner tells plans apart by (epoch, id): ids only grow within
+    /// this hub's epoch, whatever a predecessor's clock said.
     pub fn number_plans_from(&mut self, first: u64) {
-        self.next_plan_id = self.next_plan_id.max(first);
+        self.leases.number_from(first);
+    }
+
+    /// This hub run's epoch, in every plan it makes.
+    pub fn epoch(&self) -> u64 {
+        self.leases.epoch()
     }
 
     pub fn floor(&self) -> &Floor {
         &self.floor
+    }
+
+    fn lease_ns(&self) -> u64 {
+        (self.cfg.lease_s * 1e9) as u64
     }
 
     /// The dose model of `cleaner`'s base.
@@ -225,7 +140,7 @@ impl Planner {
 
     /// Every bit of dwell the hub has seen: the soiling plus what cleaning removed.
     pub fn total_heat(&self, state: &HubState) -> Vec<f64> {
-        state.soil.iter().zip(&self.cleared).map(|(s, c)| f64::from(*s) + f64::from(*c)).collect()
+        self.ledger.total_heat(state)
     }
 
     /// Spray seconds each floor cell needs now by the paper's rule; cells under
@@ -240,13 +155,7 @@ impl Planner {
 
     /// The cleaner holding each leased cell.
     pub fn owners(&self) -> BTreeMap<usize, Vec<String>> {
-        let mut out: BTreeMap<usize, Vec<String>> = BTreeMap::new();
-        for (c, l) in &self.leases {
-            for &k in &l.cells {
-                out.entry(k).or_default().push(c.clone());
-            }
-        }
-        out
+        self.leases.owners()
     }
 
     /// The plan `cleaner` holds now, if any.
@@ -254,60 +163,48 @@ impl Planner {
         self.leases.get(cleaner).map(|l| &l.plan)
     }
 
-    /// Drops the leases of cleaners not in `live` and those timed out; true if any went.
-    fn drop_lost(&mut self, now_ns: u64, live: &[String]) -> bool {
-        let before = self.leases.len();
-        self.leases.retain(|c, l| l.until_ns > now_ns && live.contains(c));
-        self.leases.len() != before
+    /// Takes the live cleaners (their liveliness tokens); returns the ones planned for:
+    /// site.toml's and a bounded number of others (`ledger::MAX_OTHER_CLEANERS`).
+    pub fn set_live(&mut self, live: &[String]) -> Vec<String> {
+        let leases = &self.leases;
+        self.ledger.set_live(live, |c| leases.holds(c))
     }
 
-    /// Makes `req.cleaner`'s next plan. A plan it was given in someone else's split and
-    /// has not started is handed over as it is; otherwise it is idle, its old lease is
-    /// released, and the outstanding work, the other live cleaners' unfinished cells
-    /// included, is split anew among the live cleaners (the others' changed plans go to
-    /// `outbox`).
-    pub fn plan(&mut self, state: &HubState, req: &PlanRequest, live: &[String]) -> CleaningPlan {
+    /// Makes `req.cleaner`'s next plan; `None` when it is not live. A plan it was given
+    /// in someone else's split and has not started is handed over as it is; otherwise it
+    /// is idle, its old lease is released, and the outstanding work, the other live
+    /// cleaners' unfinished cells included, is split anew among the live cleaners (the
+    /// others' changed plans go to `outbox`).
+    pub fn plan(&mut self, state: &HubState, req: &PlanRequest, live: &[String]) -> Option<CleaningPlan> {
         loop {
             let job = match self.pull(state, req, live) {
-                Pull::Ready(p) => return p,
+                Pull::Ready(p) => return Some(p),
                 Pull::Work(job) => job,
+                Pull::NotLive => return None,
             };
             let made = job.run();
             if let Some(p) = self.pulled(state, req, &job, made) {
-                return p;
+                return Some(p);
             }
-        }
-    }
-
-    /// Where `cleaner` says it is, kept only if it is on (or beside) the floor: a plan
-    /// cannot start anywhere else, and one such start would fail the split of every
-    /// cleaner. Others are counted in `off_floor`.
-    fn place(&mut self, cleaner: &str, p: [f32; 2]) {
-        let p = [f64::from(p[0]), f64::from(p[1])];
-        if self.floor.snap(p).is_some() {
-            self.positions.insert(cleaner.to_string(), p);
-        } else {
-            self.off_floor += 1;
         }
     }
 
     /// The cheap first half of [`Planner::plan`], under the hub's lock: the plan itself
     /// when it is ready, or the planning to do, which may run without the lock (it reads
-    /// only its own copy of the need). Then [`Planner::pulled`] under the lock again.
+    /// only its own copy of the need). Then [`Planner::pulled`] under the lock again. A
+    /// cleaner that is not live gets [`Pull::NotLive`] and changes nothing but a count.
     pub fn pull(&mut self, state: &HubState, req: &PlanRequest, live: &[String]) -> Pull {
-        let now = state.now_ns;
-        if let Some(p) = req.pos_map_m {
-            self.place(&req.cleaner, p);
+        let who = self.set_live(live);
+        if !who.contains(&req.cleaner) {
+            self.not_live += 1;
+            return Pull::NotLive;
         }
-        let mut who: Vec<String> = live.to_vec();
-        who.push(req.cleaner.clone());
-        who.sort();
-        who.dedup();
-        self.drop_lost(now, &who);
-        let lease_ns = (self.cfg.lease_s * 1e9) as u64;
-        if let Some(l) = self.leases.get_mut(&req.cleaner).filter(|l| !l.started) {
-            l.until_ns = now + lease_ns;
-            return Pull::Ready(l.plan.clone());
+        if let Some(p) = req.pos_map_m {
+            self.ledger.place(&req.cleaner, p, &self.floor);
+        }
+        self.leases.drop_lost(state.now_ns, &who);
+        if let Some(p) = self.leases.ready(&req.cleaner, state.now_ns.saturating_add(self.lease_ns())) {
+            return Pull::Ready(p);
         }
         Pull::Work(self.job(state, who))
     }
@@ -318,7 +215,7 @@ impl Planner {
         if job.splits != self.splits {
             return None;
         }
-        self.leases.remove(&req.cleaner);
+        self.leases.release(&req.cleaner);
         self.orphans.remove(&req.cleaner);
         let mut plans = self.commit(state, &job.who, made);
         let mine = match plans.remove(&req.cleaner) {
@@ -347,8 +244,9 @@ impl Planner {
     /// and the planning to do (none when no cleaner is live); then
     /// [`Planner::revised`].
     pub fn revising(&mut self, state: &HubState, live: &[String]) -> Option<(Revision, Option<Job>)> {
-        let lost = self.drop_lost(state.now_ns, live);
-        self.orphans.retain(|c| live.contains(c));
+        let who = self.set_live(live);
+        let lost = self.leases.drop_lost(state.now_ns, &who);
+        self.orphans.retain(|c| who.contains(c));
         let why = if lost {
             Revision::CleanerLost
         } else if !self.orphans.is_empty() {
@@ -368,9 +266,6 @@ impl Planner {
         } else {
             return None;
         };
-        let mut who = live.to_vec();
-        who.sort();
-        who.dedup();
         if who.is_empty() {
             self.orphans.clear();
             return Some((why, None));
@@ -386,13 +281,17 @@ impl Planner {
         }
         let orphans = std::mem::take(&mut self.orphans);
         let mut plans = self.commit(state, &job.who, made);
-        // A cleaner carrying on with a plan the hub no longer holds, and given nothing
-        // now, is told to stop, or it would be revised again at every tick.
-        for c in orphans {
-            if job.who.contains(&c) && !plans.contains_key(&c) && !self.leases.contains_key(&c) {
-                let empty = self.empty_plan(&c, state.now_ns);
-                plans.insert(c, empty);
+        // A cleaner carrying on with a plan the hub does not hold for it is sent the
+        // plan it does hold, or told to stop, or it would be revised again at every tick.
+        for c in orphans.iter().filter(|c| job.who.contains(c)) {
+            if plans.contains_key(c) {
+                continue;
             }
+            let plan = match self.leases.get(c) {
+                Some(l) => l.plan.clone(),
+                None => self.empty_plan(c, state.now_ns),
+            };
+            plans.insert(c.clone(), plan);
         }
         self.revisions += plans.len() as u64;
         self.outbox.extend(plans.into_values());
@@ -404,14 +303,13 @@ impl Planner {
     fn job(&self, state: &HubState, who: Vec<String>) -> Job {
         let mut need = self.need(state);
         // Cells still leased (to cleaners outside `who`) are not anyone else's.
-        for (c, l) in &self.leases {
-            if !who.contains(c) {
-                for &k in &l.cells {
-                    need[k] = 0.0;
-                }
-            }
+        for k in self.leases.held_outside(&who) {
+            need[k] = 0.0;
         }
-        let cleaners = who.iter().map(|c| Cleaner { pos_map_m: self.position(c), model: self.model(c) }).collect();
+        let cleaners = who
+            .iter()
+            .map(|c| Cleaner { pos_map_m: self.ledger.position(c, &self.floor), model: self.model(c) })
+            .collect();
         Job {
             who,
             need,
@@ -431,18 +329,20 @@ impl Planner {
         self.splits += 1;
         let now = state.now_ns;
         let g = state.geom;
-        let old: BTreeMap<String, Lease> =
-            who.iter().filter_map(|c| self.leases.remove(c).map(|l| (c.clone(), l))).collect();
+        let old: BTreeMap<String, crate::lease::Lease> =
+            who.iter().filter_map(|c| self.leases.take(c).map(|l| (c.clone(), l))).collect();
         let need = self.need(state);
         for (k, n) in need.iter().enumerate() {
             self.known[k] = *n > 0.0;
         }
         // Invariant: a cell is in at most one lease, whatever happened meanwhile.
-        let mut taken: BTreeSet<usize> = self.leases.values().flat_map(|l| l.cells.iter().copied()).collect();
+        let mut taken = self.leases.taken();
         let mut out = BTreeMap::new();
-        for (c, mut p) in who.iter().zip(made) {
+        let mut made = made.into_iter();
+        for c in who {
             let mut cells = BTreeSet::new();
-            for st in p.steps.iter_mut().filter(|st| st.spray) {
+            let mut p = made.next();
+            for st in p.iter_mut().flat_map(|p| p.steps.iter_mut()).filter(|st| st.spray) {
                 let k = g.index(st.cell[0], st.cell[1]);
                 let wanted = need[k] > 0.0 || self.cfg.planner != PlannerKind::Proxemap;
                 if wanted && !taken.contains(&k) {
@@ -453,50 +353,45 @@ impl Planner {
                 }
             }
             taken.extend(cells.iter().copied());
-            match old.get(c) {
-                Some(l) if l.cells == cells => {
-                    self.leases.insert(c.clone(), l.clone());
-                    continue;
-                }
-                Some(_) if cells.is_empty() => {
+            match (old.get(c), p) {
+                (Some(l), _) if l.cells == cells => self.leases.restore_lease(c, l.clone()),
+                (Some(l), _) if cells.is_empty() => {
                     // It had work and has none now: it is told so.
+                    self.leases.retire(c, l);
                     let empty = self.empty_plan(c, now);
                     out.insert(c.clone(), empty);
-                    continue;
                 }
-                _ if cells.is_empty() => continue,
-                _ => {}
+                (_, None) => {}
+                (_, Some(_)) if cells.is_empty() => {}
+                (l, Some(p)) => {
+                    if let Some(l) = l {
+                        self.leases.retire(c, l);
+                    }
+                    let (hub_epoch, plan_id) = self.leases.next_plan();
+                    let plan = CleaningPlan {
+                        version: proto::VERSION,
+                        plan_id,
+                        hub_epoch,
+                        cleaner: c.clone(),
+                        stamp_ns: now,
+                        lease_until_ns: now.saturating_add(self.lease_ns()),
+                        resolution_m: g.resolution_m,
+                        steps: p.to_proto_steps(),
+                    };
+                    self.leases.grant(plan.clone(), cells, plan.lease_until_ns);
+                    out.insert(c.clone(), plan);
+                }
             }
-            let plan = CleaningPlan {
-                version: proto::VERSION,
-                plan_id: self.next_plan_id,
-                cleaner: c.clone(),
-                stamp_ns: now,
-                lease_until_ns: now + (self.cfg.lease_s * 1e9) as u64,
-                resolution_m: g.resolution_m,
-                steps: p.to_proto_steps(),
-            };
-            self.next_plan_id += 1;
-            self.leases
-                .insert(c.clone(), Lease { plan: plan.clone(), cells, until_ns: plan.lease_until_ns, started: false });
-            out.insert(c.clone(), plan);
         }
         out
     }
 
-    fn position(&self, c: &str) -> [f64; 2] {
-        self.positions.get(c).copied().unwrap_or_else(|| {
-            let g = self.floor.grid();
-            g.centre(g.width / 2, g.height / 2)
-        })
-    }
-
     fn empty_plan(&mut self, cleaner: &str, now: u64) -> CleaningPlan {
-        let id = self.next_plan_id;
-        self.next_plan_id += 1;
+        let (hub_epoch, plan_id) = self.leases.next_plan();
         CleaningPlan {
             version: proto::VERSION,
-            plan_id: id,
+            plan_id,
+            hub_epoch,
             cleaner: cleaner.to_string(),
             stamp_ns: now,
             lease_until_ns: now,
@@ -505,77 +400,95 @@ impl Planner {
         }
     }
 
-    /// Takes a cleaner's progress once (a re-sent report, same cleaner and `seq`, is
-    /// counted and ignored): its finished cells are cleaned and leave its lease, and the
-    /// lease is renewed. Returns false for a duplicate.
-    pub fn progress(&mut self, state: &mut HubState, p: &Progress) -> bool {
-        let seen = self.seen.entry(p.cleaner.clone()).or_default();
-        if !seen.insert(p.seq) {
-            self.duplicates += 1;
-            return false;
+    /// Takes a cleaner's progress. Refused whole (an error naming its counter) when the
+    /// hub does not know the cleaner, or its `seq` is below what the hub can still tell
+    /// apart; a re-sent report (same cleaner and `seq`) is counted and ignored (`Ok(false)`).
+    /// Otherwise only the cells of the plan it names, when that plan is its lease's or the
+    /// one just before, are cleaned and leave its lease, which is renewed; the others are
+    /// counted (`refused_cells`). A cleaner working on a plan the hub does not hold for it
+    /// is revised at the next tick.
+    pub fn progress(&mut self, state: &mut HubState, p: &Progress) -> Result<bool, (String, &'static str)> {
+        if !self.ledger.knows(&p.cleaner, self.leases.holds(&p.cleaner)) {
+            self.ledger.counts.unknown_cleaner += 1;
+            return Err((format!("progress from unknown cleaner {:?}", p.cleaner), "unknown_cleaner"));
         }
-        while seen.len() > SEEN_SEQS {
-            seen.pop_first();
+        match self.ledger.admit(&p.cleaner, p.seq) {
+            Seq::New => {}
+            Seq::Duplicate => return Ok(false),
+            Seq::TooOld => {
+                return Err((format!("progress seq {} of {} is long past", p.seq, p.cleaner), "progress_too_old"))
+            }
         }
-        self.place(&p.cleaner, p.pos_map_m);
+        self.ledger.place(&p.cleaner, p.pos_map_m, &self.floor);
         let g = state.geom;
-        let mut cells = Vec::with_capacity(p.cells_done_new.len());
+        let claim = self.leases.claim(&p.cleaner, p.plan_id);
+        let mut cells = Vec::with_capacity(p.cells_done_new.len().min(4096));
+        let mut seen = BTreeSet::new();
         for &[i, j] in &p.cells_done_new {
             if i >= g.width || j >= g.height {
-                self.off_floor += 1;
+                self.ledger.counts.off_floor += 1;
                 continue;
             }
             let k = g.index(i, j);
-            if self.clean_count[k] > 0 && f64::from(state.soil[k]) >= self.cfg.min_soil {
-                self.recurrences += 1;
+            if claim.is_some_and(|c| c.contains(&k)) && seen.insert(k) {
+                cells.push(k);
+            } else {
+                self.ledger.counts.refused_cells += 1;
             }
-            self.clean_count[k] += 1;
-            self.cleared[k] += state.soil[k];
-            cells.push([i, j]);
         }
-        state.cleaned(&cells);
-        self.cells_cleaned += cells.len() as u64;
-        let lease_s = self.cfg.lease_s;
-        match self.leases.get_mut(&p.cleaner) {
-            Some(l) => {
-                for &[i, j] in &cells {
-                    l.cells.remove(&g.index(i, j));
-                }
-                l.until_ns = state.now_ns + (lease_s * 1e9) as u64;
-                l.started |= l.plan.plan_id == p.plan_id;
-            }
-            None if p.state == proto::CleanerState::Cleaning => {
-                self.orphans.insert(p.cleaner.clone());
-            }
-            None => {}
+        let claimed = claim.is_some();
+        self.ledger.clean(state, &cells, self.cfg.min_soil);
+        if claimed {
+            let until = state.now_ns.saturating_add(self.lease_ns());
+            self.leases.done(&p.cleaner, p.plan_id, &cells, until);
+            let r =
+                Report { litres: f64::from(p.litres_used), seconds: f64::from(p.elapsed_s), cells_done: p.cells_done };
+            self.ledger.account(&p.cleaner, p.plan_id, r);
+        } else if p.state == proto::CleanerState::Cleaning {
+            self.orphans.insert(p.cleaner.clone());
         }
-        let e = self.reported.entry((p.cleaner.clone(), p.plan_id)).or_insert((0.0, 0.0, 0));
-        if p.cells_done >= e.2 {
-            *e = (f64::from(p.litres_used), f64::from(p.elapsed_s), p.cells_done);
-        }
-        true
+        Ok(true)
+    }
+
+    /// The lease table to write, when it changed since last taken.
+    pub fn lease_book(&mut self) -> Option<LeaseBook> {
+        self.leases.book(&self.site_id, self.floor.grid().len())
+    }
+
+    /// Takes up a predecessor's lease table (see `lease.rs`); returns the leases.
+    pub fn resume(&mut self, book: LeaseBook) -> Result<usize, String> {
+        let g = *self.floor.grid();
+        self.leases.resume(book, &self.site_id, &g)
+    }
+
+    /// The plans of every lease held.
+    pub fn held_plans(&self) -> Vec<CleaningPlan> {
+        self.leases.plans().cloned().collect()
+    }
+
+    /// Holds `plan` as the live hub did when it handed it out (a replay of a recording).
+    pub fn adopt(&mut self, state: &HubState, plan: CleaningPlan) {
+        let lease_ns = self.lease_ns();
+        self.leases.adopt(plan, &state.geom, state.now_ns, lease_ns);
     }
 
     pub fn totals(&self) -> CleaningTotals {
-        let g = self.floor.grid();
-        let mut most: Vec<[u32; 3]> = (0..self.clean_count.len())
-            .filter(|&k| self.clean_count[k] > 1)
-            .map(|k| [(k as u32) % g.width, (k as u32) / g.width, self.clean_count[k]])
-            .collect();
-        let recurring_cells = most.len() as u64;
-        most.sort_by(|a, b| b[2].cmp(&a[2]).then(a.cmp(b)));
-        most.truncate(5);
+        let (recurring_cells, most_cleaned) = self.ledger.most_cleaned(self.floor.grid().width);
+        let (litres, seconds, plans) = self.ledger.reported();
+        let c = self.ledger.counts;
         CleaningTotals {
-            cells_cleaned: self.cells_cleaned,
-            cleaning_time_s: self.reported.values().map(|r| r.1).sum::<f64>() + 0.0,
-            liquid_l: self.reported.values().map(|r| r.0).sum::<f64>() + 0.0,
-            plans: self.reported.len() as u64,
+            cells_cleaned: c.cells_cleaned,
+            cleaning_time_s: seconds + 0.0,
+            liquid_l: litres + 0.0,
+            plans,
             revised_plans: self.revisions,
-            duplicate_progress: self.duplicates,
-            off_floor_reports: self.off_floor,
+            duplicate_progress: c.duplicates,
+            off_floor_reports: c.off_floor,
+            refused_cells: c.refused_cells,
+            unknown_cleaner_reports: c.unknown_cleaner,
             recurring_cells,
-            recurrences: self.recurrences,
-            most_cleaned: most,
+            recurrences: c.recurrences,
+            most_cleaned,
         }
     }
 }

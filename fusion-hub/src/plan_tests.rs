@@ -8,6 +8,7 @@ use proto::{CleanerState, PlanRequest, Progress};
 use site::Site;
 
 use super::*;
+use crate::lease::LeaseBook;
 use crate::state::HubState;
 use crate::ClockMode;
 
@@ -73,11 +74,11 @@ fn two_cleaners_share_the_work_and_a_lost_ones_cells_go_to_the_other() {
     let needy: BTreeSet<usize> =
         planner.need(&state).iter().enumerate().filter(|(_, n)| **n > 0.0).map(|(k, _)| k).collect();
     assert!(needy.len() > 100, "{} needy cells", needy.len());
-    let a = planner.plan(&state, &req("cleaner-1", [1.0, 1.0]), &live);
+    let a = ask(&mut planner, &state, &req("cleaner-1", [1.0, 1.0]), &live).expect("live");
     // cleaner-2's share was made in the same split and is waiting for it.
     let pushed: Vec<CleaningPlan> = std::mem::take(&mut planner.outbox);
     assert_eq!(pushed.iter().map(|p| p.cleaner.as_str()).collect::<Vec<_>>(), vec!["cleaner-2"]);
-    let b = planner.plan(&state, &req("cleaner-2", [15.0, 1.0]), &live);
+    let b = ask(&mut planner, &state, &req("cleaner-2", [15.0, 1.0]), &live).expect("live");
     assert_eq!(b, pushed[0], "the waiting share is handed over as it is");
     let (sa, sb) = (sprayed(&a), sprayed(&b));
     assert!(!sa.is_empty() && !sb.is_empty());
@@ -86,7 +87,7 @@ fn two_cleaners_share_the_work_and_a_lost_ones_cells_go_to_the_other() {
 
     // cleaner-1 cleans a few cells, then its liveliness goes: the rest is cleaner-2's.
     let done: Vec<[u32; 2]> = sa.iter().take(10).copied().collect();
-    assert!(planner.progress(&mut state, &progress("cleaner-1", &a, 1, done.clone())));
+    assert!(planner.progress(&mut state, &progress("cleaner-1", &a, 1, done.clone())).expect("known"));
     let why = planner.revise(&state, &live[1..]);
     assert_eq!(why, Some(Revision::CleanerLost));
     let revised = std::mem::take(&mut planner.outbox);
@@ -107,14 +108,14 @@ fn two_cleaners_share_the_work_and_a_lost_ones_cells_go_to_the_other() {
 fn progress_counts_once_and_cleaning_resets_the_soiling() {
     let (_site, mut state, mut planner) = setup(1e9);
     let live = vec!["cleaner-1".to_string()];
-    let a = planner.plan(&state, &req("cleaner-1", [1.0, 1.0]), &live);
+    let a = ask(&mut planner, &state, &req("cleaner-1", [1.0, 1.0]), &live).expect("live");
     let cells: Vec<[u32; 2]> = sprayed(&a).into_iter().take(5).collect();
     let k = state.geom.index(cells[0][0], cells[0][1]);
     let before = state.soil[k];
     assert!(before > 0.0);
     let p = progress("cleaner-1", &a, 7, cells.clone());
-    assert!(planner.progress(&mut state, &p));
-    assert!(!planner.progress(&mut state, &p), "a re-sent report counted twice");
+    assert!(planner.progress(&mut state, &p).expect("known"));
+    assert!(!planner.progress(&mut state, &p).expect("known"), "a re-sent report counted twice");
     assert_eq!(state.soil[k], 0.0);
     let t = planner.totals();
     assert_eq!((t.cells_cleaned, t.duplicate_progress, t.plans), (5, 1, 1));
@@ -122,7 +123,7 @@ fn progress_counts_once_and_cleaning_resets_the_soiling() {
     assert!((planner.total_heat(&state)[k] - f64::from(before)).abs() < 1e-4);
     // People come back to the same spot: it is needy again, and cleaning it again recurs.
     state.soil[k] = 50.0;
-    assert!(planner.progress(&mut state, &progress("cleaner-1", &a, 8, vec![cells[0]])));
+    assert!(planner.progress(&mut state, &progress("cleaner-1", &a, 8, vec![cells[0]])).expect("known"));
     let t = planner.totals();
     assert_eq!((t.recurrences, t.recurring_cells), (1, 1));
     assert_eq!(t.most_cleaned[0], [cells[0][0], cells[0][1], 2]);
@@ -132,7 +133,7 @@ fn progress_counts_once_and_cleaning_resets_the_soiling() {
 fn plans_are_cut_to_max_plan_s_and_the_rest_waits() {
     let (_site, state, mut planner) = setup(20.0);
     let live = vec!["cleaner-1".to_string()];
-    let a = planner.plan(&state, &req("cleaner-1", [1.0, 1.0]), &live);
+    let a = ask(&mut planner, &state, &req("cleaner-1", [1.0, 1.0]), &live).expect("live");
     let model = planner.model("cleaner-1");
     let steps: Vec<planner::Step> = a
         .steps
@@ -160,21 +161,22 @@ fn a_cleaner_working_without_a_lease_is_given_work_or_told_to_stop() {
     let stale = CleaningPlan {
         version: proto::VERSION,
         plan_id: 99,
+        hub_epoch: 5,
         cleaner: "cleaner-1".into(),
         stamp_ns: 0,
         lease_until_ns: 0,
         resolution_m: 0.1,
         steps: vec![],
     };
-    assert!(planner.progress(&mut state, &progress("cleaner-1", &stale, 1, vec![])));
+    assert!(planner.progress(&mut state, &progress("cleaner-1", &stale, 1, vec![])).expect("known"));
     assert_eq!(planner.revise(&state, &live), Some(Revision::CleanerJoined));
     let out = std::mem::take(&mut planner.outbox);
     assert_eq!(out.len(), 1);
     assert!(!out[0].steps.is_empty(), "the outstanding work is its");
     // Nothing left to do: the next stale report gets it an empty plan, once.
     state.soil.iter_mut().for_each(|s| *s = 0.0);
-    planner.leases.clear();
-    assert!(planner.progress(&mut state, &progress("cleaner-1", &stale, 2, vec![])));
+    planner.leases.release("cleaner-1");
+    assert!(planner.progress(&mut state, &progress("cleaner-1", &stale, 2, vec![])).expect("known"));
     assert_eq!(planner.revise(&state, &live), Some(Revision::CleanerJoined));
     let out = std::mem::take(&mut planner.outbox);
     assert_eq!((out.len(), out[0].steps.len()), (1, 0));
@@ -188,11 +190,11 @@ fn the_paper_baselines_plan_live_for_one_cleaner() {
         site.config.cleaning.planner = kind;
         let mut planner = Planner::new(&site);
         let live = vec!["cleaner-1".to_string(), "cleaner-2".to_string()];
-        let a = planner.plan(&state, &req("cleaner-1", [1.0, 1.0]), &live);
+        let a = ask(&mut planner, &state, &req("cleaner-1", [1.0, 1.0]), &live).expect("live");
         // One whole pass over the floor, as the paper's robot makes, not cut to max_plan_s.
         let floor = planner.floor().mask().iter().filter(|f| **f).count();
         assert_eq!(sprayed(&a).len(), floor, "{kind:?}: the pass sprays every floor cell");
-        let b = planner.plan(&state, &req("cleaner-2", [15.0, 1.0]), &live);
+        let b = ask(&mut planner, &state, &req("cleaner-2", [15.0, 1.0]), &live).expect("live");
         assert!(sprayed(&b).is_empty(), "{kind:?}: the second cleaner waits");
         assert_eq!(planner.lease_of("cleaner-1").map(|p| p.plan_id), Some(a.plan_id));
     }
@@ -206,11 +208,11 @@ fn planning_off_the_lock_is_done_again_when_another_split_came_first() {
     let Pull::Work(job) = planner.pull(&state, &r1, &live) else { panic!("nothing to plan") };
     let made = job.run();
     // cleaner-2 pulls and commits a split while cleaner-1's plan was being made.
-    let b = planner.plan(&state, &req("cleaner-2", [15.0, 1.0]), &live);
+    let b = ask(&mut planner, &state, &req("cleaner-2", [15.0, 1.0]), &live).expect("live");
     assert!(!sprayed(&b).is_empty());
     assert!(planner.pulled(&state, &r1, &job, made).is_none(), "a stale job was taken");
     // (cleaner-2's split gave cleaner-1 a plan, which its next pull takes as it is.)
-    let ready = planner.plan(&state, &r1, &live);
+    let ready = ask(&mut planner, &state, &r1, &live).expect("live");
     assert_eq!(planner.lease_of("cleaner-1").map(|p| p.plan_id), Some(ready.plan_id));
     // Cells cleaned while a job is made are passed, not sprayed, by its plan.
     let (_, mut state, mut planner) = setup(1e6);
@@ -234,15 +236,216 @@ fn a_position_off_the_floor_is_counted_and_does_not_stop_the_others() {
     let live = vec!["cleaner-1".to_string(), "cleaner-2".to_string()];
     // cleaner-2 says it stands 9 km away (within the wire's limits, off the floor), once
     // in a plan request and once in a progress report with a cell off the grid.
-    let a = planner.plan(&state, &req("cleaner-1", [1.0, 1.0]), &live);
+    let a = ask(&mut planner, &state, &req("cleaner-1", [1.0, 1.0]), &live).expect("live");
     let mut far = progress("cleaner-2", &a, 1, vec![[100_000, 3]]);
     far.pos_map_m = [9000.0, 9000.0];
-    planner.progress(&mut state, &far);
-    let b = planner.plan(&state, &req("cleaner-2", [9000.0, 9000.0]), &live);
+    planner.progress(&mut state, &far).expect("cleaner-2 is in the site");
+    let b = ask(&mut planner, &state, &req("cleaner-2", [9000.0, 9000.0]), &live).expect("live");
     assert_eq!(planner.totals().off_floor_reports, 3);
     // Both still have work, split as before: cleaner-2 plans from where it was last placed
     // (its start in the site), not from 9 km away.
     let (sa, sb) = (sprayed(&a), sprayed(&b));
     assert!(!sa.is_empty() && !sb.is_empty(), "{} and {} cells", sa.len(), sb.len());
     assert!(sa.is_disjoint(&sb));
+}
+
+// ---- Hardening: what a peer can make the planner do (fail-first versions). ----
+
+/// `cleaner`'s plan, if it gets one.
+fn ask(planner: &mut Planner, state: &HubState, r: &PlanRequest, live: &[String]) -> Option<CleaningPlan> {
+    planner.plan(state, r, live)
+}
+
+/// A report as it arrives: encoded, on its cleaner's key, through `input::progress`.
+fn send(state: &mut HubState, planner: &mut Planner, p: &Progress) -> Result<(), crate::input::Refused> {
+    let key = proto::keys::progress(&state.site_id.clone(), &p.cleaner);
+    let bytes = proto::encode(p, proto::Format::Postcard);
+    crate::input::progress(state, planner, &key, &bytes, proto::Format::Postcard, &proto::Limits::default())
+}
+
+/// Cleaners the planner keeps anything for.
+fn cleaners_tracked(planner: &Planner) -> usize {
+    planner.ledger.cleaners_kept()
+}
+
+/// Plans whose reports the planner keeps one entry for, for `cleaner`.
+fn plans_kept(planner: &Planner, cleaner: &str) -> usize {
+    planner.ledger.plans_kept(cleaner)
+}
+
+/// Cells refused from reports (not in the sender's lease, or repeated).
+fn refused_cells(planner: &Planner) -> u64 {
+    planner.totals().refused_cells
+}
+
+fn set_clean_count(planner: &mut Planner, k: usize, n: u32) {
+    planner.ledger.set_clean_count(k, n);
+}
+
+#[test]
+fn a_plan_query_from_a_cleaner_without_a_token_gets_no_lease_and_moves_nothing() {
+    let (_site, state, mut planner) = setup(1e9);
+    let live = vec!["cleaner-1".to_string(), "cleaner-2".to_string()];
+    let a = ask(&mut planner, &state, &req("cleaner-1", [1.0, 1.0]), &live).expect("cleaner-1 is live");
+    let b = ask(&mut planner, &state, &req("cleaner-2", [15.0, 1.0]), &live).expect("cleaner-2 is live");
+    planner.outbox.clear();
+    let owners = planner.owners();
+    // Neither an invented id nor a cleaner of the site whose token is gone gets a lease.
+    for who in ["ghost", "cleaner-3"] {
+        assert_eq!(ask(&mut planner, &state, &req(who, [8.0, 5.0]), &live), None, "{who} got a plan");
+        assert!(planner.lease_of(who).is_none(), "{who} holds a lease");
+    }
+    assert!(planner.outbox.is_empty(), "the live cleaners' plans were re-split: {} revised", planner.outbox.len());
+    assert_eq!(planner.owners(), owners, "leases moved");
+    assert_eq!(planner.lease_of("cleaner-1").map(|p| p.plan_id), Some(a.plan_id));
+    assert_eq!(planner.lease_of("cleaner-2").map(|p| p.plan_id), Some(b.plan_id));
+}
+
+#[test]
+fn progress_outside_the_senders_lease_is_refused_and_counted() {
+    let (_site, mut state, mut planner) = setup(1e9);
+    let live = vec!["cleaner-1".to_string(), "cleaner-2".to_string()];
+    let a = ask(&mut planner, &state, &req("cleaner-1", [1.0, 1.0]), &live).expect("live");
+    let b = ask(&mut planner, &state, &req("cleaner-2", [15.0, 1.0]), &live).expect("live");
+    let g = state.geom;
+    let mine: Vec<[u32; 2]> = sprayed(&a).into_iter().take(5).collect();
+    let theirs: Vec<[u32; 2]> = sprayed(&b).into_iter().take(5).collect();
+    // A needy cell in nobody's plan (cut off by neither: the whole floor is leased, so a
+    // floor cell outside both plans).
+    let free: [u32; 2] = (0..g.width * g.height)
+        .map(|k| [k % g.width, k / g.width])
+        .find(|c| !sprayed(&a).contains(c) && !sprayed(&b).contains(c) && state.soil[g.index(c[0], c[1])] > 0.0)
+        .expect("a soiled cell outside both plans");
+    let soil = |state: &HubState, c: [u32; 2]| state.soil[g.index(c[0], c[1])];
+    let before: Vec<f32> = theirs.iter().map(|c| soil(&state, *c)).collect();
+    let before_free = soil(&state, free);
+    let mut cells = mine.clone();
+    cells.extend(&theirs);
+    cells.push(free);
+    // The same own cell twice in one report counts once.
+    cells.push(mine[0]);
+    send(&mut state, &mut planner, &progress("cleaner-1", &a, 1, cells)).expect("the report itself is taken");
+    assert!(mine.iter().all(|c| soil(&state, *c) == 0.0), "its own cells are cleaned");
+    let after: Vec<f32> = theirs.iter().map(|c| soil(&state, *c)).collect();
+    assert_eq!(after, before, "cells leased to cleaner-2 were cleared by cleaner-1's report");
+    assert_eq!(soil(&state, free), before_free, "a cell in nobody's lease was cleared");
+    let t = planner.totals();
+    assert_eq!(t.cells_cleaned, 5);
+    assert_eq!(refused_cells(&planner), 7, "{t:?}");
+    // cleaner-2 still holds its cells: they are still to be sprayed.
+    let owners = planner.owners();
+    assert!(theirs.iter().all(|c| owners.get(&g.index(c[0], c[1])) == Some(&vec!["cleaner-2".to_string()])));
+}
+
+#[test]
+fn counters_saturate_instead_of_overflowing() {
+    let (_site, mut state, mut planner) = setup(1e9);
+    let live = vec!["cleaner-1".to_string()];
+    let a = ask(&mut planner, &state, &req("cleaner-1", [1.0, 1.0]), &live).expect("live");
+    let c = *sprayed(&a).iter().next().expect("a cell");
+    let k = state.geom.index(c[0], c[1]);
+    set_clean_count(&mut planner, k, u32::MAX - 1);
+    for seq in 1..=3 {
+        send(&mut state, &mut planner, &progress("cleaner-1", &a, seq, vec![c])).expect("taken");
+    }
+    assert_eq!(planner.totals().most_cleaned[0], [c[0], c[1], u32::MAX]);
+}
+
+#[test]
+fn invented_cleaner_ids_get_no_state_and_are_counted() {
+    let (_site, mut state, mut planner) = setup(1e9);
+    let live = vec!["cleaner-1".to_string()];
+    let a = ask(&mut planner, &state, &req("cleaner-1", [1.0, 1.0]), &live).expect("live");
+    let cells: Vec<[u32; 2]> = sprayed(&a).into_iter().take(3).collect();
+    let soil: Vec<f32> = cells.iter().map(|c| state.soil[state.geom.index(c[0], c[1])]).collect();
+    let mut refused = 0;
+    for n in 0..3000u64 {
+        let p = progress(&format!("ghost-{n}"), &a, n, cells.clone());
+        if let Err((_, reason)) = send(&mut state, &mut planner, &p) {
+            assert_eq!(reason, "unknown_cleaner");
+            refused += 1;
+        }
+    }
+    assert_eq!(refused, 3000, "reports from cleaners the hub does not know were taken");
+    assert!(cleaners_tracked(&planner) <= 2, "{} cleaners tracked", cleaners_tracked(&planner));
+    let now: Vec<f32> = cells.iter().map(|c| state.soil[state.geom.index(c[0], c[1])]).collect();
+    assert_eq!(now, soil, "an unknown cleaner's report cleaned cells");
+}
+
+#[test]
+fn a_cleaner_inventing_plan_ids_and_seqs_keeps_its_state_bounded() {
+    let (_site, mut state, mut planner) = setup(1e9);
+    let live = vec!["cleaner-1".to_string()];
+    let a = ask(&mut planner, &state, &req("cleaner-1", [1.0, 1.0]), &live).expect("live");
+    let mut p = progress("cleaner-1", &a, 1, vec![]);
+    for n in 0..20_000u64 {
+        p.seq = 1_000 + n * 7;
+        p.plan_id = a.plan_id.wrapping_add(1 + n);
+        send(&mut state, &mut planner, &p).expect("taken");
+    }
+    assert!(plans_kept(&planner, "cleaner-1") <= 8, "{} plans kept", plans_kept(&planner, "cleaner-1"));
+    // The real plan is still accounted, invented ones are not.
+    p.plan_id = a.plan_id;
+    p.seq += 1;
+    p.litres_used = 0.5;
+    send(&mut state, &mut planner, &p).expect("taken");
+    let t = planner.totals();
+    assert_eq!(t.plans, 1, "{t:?}");
+    assert!((t.liquid_l - 0.5).abs() < 1e-6, "{t:?}");
+}
+
+#[test]
+fn a_restored_hub_takes_up_the_leases_and_numbers_in_its_own_epoch() {
+    let (site, mut state, mut planner) = setup(1e9);
+    let live = vec!["cleaner-1".to_string()];
+    let a = ask(&mut planner, &state, &req("cleaner-1", [1.0, 1.0]), &live).expect("live");
+    let cells: Vec<[u32; 2]> = sprayed(&a).into_iter().take(4).collect();
+    send(&mut state, &mut planner, &progress("cleaner-1", &a, 1, cells[..2].to_vec())).expect("taken");
+    let book = planner.lease_book().expect("the table changed");
+    assert!(planner.lease_book().is_none(), "unchanged since it was taken");
+    // Through the file's JSON, into a hub restarted with its clock far behind.
+    let book: LeaseBook = serde_json::from_slice(&serde_json::to_vec(&book).expect("json")).expect("back");
+    let mut next = Planner::new(&site);
+    next.number_plans_from(1);
+    assert_eq!(next.resume(book.clone()), Ok(1));
+    assert_ne!(next.epoch(), planner.epoch());
+    // The cleaner's reports on its plan are taken, the cells it had reported included.
+    send(&mut state, &mut next, &progress("cleaner-1", &a, 2, cells.clone())).expect("taken");
+    assert_eq!((next.totals().cells_cleaned, next.totals().refused_cells), (4, 0));
+    // New plans are numbered above the plan taken up, in the new hub's epoch.
+    next.leases.release("cleaner-1");
+    let b = ask(&mut next, &state, &req("cleaner-1", [1.0, 1.0]), &live).expect("live");
+    assert!(b.plan_id > a.plan_id && b.hub_epoch == next.epoch() && a.hub_epoch == planner.epoch());
+    // A table that would put a cell in two leases is refused whole.
+    let mut bad = book.clone();
+    let mut twin = bad.leases["cleaner-1"].clone();
+    twin.plan.cleaner = "cleaner-2".into();
+    bad.leases.insert("cleaner-2".into(), twin);
+    let mut other = Planner::new(&site);
+    assert!(other.resume(bad).is_err());
+    assert!(other.lease_of("cleaner-1").is_none());
+    let mut foreign = book;
+    foreign.site = "elsewhere".into();
+    assert!(other.resume(foreign).is_err());
+}
+
+#[test]
+fn the_last_cells_of_a_plan_switched_away_from_are_still_taken() {
+    let (_site, mut state, mut planner) = setup(1e9);
+    let live = vec!["cleaner-1".to_string(), "cleaner-2".to_string()];
+    let a = ask(&mut planner, &state, &req("cleaner-1", [1.0, 1.0]), &live).expect("live");
+    planner.outbox.clear();
+    // cleaner-2 goes: cleaner-1's plan is revised while it is still driving `a`.
+    assert_eq!(planner.revise(&state, &live[..1]), Some(Revision::CleanerLost));
+    let revised = std::mem::take(&mut planner.outbox);
+    assert_eq!(revised.len(), 1);
+    assert!(revised[0].plan_id > a.plan_id);
+    // Its report on `a`, sent before it heard of the revision, is taken.
+    let done: Vec<[u32; 2]> = sprayed(&a).into_iter().take(3).collect();
+    send(&mut state, &mut planner, &progress("cleaner-1", &a, 1, done.clone())).expect("taken");
+    assert_eq!((planner.totals().cells_cleaned, planner.totals().refused_cells), (3, 0));
+    assert!(done.iter().all(|c| state.soil[state.geom.index(c[0], c[1])] == 0.0));
+    // They leave its new lease: they are not sprayed twice.
+    let owners = planner.owners();
+    assert!(done.iter().all(|c| !owners.contains_key(&state.geom.index(c[0], c[1]))));
 }

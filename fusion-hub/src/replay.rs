@@ -1,7 +1,8 @@
 //! `fusion-hub replay FILE.mcap --out DIR`: feeds a recording's hub inputs (detections,
 //! progress and clock ticks, in the order the live hub consumed them, with the times it
-//! used) through the same code the live hub runs (`input.rs`, `HubState`), as fast as
-//! the machine goes, then writes every window's heat and risk maps and statistics.
+//! used, and the plans it handed out, whose leases progress is checked against) through
+//! the same code the live hub runs (`input.rs`, `HubState`), as fast as the machine
+//! goes, then writes every window's heat and risk maps and statistics.
 //!
 //! Nothing here reads the wall clock or iterates a hash map into an output, so two
 //! replays of one file write byte-identical files, and the `all` heatmap equals the one
@@ -93,10 +94,18 @@ pub fn replay(site_dir: &Path, file: &Path, out: &Path) -> anyhow::Result<Replay
         report.messages += 1;
         bar.inc(1);
         let ch = &m.channel;
+        let format = if ch.message_encoding == "json" { Format::Json } else { Format::Postcard };
+        // The plans the live hub handed out are its output, but the leases later progress
+        // is checked against: they are held here as they were there.
+        if ch.metadata.get("proxemap.type").map(String::as_str) == Some("CleaningPlan") {
+            if let Err((_, reason)) = input::plan(&state, &mut planner, &m.data, format, &limits) {
+                *report.rejected.entry(reason.to_string()).or_default() += 1;
+            }
+            continue;
+        }
         if ch.metadata.get("proxemap.role").map(String::as_str) != Some(ROLE_INPUT) {
             continue;
         }
-        let format = if ch.message_encoding == "json" { Format::Json } else { Format::Postcard };
         let outcome = if ch.topic == CLOCK_TOPIC {
             report.ticks += 1;
             // A tick that does not parse is counted; the ticks after it keep the clock.

@@ -45,7 +45,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let mut state = HubState::new(&site, config.clock);
     let restored = config.resilience.snapshot.as_ref().is_some_and(|path| restore_snapshot(path, &mut state, &health));
     let mut planner = Planner::new(&site);
-    planner.number_plans_from(node::now_ns() / 1000);
+    crate::cleaning::start(&mut planner, &config, restored, &rec, &health);
     let hub: Shared = Arc::new(Mutex::new(Hub { state, planner, rec: rec.clone() }));
     let limits = Limits::default();
     let clock = config.clock;
@@ -96,8 +96,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         })
     });
 
-    let progress =
-        session.declare_subscriber(keys::progress_any(&site_id)).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    let progress = crate::progress_lanes::ProgressLanes::subscribe(&session, &site, health.clone()).await?;
     {
         let (hub, health) = (hub.clone(), health.clone());
         tokio::spawn(async move {

@@ -269,7 +269,13 @@ pub struct PlanStep {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CleaningPlan {
     pub version: u16,
+    /// Grows within one hub run (`hub_epoch`); a cleaner takes a revision from another
+    /// epoch, or a higher id in its own.
     pub plan_id: u64,
+    /// The hub run that numbered `plan_id`: chosen at random when the hub starts, never 0.
+    /// 0 is no epoch (a plan saved before epochs, a JSON producer that leaves it out).
+    #[serde(default)]
+    pub hub_epoch: u64,
     pub cleaner: String,
     pub stamp_ns: u64,
     pub lease_until_ns: u64,

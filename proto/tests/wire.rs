@@ -36,6 +36,19 @@ fn the_readme_json_frame_decodes_to_the_sample() {
 }
 
 #[test]
+fn a_plan_without_an_epoch_still_decodes_with_epoch_0() {
+    let with = r#"{"version":1,"plan_id":3,"hub_epoch":8214391230914871,"cleaner":"cleaner-1","stamp_ns":1,
+ "lease_until_ns":2,"resolution_m":0.1,"steps":[{"cell":[45,12],"pos_map_m":[4.55,1.25],"dwell_s":0.12,"speed_mps":0.5}]}"#;
+    let without = with.replace(r#""hub_epoch":8214391230914871,"#, "");
+    let (a, b): (CleaningPlan, CleaningPlan) = (
+        decode(with.as_bytes(), Format::Json).expect("plan"),
+        decode(without.as_bytes(), Format::Json).expect("old plan"),
+    );
+    assert_eq!((a.hub_epoch, b.hub_epoch), (8214391230914871, 0));
+    assert_eq!(CleaningPlan { hub_epoch: 0, ..a }, b);
+}
+
+#[test]
 fn golden_postcard_bytes() {
     let bytes = encode(&sample_frame(), Format::Postcard);
     let hex: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
@@ -168,7 +181,7 @@ mod props {
         #[test]
         fn plans_round_trip(steps in proptest::collection::vec((0u32..200, 0u32..200, 0.0f32..10.0, 0.0f32..2.0), 0..50)) {
             let plan = CleaningPlan {
-                version: 1, plan_id: 3, cleaner: "cleaner-1".into(), stamp_ns: 5, lease_until_ns: 9, resolution_m: 0.1,
+                version: 1, plan_id: 3, hub_epoch: 77, cleaner: "cleaner-1".into(), stamp_ns: 5, lease_until_ns: 9, resolution_m: 0.1,
                 steps: steps.into_iter().map(|(i, j, d, v)| PlanStep { cell: [i, j], pos_map_m: [i as f32 * 0.1, j as f32 * 0.1], dwell_s: d, speed_mps: v }).collect(),
             };
             for fmt in [Format::Postcard, Format::Json] {

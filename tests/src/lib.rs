@@ -176,3 +176,24 @@ pub async fn get<T: DeserializeOwned + Validate>(
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
 }
+
+/// The plan `cleaner` would get at `pos`, asked as a live cleaner asks: holding its
+/// liveliness token (the hub plans only for live cleaners). The token goes when this
+/// returns, so the hub drops the lease at its next tick.
+pub async fn plan_as_live(
+    s: &zenoh::Session,
+    site: &str,
+    cleaner: &str,
+    pos: [f32; 2],
+    deadline: Duration,
+) -> proto::CleaningPlan {
+    let token = s
+        .liveliness()
+        .declare_token(proto::keys::health(site, &proto::keys::cleaner_process(cleaner)))
+        .await
+        .expect("liveliness token");
+    let req = proto::PlanRequest { version: proto::VERSION, cleaner: cleaner.into(), pos_map_m: Some(pos) };
+    let plan = get(s, &proto::keys::plan(site, cleaner), Some(proto::encode(&req, Format::Postcard)), deadline).await;
+    token.undeclare().await.expect("token undeclared");
+    plan
+}

@@ -218,6 +218,9 @@ async fn the_site_router_lets_each_certificate_touch_only_its_own_keys() {
     // gets nothing, and the hub never even sees the query; nor does an operator's.
     let plans_out = |h: &Health| h.counters.get("plans_out").copied().unwrap_or(0);
     let p0 = plans_out(&hub_health(&op).await);
+    // cleaner-2 is live, as cleaner-agent is: its token on its own health key.
+    let _c2_alive =
+        c2.liveliness().declare_token(keys::health(SITE, &keys::cleaner_process("cleaner-2"))).await.expect("token");
     let own = plan_replies(&c2, &keys::plan(SITE, "cleaner-2"), "cleaner-2").await;
     assert_eq!(own.len(), 1, "cleaner-2 did not get its own plan");
     assert_eq!(own[0].cleaner, "cleaner-2");

@@ -4,7 +4,7 @@
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
-use proto::{keys, CleaningPlan, Format, PlanRequest, Progress};
+use proto::{keys, Progress};
 use tests::{client, free_port, get, Proc};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -22,15 +22,8 @@ async fn a_killed_cleaners_cells_are_finished_by_the_other() {
     tests::scene::four_standing_people(&s).await;
     tokio::time::sleep(Duration::from_secs(2)).await;
     // What needs cleaning: a probe's plan, which holds it all (well under max_plan_s). The
-    // probe has no liveliness token, so the hub drops its lease at its next tick.
-    let req = PlanRequest { version: proto::VERSION, cleaner: "probe".into(), pos_map_m: Some([8.0, 5.0]) };
-    let probe: CleaningPlan = get(
-        &s,
-        &keys::plan("foodcourt", "probe"),
-        Some(proto::encode(&req, Format::Postcard)),
-        Duration::from_secs(30),
-    )
-    .await;
+    // probe is live only while it asks, so the hub drops its lease at its next tick.
+    let probe = tests::plan_as_live(&s, "foodcourt", "probe", [8.0, 5.0], Duration::from_secs(30)).await;
     let needy: BTreeSet<[u32; 2]> = probe.steps.iter().filter(|st| st.dwell_s > 0.0).map(|st| st.cell).collect();
     assert!(needy.len() > 100, "only {} needy cells", needy.len());
     tokio::time::sleep(Duration::from_millis(1500)).await;

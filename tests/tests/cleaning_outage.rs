@@ -7,17 +7,15 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::{Duration, Instant};
 
-use proto::{keys, CleaningPlan, Format, PlanRequest, Progress};
+use proto::{keys, Progress};
 use tests::deploy::{deploy_config, start_plain_router};
 use tests::noloss::{counter, hub_health, start_hub};
-use tests::{client, free_port, get, Proc};
+use tests::{client, free_port, Proc};
 
-/// The cells a probe's plan would spray now: everything needy that no cleaner holds.
+/// The cells a probe's plan would spray now: everything needy that no cleaner holds
+/// (the probe is live while it asks, as a cleaner is).
 async fn needy_now(s: &zenoh::Session) -> BTreeSet<[u32; 2]> {
-    let req = PlanRequest { version: proto::VERSION, cleaner: "probe".into(), pos_map_m: Some([8.0, 5.0]) };
-    let plan: CleaningPlan =
-        get(s, &keys::plan("foodcourt", "probe"), Some(proto::encode(&req, Format::Postcard)), Duration::from_secs(30))
-            .await;
+    let plan = tests::plan_as_live(s, "foodcourt", "probe", [8.0, 5.0], Duration::from_secs(30)).await;
     plan.steps.iter().filter(|st| st.dwell_s > 0.0).map(|st| st.cell).collect()
 }
 
@@ -46,7 +44,7 @@ async fn a_cleaner_keeps_cleaning_through_a_hub_outage_and_nothing_is_lost() {
     tokio::time::sleep(Duration::from_secs(2)).await;
     let needy = needy_now(&s).await;
     assert!(needy.len() > 100, "only {} needy cells", needy.len());
-    // The probe has no liveliness token: its lease goes at the hub's next tick.
+    // The probe's token went with its answer: its lease goes at the hub's next tick.
     tokio::time::sleep(Duration::from_millis(1500)).await;
 
     let progress = s.declare_subscriber(keys::progress_any("foodcourt")).await.expect("subscriber");

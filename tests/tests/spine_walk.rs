@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use proto::{keys, CleaningPlan, Format, Heatmap, PlanRequest, Progress};
+use proto::{keys, Heatmap, Progress};
 use tests::{client, free_port, get, Proc};
 
 /// The walker's line: y = 1.2 from x = 4.5 to x = 12.5, back and forth at 1.2 m/s.
@@ -80,15 +80,8 @@ async fn a_walker_becomes_heat_along_its_path_and_the_plan_follows_it() {
     assert!(near / total >= 0.5, "only {:.3} of the heat within 2 m of the path", near / total);
     assert!(bands[4] < 0.05 * bands[0], "far heat {} against ridge {}", bands[4], bands[0]);
 
-    // The plan, asked for as a cleaner would.
-    let req = PlanRequest { version: proto::VERSION, cleaner: "probe".into(), pos_map_m: Some([1.0, 1.0]) };
-    let plan: CleaningPlan = get(
-        &s,
-        &keys::plan("foodcourt", "probe"),
-        Some(proto::encode(&req, Format::Postcard)),
-        Duration::from_secs(20),
-    )
-    .await;
+    // The plan, asked for as a (live) cleaner would.
+    let plan = tests::plan_as_live(&s, "foodcourt", "probe", [1.0, 1.0], Duration::from_secs(20)).await;
     assert!(!plan.steps.is_empty(), "empty plan");
     let on: Vec<f32> = plan
         .steps

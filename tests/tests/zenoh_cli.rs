@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use proto::{keys, Alert, CleaningPlan, Format, PlanRequest};
+use proto::{keys, Alert, CleaningPlan};
 use serde_json::Value;
 use tests::scene::{self, GROUP_SIZE};
 use tests::{client, free_port, root, Proc};
@@ -126,15 +126,9 @@ async fn the_readme_zenoh_cli_commands_read_every_live_key() {
         tests::get(&s, &keys::health("foodcourt", "fusion-hub"), None, Duration::from_secs(30)).await;
     let (group, stop) = (Arc::new(AtomicBool::new(true)), Arc::new(AtomicBool::new(false)));
     let player = tokio::spawn(scene::play(s.clone(), "foodcourt", group, stop.clone()));
-    // A cleaner pulls a plan, as cleaner-agent does; the operator then reads it back.
-    let req = PlanRequest { version: proto::VERSION, cleaner: "cleaner-1".into(), pos_map_m: Some([1.0, 1.0]) };
-    let _: CleaningPlan = tests::get(
-        &s,
-        &keys::plan("foodcourt", "cleaner-1"),
-        Some(proto::encode(&req, Format::Postcard)),
-        Duration::from_secs(20),
-    )
-    .await;
+    // A cleaner pulls a plan, as cleaner-agent does (live, with its token); the operator
+    // then reads it back.
+    let _ = tests::plan_as_live(&s, "foodcourt", "cleaner-1", [1.0, 1.0], Duration::from_secs(20)).await;
     // Another process on the health keys: a real cleaner agent, whose plan round trips
     // fill the same latency histogram the hub keeps for frames.
     let cleaner =
