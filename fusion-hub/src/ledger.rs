@@ -179,6 +179,26 @@ impl Ledger {
         who.into_iter().collect()
     }
 
+    /// Takes `cleaner`, live as a plan query found it, among the cleaners planned for;
+    /// false when it is not in the site and `MAX_OTHER_CLEANERS` others already are.
+    pub fn admit_live(&mut self, cleaner: &str) -> bool {
+        if self.site.contains_key(cleaner) || self.others.contains(cleaner) {
+            return true;
+        }
+        if self.others.len() >= MAX_OTHER_CLEANERS {
+            return false;
+        }
+        self.others.insert(cleaner.to_string());
+        true
+    }
+
+    /// The cleaners of `live` that are planned for (site.toml's and the others taken), sorted.
+    pub fn plannable(&self, live: &[String]) -> Vec<String> {
+        let who: BTreeSet<&String> =
+            live.iter().filter(|c| self.site.contains_key(*c) || self.others.contains(*c)).collect();
+        who.into_iter().cloned().collect()
+    }
+
     /// Whether `cleaner` gets a book: in the site, live, or holding a lease.
     pub fn knows(&self, cleaner: &str, holds_lease: bool) -> bool {
         holds_lease || self.site.contains_key(cleaner) || self.others.contains(cleaner)

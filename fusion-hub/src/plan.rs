@@ -192,13 +192,16 @@ impl Planner {
     /// The cheap first half of [`Planner::plan`], under the hub's lock: the plan itself
     /// when it is ready, or the planning to do, which may run without the lock (it reads
     /// only its own copy of the need). Then [`Planner::pulled`] under the lock again. A
-    /// cleaner that is not live gets [`Pull::NotLive`] and changes nothing but a count.
+    /// cleaner that is not live (or one over `ledger::MAX_OTHER_CLEANERS` not in the site)
+    /// gets [`Pull::NotLive`] and changes nothing but a count.
     pub fn pull(&mut self, state: &HubState, req: &PlanRequest, live: &[String]) -> Pull {
-        let who = self.set_live(live);
-        if !who.contains(&req.cleaner) {
+        // `live` is this query's look at the tokens: it may take the asker in, but only the
+        // liveliness subscriber's view ([`Planner::set_live`]) lets cleaners go.
+        if !live.contains(&req.cleaner) || !self.ledger.admit_live(&req.cleaner) {
             self.not_live += 1;
             return Pull::NotLive;
         }
+        let who = self.ledger.plannable(live);
         if let Some(p) = req.pos_map_m {
             self.ledger.place(&req.cleaner, p, &self.floor);
         }

@@ -449,3 +449,17 @@ fn the_last_cells_of_a_plan_switched_away_from_are_still_taken() {
     let owners = planner.owners();
     assert!(done.iter().all(|c| !owners.contains_key(&state.geom.index(c[0], c[1]))));
 }
+
+#[test]
+fn live_tokens_beyond_the_bound_get_no_place_in_the_split() {
+    let (_site, state, mut planner) = setup(1e9);
+    let mut live: Vec<String> = (0..100).map(|n| format!("ghost-{n:03}")).collect();
+    live.extend(["cleaner-1".to_string(), "cleaner-2".to_string()]);
+    let who = planner.set_live(&live);
+    assert_eq!(who.len(), 2 + crate::ledger::MAX_OTHER_CLEANERS);
+    assert!(who.contains(&"cleaner-1".to_string()) && who.contains(&"cleaner-2".to_string()));
+    assert_eq!(planner.ledger.counts.over_limit, 100 - crate::ledger::MAX_OTHER_CLEANERS as u64);
+    // One over the bound asks: nothing, and nothing is split.
+    assert!(matches!(planner.pull(&state, &req("ghost-099", [8.0, 5.0]), &live), Pull::NotLive));
+    assert!(planner.owners().is_empty() && planner.outbox.is_empty());
+}
