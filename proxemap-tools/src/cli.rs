@@ -96,7 +96,8 @@ pub async fn run(command: Command, site_dir: &Path, zenoh: node::ZenohArgs) -> a
             let session = zenoh.open(node::Role::Node).await?;
             if valid_hostile {
                 let args = proxemap_tools::hostile::HostileArgs { count, invented_ids, honest_hz, seed };
-                let r = proxemap_tools::hostile::valid_hostile(&session, &site, &args).await?;
+                let attacker = zenoh.open(node::Role::Node).await?;
+                let r = proxemap_tools::hostile::valid_hostile(&session, &attacker, &site, &args).await?;
                 println!("{}", serde_json::to_string_pretty(&r)?);
                 let v = r.violations();
                 anyhow::ensure!(v.is_empty(), "the hub broke its invariants: {v:?}");

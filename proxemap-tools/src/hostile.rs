@@ -60,8 +60,9 @@ pub struct HostileReport {
 
 impl HostileReport {
     /// The invariants: every honest frame kept, heatmap queries answered (within 2 s),
-    /// memory within 64 MB of before, the health reply of the same order of size (at
-    /// most twice), no invented cleaner with a plan.
+    /// memory within 64 MB of before, the health reply of the same order of size (under
+    /// ten times and 16 KB: its names come from the code, not from peers; it had grown
+    /// 200-fold with invented ids), no invented cleaner with a plan.
     pub fn violations(&self) -> Vec<String> {
         let mut v = Vec::new();
         for (id, sent, kept) in &self.honest {
@@ -78,7 +79,7 @@ impl HostileReport {
         if self.rss_after_mb - self.rss_before_mb > 64.0 {
             v.push(format!("hub memory grew from {:.0} MB to {:.0} MB", self.rss_before_mb, self.rss_after_mb));
         }
-        if self.health_bytes_after > 2 * self.health_bytes_before.max(1) {
+        if self.health_bytes_after > (10 * self.health_bytes_before).min(16 * 1024) {
             v.push(format!("health reply grew from {} to {} bytes", self.health_bytes_before, self.health_bytes_after));
         }
         if !self.invented_cleaners_with_plans.is_empty() {
@@ -294,9 +295,13 @@ fn heatmap_watch(
     })
 }
 
-/// Runs the hostile peers against the hub reached through `session` and reports.
+/// Runs the hostile peers against the hub and reports. `session` carries the honest
+/// cameras and the observer's queries; `attacker`, a session of its own as a hostile peer
+/// is, the invented frames, progress and query floods (one session for both would make
+/// the honest frames wait behind the flood in the sender's own queue).
 pub async fn valid_hostile(
     session: &zenoh::Session,
+    attacker: &zenoh::Session,
     site: &site::Site,
     a: &HostileArgs,
 ) -> anyhow::Result<HostileReport> {
@@ -307,14 +312,14 @@ pub async fn valid_hostile(
     let (q_sent, q_answered) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
     let start = Instant::now();
     let honest = honest_cameras(session, site, a.honest_hz, stop.clone());
-    let queries = query_flood(session, site_id, stop.clone(), q_sent.clone(), q_answered.clone());
-    let progress = progress_flood(session, site, a.seed, stop.clone());
+    let queries = query_flood(attacker, site_id, stop.clone(), q_sent.clone(), q_answered.clone());
+    let progress = progress_flood(attacker, site, a.seed, stop.clone());
     let watch = heatmap_watch(session, site_id, stop.clone());
     let mut rng = ChaCha8Rng::seed_from_u64(a.seed);
     for n in 0..a.count {
         let id = format!("x{}", n % a.invented_ids.max(1));
         let f = hostile_frame(&mut rng, site, id.clone());
-        session
+        attacker
             .put(keys::detections(site_id, SourceKind::Camera, &id), proto::encode(&f, Format::Postcard))
             .congestion_control(CongestionControl::Block)
             .await
