@@ -37,6 +37,8 @@ pub fn bin(name: &str) -> PathBuf {
 pub struct Proc {
     pub name: String,
     child: Child,
+    /// Where its stderr goes.
+    log: PathBuf,
 }
 
 impl Proc {
@@ -75,20 +77,37 @@ impl Proc {
             .stderr(err)
             .spawn()
             .unwrap_or_else(|e| panic!("starting {name}: {e}"));
-        Proc { name: name.to_string(), child }
+        Proc { name: name.to_string(), child, log }
     }
 
     /// Sends SIGTERM and waits for a clean exit; returns whether it exited with success.
+    ///
+    /// It waits up to 30 s: the hub writes its outputs at shutdown, and their planner
+    /// comparison (`report.json`'s `cleaning`) plans the whole floor, which a loaded
+    /// 2-core machine has been seen to take over 10 s for. On a failure it says why and
+    /// prints the end of the process's log.
     pub fn stop(mut self) -> bool {
         let pid = self.child.id().to_string();
         let _ = Command::new("kill").args(["-TERM", &pid]).status();
-        for _ in 0..100 {
-            if let Ok(Some(status)) = self.child.try_wait() {
-                return status.success();
+        for _ in 0..300 {
+            match self.child.try_wait() {
+                Ok(Some(status)) if status.success() => return true,
+                Ok(Some(status)) => {
+                    eprintln!("{} exited with {status} after SIGTERM; its log ends:\n{}", self.name, self.log_tail());
+                    return false;
+                }
+                _ => std::thread::sleep(Duration::from_millis(100)),
             }
-            std::thread::sleep(Duration::from_millis(100));
         }
+        eprintln!("{} did not exit within 30 s of SIGTERM; its log ends:\n{}", self.name, self.log_tail());
         false
+    }
+
+    /// The last 20 lines of this process's log.
+    fn log_tail(&self) -> String {
+        let text = std::fs::read_to_string(&self.log).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        lines[lines.len().saturating_sub(20)..].join("\n")
     }
 
     /// Kills the process with SIGKILL (no chance to clean up) and reaps it.
