@@ -344,14 +344,7 @@ impl McapOut {
         if self.channels.len() >= MAX_CHANNELS {
             return Ok(None);
         }
-        let schema_id = match schema {
-            Some(s) => self.schema(s)?,
-            None => 0,
-        };
-        let meta: BTreeMap<String, String> = meta.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
-        let id = self.w.add_channel(schema_id, topic, encoding, &meta)?;
-        self.channels.insert((topic.to_string(), encoding.to_string()), id);
-        Ok(Some(id))
+        self.own_channel(topic, encoding, schema, meta).map(Some)
     }
 
     /// The channel of one of the hub's own topics, opened before the table can fill.
