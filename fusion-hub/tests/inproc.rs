@@ -149,11 +149,14 @@ async fn windows_stats_and_rejects_through_the_wire() {
     put(&s, &key, &frame("cam-1", 3, 12.5, vec![person(2, 11.0, 5.0)])).await; // stale seq
     put(&s, &key, &frame("cam-2", 9, 12.5, vec![person(2, 11.0, 5.0)])).await; // names another source
     put(&s, &key, &frame("cam-1", 4, 12.5, vec![person(2, 40.0, 5.0)])).await; // off the map
+    let cam2 = keys::detections("foodcourt", SourceKind::Camera, "cam-2");
+    put(&s, &cam2, &frame("cam-2", 1, 1.0, vec![person(2, 11.0, 5.0)])).await; // 11 s behind the clock
+    // site.toml names cam-1 and cam-2 and does not take sources it does not name.
     let cam3 = keys::detections("foodcourt", SourceKind::Camera, "cam-3");
-    put(&s, &cam3, &frame("cam-3", 1, 1.0, vec![person(2, 11.0, 5.0)])).await; // 11 s behind the clock
+    put(&s, &cam3, &frame("cam-3", 1, 12.5, vec![person(2, 11.0, 5.0)])).await;
     put(&s, &key, &frame("cam-1", 4, 11.0, vec![person(2, 11.0, 5.0)])).await; // stamp runs backwards
     s.put(&key, vec![1u8, 2, 3]).encoding(Encoding::from(Format::POSTCARD_MIME)).await.expect("put");
-    let h = wait_frames(&s, 9).await;
+    let h = wait_frames(&s, 10).await;
     let want: Vec<(&str, u64)> = vec![
         ("late_stamp", 1),
         ("malformed_postcard", 1),
@@ -161,6 +164,7 @@ async fn windows_stats_and_rejects_through_the_wire() {
         ("source_mismatch", 1),
         ("stale_seq", 1),
         ("stamp_regress", 1),
+        ("unknown_source", 1),
     ];
     let got: Vec<(&str, u64)> = h.rejected.iter().map(|(k, v)| (k.as_str(), *v)).collect();
     assert_eq!(got, want);
@@ -172,7 +176,7 @@ async fn windows_stats_and_rejects_through_the_wire() {
     for (n, t) in [13.0, 13.5, 14.0, 14.5, 15.0].into_iter().enumerate() {
         put(&s, &key, &frame("cam-1", 4 + n as u64, t, vec![person(2, 13.05, 5.05)])).await;
     }
-    wait_frames(&s, 14).await;
+    wait_frames(&s, 15).await;
     let all3: Heatmap = get(&s, &keys::heatmap("foodcourt", "all")).await;
     let second = at(&all3, 12.05, 5.05) - at(&all2, 12.05, 5.05);
     // Settling in over a metre takes two such steps, not one per frame (five would be ~4.5).
