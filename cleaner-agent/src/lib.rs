@@ -45,6 +45,9 @@ pub struct Config {
 /// Offers waiting for the executor's next cell boundary.
 const OFFERS: usize = 16;
 
+/// How long the shutdown waits for the outbox to drain (the rest stays in the state file).
+const OUTBOX_DRAIN: Duration = Duration::from_secs(1);
+
 pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
     let site = Site::load(&config.site_dir)?;
     let (site_id, id) = (site.id(), config.id.as_str());
@@ -62,10 +65,14 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         _ = shutdown => {}
         _ = executor.run(offered, idle) => {}
     }
-    // Give the outbox a moment to drain; what is left is in the state file.
-    executor.outbox().drain(Duration::from_secs(1)).await;
+    // Give the outbox a moment to drain; what is left is in the state file. Not a phase
+    // that can overrun: a hub that is away is no fault of the shutdown.
+    let down = node::Shutdown::begin(node::NODE_SHUTDOWN);
+    down.enter("outbox", OUTBOX_DRAIN);
+    executor.outbox().drain(OUTBOX_DRAIN).await;
     tasks.iter().for_each(|t| t.abort());
+    down.enter("state", Duration::ZERO);
     executor.save();
-    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok(())
+    down.close_session(&session, node::SESSION_CLOSE).await?;
+    down.finish()
 }

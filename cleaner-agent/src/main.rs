@@ -44,8 +44,11 @@ enum Command {
     },
 }
 
-#[tokio::main]
-async fn main() -> anyhow::Result<()> {
+fn main() -> anyhow::Result<()> {
+    node::run_main(main_async())
+}
+
+async fn main_async() -> anyhow::Result<()> {
     node::init_tracing();
     let a = Args::parse();
     if let Some(Command::Table1 { seeds, minutes, json }) = a.command {

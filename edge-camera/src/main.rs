@@ -151,8 +151,11 @@ fn pose(s: &str) -> anyhow::Result<PoseConfig> {
     PoseConfig::parse(s).map_err(|e| anyhow::anyhow!("--pose: {e}"))
 }
 
-#[tokio::main]
-async fn main() -> anyhow::Result<()> {
+fn main() -> anyhow::Result<()> {
+    node::run_main(main_async())
+}
+
+async fn main_async() -> anyhow::Result<()> {
     node::init_tracing();
     let a = Args::parse();
     match a.cmd {

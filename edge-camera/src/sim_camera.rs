@@ -31,8 +31,9 @@ pub(crate) async fn run(
         _ = shutdown => {}
         _ = camera.run(&mut out, &health) => {}
     }
-    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok(())
+    let down = node::Shutdown::begin(node::NODE_SHUTDOWN);
+    down.close_session(&session, node::SESSION_CLOSE).await?;
+    down.finish()
 }
 
 /// The simulated world, the virtual camera looking at it, and the pipeline, stepped frame

@@ -54,7 +54,8 @@ pub(crate) async fn run(
     };
     // The pose thread ends at its next frame; wait for it so no inference runs while the
     // process tears ONNX Runtime down, nor once the frame budget is spent.
-    pose.stop().await;
+    let down = node::Shutdown::begin(node::NODE_SHUTDOWN);
+    pose.stop(&down).await;
     let result = match ended {
         Some(Ok(())) if out.spent() => {
             tokio::select! {
@@ -66,7 +67,8 @@ pub(crate) async fn run(
         Some(r) => r,
         None => Ok(()),
     };
-    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
+    down.close_session(&session, node::SESSION_CLOSE).await?;
+    down.finish()?;
     result
 }
 

@@ -21,6 +21,7 @@ pub mod record;
 pub mod render;
 pub mod replay;
 mod serve;
+mod shutdown;
 pub mod snapshot;
 pub mod state;
 pub mod stats;
@@ -67,4 +68,8 @@ pub struct ResilienceArgs {
     pub snapshot_every_ms: u64,
     #[command(flatten)]
     pub intake: intake::IntakeArgs,
+    /// The longest the shutdown may take, seconds (1-3600; default 90): a phase that
+    /// overruns its share is abandoned and the hub exits non-zero naming it.
+    #[arg(long, value_parser = shutdown::parse_seconds)]
+    pub shutdown_s: Option<f64>,
 }

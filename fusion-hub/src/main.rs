@@ -51,8 +51,11 @@ enum Command {
     Replay { file: PathBuf },
 }
 
-#[tokio::main]
-async fn main() -> anyhow::Result<()> {
+fn main() -> anyhow::Result<()> {
+    node::run_main(main_async())
+}
+
+async fn main_async() -> anyhow::Result<()> {
     node::init_tracing();
     progress_bar::enable();
     let a = Args::parse();

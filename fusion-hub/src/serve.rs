@@ -17,6 +17,7 @@ use crate::clock::HubClock;
 use crate::intake::{self, Lanes};
 use crate::plan::Planner;
 use crate::record::{Event, Recorder};
+use crate::shutdown::Stopping;
 use crate::snapshot;
 use crate::state::{Family, HubState};
 use crate::{ClockMode, Config};
@@ -305,31 +306,10 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     };
 
     shutdown.await;
-    ticker.abort();
-    revisions.abort();
-    drain.abort();
-    if let Some(task) = snapshots {
-        task.abort();
-        if let Some(path) = &config.resilience.snapshot {
-            write_snapshot(path, &hub, &health).await;
-        }
-    }
-    {
-        // The outputs and the end of the recording are taken under one lock, so a replay
-        // of the file ends in exactly the state the outputs show.
-        let h = lock(&hub);
-        if let Some(out) = &config.out {
-            write_outputs(out, &site, &h, &health).with_context(|| format!("writing outputs to {}", out.display()))?;
-        }
-        h.rec.maps(&h.state);
-        h.rec.close();
-    }
-    if let Some(path) = &config.record {
-        let n = rec.finish().with_context(|| format!("recording to {}", path.display()))?;
-        tracing::info!(file = %path.display(), messages = n, "Recording finished");
-    }
-    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok(())
+    let tasks = [ticker, revisions, drain].into_iter().chain(snapshots).collect();
+    let (out, record, snapshot, deadline_s) =
+        (config.out, config.record, config.resilience.snapshot, config.resilience.shutdown_s);
+    crate::shutdown::stop(Stopping { site, hub, health, rec, session, tasks, snapshot, out, record, deadline_s }).await
 }
 
 /// Restores `state` from the snapshot at `path`. Anything wrong with the file is logged
@@ -361,7 +341,7 @@ fn restore_snapshot(path: &std::path::Path, state: &mut HubState, health: &Healt
 }
 
 /// Writes one snapshot of the state (cloned under the lock, written off it).
-async fn write_snapshot(path: &std::path::Path, hub: &Shared, health: &Arc<Health>) {
+pub(crate) async fn write_snapshot(path: &std::path::Path, hub: &Shared, health: &Arc<Health>) {
     let persisted = lock(hub).state.persisted();
     let path_w = path.to_path_buf();
     match tokio::task::spawn_blocking(move || snapshot::write(&path_w, &persisted)).await {
@@ -432,7 +412,7 @@ fn intersects(query: &Query, key: &str) -> bool {
     KeyExpr::try_from(key).map(|k| query.key_expr().intersects(&k)).unwrap_or(false)
 }
 
-fn write_outputs(out: &std::path::Path, site: &Site, hub: &Hub, health: &Health) -> anyhow::Result<()> {
+pub(crate) fn write_outputs(out: &std::path::Path, site: &Site, hub: &Hub, health: &Health) -> anyhow::Result<()> {
     std::fs::create_dir_all(out)?;
     let map = hub.state.heatmap("all").context("no `all` window")?;
     let png = |cells: &[f32]| crate::render::render_png(&site.map, &site.grid, cells, Default::default());

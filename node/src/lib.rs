@@ -1,10 +1,12 @@
 //! What every Proxemap process shares: the Zenoh flags and session, health counters and
-//! their queryable, the codec glue between `proto` and Zenoh samples, time and shutdown.
+//! their queryable, the codec glue between `proto` and Zenoh samples, time, and bounded
+//! shutdown.
 
 mod args;
 mod health;
 mod metrics;
 mod replay;
+mod shutdown;
 mod time;
 mod wire;
 
@@ -12,6 +14,7 @@ pub use args::{Role, SimArgs, ZenohArgs};
 pub use health::{rss_kb, serve_health, Health, FRAMES_ACCEPTED_PREFIX, LATENCY_BUCKETS_MS};
 pub use metrics::prometheus_text;
 pub use replay::{replay_publisher, ReplayArgs, HEARTBEAT};
+pub use shutdown::{run_main, Shutdown, EXIT_SHUTDOWN_OVERRAN, NODE_SHUTDOWN, SESSION_CLOSE, TEARDOWN};
 pub use time::{now_ns, seq_base, shutdown_signal, Clock, SimClock, WallClock};
 pub use wire::{decode_bytes, format_of, publish, publisher, query_format, reply};
 

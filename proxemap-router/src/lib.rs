@@ -14,8 +14,9 @@ pub async fn run(zenoh: ZenohArgs, shutdown: impl Future<Output = ()>) -> anyhow
     tracing::info!(zid = %session.zid(), ?locators, "Router up");
     shutdown.await;
     tracing::info!("Router stopping");
-    session.close().await.map_err(|e| anyhow::anyhow!("closing the router: {e}"))?;
-    Ok(())
+    let down = node::Shutdown::begin(node::NODE_SHUTDOWN);
+    down.close_session(&session, node::SESSION_CLOSE).await.map_err(|e| e.context("closing the router"))?;
+    down.finish()
 }
 
 /// The configuration `zenoh` describes, in router mode whatever the file says.

@@ -9,8 +9,11 @@ struct Args {
     zenoh: node::ZenohArgs,
 }
 
-#[tokio::main]
-async fn main() -> anyhow::Result<()> {
+fn main() -> anyhow::Result<()> {
+    node::run_main(main_async())
+}
+
+async fn main_async() -> anyhow::Result<()> {
     node::init_tracing();
     let a = Args::parse();
     proxemap_router::run(a.zenoh, node::shutdown_signal()).await

@@ -95,8 +95,9 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         _ = shutdown => {}
         r = work => r?,
     }
-    session.close().await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok(())
+    let down = node::Shutdown::begin(node::NODE_SHUTDOWN);
+    down.close_session(&session, node::SESSION_CLOSE).await?;
+    down.finish()
 }
 
 /// The simulated robot driven in (simulated) real time.

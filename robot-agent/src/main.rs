@@ -100,8 +100,11 @@ struct SimRun {
     scenario: String,
 }
 
-#[tokio::main]
-async fn main() -> anyhow::Result<()> {
+fn main() -> anyhow::Result<()> {
+    node::run_main(main_async())
+}
+
+async fn main_async() -> anyhow::Result<()> {
     node::init_tracing();
     let a = Args::parse();
     match a.cmd {

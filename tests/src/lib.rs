@@ -37,8 +37,8 @@ pub fn bin(name: &str) -> PathBuf {
 pub struct Proc {
     pub name: String,
     child: Child,
-    /// Where its stderr goes.
-    log: PathBuf,
+    /// Where its stderr (its log) goes.
+    pub log: PathBuf,
 }
 
 impl Proc {
@@ -81,33 +81,37 @@ impl Proc {
     }
 
     /// Sends SIGTERM and waits for a clean exit; returns whether it exited with success.
-    ///
-    /// It waits up to 30 s: the hub writes its outputs at shutdown, and their planner
-    /// comparison (`report.json`'s `cleaning`) plans the whole floor, which a loaded
-    /// 2-core machine has been seen to take over 10 s for. On a failure it says why and
-    /// prints the end of the process's log.
+    /// When it did not, prints why (shown with the failing test): its exit status or the
+    /// wait that ran out, the shutdown phase its log was in last, and the log's tail.
     pub fn stop(mut self) -> bool {
-        let pid = self.child.id().to_string();
-        let _ = Command::new("kill").args(["-TERM", &pid]).status();
-        for _ in 0..300 {
-            match self.child.try_wait() {
-                Ok(Some(status)) if status.success() => return true,
-                Ok(Some(status)) => {
-                    eprintln!("{} exited with {status} after SIGTERM; its log ends:\n{}", self.name, self.log_tail());
-                    return false;
-                }
-                _ => std::thread::sleep(Duration::from_millis(100)),
+        match self.try_stop() {
+            Ok(()) => true,
+            Err(why) => {
+                eprintln!("{why}");
+                false
             }
         }
-        eprintln!("{} did not exit within 30 s of SIGTERM; its log ends:\n{}", self.name, self.log_tail());
-        false
     }
 
-    /// The last 20 lines of this process's log.
-    fn log_tail(&self) -> String {
-        let text = std::fs::read_to_string(&self.log).unwrap_or_default();
-        let lines: Vec<&str> = text.lines().collect();
-        lines[lines.len().saturating_sub(20)..].join("\n")
+    /// Sends SIGTERM and waits up to `STOP_WAIT` for the process to exit with success;
+    /// the error says why it did not (see `stop`).
+    pub fn try_stop(&mut self) -> Result<(), String> {
+        let pid = self.child.id().to_string();
+        let _ = Command::new("kill").args(["-TERM", &pid]).status();
+        let until = std::time::Instant::now() + STOP_WAIT;
+        let outcome = loop {
+            match self.child.try_wait() {
+                Ok(Some(status)) if status.success() => return Ok(()),
+                Ok(Some(status)) => break format!("exited with {status}"),
+                Ok(None) if std::time::Instant::now() >= until => {
+                    break format!("still running {STOP_WAIT:?} after SIGTERM")
+                }
+                Ok(None) => std::thread::sleep(Duration::from_millis(100)),
+                Err(error) => break format!("cannot be waited for: {error}"),
+            }
+        };
+        let log = std::fs::read_to_string(&self.log).unwrap_or_default();
+        Err(stop_report(&self.name, &outcome, &self.log, &log))
     }
 
     /// Kills the process with SIGKILL (no chance to clean up) and reaps it.
@@ -141,6 +145,57 @@ impl Drop for Proc {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+/// How long `Proc::stop` waits after SIGTERM: longer than any process's own shutdown
+/// deadline (`node::NODE_SHUTDOWN`, the hub's `--shutdown-s`, 90 s by default), so a
+/// stuck process says itself which phase held it.
+pub const STOP_WAIT: Duration = Duration::from_secs(120);
+
+/// What `Proc::stop` says about a process that did not exit cleanly: `outcome`, where
+/// its shutdown got to by its log (`log`, read from `path`: the last phase it began,
+/// the phases that overran, whether it finished) and the log's tail.
+pub fn stop_report(name: &str, outcome: &str, path: &Path, log: &str) -> String {
+    const TAIL: usize = 40;
+    let plain = strip_ansi(log);
+    let lines: Vec<&str> = plain.lines().collect();
+    let phase_of = |l: &str| {
+        let (_, rest) = l.split_once("phase=")?;
+        Some(rest.split_whitespace().next().unwrap_or_default().trim_matches('"').to_string())
+    };
+    let began = lines.iter().any(|l| l.contains("Shutting down"));
+    let last = lines.iter().rev().find(|l| l.contains("Shutdown phase")).and_then(|l| phase_of(l));
+    let last = match (began, last) {
+        (false, _) => "none (it had not begun to shut down)".to_string(),
+        (true, None) => "begin".to_string(),
+        (true, Some(p)) => p,
+    };
+    let overran: Vec<String> = lines.iter().filter(|l| l.contains("overran")).filter_map(|l| phase_of(l)).collect();
+    let finished = if lines.iter().any(|l| l.contains("Shutdown done")) { "yes" } else { "no" };
+    let tail = lines[lines.len().saturating_sub(TAIL)..].join("\n");
+    format!(
+        "{name} did not exit cleanly: {outcome}; last shutdown phase: {last}; phases that overran: {overran:?}; \
+         shutdown finished: {finished}\n--- last {TAIL} lines of {} ---\n{tail}\n---",
+        path.display()
+    )
+}
+
+/// `text` without terminal colour codes (`ESC [ ... m`).
+fn strip_ansi(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut chars = text.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for d in chars.by_ref() {
+                if d.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
 }
 
 /// A loopback TCP port that was free a moment ago, below Linux's ephemeral range (32768 and

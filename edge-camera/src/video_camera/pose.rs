@@ -171,6 +171,9 @@ pub(super) struct PoseThread {
     skipped: Arc<AtomicU64>,
 }
 
+/// How long the camera's shutdown waits for its pose thread to finish a frame.
+const POSE_THREAD_STOP: std::time::Duration = std::time::Duration::from_secs(5);
+
 impl PoseThread {
     /// Starts `work` on `frames`, sending its results to `tx`.
     pub fn spawn(work: PoseWork, frames: FrameSource, tx: Sender<Result<PoseFrame, String>>) -> PoseThread {
@@ -184,10 +187,11 @@ impl PoseThread {
         self.skipped.clone()
     }
 
-    /// Stops the thread at its next frame and waits for it.
-    pub async fn stop(self) {
+    /// Stops the thread at its next frame and waits for it, as `down`'s phase
+    /// `pose-thread` (a video read that never returns is not waited for).
+    pub async fn stop(self, down: &node::Shutdown) {
         self.stop.store(true, Ordering::Relaxed);
         let thread = self.thread;
-        let _ = tokio::task::spawn_blocking(move || thread.join()).await;
+        down.blocking("pose-thread", POSE_THREAD_STOP, move || thread.join()).await;
     }
 }
