@@ -94,7 +94,10 @@ pub(crate) async fn answer_plan(
         (Some(payload), Some(enc)) if !payload.is_empty() => match node::decode_bytes(payload, enc, limits) {
             Ok(r) => r,
             Err(error) => {
-                tracing::warn!(%cleaner, %error, "Rejected plan request");
+                static THROTTLE: node::Throttle = node::Throttle::new();
+                if let Some(held_back) = THROTTLE.allow() {
+                    tracing::warn!(%cleaner, %error, held_back, "Rejected plan request");
+                }
                 health.reject(error.reason());
                 return None;
             }
@@ -108,7 +111,10 @@ pub(crate) async fn answer_plan(
     let live = live_now(session, site_id).await;
     let Some((plan, revised)) = make_plan(hub, &req, &live, site_id).await else {
         health.reject("plan_not_live");
-        tracing::warn!(%cleaner, live = live.len(), "Plan asked for a cleaner without a liveliness token");
+        static THROTTLE: node::Throttle = node::Throttle::new();
+        if let Some(held_back) = THROTTLE.allow() {
+            tracing::warn!(%cleaner, live = live.len(), held_back, "Plan asked for a cleaner without a liveliness token");
+        }
         if let Err(error) = query.reply_err(format!("{cleaner} has no liveliness token: no plan")).await {
             tracing::debug!(%error, "Reply not sent");
         }
@@ -220,14 +226,18 @@ pub(crate) async fn spawn_revisions(
     site_id: String,
     health: Arc<Health>,
 ) -> anyhow::Result<tokio::task::JoinHandle<()>> {
+    // Deep, and shed rather than block Zenoh's reading of the link (`node::shed`).
+    let (on_token, mut tokens) = node::shedding(8192, health.clone(), "liveliness_shed");
     let sub = session
         .liveliness()
         .declare_subscriber(keys::cleaners_alive(&site_id))
         .history(true)
+        .callback(on_token)
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let session = session.clone();
     Ok(tokio::spawn(async move {
+        let _sub = sub;
         let mut live: BTreeSet<String> = BTreeSet::new();
         let mut tick = tokio::time::interval(Duration::from_secs(1));
         // The first tick is at once: give the liveliness history a second to come, or a
@@ -235,8 +245,8 @@ pub(crate) async fn spawn_revisions(
         tick.tick().await;
         loop {
             tokio::select! {
-                sample = sub.recv_async() => {
-                    let Ok(sample) = sample else { break };
+                sample = tokens.recv() => {
+                    let Some(sample) = sample else { break };
                     let Some(id) = keys::parse_cleaner_alive(&site_id, sample.key_expr().as_str()) else { continue };
                     match sample.kind() {
                         SampleKind::Put => live.insert(id),

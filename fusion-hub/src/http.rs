@@ -243,16 +243,17 @@ const MAX_SHOWN: usize = 256;
 /// Subscribes to robot poses, cleaner progress and alerts; each updates the board.
 async fn watch_published(session: &zenoh::Session, app: &Arc<App>) -> anyhow::Result<()> {
     let limits = Limits::default();
+    // Shedding (counted as `dashboard_shed`), never holding up Zenoh's reading of the
+    // link: the board shows the newest of each anyway.
     let sub = |key: String| {
-        let session = session.clone();
-        async move {
-            session.declare_subscriber(key.clone()).await.map_err(|e| anyhow::anyhow!("subscribing to {key}: {e}"))
-        }
+        let (session, health) = (session.clone(), app.health.clone());
+        async move { node::subscriber(&session, &key, 1024, health, "dashboard_shed").await }
     };
-    let poses = sub(keys::robot_pose_any(&app.site_id)).await?;
+    let (poses_sub, mut poses) = sub(keys::robot_pose_any(&app.site_id)).await?;
     let a = app.clone();
     tokio::spawn(async move {
-        while let Ok(s) = poses.recv_async().await {
+        let _sub = poses_sub;
+        while let Some(s) = poses.recv().await {
             match node::decode_bytes::<RobotPose>(s.payload(), s.encoding(), &limits) {
                 Ok(p) if s.key_expr().as_str() == keys::robot_pose(&a.site_id, &p.robot) => {
                     let mut b = a.board();
@@ -270,10 +271,11 @@ async fn watch_published(session: &zenoh::Session, app: &Arc<App>) -> anyhow::Re
             }
         }
     });
-    let progress = sub(keys::progress_any(&app.site_id)).await?;
+    let (progress_sub, mut progress) = sub(keys::progress_any(&app.site_id)).await?;
     let a = app.clone();
     tokio::spawn(async move {
-        while let Ok(s) = progress.recv_async().await {
+        let _sub = progress_sub;
+        while let Some(s) = progress.recv().await {
             match node::decode_bytes::<Progress>(s.payload(), s.encoding(), &limits) {
                 Ok(p) if s.key_expr().as_str() == keys::progress(&a.site_id, &p.cleaner) => {
                     let mut b = a.board();
@@ -295,10 +297,11 @@ async fn watch_published(session: &zenoh::Session, app: &Arc<App>) -> anyhow::Re
             }
         }
     });
-    let alerts = sub(keys::alerts(&app.site_id)).await?;
+    let (alerts_sub, mut alerts) = sub(keys::alerts(&app.site_id)).await?;
     let a = app.clone();
     tokio::spawn(async move {
-        while let Ok(s) = alerts.recv_async().await {
+        let _sub = alerts_sub;
+        while let Some(s) = alerts.recv().await {
             match node::decode_bytes::<Alert>(s.payload(), s.encoding(), &limits) {
                 Ok(alert) => {
                     let mut b = a.board();

@@ -201,9 +201,27 @@ impl Lanes {
     }
 }
 
-/// Declares the detections subscriber: heartbeat recovery of gaps, misses counted, and
-/// with `history` also every source's replay buffer at start (and of sources that appear
-/// later).
+/// The detection subscribers: keep them, dropping them undeclares them.
+pub struct Subscriptions {
+    _sources: Vec<zenoh_ext::AdvancedSubscriber<()>>,
+    _others: zenoh::pubsub::Subscriber<()>,
+}
+
+/// Declares the detection subscribers: one `AdvancedSubscriber` per source of the site
+/// file (heartbeat recovery of gaps, misses counted, and with `history` also the source's
+/// replay buffer at start), and one plain subscriber for every other key.
+///
+/// One per source, not one for all: an `AdvancedSubscriber` orders what it delivers per
+/// sender, and silently drops a sample not newer than the last it delivered from the same
+/// sender, by Zenoh timestamp for publishers without sequence numbers (its timestamp id:
+/// a session, or the router that stamped it) and by sequence number for the rest (its
+/// entity id). Over every key at once, two sources sharing a session, or frames that one
+/// router stamped and that came in on different links, drop each other's frames; and a
+/// peer on a key of its own could send one sample carrying a camera's timestamp id (or
+/// entity id) far in the future and have every later frame of that camera dropped
+/// unseen. On a source's own key, which the router's ACL keeps for that source, neither
+/// can happen. Keys not in the site file get no recovery: they are refused, or (with
+/// `accept_unknown_sources`) taken as they come.
 ///
 /// History needs the hub to know where a source's old frames go in time: on the source
 /// clock their stamps say so; on the wall clock only a restored snapshot (which holds
@@ -215,26 +233,44 @@ pub async fn subscribe(
     lanes: Arc<Lanes>,
     health: Arc<Health>,
     history: bool,
-) -> anyhow::Result<zenoh_ext::AdvancedSubscriber<()>> {
+) -> anyhow::Result<Subscriptions> {
+    let mut sources = Vec::with_capacity(lanes.known.len());
+    for source in &lanes.known {
+        let key = keys::detections(site_id, source.kind, &source.id);
+        let builder = session.declare_subscriber(&key).advanced();
+        let builder =
+            if history { builder.history(HistoryConfig::default().detect_late_publishers()) } else { builder };
+        let l = lanes.clone();
+        let sub = builder
+            .recovery(RecoveryConfig::default().heartbeat())
+            .query_timeout(Duration::from_secs(10))
+            .subscriber_detection()
+            .callback(move |s| l.offer(s))
+            .await
+            .map_err(|e| anyhow::anyhow!("declaring advanced subscriber {key}: {e}"))?;
+        let health = health.clone();
+        sub.sample_miss_listener()
+            .callback(move |miss| {
+                tracing::warn!(source = ?miss.source(), missed = miss.nb(), "Frames lost for good (not in the replay buffer)");
+                health.add("frames_missed", u64::from(miss.nb()));
+            })
+            .background()
+            .await
+            .map_err(|e| anyhow::anyhow!("declaring the miss listener: {e}"))?;
+        sources.push(sub);
+    }
     let key = keys::detections_any(site_id);
-    let builder = session.declare_subscriber(&key).advanced();
-    let builder = if history { builder.history(HistoryConfig::default().detect_late_publishers()) } else { builder };
-    let sub = builder
-        .recovery(RecoveryConfig::default().heartbeat())
-        .query_timeout(Duration::from_secs(10))
-        .subscriber_detection()
-        .callback(move |s| lanes.offer(s))
-        .await
-        .map_err(|e| anyhow::anyhow!("declaring advanced subscriber {key}: {e}"))?;
-    sub.sample_miss_listener()
-        .callback(move |miss| {
-            tracing::warn!(source = ?miss.source(), missed = miss.nb(), "Frames lost for good (not in the replay buffer)");
-            health.add("frames_missed", u64::from(miss.nb()));
+    let others = session
+        .declare_subscriber(&key)
+        .callback(move |s| {
+            // A site source's frames come through its own subscriber above.
+            if lanes.lane_of(s.key_expr().as_str()) == OTHER {
+                lanes.offer(s)
+            }
         })
-        .background()
         .await
-        .map_err(|e| anyhow::anyhow!("declaring the miss listener: {e}"))?;
-    Ok(sub)
+        .map_err(|e| anyhow::anyhow!("declaring subscriber {key}: {e}"))?;
+    Ok(Subscriptions { _sources: sources, _others: others })
 }
 
 #[cfg(test)]

@@ -539,14 +539,20 @@ pub fn clock_name(c: ClockMode) -> &'static str {
 
 /// Records the bus traffic the hub itself does not consume: every robot pose, and the
 /// alerts other processes raise (robots' alarms; the hub's own come from its outbox).
-pub async fn record_bus(session: &zenoh::Session, site_id: &str, rec: Arc<Recorder>) -> anyhow::Result<()> {
-    let poses = session
-        .declare_subscriber(proto::keys::robot_pose_any(site_id))
-        .await
-        .map_err(|e| anyhow::anyhow!("subscribing to robot poses: {e}"))?;
+/// Both shed what does not fit (`record_shed`) rather than hold up Zenoh's reading of the
+/// link: a pose flood may thin the recording of poses, never the hub's inputs.
+pub async fn record_bus(
+    session: &zenoh::Session,
+    site_id: &str,
+    rec: Arc<Recorder>,
+    health: Arc<node::Health>,
+) -> anyhow::Result<()> {
+    let (poses_sub, mut poses) =
+        node::subscriber(session, &proto::keys::robot_pose_any(site_id), 4096, health.clone(), "record_shed").await?;
     let r = rec.clone();
     tokio::spawn(async move {
-        while let Ok(sample) = poses.recv_async().await {
+        let _sub = poses_sub;
+        while let Some(sample) = poses.recv().await {
             r.send(Event::RobotPose {
                 key: sample.key_expr().as_str().to_string(),
                 format: node::format_of(sample.encoding()),
@@ -556,13 +562,12 @@ pub async fn record_bus(session: &zenoh::Session, site_id: &str, rec: Arc<Record
             r.deliver();
         }
     });
-    let alerts = session
-        .declare_subscriber(proto::keys::alerts(site_id))
-        .await
-        .map_err(|e| anyhow::anyhow!("subscribing to alerts: {e}"))?;
+    let (alerts_sub, mut alerts) =
+        node::subscriber(session, &proto::keys::alerts(site_id), 4096, health, "record_shed").await?;
     tokio::spawn(async move {
+        let _sub = alerts_sub;
         let limits = Limits::default();
-        while let Ok(sample) = alerts.recv_async().await {
+        while let Some(sample) = alerts.recv().await {
             let format = node::format_of(sample.encoding());
             match proto::decode_with::<Alert>(&sample.payload().to_bytes(), format, &limits) {
                 Ok(alert) if alert.raised_by != proto::keys::HUB_PROCESS => {

@@ -101,7 +101,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         h.state.tick(now_ns);
     }
     if rec.is_on() {
-        crate::record::record_bus(&session, &site_id, rec.clone()).await?;
+        crate::record::record_bus(&session, &site_id, rec.clone(), health.clone()).await?;
     }
 
     // Detections: replay-buffer recovery, per-source lanes (`intake.rs`).
@@ -168,7 +168,10 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
                 match outcome {
                     Ok(()) => health.add("progress_in", 1),
                     Err((error, reason)) => {
-                        tracing::warn!(%key, %error, "Rejected progress");
+                        static THROTTLE: node::Throttle = node::Throttle::new();
+                        if let Some(held_back) = THROTTLE.allow() {
+                            tracing::warn!(%key, %error, held_back, "Rejected progress");
+                        }
                         health.reject(reason);
                     }
                 }
@@ -181,7 +184,11 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
             Family::Heat => keys::heatmap(&site_id, "*"),
             Family::Risk => keys::risk(&site_id, "*"),
         };
-        let q = declare(&session, &every).await?;
+        let shed = match family {
+            Family::Heat => "queries_shed.heatmap",
+            Family::Risk => "queries_shed.risk",
+        };
+        let q = declare(&session, &every, &health, shed).await?;
         spawn_queries(q, {
             let (hub, site) = (hub.clone(), site.clone());
             move |query: Query| {
@@ -191,7 +198,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         });
     }
 
-    let stats_q = declare(&session, &keys::stats(&site_id, "*")).await?;
+    let stats_q = declare(&session, &keys::stats(&site_id, "*"), &health, "queries_shed.stats").await?;
     spawn_queries(stats_q, {
         let (hub, site_id) = (hub.clone(), site_id.clone());
         move |query: Query| {
@@ -208,7 +215,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         }
     });
 
-    let tracks_q = declare(&session, &keys::tracks(&site_id)).await?;
+    let tracks_q = declare(&session, &keys::tracks(&site_id), &health, "queries_shed.tracks").await?;
     spawn_queries(tracks_q, {
         let (hub, site_id) = (hub.clone(), site_id.clone());
         move |query: Query| {
@@ -221,7 +228,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     });
 
     let views = crate::views::serve(&session, &site_id, health.clone()).await?;
-    let plan_q = declare(&session, &keys::plan(&site_id, "*")).await?;
+    let plan_q = declare(&session, &keys::plan(&site_id, "*"), &health, "queries_shed.plan").await?;
     spawn_queries(plan_q, {
         let (hub, site, health, session, views) =
             (hub.clone(), site.clone(), health.clone(), session.clone(), views.clone());
@@ -357,26 +364,34 @@ pub(crate) async fn write_snapshot(path: &std::path::Path, hub: &Shared, health:
     }
 }
 
+/// A queryable that sheds (`node::queryable`): a flood of one family's queries is
+/// answered empty past its queue, counted as `queries_shed.<family>`, and never holds up
+/// Zenoh's reading of the link (health, frames) behind it.
 async fn declare(
     session: &zenoh::Session,
     key: &str,
-) -> anyhow::Result<zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>> {
-    session.declare_queryable(key).await.map_err(|e| anyhow::anyhow!("declaring queryable {key}: {e}"))
+    health: &Arc<Health>,
+    shed: &'static str,
+) -> anyhow::Result<Queries> {
+    node::queryable(session, key, health.clone(), shed).await
 }
+
+type Queries = (zenoh::query::Queryable<()>, tokio::sync::mpsc::Receiver<Query>);
 
 /// Queries of one key family answered at once; the rest wait in the queryable's queue,
 /// so a flood of queries costs a bounded amount of work and memory.
 const QUERIES_IN_FLIGHT: usize = 4;
 
 /// Serves each query of `q` with `f`, at most `QUERIES_IN_FLIGHT` at a time.
-fn spawn_queries<F, Fut>(q: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>, f: F)
+fn spawn_queries<F, Fut>((queryable, mut queries): Queries, f: F)
 where
     F: Fn(Query) -> Fut + Send + 'static,
     Fut: Future<Output = ()> + Send + 'static,
 {
     let permits = Arc::new(tokio::sync::Semaphore::new(QUERIES_IN_FLIGHT));
     tokio::spawn(async move {
-        while let Ok(query) = q.recv_async().await {
+        let _queryable = queryable;
+        while let Some(query) = queries.recv().await {
             let Ok(permit) = permits.clone().acquire_owned().await else { return };
             let work = f(query);
             tokio::spawn(async move {

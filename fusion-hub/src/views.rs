@@ -110,43 +110,47 @@ fn expire(active: &mut BTreeMap<(String, u64), (Alert, Instant)>, now: Instant) 
 /// Subscribes to every raiser's alerts and declares the two read-only queryables.
 pub async fn serve(session: &zenoh::Session, site: &str, health: Arc<node::Health>) -> anyhow::Result<Arc<Views>> {
     let views = Arc::new(Views::new(health.clone()));
-    let alerts = session
-        .declare_subscriber(keys::alerts(site))
-        .await
-        .map_err(|e| anyhow::anyhow!("subscribing to alerts: {e}"))?;
+    let (sub, mut alerts) = node::subscriber(session, &keys::alerts(site), 1024, health.clone(), "alerts_shed").await?;
     let v = views.clone();
     let h = health.clone();
     tokio::spawn(async move {
-        while let Ok(s) = alerts.recv_async().await {
+        let _sub = sub;
+        while let Some(s) = alerts.recv().await {
             match node::decode_bytes::<Alert>(s.payload(), s.encoding(), &Limits::default()) {
                 Ok(a) => v.alert(&a, Instant::now()),
                 Err(error) => {
-                    tracing::warn!(key = %s.key_expr(), %error, "Rejected alert");
+                    static THROTTLE: node::Throttle = node::Throttle::new();
+                    if let Some(held_back) = THROTTLE.allow() {
+                        tracing::warn!(key = %s.key_expr(), %error, held_back, "Rejected alert");
+                    }
                     h.reject(error.reason());
                 }
             }
         }
     });
-    let tokens = session
+    // Liveliness changes queue deep: a raiser going away must not be lost to a flood.
+    let (on_token, mut tokens) = node::shedding(8192, health.clone(), "liveliness_shed");
+    let sub = session
         .liveliness()
         .declare_subscriber(keys::health(site, "*"))
+        .callback(on_token)
         .await
         .map_err(|e| anyhow::anyhow!("subscribing to liveliness: {e}"))?;
     let v = views.clone();
     tokio::spawn(async move {
-        while let Ok(s) = tokens.recv_async().await {
+        let _sub = sub;
+        while let Some(s) = tokens.recv().await {
             if s.kind() == SampleKind::Delete {
                 v.raiser_gone(keys::last_chunk(s.key_expr().as_str()));
             }
         }
     });
-    let active_q = session
-        .declare_queryable(keys::alerts_active(site, "**"))
-        .await
-        .map_err(|e| anyhow::anyhow!("declaring the active-alerts queryable: {e}"))?;
+    let (active_q, mut queries) =
+        node::queryable(session, &keys::alerts_active(site, "**"), health.clone(), "queries_shed.alerts").await?;
     let (v, site_a) = (views.clone(), site.to_string());
     tokio::spawn(async move {
-        while let Ok(query) = active_q.recv_async().await {
+        let _queryable = active_q;
+        while let Some(query) = queries.recv().await {
             for a in v.active() {
                 let key = keys::alerts_active(&site_a, &format!("{}/{}", a.raised_by, a.id));
                 if KeyExpr::try_from(key.as_str()).is_ok_and(|k| query.key_expr().intersects(&k)) {
@@ -155,13 +159,12 @@ pub async fn serve(session: &zenoh::Session, site: &str, health: Arc<node::Healt
             }
         }
     });
-    let plan_q = session
-        .declare_queryable(keys::plan_current(site, "*"))
-        .await
-        .map_err(|e| anyhow::anyhow!("declaring the current-plan queryable: {e}"))?;
+    let (plan_q, mut queries) =
+        node::queryable(session, &keys::plan_current(site, "*"), health.clone(), "queries_shed.plan_current").await?;
     let (v, site_p) = (views.clone(), site.to_string());
     tokio::spawn(async move {
-        while let Ok(query) = plan_q.recv_async().await {
+        let _queryable = plan_q;
+        while let Some(query) = queries.recv().await {
             let plans: Vec<CleaningPlan> = lock(&v.plans).values().cloned().collect();
             for p in plans {
                 let key = keys::plan_current(&site_p, &p.cleaner);

@@ -151,7 +151,7 @@ async fn windows_stats_and_rejects_through_the_wire() {
     put(&s, &key, &frame("cam-1", 4, 12.5, vec![person(2, 40.0, 5.0)])).await; // off the map
     let cam2 = keys::detections("foodcourt", SourceKind::Camera, "cam-2");
     put(&s, &cam2, &frame("cam-2", 1, 1.0, vec![person(2, 11.0, 5.0)])).await; // 11 s behind the clock
-    // site.toml names cam-1 and cam-2 and does not take sources it does not name.
+                                                                               // site.toml names cam-1 and cam-2 and does not take sources it does not name.
     let cam3 = keys::detections("foodcourt", SourceKind::Camera, "cam-3");
     put(&s, &cam3, &frame("cam-3", 1, 12.5, vec![person(2, 11.0, 5.0)])).await;
     put(&s, &key, &frame("cam-1", 4, 11.0, vec![person(2, 11.0, 5.0)])).await; // stamp runs backwards
@@ -288,6 +288,53 @@ async fn live_cleaners_split_the_work_and_no_cell_goes_to_two() {
     );
     stop.send(()).expect("hub still running");
     // At shutdown the report compares the planners on the whole run's heat: seconds.
+    tokio::time::timeout(Duration::from_secs(60), hub).await.expect("hub stops").expect("join").expect("run ok");
+    std::fs::remove_dir_all(&out).ok();
+}
+
+/// Frames are delivered to the hub per source, never held against another source's: two
+/// cameras sharing one session (one Zenoh timestamp id) whose frames arrive out of their
+/// timestamps' order, and a peer on a key of its own carrying cam-1's timestamp id ahead
+/// of theirs, lose none of the cameras' frames. (One subscriber over every key had dropped
+/// both unseen: Zenoh's `AdvancedSubscriber` keeps the newest timestamp per timestamp id
+/// and drops what is not newer.)
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_source_frames_are_not_dropped_for_another_source_timestamps() {
+    use zenoh::time::{Timestamp, NTP64};
+    let Running { s, stop, hub, out, .. } = start_hub("timestamps").await;
+    let id = *s.new_timestamp().get_id();
+    // Milliseconds from now: in the past, or under Zenoh's 500 ms bound on stamps ahead of
+    // the receiver's clock (one further ahead is stamped anew by the hub's session).
+    let at = |from_now_ms: i64| {
+        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).expect("clock");
+        let t = now.as_millis() as i64 + from_now_ms;
+        Timestamp::new(NTP64::from(Duration::from_millis(t as u64)), id)
+    };
+    let stamped = |key: String, f: DetectionFrame, ts: Timestamp| {
+        let s = s.clone();
+        async move {
+            s.put(key, proto::encode(&f, Format::Postcard))
+                .encoding(Encoding::from(Format::POSTCARD_MIME))
+                .timestamp(ts)
+                .await
+                .expect("put");
+        }
+    };
+    let (cam1, cam2, cam3) = (
+        keys::detections("foodcourt", SourceKind::Camera, "cam-1"),
+        keys::detections("foodcourt", SourceKind::Camera, "cam-2"),
+        keys::detections("foodcourt", SourceKind::Camera, "cam-3"),
+    );
+    stamped(cam1.clone(), frame("cam-1", 1, 0.0, vec![person(1, 5.05, 5.05)]), at(-10_000)).await;
+    stamped(cam2.clone(), frame("cam-2", 1, 0.0, vec![person(1, 9.05, 5.05)]), at(-20_000)).await;
+    stamped(cam3, frame("cam-3", 1, 0.0, vec![person(1, 9.05, 5.05)]), at(300)).await;
+    stamped(cam1, frame("cam-1", 2, 0.5, vec![person(1, 5.05, 5.05)]), at(-5_000)).await;
+    stamped(cam2, frame("cam-2", 2, 0.5, vec![person(1, 9.05, 5.05)]), at(-4_000)).await;
+    let h = wait_frames(&s, 5).await;
+    let accepted = |src: &str| h.counters.get(&format!("{}camera/{src}", node::FRAMES_ACCEPTED_PREFIX)).copied();
+    assert_eq!((accepted("cam-1"), accepted("cam-2")), (Some(2), Some(2)), "{h:?}");
+    assert_eq!(h.rejected.get("unknown_source").copied(), Some(1), "{h:?}");
+    stop.send(()).expect("hub still running");
     tokio::time::timeout(Duration::from_secs(60), hub).await.expect("hub stops").expect("join").expect("run ok");
     std::fs::remove_dir_all(&out).ok();
 }

@@ -144,10 +144,10 @@ pub async fn serve_health(
         .declare_token(&key)
         .await
         .map_err(|e| anyhow::anyhow!("declaring liveliness token {key}: {e}"))?;
-    let queryable =
-        session.declare_queryable(&key).await.map_err(|e| anyhow::anyhow!("declaring queryable {key}: {e}"))?;
+    let (queryable, mut queries) = crate::queryable(session, &key, health.clone(), "queries_shed.health").await?;
     tokio::spawn(async move {
-        while let Ok(query) = queryable.recv_async().await {
+        let _queryable = queryable;
+        while let Some(query) = queries.recv().await {
             crate::reply(&query, &key, &health.snapshot()).await;
         }
     });

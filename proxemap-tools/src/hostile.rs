@@ -45,6 +45,8 @@ pub struct HostileReport {
     pub queries_answered: u64,
     /// Per honest camera: frames sent and frames the hub accepted from it.
     pub honest: Vec<(String, u64, u64)>,
+    /// Per honest camera: frames that reached the hub's intake (accepted or refused).
+    pub honest_arrived: Vec<(String, u64)>,
     pub heatmap_queries: u64,
     pub heatmap_unanswered: u64,
     pub heatmap_slowest_ms: f64,
@@ -91,6 +93,10 @@ impl HostileReport {
 
 fn accepted_from(h: &Health, source: &str) -> u64 {
     h.counters.get(&format!("{}{source}", node::FRAMES_ACCEPTED_PREFIX)).copied().unwrap_or(0)
+}
+
+fn arrived_from(h: &Health, source: &str) -> u64 {
+    h.counters.get(&format!("frames_in.{source}")).copied().unwrap_or(0)
 }
 
 fn rss_mb(h: &Health) -> f64 {
@@ -357,6 +363,10 @@ pub async fn valid_hostile(
         honest: honest_sent
             .iter()
             .map(|(s, n)| (s.clone(), *n, accepted_from(&after, s) - accepted_from(&before, s)))
+            .collect(),
+        honest_arrived: honest_sent
+            .iter()
+            .map(|(s, _)| (s.clone(), arrived_from(&after, s) - arrived_from(&before, s)))
             .collect(),
         heatmap_queries,
         heatmap_unanswered,

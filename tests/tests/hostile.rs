@@ -139,11 +139,12 @@ fn open_site() -> std::path::PathBuf {
 /// map's edges, query and progress floods, beside honest cameras, on a hub that takes
 /// unknown sources. Every honest frame kept, queries answered, memory and health bounded,
 /// no invented cleaner with a plan.
-// Not yet held: under this flood (30,000 frames from 10,000 invented ids as fast as one
-// session sends, about 1,000 stats/tracks/plan queries a second, a progress flood) the hub
-// stops answering its health key within 5 s on a 2-core machine (seen 2026-12-17, issue 17
-// left open). Run it with `cargo test -p tests --test hostile -- --ignored`.
-#[ignore = "the hub does not yet keep answering under this flood (issue 17)"]
+//
+// Two faults it found: the query flood filled a queryable's FIFO, whose full queue blocks
+// the thread Zenoh reads the router's link with, so health went unanswered (queries now
+// shed, `node::shed`); and one `AdvancedSubscriber` over every detections key dropped
+// honest frames unseen, behind router-stamped samples of the flood that came in on
+// another link (one subscriber per site source now, `intake::subscribe`).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn valid_but_hostile_peers_break_no_invariant() {
     let ep = format!("tcp/127.0.0.1:{}", free_port());
