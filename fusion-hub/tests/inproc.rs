@@ -151,9 +151,8 @@ async fn windows_stats_and_rejects_through_the_wire() {
     put(&s, &key, &frame("cam-1", 4, 12.5, vec![person(2, 40.0, 5.0)])).await; // off the map
     let cam2 = keys::detections("foodcourt", SourceKind::Camera, "cam-2");
     put(&s, &cam2, &frame("cam-2", 1, 1.0, vec![person(2, 11.0, 5.0)])).await; // 11 s behind the clock
-                                                                               // site.toml names cam-1 and cam-2 and does not take sources it does not name.
     let cam3 = keys::detections("foodcourt", SourceKind::Camera, "cam-3");
-    put(&s, &cam3, &frame("cam-3", 1, 12.5, vec![person(2, 11.0, 5.0)])).await;
+    put(&s, &cam3, &frame("cam-3", 1, 12.5, vec![person(2, 11.0, 5.0)])).await; // a source site.toml does not name
     put(&s, &key, &frame("cam-1", 4, 11.0, vec![person(2, 11.0, 5.0)])).await; // stamp runs backwards
     s.put(&key, vec![1u8, 2, 3]).encoding(Encoding::from(Format::POSTCARD_MIME)).await.expect("put");
     let h = wait_frames(&s, 10).await;

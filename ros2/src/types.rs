@@ -1,0 +1,69 @@
+//! The ROS 2 message types Proxemap reads or writes, with their type hashes.
+//!
+//! Hashes are REP-2016's RIHS01 for ROS 2 Jazzy, as the interface definitions give them
+//! (checked against PyPI `rosbags`' `hash_rihs01` by `tests/py/ros2_types.py`).
+
+/// A ROS 2 message type: its name (`pkg/msg/Name`) and RIHS01 hash.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RosType {
+    pub name: &'static str,
+    pub hash: &'static str,
+}
+
+impl RosType {
+    /// The DDS type name rmw_zenoh puts in keys: `pkg/msg/Name` is `pkg::msg::dds_::Name_`.
+    pub fn dds_name(&self) -> String {
+        dds_name(self.name)
+    }
+}
+
+/// `pkg/msg/Name` as a DDS type name, `pkg::msg::dds_::Name_`.
+pub fn dds_name(name: &str) -> String {
+    match name.rsplit_once('/') {
+        Some((pkg_msg, last)) => format!("{}::dds_::{last}_", pkg_msg.replace('/', "::")),
+        None => format!("{name}_"),
+    }
+}
+
+macro_rules! ros_types {
+    ($($id:ident = $name:literal, $hash:literal;)*) => {
+        $(pub const $id: RosType = RosType { name: $name, hash: $hash };)*
+        /// Every type above.
+        pub const ALL: &[RosType] = &[$($id),*];
+    };
+}
+
+ros_types! {
+    TIME = "builtin_interfaces/msg/Time", "RIHS01_b106235e25a4c5ed35098aa0a61a3ee9c9b18d197f398b0e4206cea9acf9c197";
+    HEADER = "std_msgs/msg/Header", "RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01";
+    IMAGE = "sensor_msgs/msg/Image", "RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47";
+    COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage", "RIHS01_15640771531571185e2efc8a100baf923961a4d15d5569652e6cb6691e8e371a";
+    CAMERA_INFO = "sensor_msgs/msg/CameraInfo", "RIHS01_b3dfd68ff46c9d56c80fd3bd4ed22c7a4ddce8c8348f2f59c299e73118e7e275";
+    TF_MESSAGE = "tf2_msgs/msg/TFMessage", "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087";
+    TRANSFORM_STAMPED = "geometry_msgs/msg/TransformStamped", "RIHS01_0a241f87d04668d94099cbb5ba11691d5ad32c2f29682e4eb5653424bd275206";
+    POSE_STAMPED = "geometry_msgs/msg/PoseStamped", "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8";
+    POSE_WITH_COVARIANCE_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped", "RIHS01_26432f9803e43727d3c8f668d1fdb3c630f548af631e2f4e31382371bfea3b6e";
+    OCCUPANCY_GRID = "nav_msgs/msg/OccupancyGrid", "RIHS01_8d348150c12913a31ee0ec170fbf25089e4745d17035792a1ba94d6f0bc0cfc7";
+    ODOMETRY = "nav_msgs/msg/Odometry", "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0";
+    PATH = "nav_msgs/msg/Path", "RIHS01_1957a5bb3cee5da65c4e52e52b65a93df227efce4c20f8458b36e73066ca334b";
+    MARKER_ARRAY = "visualization_msgs/msg/MarkerArray", "RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf";
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dds_names_are_rmw_zenohs() {
+        assert_eq!(IMAGE.dds_name(), "sensor_msgs::msg::dds_::Image_");
+        assert_eq!(OCCUPANCY_GRID.dds_name(), "nav_msgs::msg::dds_::OccupancyGrid_");
+    }
+
+    #[test]
+    fn every_hash_is_rihs01_with_64_hex_digits() {
+        for t in ALL {
+            let hex = t.hash.strip_prefix("RIHS01_").expect(t.name);
+            assert!(hex.len() == 64 && hex.bytes().all(|b| b.is_ascii_hexdigit()), "{}", t.name);
+        }
+    }
+}
