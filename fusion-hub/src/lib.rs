@@ -20,6 +20,7 @@ pub mod progress_lanes;
 pub mod record;
 pub mod render;
 pub mod replay;
+pub mod ros2_out;
 mod serve;
 mod shutdown;
 pub mod snapshot;

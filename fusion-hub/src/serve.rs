@@ -252,6 +252,8 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
         crate::http::spawn(addr, session.clone(), &site, health.clone(), views.clone()).await?;
     }
 
+    let ros2_out = crate::ros2_out::spawn(&session, site.config.ros2.as_ref(), hub.clone(), health.clone()).await?;
+
     // The wall clock moves windows even when no frame arrives; a status line every 5 s.
     let ticker = {
         let (hub, health, session_t) = (hub.clone(), health.clone(), session.clone());
@@ -313,7 +315,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     };
 
     shutdown.await;
-    let tasks = [ticker, revisions, drain].into_iter().chain(snapshots).collect();
+    let tasks = [ticker, revisions, drain].into_iter().chain(snapshots).chain(ros2_out).collect();
     let (out, record, snapshot, deadline_s) =
         (config.out, config.record, config.resilience.snapshot, config.resilience.shutdown_s);
     crate::shutdown::stop(Stopping { site, hub, health, rec, session, tasks, snapshot, out, record, deadline_s }).await

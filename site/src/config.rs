@@ -31,6 +31,50 @@ pub struct SiteConfig {
     pub alerts: Vec<AlertRule>,
     #[serde(default)]
     pub sim: SimConfig,
+    /// The hub's maps and people out to ROS 2 (RViz2, Foxglove, Nav2), when present.
+    pub ros2: Option<Ros2Config>,
+}
+
+/// `[ros2]`: the hub publishes `nav_msgs/OccupancyGrid` on `/proxemap/heatmap` and
+/// `/proxemap/risk` (transient-local, `grid_hz`) and the fused people as
+/// `visualization_msgs/MarkerArray` on `/proxemap/people` (`people_hz`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Ros2Config {
+    /// rmw_zenoh's domain (the robots' `ROS_DOMAIN_ID`).
+    pub domain_id: u32,
+    /// How topics are keyed: `rmw_zenoh` (ROS 2 Jazzy's Zenoh middleware) or `bridge`
+    /// (`zenoh-bridge-ros2dds`).
+    pub keys: String,
+    /// The bridge's namespace, if it was started with one (bridge keys only).
+    pub namespace: String,
+    /// The window whose maps are published.
+    pub window: String,
+    /// Heat at or above this is 100 in the grid, and below it in proportion, so a grid
+    /// value means the same from hour to hour.
+    pub heat_ceiling: f64,
+    /// The same for risk.
+    pub risk_ceiling: f64,
+    pub grid_hz: f64,
+    pub people_hz: f64,
+    /// The frame the grids and markers are in.
+    pub frame_id: String,
+}
+
+impl Default for Ros2Config {
+    fn default() -> Self {
+        Ros2Config {
+            domain_id: 0,
+            keys: "rmw_zenoh".into(),
+            namespace: String::new(),
+            window: "10s".into(),
+            heat_ceiling: 80.0,
+            risk_ceiling: 3.0,
+            grid_hz: 1.0,
+            people_hz: 2.0,
+            frame_id: "map".into(),
+        }
+    }
 }
 
 impl SiteConfig {

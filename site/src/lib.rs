@@ -119,6 +119,22 @@ impl Site {
                 return Err(at("[sim]", format!("sim point ({}, {}) is not free floor", p[0], p[1])));
             }
         }
+        if let Some(r) = &self.config.ros2 {
+            let windows: Vec<String> = self.config.hub.windows_s.iter().map(|s| format!("{s}s")).collect();
+            if r.window != "all" && !windows.contains(&r.window) {
+                return Err(at("[ros2]", format!("[ros2] window `{}` is not one of the hub's windows", r.window)));
+            }
+            if !matches!(r.keys.as_str(), "rmw_zenoh" | "bridge") {
+                return Err(at("[ros2]", format!("[ros2] keys = `{}` (want rmw_zenoh or bridge)", r.keys)));
+            }
+            let positive = |v: f64| v.is_finite() && v > 0.0;
+            if !positive(r.heat_ceiling) || !positive(r.risk_ceiling) {
+                return Err(at("[ros2]", "[ros2] heat_ceiling and risk_ceiling must be above 0".into()));
+            }
+            if !(0.01..=10.0).contains(&r.grid_hz) || !(0.01..=10.0).contains(&r.people_hz) {
+                return Err(at("[ros2]", "[ros2] grid_hz and people_hz must be 0.01-10".into()));
+            }
+        }
         rules::check(&self.config, text, file)
     }
 }
