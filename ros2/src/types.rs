@@ -1,7 +1,7 @@
 //! The ROS 2 message types Proxemap reads or writes, with their type hashes.
 //!
 //! Hashes are REP-2016's RIHS01 for ROS 2 Jazzy, as the interface definitions give them
-//! (checked against PyPI `rosbags`' `hash_rihs01` by `tests/py/ros2_types.py`).
+//! (checked against PyPI `rosbags`' `hash_rihs01` by `tests/tests/ros2_wire.rs`).
 
 /// A ROS 2 message type: its name (`pkg/msg/Name`) and RIHS01 hash.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1,0 +1,90 @@
+#!/usr/bin/env python3
+"""ROS 2 Jazzy messages serialised by PyPI `rosbags` (an independent CDR implementation),
+for the Rust side to decode and re-encode byte for byte (`tests/tests/ros2_wire.rs`).
+
+Prints one JSON object: `samples`, per type name, rosbags' RIHS01 hash and the CDR of one
+message with every field set, little endian (what ROS 2 writes) and big endian; `hashes`,
+rosbags' RIHS01 of every type named on the command line.
+"""
+import json
+import sys
+
+from rosbags.typesys import Stores, get_typestore
+
+TS = get_typestore(Stores.ROS2_JAZZY)
+T = TS.types
+
+
+def time(s=1_700_000_000, ns=123_456_789):
+    return T["builtin_interfaces/msg/Time"](sec=s, nanosec=ns)
+
+
+def header(frame="head_rgbd_sensor_rgb_frame"):
+    return T["std_msgs/msg/Header"](stamp=time(), frame_id=frame)
+
+
+def vec3(x, y, z):
+    return T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z)
+
+
+def quat(x=0.0, y=0.0, z=0.3826834, w=0.9238795):
+    return T["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w)
+
+
+def pose(x=1.5, y=-2.25, z=0.5):
+    return T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=x, y=y, z=z), orientation=quat())
+
+
+def tfs(parent, child, x):
+    return T["geometry_msgs/msg/TransformStamped"](
+        header=header(parent), child_frame_id=child,
+        transform=T["geometry_msgs/msg/Transform"](translation=vec3(x, 0.1, 1.2), rotation=quat()))
+
+
+def main():
+    import numpy as np
+    cov = np.arange(36, dtype=np.float64) / 10.0
+    msgs = {
+        "sensor_msgs/msg/Image": T["sensor_msgs/msg/Image"](
+            header=header(), height=2, width=3, encoding="16UC1", is_bigendian=0, step=6,
+            data=np.arange(12, dtype=np.uint8)),
+        "sensor_msgs/msg/CompressedImage": T["sensor_msgs/msg/CompressedImage"](
+            header=header(), format="jpeg", data=np.array([0xff, 0xd8, 0xff, 0xd9], dtype=np.uint8)),
+        "sensor_msgs/msg/CameraInfo": T["sensor_msgs/msg/CameraInfo"](
+            header=header(), height=480, width=640, distortion_model="plumb_bob",
+            d=np.array([0.1, -0.2, 0.0, 0.0, 0.05]),
+            k=np.array([525.0, 0, 319.5, 0, 525.0, 239.5, 0, 0, 1]),
+            r=np.eye(3).flatten(), p=np.array([525.0, 0, 319.5, 0, 0, 525.0, 239.5, 0, 0, 0, 1, 0]),
+            binning_x=0, binning_y=0,
+            roi=T["sensor_msgs/msg/RegionOfInterest"](x_offset=1, y_offset=2, height=3, width=4, do_rectify=True)),
+        "tf2_msgs/msg/TFMessage": T["tf2_msgs/msg/TFMessage"](
+            transforms=[tfs("map", "odom", 0.5), tfs("odom", "base_footprint", 2.0)]),
+        "geometry_msgs/msg/PoseStamped": T["geometry_msgs/msg/PoseStamped"](header=header("map"), pose=pose()),
+        "geometry_msgs/msg/PoseWithCovarianceStamped": T["geometry_msgs/msg/PoseWithCovarianceStamped"](
+            header=header("map"), pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose(), covariance=cov)),
+        "nav_msgs/msg/Odometry": T["nav_msgs/msg/Odometry"](
+            header=header("odom"), child_frame_id="base_footprint",
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose(), covariance=cov),
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                twist=T["geometry_msgs/msg/Twist"](linear=vec3(0.3, 0, 0), angular=vec3(0, 0, 0.1)), covariance=cov)),
+        "nav_msgs/msg/Path": T["nav_msgs/msg/Path"](
+            header=header("map"),
+            poses=[T["geometry_msgs/msg/PoseStamped"](header=header("map"), pose=pose(x=k)) for k in range(3)]),
+        "nav_msgs/msg/OccupancyGrid": T["nav_msgs/msg/OccupancyGrid"](
+            header=header("map"),
+            info=T["nav_msgs/msg/MapMetaData"](map_load_time=time(), resolution=0.1, width=3, height=2, origin=pose()),
+            data=np.array([0, 25, 50, 75, 100, -1], dtype=np.int8)),
+    }
+    out = {}
+    for name, msg in msgs.items():
+        out[name] = {
+            "hash": TS.hash_rihs01(name),
+            "le": TS.serialize_cdr(msg, name).tobytes().hex(),
+            "be": TS.serialize_cdr(msg, name, little_endian=False).tobytes().hex(),
+        }
+    hashes = {name: TS.hash_rihs01(name) for name in sys.argv[1:]}
+    print(json.dumps({"samples": out, "hashes": hashes}))
+
+
+if __name__ == "__main__":
+    main()

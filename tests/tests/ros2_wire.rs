@@ -1,0 +1,82 @@
+//! The ROS 2 wire against an independent implementation (issue 15, item 1): PyPI `rosbags`
+//! serialises one message of every type the `ros2` crate knows, little and big endian;
+//! each decodes to the same message here, re-encodes to rosbags' bytes exactly, and its
+//! type hash is rosbags' RIHS01.
+
+use std::collections::BTreeMap;
+use std::process::Command;
+
+use ros2::msg::{
+    CameraInfo, CompressedImage, Image, Message, OccupancyGrid, Odometry, Path, PoseStamped, PoseWithCovarianceStamped,
+    TfMessage,
+};
+use tests::root;
+
+#[derive(serde::Deserialize)]
+struct Rosbags {
+    samples: BTreeMap<String, Sample>,
+    hashes: BTreeMap<String, String>,
+}
+
+#[derive(serde::Deserialize)]
+struct Sample {
+    hash: String,
+    le: String,
+    be: String,
+}
+
+fn hex(s: &str) -> Vec<u8> {
+    (0..s.len()).step_by(2).map(|i| u8::from_str_radix(&s[i..i + 2], 16).expect("hex")).collect()
+}
+
+/// Decodes rosbags' bytes of `M` both ways, re-encodes, and returns the message.
+fn round_trip<M: Message + PartialEq + std::fmt::Debug>(samples: &BTreeMap<String, Sample>) -> M {
+    let s = samples.get(M::TYPE.name).unwrap_or_else(|| panic!("rosbags wrote no {}", M::TYPE.name));
+    assert_eq!(M::TYPE.hash, s.hash, "{}: our type hash is not rosbags'", M::TYPE.name);
+    let le: M = ros2::decode(&hex(&s.le)).unwrap_or_else(|e| panic!("{}: {e}", M::TYPE.name));
+    let be: M = ros2::decode(&hex(&s.be)).unwrap_or_else(|e| panic!("{} (big endian): {e}", M::TYPE.name));
+    assert_eq!(le, be, "{}: the two byte orders decode differently", M::TYPE.name);
+    assert_eq!(ros2::encode(&le), hex(&s.le), "{}: our CDR is not rosbags'", M::TYPE.name);
+    le
+}
+
+#[test]
+fn every_message_type_matches_rosbags_byte_for_byte() {
+    let out = Command::new("python3")
+        .arg(root().join("tests/py/ros2_samples.py"))
+        .args(ros2::types::ALL.iter().map(|t| t.name))
+        .output()
+        .expect("python3 runs (deploy/setup-python installs rosbags)");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let Rosbags { samples, hashes } = serde_json::from_slice(&out.stdout).expect("JSON");
+    for t in ros2::types::ALL {
+        assert_eq!(Some(t.hash), hashes.get(t.name).map(String::as_str), "{}: our type hash is not rosbags'", t.name);
+    }
+
+    let img: Image = round_trip(&samples);
+    assert_eq!((img.width, img.height, img.encoding.as_str(), img.step), (3, 2, "16UC1", 6));
+    assert_eq!(img.data, (0..12).collect::<Vec<u8>>());
+    assert_eq!(img.header.frame_id, "head_rgbd_sensor_rgb_frame");
+    assert_eq!(img.header.stamp.to_ns(), Some(1_700_000_000_123_456_789));
+    let jpg: CompressedImage = round_trip(&samples);
+    assert_eq!((jpg.format.as_str(), jpg.data.as_slice()), ("jpeg", &[0xff, 0xd8, 0xff, 0xd9][..]));
+    let info: CameraInfo = round_trip(&samples);
+    assert_eq!((info.k[0], info.k[2], info.k[5], info.d.len()), (525.0, 319.5, 239.5, 5));
+    assert!(info.roi.do_rectify && info.roi.width == 4);
+    let tf: TfMessage = round_trip(&samples);
+    let chain: Vec<(&str, &str)> =
+        tf.transforms.iter().map(|t| (t.header.frame_id.as_str(), t.child_frame_id.as_str())).collect();
+    assert_eq!(chain, [("map", "odom"), ("odom", "base_footprint")]);
+    assert_eq!(tf.transforms[1].transform.translation.x, 2.0);
+    let p: PoseStamped = round_trip(&samples);
+    assert_eq!((p.pose.position.x, p.pose.position.y), (1.5, -2.25));
+    let pc: PoseWithCovarianceStamped = round_trip(&samples);
+    assert_eq!(pc.pose.covariance.0[35], 3.5);
+    let odom: Odometry = round_trip(&samples);
+    assert_eq!((odom.child_frame_id.as_str(), odom.twist.twist.angular.z), ("base_footprint", 0.1));
+    let path: Path = round_trip(&samples);
+    assert_eq!(path.poses.iter().map(|p| p.pose.position.x).collect::<Vec<_>>(), [0.0, 1.0, 2.0]);
+    let grid: OccupancyGrid = round_trip(&samples);
+    assert_eq!(grid.data, [0, 25, 50, 75, 100, -1]);
+    assert_eq!((grid.info.width, grid.info.height, grid.info.resolution), (3, 2, 0.1));
+}
