@@ -38,16 +38,22 @@ pub struct IntakeArgs {
     /// Frames waiting per source before more are refused.
     #[arg(long, default_value_t = 4096)]
     pub source_queue: usize,
+    /// Payload bytes waiting per source before more are refused: a count alone lets full
+    /// frames (hundreds of people each) hold tens of megabytes per lane.
+    #[arg(long, default_value_t = 4 << 20)]
+    pub source_queue_bytes: usize,
 }
 
 impl Default for IntakeArgs {
     fn default() -> Self {
-        IntakeArgs { source_rate_hz: 100.0, source_burst: 3000.0, source_queue: 4096 }
+        IntakeArgs { source_rate_hz: 100.0, source_burst: 3000.0, source_queue: 4096, source_queue_bytes: 4 << 20 }
     }
 }
 
 struct Lane {
     queue: VecDeque<Sample>,
+    /// Payload bytes in `queue`.
+    bytes: usize,
     tokens: f64,
     refilled: Instant,
     lag: Lag,
@@ -138,6 +144,7 @@ impl Lanes {
             let mut lanes = self.lanes.lock().unwrap_or_else(|p| p.into_inner());
             let lane = lanes.entry(name).or_insert_with(|| Lane {
                 queue: VecDeque::new(),
+                bytes: 0,
                 tokens: self.args.source_burst,
                 refilled: now,
                 lag: Lag::default(),
@@ -150,10 +157,13 @@ impl Lanes {
             lane.refilled = now;
             if lane.tokens < 1.0 {
                 Some("rate_limited")
-            } else if lane.queue.len() >= self.args.source_queue {
+            } else if lane.queue.len() >= self.args.source_queue
+                || lane.bytes + sample.payload().len() > self.args.source_queue_bytes
+            {
                 Some("queue_full")
             } else {
                 lane.tokens -= 1.0;
+                lane.bytes += sample.payload().len();
                 lane.queue.push_back(sample);
                 None
             }
@@ -175,7 +185,14 @@ impl Lanes {
     /// One frame from each lane that has one, in lane order.
     fn round(&self) -> Vec<Sample> {
         let mut lanes = self.lanes.lock().unwrap_or_else(|p| p.into_inner());
-        lanes.values_mut().filter_map(|l| l.queue.pop_front()).collect()
+        lanes
+            .values_mut()
+            .filter_map(|l| {
+                let s = l.queue.pop_front()?;
+                l.bytes -= s.payload().len();
+                Some(s)
+            })
+            .collect()
     }
 
     /// Feeds `take` every queued frame, one lane after another, until shutdown (the
