@@ -82,6 +82,7 @@ enum Cmd {
         image: PathBuf,
         #[arg(long, default_value = "full=512")]
         pose: String,
+        /// One JSON line (else a line per person).
         #[arg(long)]
         json: bool,
         /// Also draw the people (boxes, skeletons) over the image into this PNG.
@@ -133,6 +134,7 @@ enum Cmd {
         /// Run pose on every Nth frame; the frames between carry the tracks.
         #[arg(long, default_value_t = 1)]
         pose_every: u32,
+        /// One JSON line (else a line per figure).
         #[arg(long)]
         json: bool,
     },
@@ -145,6 +147,25 @@ enum Cmd {
         #[arg(long, default_value = "full=512")]
         pose: String,
     },
+}
+
+/// Prints a command's result: one JSON line with `--json`, else a line per field (or per
+/// item of a list), nested values as compact JSON.
+fn print_out<T: serde::Serialize>(v: &T, json: bool) -> anyhow::Result<()> {
+    let value = serde_json::to_value(v)?;
+    if json {
+        println!("{value}");
+        return Ok(());
+    }
+    match value {
+        serde_json::Value::Object(fields) => fields.iter().for_each(|(k, v)| println!("{k}: {v}")),
+        serde_json::Value::Array(items) => {
+            println!("{} found", items.len());
+            items.iter().enumerate().for_each(|(i, v)| println!("{i}: {v}"));
+        }
+        other => println!("{other}"),
+    }
+    Ok(())
 }
 
 fn pose(s: &str) -> anyhow::Result<PoseConfig> {
@@ -182,12 +203,12 @@ async fn main_async() -> anyhow::Result<()> {
                 );
             }
         }
-        Some(Cmd::Detect { image, pose: p, json: _, overlay }) => {
+        Some(Cmd::Detect { image, pose: p, json, overlay }) => {
             let found = tools::detect(&image, &pose(&p)?)?;
             if let Some(png) = overlay {
                 edge_camera::overlay::detect_overlay(&image, &found, &png)?;
             }
-            println!("{}", serde_json::to_string(&found)?);
+            print_out(&found, json)?;
         }
         Some(Cmd::Overlay { video, out, calibration, heatmap, family, window, frames, every, pose: p }) => {
             let id = a.id.ok_or_else(|| anyhow::anyhow!("overlay needs --id (this camera, as in site.toml)"))?;
@@ -216,11 +237,11 @@ async fn main_async() -> anyhow::Result<()> {
             let drawn = overlay::overlay(&args, &from).await?;
             println!("{}", serde_json::to_string(&drawn)?);
         }
-        Some(Cmd::Bench { video, frames, pose: p, calibration, mask_every, pose_every, json: _ }) => {
+        Some(Cmd::Bench { video, frames, pose: p, calibration, mask_every, pose_every, json }) => {
             let cal = calibration.as_deref().map(tools::load_calibration).transpose()?;
             let every = tools::Every { mask: mask_every, pose: pose_every };
             let out = tools::bench(&video, frames, &pose(&p)?, cal.as_ref(), every)?;
-            println!("{}", serde_json::to_string(&out)?);
+            print_out(&out, json)?;
         }
         Some(Cmd::MaskEval { video, frames, pose: p }) => {
             println!("{}", serde_json::to_string(&tools::mask_eval(&video, frames, &pose(&p)?)?)?);
