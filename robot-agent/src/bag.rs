@@ -19,7 +19,8 @@ use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
 use proto::foxglove::{self as fx, base64, base64_decode, stamp};
 use serde_json::{json, Value};
 
-use crate::depth::{DepthData, DepthImage, Window};
+use crate::depth::{DepthImage, Window};
+use crate::image::{Colour, RawImage};
 use crate::rgbd::{Frame, Intrinsics};
 use crate::sim::{SimEvent, SimRig, Truth};
 use crate::tf::{BASE, CAMERA, MAP};
@@ -71,18 +72,14 @@ pub const POSE_INPUT: &str = "full=512";
 /// Where a recording's keypoints come from, as `read` runs it.
 enum KeypointSource {
     Sim,
-    Pose(Box<perception::pose::PoseModel>, perception::pose::PoseConfig),
+    Pose(Box<crate::ros_source::Pose>),
 }
 
 impl KeypointSource {
     fn open(k: Keypoints) -> anyhow::Result<KeypointSource> {
         Ok(match k {
             Keypoints::Sim => KeypointSource::Sim,
-            Keypoints::Pose => {
-                let model = perception::pose::PoseModel::from_env(2).context("--keypoints pose")?;
-                let cfg = perception::pose::PoseConfig::parse(POSE_INPUT).map_err(anyhow::Error::msg)?;
-                KeypointSource::Pose(Box::new(model), cfg)
-            }
+            Keypoints::Pose => KeypointSource::Pose(Box::new(crate::ros_source::Pose::open().context("--keypoints pose")?)),
         })
     }
 
@@ -95,74 +92,35 @@ impl KeypointSource {
     }
 }
 
-/// The longest side of an image a recording may hold, pixels.
-const MAX_SIDE_PX: u32 = 8192;
-/// How much longer one side of an image may be than the other.
-const MAX_ASPECT: u32 = 8;
-
-/// A `foxglove.RawImage` as read: its size, encoding and rows of `width * bpp` bytes.
-struct RawImage {
-    width: u32,
-    height: u32,
-    encoding: String,
-    step: usize,
-    bpp: usize,
-    data: Vec<u8>,
+/// Whether `path` is a ROS 2 recording (`ros2 bag record -s mcap`: its header's profile
+/// is `ros2`), read by the ROS 2 topic flags, rather than one of ours.
+pub fn is_ros2(path: &Path) -> anyhow::Result<bool> {
+    let mut f = File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let mut head = [0u8; 8 + 1 + 8 + 4];
+    f.read_exact(&mut head).with_context(|| format!("{} is too short for an MCAP file", path.display()))?;
+    anyhow::ensure!(head[..8] == mcap::MAGIC[..] && head[8] == 0x01, "{} is not an MCAP file", path.display());
+    let n = u32::from_le_bytes([head[17], head[18], head[19], head[20]]) as usize;
+    let mut profile = vec![0u8; n.min(64)];
+    f.read_exact(&mut profile).with_context(|| format!("reading {}", path.display()))?;
+    Ok(n == 4 && profile == b"ros2")
 }
 
-impl RawImage {
-    /// Parses `v`; `bpp` gives the bytes per pixel of an encoding, or None for one that
-    /// `what` (an image kind, "depth" or "colour") does not take (`want` lists those).
-    fn parse(v: &Value, what: &str, want: &str, bpp: impl Fn(&str) -> Option<usize>) -> Result<RawImage, String> {
-        let side = |k: &str| -> Result<u32, String> {
-            let n = v.get(k).and_then(Value::as_u64).ok_or(format!("no {k}"))?;
-            u32::try_from(n)
-                .ok()
-                .filter(|n| (1..=MAX_SIDE_PX).contains(n))
-                .ok_or(format!("{k} {n} (want 1-{MAX_SIDE_PX})"))
-        };
-        let (width, height) = (side("width")?, side("height")?);
-        if width.max(height) > MAX_ASPECT * width.min(height) {
-            return Err(format!("{width}x{height} is no camera image (sides more than {MAX_ASPECT}:1)"));
-        }
-        let enc = v.get("encoding").and_then(Value::as_str).ok_or("no encoding")?;
-        let step = v.get("step").and_then(Value::as_u64).ok_or("no step")?;
-        let data = base64_decode(v.get("data").and_then(Value::as_str).ok_or("no data")?).ok_or("data not base64")?;
-        let bpp = bpp(enc).ok_or_else(|| format!("{what} encoding {enc} (want {want})"))?;
-        // Sides are bounded, so the row fits; a step beyond the data is refused below.
-        let row = width as usize * bpp;
-        let fits = usize::try_from(step).ok().and_then(|st| st.checked_mul(height as usize).map(|n| (st, n)));
-        let step = match fits {
-            Some((st, n)) if st >= row && data.len() >= n => st,
-            _ => return Err(format!("{} bytes for {width}x{height} step {step}", data.len())),
-        };
-        Ok(RawImage { width, height, encoding: enc.to_string(), step, bpp, data })
-    }
-
-    fn rows(&self) -> impl Iterator<Item = &[u8]> {
-        let row = self.width as usize * self.bpp;
-        (0..self.height as usize).map(move |j| &self.data[j * self.step..j * self.step + row])
-    }
+/// A `foxglove.RawImage`'s fields, checked as [`RawImage`] checks any image.
+fn parse_raw<'a>(v: &'a Value, what: &str, data: &'a [u8]) -> Result<RawImage<'a>, String> {
+    let n = |k: &str| v.get(k).and_then(Value::as_u64).ok_or(format!("no {k}"));
+    let (width, height, step) = (n("width")?, n("height")?, n("step")?);
+    let enc = v.get("encoding").and_then(Value::as_str).ok_or("no encoding")?;
+    RawImage::new(what, (width, height), enc, false, step, data).map_err(|r| r.why)
 }
 
-/// An rgb8 (or bgr8) `foxglove.RawImage` as packed RGB.
+fn image_data(v: &Value) -> Result<Vec<u8>, String> {
+    Ok(base64_decode(v.get("data").and_then(Value::as_str).ok_or("no data")?).ok_or("data not base64")?)
+}
+
+/// A colour `foxglove.RawImage` as packed RGB.
 fn parse_color(v: &Value) -> Result<Colour, String> {
-    let raw = RawImage::parse(v, "colour", "rgb8 or bgr8", |e| matches!(e, "rgb8" | "bgr8").then_some(3))?;
-    let mut rgb = Vec::with_capacity(raw.width as usize * 3 * raw.height as usize);
-    for r in raw.rows() {
-        if raw.encoding == "bgr8" {
-            rgb.extend(r.chunks_exact(3).flat_map(|c| [c[2], c[1], c[0]]));
-        } else {
-            rgb.extend_from_slice(r);
-        }
-    }
-    Ok(Colour { width: raw.width, height: raw.height, rgb })
-}
-
-struct Colour {
-    width: u32,
-    height: u32,
-    rgb: Vec<u8>,
+    let data = image_data(v)?;
+    Ok(parse_raw(v, "colour", &data)?.colour())
 }
 
 /// The depth image's encoding in a recording.
@@ -426,19 +384,8 @@ fn parse_transform(v: &Value) -> Option<(String, String, Isometry3<f64>)> {
 }
 
 fn parse_depth(v: &Value) -> Result<DepthImage, String> {
-    let raw = RawImage::parse(v, "depth", "16UC1 or 32FC1", |e| match e {
-        "16UC1" | "mono16" => Some(2),
-        "32FC1" => Some(4),
-        _ => None,
-    })?;
-    let data = if raw.bpp == 2 {
-        DepthData::Mm16(raw.rows().flat_map(|r| r.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]]))).collect())
-    } else {
-        DepthData::M32(
-            raw.rows().flat_map(|r| r.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))).collect(),
-        )
-    };
-    Ok(DepthImage { width: raw.width, height: raw.height, data })
+    let data = image_data(v)?;
+    Ok(parse_raw(v, "depth", &data)?.depth())
 }
 
 fn parse_calibration(v: &Value) -> Option<Intrinsics> {
@@ -500,6 +447,7 @@ fn parse_truth(v: &Value) -> Option<Vec<Truth>> {
 pub fn read(
     path: &Path,
     keypoints: Keypoints,
+    ros: &crate::ros_source::Ros2Args,
     bad: &mut u64,
     mut f: impl FnMut(u64, BagEvent) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
@@ -519,6 +467,7 @@ pub fn read(
     let mut partial: BTreeMap<u64, Partial> = BTreeMap::new();
     let mut warned = false;
     let kp_topic = source.topic();
+    let mut pairer = crate::ros_source::Pairer::new(ros.pair_tolerance);
     for msg in stream {
         let msg = msg.with_context(|| format!("reading {}", path.display()))?;
         let topic = msg.channel.topic.as_str();
@@ -529,6 +478,31 @@ pub fn read(
                 warned = true;
             }
         };
+        // A ROS 2 recording's messages: CDR, by the topic flags, as `--source ros2` takes them.
+        if msg.channel.message_encoding == "cdr" {
+            use crate::ros_source::{decode, Input};
+            let ty = msg.channel.schema.as_ref().map(|s| s.name.as_str());
+            let Some(role) = ros.topics.role(topic, ty) else { continue };
+            match decode(role, &msg.data) {
+                Err(r) => refuse(r.to_string()),
+                Ok(Input::Transforms(ts)) => {
+                    for t in ts {
+                        f(msg.log_time, BagEvent::Transform { parent: t.parent, child: t.child, t_s: t.t_s, m: t.m })?;
+                    }
+                }
+                Ok(other) => {
+                    let Some(pair) = pairer.push(other) else { continue };
+                    let KeypointSource::Pose(pose) = &mut source else {
+                        anyhow::bail!("{}: a ROS 2 recording has no keypoint side channel (--keypoints pose)", path.display())
+                    };
+                    match pair.frame(pose) {
+                        Ok(frame) => f(msg.log_time, BagEvent::Frame(frame))?,
+                        Err(r) => refuse(r.to_string()),
+                    }
+                }
+            }
+            continue;
+        }
         if topic == COLOR && kp_topic != COLOR {
             continue;
         }
@@ -594,7 +568,7 @@ pub fn read(
                     }
                     let keypoints = match (&mut source, p.keypoints, p.colour) {
                         (KeypointSource::Sim, Some(k), _) => k,
-                        (KeypointSource::Pose(model, cfg), _, Some(c)) => {
+                        (KeypointSource::Pose(pose), _, Some(c)) => {
                             if (c.width, c.height) != (depth.width, depth.height) {
                                 refuse(format!(
                                     "colour {}x{} and depth {}x{} differ: the depth must be registered to the colour camera",
@@ -602,12 +576,11 @@ pub fn read(
                                 ));
                                 continue;
                             }
-                            let found = model.detect(&c.rgb, c.width, c.height, cfg).context("pose model")?;
-                            found.into_iter().map(|d| d.keypoints).collect()
+                            pose.keypoints(&c).map_err(|r| anyhow::anyhow!("pose model: {}", r.why))?
                         }
                         _ => continue,
                     };
-                    f(msg.log_time, BagEvent::Frame(Frame { stamp_s: t_s, intrinsics, depth, keypoints }))?;
+                    f(msg.log_time, BagEvent::Frame(Frame { stamp_s: t_s, frame_id: CAMERA.to_string(), intrinsics, depth, keypoints }))?;
                 }
                 // Parts of frames that never completed, long past, are given up.
                 while partial.first_key_value().is_some_and(|(k, _)| k.saturating_add(2_000_000_000) < t_ns) {
@@ -644,7 +617,7 @@ pub fn eval_mcap(
             }
         }
     };
-    read(path, keypoints, &mut bad, |_, ev| {
+    read(path, keypoints, &crate::ros_source::Ros2Args::default(), &mut bad, |_, ev| {
         match ev {
             BagEvent::Transform { parent, child, t_s, m } => perceiver.tf.insert(&parent, &child, t_s, m),
             BagEvent::Truth { t_s, people } => {
@@ -682,19 +655,26 @@ pub async fn play(
     speed: f64,
     keypoints: Keypoints,
     window: Window,
+    ros: &crate::ros_source::Ros2Args,
     health: &node::Health,
     out: &mut crate::Outlet,
 ) -> anyhow::Result<crate::rgbd::Counts> {
     let (tx, mut rx) = tokio::sync::mpsc::channel::<(u64, BagEvent)>(16);
     let p = path.to_path_buf();
+    let is_ros = is_ros2(path)?;
+    let r2 = ros.clone();
     let reader = std::thread::spawn(move || {
         let mut bad = 0u64;
-        let r = read(&p, keypoints, &mut bad, |t, ev| {
+        let r = read(&p, keypoints, &r2, &mut bad, |t, ev| {
             tx.blocking_send((t, ev)).map_err(|_| anyhow::anyhow!("player stopped"))
         });
         (r, bad)
     });
+    // A ROS 2 recording names its frames as the robot does; ours are map and base_link.
     let mut perceiver = perceiver(window, keypoints);
+    if is_ros {
+        perceiver = perceiver.with_frames(&ros.map_frame, &ros.base_frame);
+    }
     let start = tokio::time::Instant::now();
     let (mut last_log, mut played_ns, mut time_jumps): (Option<u64>, u64, u64) = (None, 0, 0);
     let shift_s = out.sim_now_s();
@@ -740,7 +720,7 @@ pub async fn play(
         }
         let started = std::time::Instant::now();
         for o in perceiver.poll() {
-            let pose = perceiver.tf.lookup(MAP, BASE, o.stamp_s).ok();
+            let pose = perceiver.map_from_base(o.stamp_s);
             out.frame(&o, pose, 0.0, started).await;
         }
         out.counts(&perceiver.counts);

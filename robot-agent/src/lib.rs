@@ -6,8 +6,10 @@ pub mod alarm;
 pub mod bag;
 pub mod depth;
 pub mod eval;
+pub mod image;
 pub mod patrol;
 pub mod rgbd;
+pub mod ros_source;
 pub mod see;
 pub mod sim;
 pub mod state;
@@ -30,8 +32,13 @@ use zenoh::qos::CongestionControl;
 pub enum SourceMode {
     /// The crowd simulator's virtual RGB-D camera on a simulated base.
     Sim,
-    /// An MCAP recording with Foxglove schemas (`--mcap FILE`, `--speed`, `--keypoints`).
+    /// An MCAP recording (`--mcap FILE`, `--speed`, `--keypoints`): our own (Foxglove
+    /// schemas, JSON) or what `ros2 bag record -s mcap` writes (profile `ros2`, CDR), the
+    /// latter read by the ROS 2 topic and frame flags.
     Mcap,
+    /// A real robot's ROS 2 topics, live on Zenoh (rmw_zenoh or zenoh-bridge-ros2dds
+    /// keys): RGB-D, camera info, `/tf` and `/tf_static`.
+    Ros2,
 }
 
 #[derive(Debug, Clone)]
@@ -54,6 +61,8 @@ pub struct Config {
     pub mcap: Option<PathBuf>,
     pub speed: f64,
     pub keypoints: Option<bag::Keypoints>,
+    /// `--source ros2` and ROS 2 recordings: key mapping, topics, frames.
+    pub ros2: ros_source::Ros2Args,
 }
 
 /// The head camera's image size; its focal length follows from the site's field of view.
@@ -84,11 +93,18 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
             SourceMode::Sim => run_sim(&config, &site, &rc, &health, &mut out, window).await,
             SourceMode::Mcap => {
                 let path = config.mcap.as_ref().context("--source mcap needs --mcap FILE")?;
-                let keypoints = config.keypoints.context("--source mcap needs --keypoints")?;
-                let counts = bag::play(path, config.speed, keypoints, window, &health, &mut out).await?;
+                let ros = bag::is_ros2(path)?;
+                let keypoints = match (config.keypoints, ros) {
+                    (Some(k), _) => k,
+                    // A ROS 2 recording has only the camera's images: the pose model.
+                    (None, true) => bag::Keypoints::Pose,
+                    (None, false) => anyhow::bail!("--source mcap needs --keypoints"),
+                };
+                let counts = bag::play(path, config.speed, keypoints, window, &config.ros2, &health, &mut out).await?;
                 tracing::info!(?counts, "Recording played; serving the replay buffer until stopped");
                 std::future::pending::<anyhow::Result<()>>().await
             }
+            SourceMode::Ros2 => ros_source::run(&session, &config.ros2, &config.id, window, &health, &mut out).await,
         }
     };
     tokio::select! {
@@ -143,7 +159,7 @@ async fn run_sim(
             }
         }
         for o in perceiver.poll() {
-            let pose = perceiver.tf.lookup(tf::MAP, tf::BASE, o.stamp_s).ok();
+            let pose = perceiver.map_from_base(o.stamp_s);
             out.frame(&o, pose, rig.patrol.base.speed, started).await;
         }
         out.counts(&perceiver.counts);
@@ -228,6 +244,7 @@ impl Outlet {
         self.health.set("people_out", c.people_out);
         self.health.set("depth_misses", c.depth_misses);
         self.health.set("stale_transforms", c.stale_transforms);
+        self.health.set("missing_transforms", c.missing_transforms);
     }
 
     /// Publishes one processed frame, the robot's pose at its stamp, and any alarms.

@@ -43,11 +43,74 @@ struct RunArgs {
     #[arg(long)]
     state: Option<PathBuf>,
     #[command(flatten)]
+    ros: RosArgs,
+    #[command(flatten)]
     sim: node::SimArgs,
     #[command(flatten)]
     replay: node::ReplayArgs,
     #[command(flatten)]
     zenoh: node::ZenohArgs,
+}
+
+/// A ROS 2 robot's topics and frames: `--source ros2`, and ROS 2 recordings.
+#[derive(Debug, clap::Args)]
+struct RosArgs {
+    /// The ROS 2 domain (rmw_zenoh keys start with it).
+    #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0)]
+    ros_domain_id: u32,
+    /// How the robot's topics are put on Zenoh: `rmw_zenoh` (ROS 2 Jazzy's Zenoh
+    /// middleware) or `bridge` (zenoh-bridge-ros2dds, for robots on DDS).
+    #[arg(long, default_value = "rmw_zenoh")]
+    ros_keys: String,
+    /// `--ros-keys bridge`: the bridge's namespace (its `namespace` option), if any.
+    #[arg(long)]
+    ros_namespace: Option<String>,
+    /// Colour images: `sensor_msgs/Image` (rgb8, bgr8, mono8) or `CompressedImage` (JPEG,
+    /// PNG; over bridge keys, a topic ending `/compressed`).
+    #[arg(long, default_value = robot_agent::ros_source::HSR_COLOR)]
+    color_topic: String,
+    /// Depth registered to the colour camera: 16UC1 (mm) or 32FC1 (m).
+    #[arg(long, default_value = robot_agent::ros_source::HSR_DEPTH)]
+    depth_topic: String,
+    #[arg(long, default_value = robot_agent::ros_source::HSR_CAMERA_INFO)]
+    camera_info_topic: String,
+    #[arg(long, default_value = "/tf")]
+    tf_topic: String,
+    #[arg(long, default_value = "/tf_static")]
+    tf_static_topic: String,
+    /// The frame people are placed in.
+    #[arg(long, default_value = "map")]
+    map_frame: String,
+    /// The robot's base frame (its pose is map -> base).
+    #[arg(long, default_value = "base_footprint")]
+    base_frame: String,
+    /// Colour and depth at most this far apart in stamp are one RGB-D frame, ms.
+    #[arg(long, default_value_t = robot_agent::ros_source::PAIR_TOLERANCE_MS)]
+    pair_tolerance_ms: u64,
+}
+
+impl RosArgs {
+    fn parse(self) -> anyhow::Result<robot_agent::ros_source::Ros2Args> {
+        let mapping = ros2::Mapping::parse(&self.ros_keys, self.ros_domain_id, self.ros_namespace.as_deref())?;
+        let topics = robot_agent::ros_source::Topics {
+            color: self.color_topic,
+            depth: self.depth_topic,
+            camera_info: self.camera_info_topic,
+            tf: self.tf_topic,
+            tf_static: self.tf_static_topic,
+        };
+        // Every topic a key now, so a bad name is a clear error at the start.
+        for (t, role) in topics.subscriptions(true) {
+            mapping.subscribe_key(&t, &role.ros_type())?;
+        }
+        Ok(robot_agent::ros_source::Ros2Args {
+            mapping,
+            topics,
+            map_frame: self.map_frame.trim_start_matches('/').to_string(),
+            base_frame: self.base_frame.trim_start_matches('/').to_string(),
+            pair_tolerance: std::time::Duration::from_millis(self.pair_tolerance_ms),
+        })
+    }
 }
 
 #[derive(Debug, Subcommand)]
@@ -141,12 +204,17 @@ async fn main_async() -> anyhow::Result<()> {
             let r = a.run;
             let id = r.id.ok_or_else(|| anyhow::anyhow!("--id is required to run a robot"))?;
             let scenario = crowd_sim::Scenario::parse(&r.sim.scenario)?;
+            // A real robot stamps its messages with its own (Unix) clock; that is ours too.
+            let clock = match r.source {
+                robot_agent::SourceMode::Ros2 => node::SimClock { epoch_ns: 0, time_scale: 1.0 },
+                _ => r.sim.clock(),
+            };
             let config = robot_agent::Config {
                 site_dir: r.site,
                 id,
                 zenoh: r.zenoh,
                 source: r.source,
-                clock: r.sim.clock(),
+                clock,
                 scenario,
                 seed: r.sim.seed,
                 replay: r.replay,
@@ -155,6 +223,7 @@ async fn main_async() -> anyhow::Result<()> {
                 mcap: r.mcap,
                 speed: r.speed,
                 keypoints: r.keypoints,
+                ros2: r.ros.parse()?,
             };
             robot_agent::run(config, node::shutdown_signal()).await
         }

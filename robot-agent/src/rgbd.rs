@@ -14,7 +14,7 @@ use site::CameraModel;
 
 use crate::depth::{DepthImage, Window};
 use crate::see;
-use crate::tf::{TfBuffer, TfError, CAMERA, MAP};
+use crate::tf::{TfBuffer, TfError, BASE, MAP};
 
 /// The depth camera sees the body's surface; the neck joint lies this far behind it along
 /// the view ray (about a torso's half depth).
@@ -30,6 +30,8 @@ pub use site::Intrinsics;
 #[derive(Debug, Clone)]
 pub struct Frame {
     pub stamp_s: f64,
+    /// The camera's tf frame (the image header's `frame_id`).
+    pub frame_id: String,
     pub intrinsics: Intrinsics,
     pub depth: DepthImage,
     pub keypoints: Vec<[[f32; 3]; 17]>,
@@ -60,11 +62,20 @@ pub struct Counts {
     pub people_out: u64,
     /// Joints with a keypoint but no valid depth in their window.
     pub depth_misses: u64,
+    /// Frames whose camera -> map transform was too far from their stamp.
     pub stale_transforms: u64,
+    /// Frames with no chain of transforms from their camera frame to the map at all.
+    pub missing_transforms: u64,
 }
+
+/// Frames that may wait for their transform at once.
+pub const MAX_PENDING: usize = 8;
 
 pub struct Perceiver {
     pub tf: TfBuffer,
+    /// The map frame people are placed in, and the robot's base frame.
+    pub map: String,
+    pub base: String,
     tracker: Tracker,
     window: Window,
     pending: VecDeque<Frame>,
@@ -75,6 +86,8 @@ impl Perceiver {
     pub fn new(window: Window) -> Perceiver {
         Perceiver {
             tf: TfBuffer::new(0.25, 10.0),
+            map: MAP.to_string(),
+            base: BASE.to_string(),
             // A 0.6 m gate: the robot sees queues and tables where people stand 0.5-0.7 m
             // apart; modest acceleration noise, as people in view mostly stand or stroll.
             tracker: Tracker::new(0.6, 1.5).with_noise(0.08, 0.3).with_recovery(1.5),
@@ -91,8 +104,27 @@ impl Perceiver {
         self
     }
 
+    /// People in `map`, the robot in `base` (a ROS robot's frames, by its flags).
+    pub fn with_frames(mut self, map: &str, base: &str) -> Perceiver {
+        self.map = map.to_string();
+        self.base = base.to_string();
+        self
+    }
+
+    /// The robot's pose in the map at `t_s`, if the transforms give one.
+    pub fn map_from_base(&self, t_s: f64) -> Option<Isometry3<f64>> {
+        self.tf.lookup(&self.map, &self.base, t_s).ok()
+    }
+
+    /// A frame to place once its transform is known. At most [`MAX_PENDING`] wait: past
+    /// that the oldest is given up as stale (transforms that stopped coming must not
+    /// queue frames without bound).
     pub fn push(&mut self, frame: Frame) {
         self.counts.frames_in += 1;
+        if self.pending.len() >= MAX_PENDING {
+            self.pending.pop_front();
+            self.counts.stale_transforms += 1;
+        }
         self.pending.push_back(frame);
     }
 
@@ -100,7 +132,7 @@ impl Perceiver {
     pub fn poll(&mut self) -> Vec<Output> {
         let mut out = Vec::new();
         while let Some(f) = self.pending.front() {
-            match self.tf.lookup(MAP, CAMERA, f.stamp_s) {
+            match self.tf.lookup(&self.map, &f.frame_id, f.stamp_s) {
                 Ok(m) => {
                     let Some(f) = self.pending.pop_front() else { break };
                     out.push(self.process(f, m));
@@ -108,7 +140,10 @@ impl Perceiver {
                 Err(TfError::NotYet) => break,
                 Err(error) => {
                     tracing::debug!(%error, stamp = f.stamp_s, "Frame refused");
-                    self.counts.stale_transforms += 1;
+                    match error {
+                        TfError::Unknown { .. } => self.counts.missing_transforms += 1,
+                        _ => self.counts.stale_transforms += 1,
+                    }
                     self.pending.pop_front();
                 }
             }

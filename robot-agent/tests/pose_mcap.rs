@@ -51,7 +51,7 @@ fn people_on_a_real_colour_frame_land_in_the_map() {
     let mut outputs = Vec::new();
     let mut frames = Vec::new();
     let mut bad = 0;
-    bag::read(&path, Keypoints::Pose, &mut bad, |_, ev| {
+    bag::read(&path, Keypoints::Pose, &Default::default(), &mut bad, |_, ev| {
         match ev {
             BagEvent::Transform { parent, child, t_s, m } => perceiver.tf.insert(&parent, &child, t_s, m),
             BagEvent::Frame(f) => {
