@@ -602,6 +602,8 @@ pub async fn run(
         }
         tracing::info!(%topic, ?role, %key, "Subscribed");
     }
+    // Ready: every subscription is declared (a supervisor or test may wait for this).
+    health.set("ros2_subscriptions", (subs.len() + adv.len()) as u64);
     let (tx, mut rx) = tokio::sync::mpsc::channel(4);
     let sh = shared.clone();
     let thread = std::thread::Builder::new().name("ros2-pose".into()).spawn(move || pose_thread(sh, pose, tx))?;
