@@ -54,6 +54,12 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Plays a robot's RGB-D stream (real video colour) over rmw_zenoh keys at a live
+    /// `robot-agent --source ros2` and measures how late its people come (p50, p99).
+    Ros2RobotBench {
+        #[command(flatten)]
+        args: proxemap_tools::ros2_bench::RobotBenchArgs,
+    },
     /// Costs the uniform, paper and proxemap plans over one heat, and the split among N
     /// cleaners.
     PlanBench {
@@ -105,6 +111,17 @@ pub async fn run(command: Command, site_dir: &Path, zenoh: node::ZenohArgs) -> a
                 let r = proxemap_tools::fuzz::fuzz(&session, &site, count, seed).await?;
                 println!("{}", serde_json::to_string_pretty(&r)?);
                 anyhow::ensure!(r.ok(), "the hub did not refuse and count every payload, or its heat moved");
+            }
+            Ok(())
+        }
+        Command::Ros2RobotBench { args } => {
+            let site = site::Site::load(site_dir)?;
+            let session = zenoh.open(node::Role::Node).await?;
+            let r = proxemap_tools::ros2_bench::run(&session, site.id(), &args).await?;
+            if args.json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!("{}", serde_json::to_string_pretty(&r)?);
             }
             Ok(())
         }

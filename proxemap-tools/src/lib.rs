@@ -5,4 +5,5 @@
 pub mod fuzz;
 pub mod hostile;
 pub mod hub_bench;
+pub mod ros2_bench;
 pub mod soak;

@@ -79,7 +79,9 @@ impl KeypointSource {
     fn open(k: Keypoints) -> anyhow::Result<KeypointSource> {
         Ok(match k {
             Keypoints::Sim => KeypointSource::Sim,
-            Keypoints::Pose => KeypointSource::Pose(Box::new(crate::ros_source::Pose::open().context("--keypoints pose")?)),
+            Keypoints::Pose => {
+                KeypointSource::Pose(Box::new(crate::ros_source::Pose::open().context("--keypoints pose")?))
+            }
         })
     }
 
@@ -493,7 +495,10 @@ pub fn read(
                 Ok(other) => {
                     let Some(pair) = pairer.push(other) else { continue };
                     let KeypointSource::Pose(pose) = &mut source else {
-                        anyhow::bail!("{}: a ROS 2 recording has no keypoint side channel (--keypoints pose)", path.display())
+                        anyhow::bail!(
+                            "{}: a ROS 2 recording has no keypoint side channel (--keypoints pose)",
+                            path.display()
+                        )
                     };
                     match pair.frame(pose) {
                         Ok(frame) => f(msg.log_time, BagEvent::Frame(frame))?,
@@ -580,7 +585,16 @@ pub fn read(
                         }
                         _ => continue,
                     };
-                    f(msg.log_time, BagEvent::Frame(Frame { stamp_s: t_s, frame_id: CAMERA.to_string(), intrinsics, depth, keypoints }))?;
+                    f(
+                        msg.log_time,
+                        BagEvent::Frame(Frame {
+                            stamp_s: t_s,
+                            frame_id: CAMERA.to_string(),
+                            intrinsics,
+                            depth,
+                            keypoints,
+                        }),
+                    )?;
                 }
                 // Parts of frames that never completed, long past, are given up.
                 while partial.first_key_value().is_some_and(|(k, _)| k.saturating_add(2_000_000_000) < t_ns) {

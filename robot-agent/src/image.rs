@@ -104,7 +104,8 @@ impl<'a> RawImage<'a> {
         } else {
             (colour_bpp(encoding), "rgb8, bgr8, rgba8, bgra8 or mono8")
         };
-        let bpp = bpp.ok_or_else(|| Refused::new("image_encoding", format!("{what} encoding {encoding} (want {want})")))?;
+        let bpp =
+            bpp.ok_or_else(|| Refused::new("image_encoding", format!("{what} encoding {encoding} (want {want})")))?;
         // Sides are bounded, so the row fits; a step beyond the data is refused.
         let row = width as usize * bpp;
         let fits = usize::try_from(step).ok().and_then(|st| st.checked_mul(height as usize).map(|n| (st, n)));
@@ -147,8 +148,13 @@ impl<'a> RawImage<'a> {
             DepthData::Mm16(
                 self.rows()
                     .flat_map(|r| {
-                        r.chunks_exact(2)
-                            .map(move |c| if be { u16::from_be_bytes([c[0], c[1]]) } else { u16::from_le_bytes([c[0], c[1]]) })
+                        r.chunks_exact(2).map(move |c| {
+                            if be {
+                                u16::from_be_bytes([c[0], c[1]])
+                            } else {
+                                u16::from_le_bytes([c[0], c[1]])
+                            }
+                        })
                     })
                     .collect(),
             )
@@ -233,7 +239,9 @@ mod tests {
 
     #[test]
     fn colour_encodings_become_rgb_and_depth_keeps_its_byte_order() {
-        let c = |enc: &str, step: u64, data: &[u8]| RawImage::new("colour", (1, 2), enc, false, step, data).map(|r| r.colour().rgb);
+        let c = |enc: &str, step: u64, data: &[u8]| {
+            RawImage::new("colour", (1, 2), enc, false, step, data).map(|r| r.colour().rgb)
+        };
         assert_eq!(c("bgr8", 4, &[1, 2, 3, 0, 4, 5, 6, 0]), Ok(vec![3, 2, 1, 6, 5, 4]));
         assert_eq!(c("mono8", 1, &[7, 9]), Ok(vec![7, 7, 7, 9, 9, 9]));
         assert_eq!(c("rgba8", 4, &[1, 2, 3, 255, 4, 5, 6, 255]), Ok(vec![1, 2, 3, 4, 5, 6]));
@@ -242,7 +250,10 @@ mod tests {
         assert_eq!(be.data, DepthData::Mm16(vec![2000]));
         let le = RawImage::new("depth", (1, 1), "32FC1", false, 4, &1.5f32.to_le_bytes()).expect("depth").depth();
         assert_eq!(le.data, DepthData::M32(vec![1.5]));
-        assert_eq!(RawImage::new("depth", (1, 1), "rgb8", false, 3, &[0; 3]).err().map(|r| r.reason), Some("image_encoding"));
+        assert_eq!(
+            RawImage::new("depth", (1, 1), "rgb8", false, 3, &[0; 3]).err().map(|r| r.reason),
+            Some("image_encoding")
+        );
     }
 
     #[test]
@@ -255,10 +266,18 @@ mod tests {
             e.set_depth(png::BitDepth::Eight);
             e.write_header().expect("header").write_image_data(&[255, 0, 0, 0, 0, 255]).expect("data");
         }
+        // A 16x8 red JPEG (ffmpeg's mjpeg encoder, 4:2:0): decoded within JPEG's error.
+        let jpeg = include_bytes!("../tests/data/red-16x8.jpg");
+        let c = decode_compressed(jpeg).expect("jpeg");
+        assert_eq!((c.width, c.height, c.rgb.len()), (16, 8, 16 * 8 * 3));
+        assert!(c.rgb.chunks_exact(3).all(|p| p[0] > 230 && p[1] < 25 && p[2] < 25), "{:?}", &c.rgb[..6]);
         let c = decode_compressed(&png_bytes).expect("png");
         assert_eq!((c.width, c.height, c.rgb), (2, 1, vec![255, 0, 0, 0, 0, 255]));
         assert_eq!(decode_compressed(b"GIF89a....").err().map(|r| r.reason), Some("compressed_image"));
-        assert_eq!(decode_compressed(&[0xff, 0xd8, 0xff, 0xe0, 0, 2]).err().map(|r| r.reason), Some("compressed_image"));
+        assert_eq!(
+            decode_compressed(&[0xff, 0xd8, 0xff, 0xe0, 0, 2]).err().map(|r| r.reason),
+            Some("compressed_image")
+        );
         assert_eq!(decode_compressed(&png_bytes[..30]).err().map(|r| r.reason), Some("compressed_image"));
     }
 }

@@ -28,9 +28,7 @@ use crate::image::{Colour, RawImage, Refused};
 use crate::rgbd::{Frame, Intrinsics, Output, Perceiver};
 
 /// An HSR's head RGB-D camera, as its ROS 2 driver names the topics.
-pub const HSR_COLOR: &str = "/hsrb/head_rgbd_sensor/rgb/image_rect_color";
-pub const HSR_DEPTH: &str = "/hsrb/head_rgbd_sensor/depth_registered/image_rect_raw";
-pub const HSR_CAMERA_INFO: &str = "/hsrb/head_rgbd_sensor/rgb/camera_info";
+pub use ros2::hsr::{CAMERA_INFO as HSR_CAMERA_INFO, COLOR as HSR_COLOR, DEPTH as HSR_DEPTH};
 
 /// The topics a robot's RGB-D camera and transforms come on.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -184,7 +182,10 @@ pub fn decode(role: Role, bytes: &[u8]) -> Result<Input, Refused> {
                 let q = Quaternion::new(q.w, q.x, q.y, q.z);
                 let finite = [v.x, v.y, v.z].iter().all(|x| x.is_finite());
                 if !(finite && q.norm() > 0.5 && q.norm() < 1.5) {
-                    return Err(Refused::new("transform", format!("{} -> {}: not a rigid transform", t.header.frame_id, t.child_frame_id)));
+                    return Err(Refused::new(
+                        "transform",
+                        format!("{} -> {}: not a rigid transform", t.header.frame_id, t.child_frame_id),
+                    ));
                 }
                 let (parent, child) = (frame_name(&t.header.frame_id), frame_name(&t.child_frame_id));
                 if parent.is_empty() || child.is_empty() || parent == child {
@@ -240,7 +241,11 @@ pub fn decode(role: Role, bytes: &[u8]) -> Result<Input, Refused> {
                 cx: k[2] / bx,
                 cy: k[5] / by,
             };
-            Ok(Input::Info(Stamped { stamp_ns: stamp_ns(m.header.stamp)?, frame_id: frame_name(&m.header.frame_id), data: intr }))
+            Ok(Input::Info(Stamped {
+                stamp_ns: stamp_ns(m.header.stamp)?,
+                frame_id: frame_name(&m.header.frame_id),
+                data: intr,
+            }))
         }
     }
 }
@@ -290,7 +295,7 @@ impl Pairer {
                 match at {
                     Some(k) => {
                         self.unpaired += k as u64;
-                        let depth = self.depths.drain(..=k).last()?;
+                        let depth = self.depths.drain(..=k).next_back()?;
                         self.drop_older_colours(c.stamp_ns);
                         Some(Pair { colour: c, depth, intrinsics: self.intrinsics })
                     }
@@ -303,7 +308,7 @@ impl Pairer {
             Input::Depth(d) => match nearest(&self.colours, d.stamp_ns, self.tolerance_ns) {
                 Some(k) => {
                     self.unpaired += k as u64;
-                    let colour = self.colours.drain(..=k).last()?;
+                    let colour = self.colours.drain(..=k).next_back()?;
                     let before = self.depths.len();
                     self.depths.retain(|x| x.stamp_ns > d.stamp_ns);
                     self.unpaired += (before - self.depths.len()) as u64;
@@ -327,7 +332,11 @@ impl Pairer {
 
 /// The index of the image nearest `t` within `tol`.
 fn nearest<T>(q: &VecDeque<Stamped<T>>, t: u64, tol: u64) -> Option<usize> {
-    q.iter().enumerate().filter(|(_, x)| x.stamp_ns.abs_diff(t) <= tol).min_by_key(|(_, x)| x.stamp_ns.abs_diff(t)).map(|(k, _)| k)
+    q.iter()
+        .enumerate()
+        .filter(|(_, x)| x.stamp_ns.abs_diff(t) <= tol)
+        .min_by_key(|(_, x)| x.stamp_ns.abs_diff(t))
+        .map(|(k, _)| k)
 }
 
 /// Keeps `x` in stamp order, at most [`KEEP`]; the oldest beyond is given up.
@@ -385,7 +394,10 @@ impl Pair {
         if (intrinsics.width, intrinsics.height) != (d.width, d.height) {
             return Err(Refused::new(
                 "sizes_differ",
-                format!("camera info {}x{} and images {}x{} differ", intrinsics.width, intrinsics.height, d.width, d.height),
+                format!(
+                    "camera info {}x{} and images {}x{} differ",
+                    intrinsics.width, intrinsics.height, d.width, d.height
+                ),
             ));
         }
         let keypoints = pose.keypoints(&colour)?;
@@ -504,7 +516,10 @@ fn pose_thread(shared: Arc<Shared>, mut pose: Pose, tx: tokio::sync::mpsc::Sende
                     break (Some(p.0), p.1);
                 }
                 // Woken by every message: frames waiting for a transform are polled then.
-                let (l, _) = shared.wake.wait_timeout(live, Duration::from_millis(100)).unwrap_or_else(std::sync::PoisonError::into_inner);
+                let (l, _) = shared
+                    .wake
+                    .wait_timeout(live, Duration::from_millis(100))
+                    .unwrap_or_else(std::sync::PoisonError::into_inner);
                 live = l;
                 let outs = poll(&mut live, Instant::now());
                 if !outs.is_empty() {
@@ -554,7 +569,8 @@ pub async fn run(
     out: &mut crate::Outlet,
 ) -> anyhow::Result<()> {
     let pose = Pose::open()?;
-    let perceiver = crate::bag::perceiver(window, crate::bag::Keypoints::Pose).with_frames(&args.map_frame, &args.base_frame);
+    let perceiver =
+        crate::bag::perceiver(window, crate::bag::Keypoints::Pose).with_frames(&args.map_frame, &args.base_frame);
     let shared = Arc::new(Shared {
         live: Mutex::new(Live { pairer: Pairer::new(args.pair_tolerance), perceiver, newest: None, stopped: false }),
         wake: Condvar::new(),
@@ -723,7 +739,8 @@ mod tests {
         assert_eq!(reason(Role::CameraInfo, &ros2::encode(&info)), Some("camera_info"));
         let mut k = [0.0; 9];
         (k[0], k[2], k[4], k[5], k[8]) = (500.0, 320.0, 500.0, 240.0, 1.0);
-        let Ok(Input::Info(i)) = decode(Role::CameraInfo, &ros2::encode(&CameraInfo { k, binning_x: 2, binning_y: 2, ..info }))
+        let Ok(Input::Info(i)) =
+            decode(Role::CameraInfo, &ros2::encode(&CameraInfo { k, binning_x: 2, binning_y: 2, ..info }))
         else {
             panic!("info")
         };

@@ -145,7 +145,13 @@ impl SimRig {
         let depth =
             DepthImage { width: image.width, height: image.height, data: DepthData::Mm16(image.depth_mm.clone()) };
         SimFrame {
-            frame: Frame { stamp_s: self.t, frame_id: crate::tf::CAMERA.to_string(), intrinsics: self.intrinsics(), depth, keypoints },
+            frame: Frame {
+                stamp_s: self.t,
+                frame_id: crate::tf::CAMERA.to_string(),
+                intrinsics: self.intrinsics(),
+                depth,
+                keypoints,
+            },
             image,
             keypoint_ids,
             truth,

@@ -19,6 +19,14 @@
 pub mod attachment;
 pub mod cdr;
 pub mod graph;
+
+/// A Toyota HSR's head RGB-D camera, as its ROS 2 driver names the topics (defaults of
+/// `robot-agent --source ros2`).
+pub mod hsr {
+    pub const COLOR: &str = "/hsrb/head_rgbd_sensor/rgb/image_rect_color";
+    pub const DEPTH: &str = "/hsrb/head_rgbd_sensor/depth_registered/image_rect_raw";
+    pub const CAMERA_INFO: &str = "/hsrb/head_rgbd_sensor/rgb/camera_info";
+}
 pub mod keys;
 pub mod msg;
 pub mod publisher;

@@ -159,7 +159,11 @@ async fn robot_health(s: &zenoh::Session) -> Health {
 }
 
 /// Detection frames of the robot until `n` arrived or `within` passed.
-async fn collect(sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>, n: usize, within: Duration) -> BTreeMap<u64, DetectionFrame> {
+async fn collect(
+    sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    n: usize,
+    within: Duration,
+) -> BTreeMap<u64, DetectionFrame> {
     let until = Instant::now() + within;
     let mut frames = BTreeMap::new();
     while frames.len() < n && Instant::now() < until {
