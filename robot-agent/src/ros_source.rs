@@ -476,8 +476,12 @@ impl Shared {
         let mut live = self.lock();
         match input {
             Input::Transforms(ts) => {
+                let before = live.perceiver.tf.refused;
                 for t in ts {
                     live.perceiver.tf.insert(&t.parent, &t.child, t.t_s, t.m);
+                }
+                for _ in before..live.perceiver.tf.refused {
+                    self.health.reject("ros2_tf_frames_full");
                 }
             }
             other => {

@@ -50,16 +50,28 @@ pub struct TfBuffer {
     max_gap_s: f64,
     /// How long history is kept.
     keep_s: f64,
+    /// Transforms refused because they would add a frame past [`MAX_FRAMES`].
+    pub refused: u64,
 }
+
+/// The most frames a buffer holds: a robot has tens; a peer inventing frame names must
+/// not grow it without bound.
+pub const MAX_FRAMES: usize = 1024;
+/// The most transforms one edge keeps (10 s at 100 Hz), however densely a peer stamps them.
+pub const MAX_HISTORY: usize = 1000;
 
 impl TfBuffer {
     pub fn new(max_gap_s: f64, keep_s: f64) -> TfBuffer {
-        TfBuffer { edges: BTreeMap::new(), max_gap_s, keep_s }
+        TfBuffer { edges: BTreeMap::new(), max_gap_s, keep_s, refused: 0 }
     }
 
     /// A transform of `child` in `parent` at time `t_s`. Out-of-order ones are inserted in
     /// place; a transform with `t_s` = None is static.
     pub fn insert(&mut self, parent: &str, child: &str, t_s: Option<f64>, parent_from_child: Isometry3<f64>) {
+        if self.edges.len() >= MAX_FRAMES && !self.edges.contains_key(child) {
+            self.refused += 1;
+            return;
+        }
         let e = self.edges.entry(child.to_string()).or_insert_with(|| Edge {
             parent: parent.to_string(),
             history: VecDeque::new(),
@@ -81,7 +93,8 @@ impl TfBuffer {
                     e.history.insert(at, (t, parent_from_child));
                 }
                 let newest = e.history.back().map_or(t, |(s, _)| *s);
-                while e.history.front().is_some_and(|(s, _)| *s < newest - self.keep_s) {
+                while e.history.front().is_some_and(|(s, _)| *s < newest - self.keep_s) || e.history.len() > MAX_HISTORY
+                {
                     e.history.pop_front();
                 }
             }
@@ -195,5 +208,21 @@ mod tests {
         tf.insert(MAP, BASE, Some(1.6), planar(0.6, 0.0, 0.0));
         assert!((tf.lookup(MAP, CAMERA, 1.5).expect("filled").translation.x - 0.5).abs() < 1e-12);
         assert!(matches!(tf.lookup(MAP, "nope", 1.5), Err(TfError::Unknown { .. })));
+    }
+
+    #[test]
+    fn invented_frames_and_dense_stamps_are_bounded() {
+        let mut tf = TfBuffer::new(0.25, 5.0);
+        for k in 0..MAX_FRAMES + 10 {
+            tf.insert(MAP, &format!("f{k}"), None, Isometry3::identity());
+        }
+        assert_eq!((tf.edges.len(), tf.refused), (MAX_FRAMES, 10));
+        // A known frame is still updated when full.
+        tf.insert(MAP, "f0", Some(1.0), planar(1.0, 0.0, 0.0));
+        for k in 0..5 * MAX_HISTORY {
+            tf.insert(MAP, "f0", Some(1.0 + k as f64 * 1e-4), planar(1.0, 0.0, 0.0));
+        }
+        assert_eq!(tf.edges["f0"].history.len(), MAX_HISTORY);
+        assert_eq!(tf.refused, 10);
     }
 }
