@@ -1,0 +1,222 @@
+//! Live on Zenoh: the receive callbacks decode and pair; the newest pair waits in one slot
+//! for the pose thread; its outputs go out through the robot's `Outlet`.
+
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use nalgebra::Isometry3;
+use ros2::Mapping;
+
+use super::{decode, Input, Pair, Pairer, Pose, Role, Ros2Args};
+use crate::depth::Window;
+use crate::image::Refused;
+use crate::rgbd::{Output, Perceiver};
+
+/// What the receiving side shares with the pose thread.
+struct Live {
+    pairer: Pairer,
+    perceiver: Perceiver,
+    /// The newest pair not yet taken by the pose model, and when it was whole.
+    newest: Option<(Pair, Instant)>,
+    stopped: bool,
+}
+
+struct Shared {
+    live: Mutex<Live>,
+    wake: Condvar,
+    health: Arc<node::Health>,
+    warn: node::Throttle,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, Live> {
+        // A panic while holding the lock leaves the state as consistent as its last
+        // update; receiving goes on.
+        self.live.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    fn refuse(&self, topic: &str, r: &Refused) {
+        self.health.reject(&format!("ros2_{}", r.reason));
+        if let Some(held) = self.warn.allow() {
+            tracing::warn!(topic, reason = r.reason, why = %r.why, held, "ROS 2 message refused (counted; warnings throttled)");
+        }
+    }
+
+    /// One sample of `topic` (of `role`).
+    fn take(&self, topic: &str, role: Role, bytes: &[u8]) {
+        let input = match decode(role, bytes) {
+            Ok(i) => i,
+            Err(r) => return self.refuse(topic, &r),
+        };
+        let mut live = self.lock();
+        match input {
+            Input::Transforms(ts) => {
+                let before = live.perceiver.tf.refused;
+                for t in ts {
+                    live.perceiver.tf.insert(&t.parent, &t.child, t.t_s, t.m);
+                }
+                for _ in before..live.perceiver.tf.refused {
+                    self.health.reject("ros2_tf_frames_full");
+                }
+            }
+            other => {
+                let before = live.pairer.unpaired;
+                if let Some(pair) = live.pairer.push(other) {
+                    if live.newest.replace((pair, Instant::now())).is_some() {
+                        self.health.add("stale_pairs", 1);
+                    }
+                    self.health.frame_in();
+                }
+                let unpaired = live.pairer.unpaired - before;
+                if unpaired > 0 {
+                    self.health.add("unpaired_images", unpaired);
+                }
+            }
+        }
+        drop(live);
+        self.wake.notify_one();
+    }
+}
+
+/// A processed frame, the robot's pose at its stamp, and when its pair was whole.
+type Out = (Output, Option<Isometry3<f64>>, Instant);
+
+/// The pose thread: the newest pair through the model, then placed and tracked; frames
+/// waiting for their transform are tried again as transforms arrive.
+fn pose_thread(shared: Arc<Shared>, mut pose: Pose, tx: tokio::sync::mpsc::Sender<(Vec<Out>, crate::rgbd::Counts)>) {
+    loop {
+        let (pair, arrived) = {
+            let mut live = shared.lock();
+            loop {
+                if live.stopped {
+                    return;
+                }
+                if let Some(p) = live.newest.take() {
+                    break (Some(p.0), p.1);
+                }
+                // Woken by every message: frames waiting for a transform are polled then.
+                let (l, _) = shared
+                    .wake
+                    .wait_timeout(live, Duration::from_millis(100))
+                    .unwrap_or_else(std::sync::PoisonError::into_inner);
+                live = l;
+                let outs = poll(&mut live, Instant::now());
+                if !outs.is_empty() {
+                    let counts = live.perceiver.counts;
+                    drop(live);
+                    if tx.blocking_send((outs, counts)).is_err() {
+                        return;
+                    }
+                    live = shared.lock();
+                }
+            }
+        };
+        let Some(pair) = pair else { continue };
+        let frame = pair.frame(&mut pose);
+        let mut live = shared.lock();
+        match frame {
+            Ok(f) => live.perceiver.push(f),
+            Err(r) => shared.refuse("pair", &r),
+        }
+        let outs = poll(&mut live, arrived);
+        let counts = live.perceiver.counts;
+        drop(live);
+        if tx.blocking_send((outs, counts)).is_err() {
+            return;
+        }
+    }
+}
+
+fn poll(live: &mut Live, arrived: Instant) -> Vec<Out> {
+    let outs = live.perceiver.poll();
+    outs.into_iter()
+        .map(|o| {
+            let pose = live.perceiver.map_from_base(o.stamp_s);
+            (o, pose, arrived)
+        })
+        .collect()
+}
+
+/// `--source ros2`: subscribes to the robot's topics on `session` and publishes its
+/// people through `out` until stopped.
+pub async fn run(
+    session: &zenoh::Session,
+    args: &Ros2Args,
+    robot: &str,
+    window: Window,
+    health: &Arc<node::Health>,
+    out: &mut crate::Outlet,
+) -> anyhow::Result<()> {
+    let pose = Pose::open()?;
+    let perceiver =
+        crate::bag::perceiver(window, crate::bag::Keypoints::Pose).with_frames(&args.map_frame, &args.base_frame);
+    let shared = Arc::new(Shared {
+        live: Mutex::new(Live { pairer: Pairer::new(args.pair_tolerance), perceiver, newest: None, stopped: false }),
+        wake: Condvar::new(),
+        health: health.clone(),
+        warn: node::Throttle::new(),
+    });
+    // The node and its subscriptions in the ROS 2 graph, so `ros2 node list` sees us.
+    let node = match args.mapping.domain_id() {
+        Some(d) => Some(ros2::Node::declare(session, d, "", &format!("proxemap_{}", robot.replace('-', "_"))).await?),
+        None => None,
+    };
+    let keys_carry_type = matches!(args.mapping, Mapping::RmwZenoh { .. });
+    let mut subs = Vec::new();
+    let mut adv = Vec::new();
+    let mut tokens = Vec::new();
+    for (topic, role) in args.topics.subscriptions(keys_carry_type) {
+        let ty = role.ros_type();
+        let key = args.mapping.subscribe_key(&topic, &ty)?;
+        let (sh, t) = (shared.clone(), topic.clone());
+        let handler = move |s: zenoh::sample::Sample| sh.take(&t, role, &s.payload().to_bytes());
+        if role == Role::TfStatic {
+            // Transient local: a late joiner still gets the robot's static transforms, from
+            // the publishers' caches (rmw_zenoh's transient-local publishers).
+            use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig};
+            let s = session
+                .declare_subscriber(key.clone())
+                .callback(handler)
+                .advanced()
+                .history(HistoryConfig::default().detect_late_publishers())
+                .await
+                .map_err(|e| anyhow::anyhow!("subscribing to {key}: {e}"))?;
+            adv.push(s);
+        } else {
+            let s = session
+                .declare_subscriber(key.clone())
+                .callback(handler)
+                .await
+                .map_err(|e| anyhow::anyhow!("subscribing to {key}: {e}"))?;
+            subs.push(s);
+        }
+        if let Some(n) = &node {
+            let qos = if role == Role::TfStatic { ros2::Qos::LATCHED } else { ros2::Qos::STREAM };
+            let tk = n.endpoint_key(n.next_entity(), "MS", &topic, &ty, &qos.token());
+            tokens.push(session.liveliness().declare_token(tk).await.map_err(|e| anyhow::anyhow!("{e}"))?);
+        }
+        tracing::info!(%topic, ?role, %key, "Subscribed");
+    }
+    // Ready: every subscription is declared (a supervisor or test may wait for this).
+    health.set("ros2_subscriptions", (subs.len() + adv.len()) as u64);
+    let (tx, mut rx) = tokio::sync::mpsc::channel(4);
+    let sh = shared.clone();
+    let thread = std::thread::Builder::new().name("ros2-pose".into()).spawn(move || pose_thread(sh, pose, tx))?;
+    struct Stop(Arc<Shared>);
+    impl Drop for Stop {
+        fn drop(&mut self) {
+            self.0.lock().stopped = true;
+            self.0.wake.notify_all();
+        }
+    }
+    let _stop = Stop(shared.clone());
+    while let Some((outs, counts)) = rx.recv().await {
+        for (o, pose, arrived) in outs {
+            out.frame(&o, pose, 0.0, arrived).await;
+        }
+        out.counts(&counts);
+    }
+    drop((subs, adv, tokens));
+    thread.join().map_err(|_| anyhow::anyhow!("the ROS 2 pose thread panicked"))?;
+    anyhow::bail!("the ROS 2 pose thread stopped")
+}
