@@ -77,7 +77,7 @@ impl Shared {
     }
 
     fn lock(&self) -> MutexGuard<'_, Outbox> {
-        self.outbox.lock().unwrap_or_else(|p| p.into_inner())
+        node::sync::lock(&self.outbox)
     }
 
     pub fn push(&self, p: Progress) {

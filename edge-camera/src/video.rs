@@ -208,8 +208,7 @@ impl VideoReader {
                     }));
                 }
                 None => {
-                    let detail: String =
-                        open.tail.lock().map(|t| t.iter().cloned().collect::<Vec<_>>().join(" | ")).unwrap_or_default();
+                    let detail: String = node::sync::lock(&open.tail).iter().cloned().collect::<Vec<_>>().join(" | ");
                     let got_frames = self.stats.frames.load(Ordering::Relaxed) > 0;
                     self.open = None;
                     if self.stop.load(Ordering::Relaxed) {
@@ -315,7 +314,8 @@ impl VideoReader {
                     if tx.send(i).is_err() {
                         break;
                     }
-                } else if let Ok(mut t) = tail_w.lock() {
+                } else {
+                    let mut t = node::sync::lock(&tail_w);
                     t.push_back(line);
                     if t.len() > 4 {
                         t.pop_front();

@@ -99,7 +99,7 @@ struct App {
 
 impl App {
     fn board(&self) -> MutexGuard<'_, Board> {
-        self.board.lock().unwrap_or_else(|p| p.into_inner())
+        node::sync::lock(&self.board)
     }
 }
 

@@ -141,7 +141,7 @@ impl Lanes {
         let lag = lag_ns(&sample);
         let mut recovered = false;
         let refused = {
-            let mut lanes = self.lanes.lock().unwrap_or_else(|p| p.into_inner());
+            let mut lanes = node::sync::lock(&self.lanes);
             let lane = lanes.entry(name).or_insert_with(|| Lane {
                 queue: VecDeque::new(),
                 bytes: 0,
@@ -184,7 +184,7 @@ impl Lanes {
 
     /// One frame from each lane that has one, in lane order.
     fn round(&self) -> Vec<Sample> {
-        let mut lanes = self.lanes.lock().unwrap_or_else(|p| p.into_inner());
+        let mut lanes = node::sync::lock(&self.lanes);
         lanes
             .values_mut()
             .filter_map(|l| {
@@ -213,7 +213,7 @@ impl Lanes {
 
     /// Frames waiting in every lane (a health gauge).
     pub fn queued(&self) -> u64 {
-        let lanes = self.lanes.lock().unwrap_or_else(|p| p.into_inner());
+        let lanes = node::sync::lock(&self.lanes);
         lanes.values().map(|l| l.queue.len() as u64).sum()
     }
 }

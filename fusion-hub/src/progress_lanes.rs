@@ -134,7 +134,7 @@ impl ProgressLanes {
     /// The next report, from the lanes in turn.
     pub async fn recv_async(&self) -> Result<Sample, Closed> {
         loop {
-            let next = self.shared.lanes.lock().unwrap_or_else(|p| p.into_inner()).take();
+            let next = node::sync::lock(&self.shared.lanes).take();
             if let Some(s) = next {
                 return Ok(s);
             }
@@ -151,7 +151,7 @@ impl Shared {
             _ => OTHER.to_string(),
         };
         let bytes = sample.payload().len();
-        let got = self.lanes.lock().unwrap_or_else(|p| p.into_inner()).offer(&lane, bytes, sample, Instant::now());
+        let got = node::sync::lock(&self.lanes).offer(&lane, bytes, sample, Instant::now());
         match got {
             Ok(()) => self.ready.notify_one(),
             Err(reason) => self.health.reject(reason),

@@ -164,14 +164,14 @@ impl Recorder {
     }
 
     pub fn is_on(&self) -> bool {
-        self.tx.lock().unwrap_or_else(|p| p.into_inner()).is_some()
+        node::sync::lock(&self.tx).is_some()
     }
 
     /// Takes `ev` in the state's order; it goes to the writer at the next `deliver`.
     /// Never waits, so it may be called under the hub's lock.
     pub fn send(&self, ev: Event) {
         if self.is_on() {
-            self.staged.lock().unwrap_or_else(|p| p.into_inner()).push(ev);
+            node::sync::lock(&self.staged).push(ev);
         }
     }
 
@@ -180,19 +180,19 @@ impl Recorder {
     /// writer failed (its error is logged when it ends) or the recording was closed, the
     /// events are dropped.
     pub fn deliver(&self) {
-        let _order = self.delivering.lock().unwrap_or_else(|p| p.into_inner());
-        let events = std::mem::take(&mut *self.staged.lock().unwrap_or_else(|p| p.into_inner()));
+        let _order = node::sync::lock(&self.delivering);
+        let events = std::mem::take(&mut *node::sync::lock(&self.staged));
         if events.is_empty() {
             return;
         }
-        let mut tx = self.tx.lock().unwrap_or_else(|p| p.into_inner());
+        let mut tx = node::sync::lock(&self.tx);
         let Some(t) = tx.clone() else { return };
         // The sender is cloned so the queue's wait happens without `tx` held.
         drop(tx);
         for ev in events {
             if t.send(ev).is_err() {
                 tracing::error!("The recorder stopped; recording ends here");
-                tx = self.tx.lock().unwrap_or_else(|p| p.into_inner());
+                tx = node::sync::lock(&self.tx);
                 *tx = None;
                 return;
             }
@@ -207,7 +207,7 @@ impl Recorder {
         }
         let sec = state.now_ns / 1_000_000_000;
         let grids = {
-            let mut last = self.last_view_sec.lock().unwrap_or_else(|p| p.into_inner());
+            let mut last = node::sync::lock(&self.last_view_sec);
             if sec <= last.0 {
                 return;
             }
@@ -238,13 +238,13 @@ impl Recorder {
     /// Stops taking events; what was sent is still written. Call `finish` to wait for it.
     pub fn close(&self) {
         self.deliver();
-        self.tx.lock().unwrap_or_else(|p| p.into_inner()).take();
+        node::sync::lock(&self.tx).take();
     }
 
     /// Closes the recording, writes its summary and returns how many messages it holds.
     pub fn finish(&self) -> anyhow::Result<u64> {
         self.close();
-        let thread = self.thread.lock().unwrap_or_else(|p| p.into_inner()).take();
+        let thread = node::sync::lock(&self.thread).take();
         match thread {
             None => Ok(0),
             Some(t) => t.join().map_err(|_| anyhow::anyhow!("the recorder thread panicked"))?,

@@ -67,11 +67,10 @@ impl Drop for HubGuard<'_> {
     }
 }
 
-/// Takes the hub's lock. A panic under it (a bug: input is checked before it changes
-/// anything) leaves the state as the last complete step left it, which is what the lock
-/// then hands on.
+/// Takes the hub's lock (`node::sync`'s policy: a lock poisoned by a panic ends the
+/// process, which restarts from its snapshot).
 pub(crate) fn lock(h: &Shared) -> HubGuard<'_> {
-    HubGuard { guard: Some(h.lock().unwrap_or_else(|p| p.into_inner())) }
+    HubGuard { guard: Some(node::sync::lock(h)) }
 }
 
 /// Runs the hub until `shutdown` resolves, then writes its outputs.

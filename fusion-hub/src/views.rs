@@ -32,7 +32,7 @@ pub struct Views {
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
+    node::sync::lock(m)
 }
 
 impl Views {

@@ -77,7 +77,7 @@ impl Health {
     /// (`latency_ms_le.<bound>` cumulative buckets, `latency_ms_count`, `latency_us_sum`).
     pub fn latency(&self, d: Duration) {
         let ms = d.as_secs_f64() * 1e3;
-        let mut m = self.counters.lock().unwrap_or_else(|p| p.into_inner());
+        let mut m = crate::sync::lock(&self.counters);
         for b in LATENCY_BUCKETS_MS.iter().filter(|&&b| ms <= b as f64) {
             *m.entry(format!("{LATENCY_BUCKET_PREFIX}{b}")).or_default() += 1;
         }
@@ -95,24 +95,24 @@ impl Health {
 
     /// Counts one rejected input under `reason`.
     pub fn reject(&self, reason: &str) {
-        let mut m = self.rejected.lock().unwrap_or_else(|p| p.into_inner());
+        let mut m = crate::sync::lock(&self.rejected);
         *m.entry(reason.to_string()).or_default() += 1;
     }
 
     /// Adds `n` to the process-specific counter `name`.
     pub fn add(&self, name: &str, n: u64) {
-        let mut m = self.counters.lock().unwrap_or_else(|p| p.into_inner());
+        let mut m = crate::sync::lock(&self.counters);
         *m.entry(name.to_string()).or_default() += n;
     }
 
     /// Sets the process-specific gauge `name`.
     pub fn set(&self, name: &str, v: u64) {
-        let mut m = self.counters.lock().unwrap_or_else(|p| p.into_inner());
+        let mut m = crate::sync::lock(&self.counters);
         m.insert(name.to_string(), v);
     }
 
     pub fn rejected_total(&self) -> u64 {
-        let m = self.rejected.lock().unwrap_or_else(|p| p.into_inner());
+        let m = crate::sync::lock(&self.rejected);
         m.values().sum()
     }
 
@@ -125,8 +125,8 @@ impl Health {
             frames_in: self.frames_in.load(Ordering::Relaxed),
             frames_out: self.frames_out.load(Ordering::Relaxed),
             drops: self.drops.load(Ordering::Relaxed),
-            rejected: self.rejected.lock().unwrap_or_else(|p| p.into_inner()).clone(),
-            counters: self.counters.lock().unwrap_or_else(|p| p.into_inner()).clone(),
+            rejected: crate::sync::lock(&self.rejected).clone(),
+            counters: crate::sync::lock(&self.counters).clone(),
         }
     }
 }

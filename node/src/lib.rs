@@ -8,6 +8,7 @@ mod metrics;
 mod replay;
 mod shed;
 mod shutdown;
+pub mod sync;
 mod time;
 mod wire;
 

@@ -38,7 +38,7 @@ struct Inner {
 
 impl Inner {
     fn overran(&self) -> std::sync::MutexGuard<'_, Vec<&'static str>> {
-        self.overran.lock().unwrap_or_else(|p| p.into_inner())
+        crate::sync::lock(&self.overran)
     }
 }
 
@@ -56,7 +56,7 @@ impl Shutdown {
             if disarmed.recv_timeout(overall) != Err(mpsc::RecvTimeoutError::Timeout) {
                 return;
             }
-            let phase = *phase.lock().unwrap_or_else(|p| p.into_inner());
+            let phase = *crate::sync::lock(&phase);
             let message = format!("Shutdown overran its deadline of {overall:?} in phase `{phase}`; exiting");
             tracing::error!(phase, deadline_ms = overall.as_millis() as u64, "{message}");
             eprintln!("{message}");
@@ -117,7 +117,7 @@ impl Shutdown {
 
     /// Marks `name` (short work run inline) as the phase under way.
     pub fn enter(&self, name: &'static str, limit: Duration) {
-        *self.inner.phase.lock().unwrap_or_else(|p| p.into_inner()) = name;
+        *crate::sync::lock(&self.inner.phase) = name;
         tracing::info!(phase = name, limit_ms = limit.as_millis() as u64, "Shutdown phase");
     }
 

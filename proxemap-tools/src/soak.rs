@@ -145,7 +145,7 @@ pub async fn soak(site_dir: &Path, args: &SoakArgs) -> anyhow::Result<f64> {
             .callback(move |s| {
                 if let Ok(f) = node::decode_bytes::<DetectionFrame>(s.payload(), s.encoding(), &Limits::default()) {
                     let ms = (node::now_ns() as f64 - f.stamp_ns as f64) / 1e6;
-                    let mut l = lat.lock().unwrap_or_else(|p| p.into_inner());
+                    let mut l = node::sync::lock(&lat);
                     l.0.push(ms);
                     l.1 += 1;
                 }
@@ -178,7 +178,7 @@ pub async fn soak(site_dir: &Path, args: &SoakArgs) -> anyhow::Result<f64> {
             }
         }
         let (mut l, n) = {
-            let mut g = lat.lock().unwrap_or_else(|p| p.into_inner());
+            let mut g = node::sync::lock(&lat);
             (std::mem::take(&mut g.0), std::mem::take(&mut g.1))
         };
         let q0 = Instant::now();

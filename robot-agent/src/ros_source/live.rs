@@ -30,9 +30,7 @@ struct Shared {
 
 impl Shared {
     fn lock(&self) -> MutexGuard<'_, Live> {
-        // A panic while holding the lock leaves the state as consistent as its last
-        // update; receiving goes on.
-        self.live.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+        node::sync::lock(&self.live)
     }
 
     fn refuse(&self, topic: &str, r: &Refused) {
@@ -95,11 +93,7 @@ fn pose_thread(shared: Arc<Shared>, mut pose: Pose, tx: tokio::sync::mpsc::Sende
                     break (Some(p.0), p.1);
                 }
                 // Woken by every message: frames waiting for a transform are polled then.
-                let (l, _) = shared
-                    .wake
-                    .wait_timeout(live, Duration::from_millis(100))
-                    .unwrap_or_else(std::sync::PoisonError::into_inner);
-                live = l;
+                live = node::sync::wait_timeout(&shared.wake, live, Duration::from_millis(100));
                 let outs = poll(&mut live, Instant::now());
                 if !outs.is_empty() {
                     let counts = live.perceiver.counts;
