@@ -14,10 +14,10 @@ use site::Site;
 use zenoh::query::Query;
 use zenoh::sample::SampleKind;
 
+use crate::hub::{lock, Hub, Shared};
 use crate::lease::LeaseBook;
 use crate::plan::{Planner, Pull};
 use crate::record::{Event, Recorder};
-use crate::serve::{lock, Hub, Shared};
 
 /// Sets up the planner of a starting hub: plans numbered from the wall clock in
 /// microseconds in this run's epoch and, when the hub was restored from its snapshot,

@@ -9,8 +9,36 @@ use crate::plan::Planner;
 use crate::state::HubState;
 use crate::ClockMode;
 
-/// Why an input changed nothing: a message, and the health counter it counts under.
-pub type Refused = (String, &'static str);
+/// Why an input changed nothing; `reason()` names the health counter it counts under.
+#[derive(Debug, thiserror::Error)]
+pub enum Refused {
+    #[error("bad key {0}")]
+    BadKey(String),
+    #[error(transparent)]
+    Decode(#[from] proto::DecodeError),
+    #[error(transparent)]
+    Frame(#[from] crate::state::Reject),
+    #[error("progress of {cleaner:?} on key {key}")]
+    ProgressKey { cleaner: String, key: String },
+    #[error(transparent)]
+    Progress(#[from] crate::plan::ProgressRefused),
+    /// A replay's record of its own that does not parse (`reason` names which).
+    #[error("{why}")]
+    Record { why: String, reason: &'static str },
+}
+
+impl Refused {
+    pub fn reason(&self) -> &'static str {
+        match self {
+            Refused::BadKey(_) => "bad_key",
+            Refused::Decode(e) => e.reason(),
+            Refused::Frame(e) => e.reason(),
+            Refused::ProgressKey { .. } => "source_mismatch",
+            Refused::Progress(e) => e.reason(),
+            Refused::Record { reason, .. } => reason,
+        }
+    }
+}
 
 /// One detection payload as it arrived: on `key`, at `arrival_ns` (hub time), from the
 /// Zenoh publisher `publisher` where the sample said.
@@ -27,13 +55,12 @@ pub struct Arrived<'a> {
 /// also moves the hub clock first.
 pub fn detection(state: &mut HubState, a: Arrived<'_>, clock: ClockMode, limits: &Limits) -> Result<u64, Refused> {
     let Arrived { key, payload, format, arrival_ns, publisher } = a;
-    let (kind, id) =
-        keys::parse_detections(&state.site_id, key).ok_or_else(|| (format!("bad key {key}"), "bad_key"))?;
-    let frame: DetectionFrame = proto::decode_with(payload, format, limits).map_err(|e| (e.to_string(), e.reason()))?;
+    let (kind, id) = keys::parse_detections(&state.site_id, key).ok_or_else(|| Refused::BadKey(key.to_string()))?;
+    let frame: DetectionFrame = proto::decode_with(payload, format, limits)?;
     if clock == ClockMode::Wall {
         state.tick(arrival_ns);
     }
-    state.ingest_from(&frame, &Source { kind, id }, arrival_ns, publisher).map_err(|e| (e.to_string(), e.reason()))?;
+    state.ingest_from(&frame, &Source { kind, id }, arrival_ns, publisher)?;
     Ok(frame.stamp_ns)
 }
 
@@ -47,9 +74,9 @@ pub fn progress(
     format: Format,
     limits: &Limits,
 ) -> Result<(), Refused> {
-    let p: Progress = proto::decode_with(payload, format, limits).map_err(|e| (e.to_string(), e.reason()))?;
+    let p: Progress = proto::decode_with(payload, format, limits)?;
     if keys::parse_progress(&state.site_id, key).as_deref() != Some(p.cleaner.as_str()) {
-        return Err((format!("progress of {:?} on key {key}", p.cleaner), "source_mismatch"));
+        return Err(Refused::ProgressKey { cleaner: p.cleaner, key: key.to_string() });
     }
     if !planner.progress(state, &p)? {
         tracing::debug!(%key, seq = p.seq, "Duplicate progress ignored");
@@ -66,7 +93,7 @@ pub fn plan(
     format: Format,
     limits: &Limits,
 ) -> Result<(), Refused> {
-    let p: CleaningPlan = proto::decode_with(payload, format, limits).map_err(|e| (e.to_string(), e.reason()))?;
+    let p: CleaningPlan = proto::decode_with(payload, format, limits)?;
     planner.adopt(state, p);
     Ok(())
 }

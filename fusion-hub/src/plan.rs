@@ -34,6 +34,24 @@ pub enum Pull {
     NotLive,
 }
 
+/// Why a cleaner's progress report was refused whole.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ProgressRefused {
+    #[error("progress from unknown cleaner {0:?}")]
+    UnknownCleaner(String),
+    #[error("progress seq {seq} of {cleaner} is long past")]
+    TooOld { cleaner: String, seq: u64 },
+}
+
+impl ProgressRefused {
+    pub fn reason(&self) -> &'static str {
+        match self {
+            ProgressRefused::UnknownCleaner(_) => "unknown_cleaner",
+            ProgressRefused::TooOld { .. } => "progress_too_old",
+        }
+    }
+}
+
 /// Splits, leases and what cleaning has done.
 pub struct Planner {
     pub(crate) site_id: String,
@@ -410,17 +428,15 @@ impl Planner {
     /// one just before, are cleaned and leave its lease, which is renewed; the others are
     /// counted (`refused_cells`). A cleaner working on a plan the hub does not hold for it
     /// is revised at the next tick.
-    pub fn progress(&mut self, state: &mut HubState, p: &Progress) -> Result<bool, (String, &'static str)> {
+    pub fn progress(&mut self, state: &mut HubState, p: &Progress) -> Result<bool, ProgressRefused> {
         if !self.ledger.knows(&p.cleaner, self.leases.holds(&p.cleaner)) {
             self.ledger.counts.unknown_cleaner += 1;
-            return Err((format!("progress from unknown cleaner {:?}", p.cleaner), "unknown_cleaner"));
+            return Err(ProgressRefused::UnknownCleaner(p.cleaner.clone()));
         }
         match self.ledger.admit(&p.cleaner, p.seq) {
             Seq::New => {}
             Seq::Duplicate => return Ok(false),
-            Seq::TooOld => {
-                return Err((format!("progress seq {} of {} is long past", p.seq, p.cleaner), "progress_too_old"))
-            }
+            Seq::TooOld => return Err(ProgressRefused::TooOld { cleaner: p.cleaner.clone(), seq: p.seq }),
         }
         self.ledger.place(&p.cleaner, p.pos_map_m, &self.floor);
         let g = state.geom;

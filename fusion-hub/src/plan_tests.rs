@@ -361,8 +361,8 @@ fn invented_cleaner_ids_get_no_state_and_are_counted() {
     let mut refused = 0;
     for n in 0..3000u64 {
         let p = progress(&format!("ghost-{n}"), &a, n, cells.clone());
-        if let Err((_, reason)) = send(&mut state, &mut planner, &p) {
-            assert_eq!(reason, "unknown_cleaner");
+        if let Err(e) = send(&mut state, &mut planner, &p) {
+            assert_eq!(e.reason(), "unknown_cleaner");
             refused += 1;
         }
     }

@@ -176,7 +176,7 @@ impl Recorder {
     }
 
     /// Hands every staged event to the writer, in order, waiting while its queue is full.
-    /// Called with the hub's lock released (`serve::HubGuard` does it on unlock). After the
+    /// Called with the hub's lock released (`hub::HubGuard` does it on unlock). After the
     /// writer failed (its error is logged when it ends) or the recording was closed, the
     /// events are dropped.
     pub fn deliver(&self) {

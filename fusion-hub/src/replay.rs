@@ -100,8 +100,8 @@ pub fn replay(site_dir: &Path, file: &Path, out: &Path) -> anyhow::Result<Replay
         // The plans the live hub handed out are its output, but the leases later progress
         // is checked against: they are held here as they were there.
         if ch.metadata.get("proxemap.type").map(String::as_str) == Some("CleaningPlan") {
-            if let Err((_, reason)) = input::plan(&state, &mut planner, &m.data, format, &limits) {
-                *report.rejected.entry(reason.to_string()).or_default() += 1;
+            if let Err(refused) = input::plan(&state, &mut planner, &m.data, format, &limits) {
+                *report.rejected.entry(refused.reason().to_string()).or_default() += 1;
             }
             continue;
         }
@@ -125,7 +125,10 @@ pub fn replay(site_dir: &Path, file: &Path, out: &Path) -> anyhow::Result<Replay
                     publishers.insert(key, p);
                     Ok(())
                 }
-                None => Err(("a publisher record that does not parse".to_string(), "bad_publisher_record")),
+                None => Err(input::Refused::Record {
+                    why: "a publisher record that does not parse".into(),
+                    reason: "bad_publisher_record",
+                }),
             }
         } else if ch.topic == KEYED_TOPIC {
             match postcard::from_bytes::<Keyed>(&m.data) {
@@ -141,7 +144,7 @@ pub fn replay(site_dir: &Path, file: &Path, out: &Path) -> anyhow::Result<Replay
                     };
                     feed(&mut state, &mut planner, &mut report, clock, &limits, input)
                 }
-                Err(e) => Err((e.to_string(), "bad_keyed_input")),
+                Err(e) => Err(input::Refused::Record { why: e.to_string(), reason: "bad_keyed_input" }),
             }
         } else {
             let format = if ch.message_encoding == "json" { Format::Json } else { Format::Postcard };
@@ -150,8 +153,8 @@ pub fn replay(site_dir: &Path, file: &Path, out: &Path) -> anyhow::Result<Replay
             let input = Input { key: &ch.topic, ty, format, data: &m.data, log_ns: m.log_time, publisher };
             feed(&mut state, &mut planner, &mut report, clock, &limits, input)
         };
-        if let Err((_, reason)) = outcome {
-            *report.rejected.entry(reason.to_string()).or_default() += 1;
+        if let Err(refused) = outcome {
+            *report.rejected.entry(refused.reason().to_string()).or_default() += 1;
         }
         alerts.append(&mut state.outbox);
     }

@@ -20,7 +20,7 @@ use ros2::msg::{
 use ros2::{types, Mapping, Qos};
 use site::Ros2Config;
 
-use crate::serve::{lock, Shared};
+use crate::hub::{lock, Shared};
 use crate::state::Family;
 
 pub const HEATMAP_TOPIC: &str = "/proxemap/heatmap";

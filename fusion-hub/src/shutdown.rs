@@ -19,8 +19,9 @@ use std::time::Duration;
 use node::Health;
 use site::Site;
 
+use crate::hub::{lock, Shared};
 use crate::record::Recorder;
-use crate::serve::{lock, write_outputs, write_snapshot, Shared};
+use crate::serve::{write_outputs, write_snapshot};
 
 /// The default of `--shutdown-s`, under the 105 s systemd gives the hub's unit to stop.
 /// Of it the outputs have 6/8, the snapshot and the recording 2/8 each, the session 1/8.
