@@ -3,8 +3,7 @@
 //! revised plan at the next cell boundary. It drives the plan on its base model (the
 //! planner's simulator, time-scaled), sprays the cells whose step says so, and reports
 //! progress (cells, litres, time, position) through an outbox that survives the hub
-//! being away. A state file lets it resume its plan after a restart. `table1` builds the
-//! robot paper's Table 1 on the site.
+//! being away. A state file lets it resume its plan after a restart.
 //!
 //! Three parts, each a type with its own task: the [`puller::Puller`] (plans asked for
 //! and heard), the [`executor::Executor`] (the plan carried out, the state file) and the
@@ -15,7 +14,6 @@ pub mod executor;
 pub mod outbox;
 pub mod puller;
 pub mod state;
-pub mod table1;
 
 use std::future::Future;
 use std::path::PathBuf;

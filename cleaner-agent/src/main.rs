@@ -1,5 +1,5 @@
-//! The `cleaner-agent` binary: parses flags, sets up tracing, calls `cleaner_agent::run`
-//! (or builds the paper's Table 1 with `table1`).
+//! The `cleaner-agent` binary: parses flags, sets up tracing, calls `cleaner_agent::run`.
+//! (The paper's Table 1 is `proxemap-tools table1`.)
 
 use std::path::PathBuf;
 
@@ -8,10 +8,10 @@ use clap::Parser;
 #[derive(Debug, Parser)]
 #[command(version, about = "Proxemap cleaner: pulls its dwell-time plan and carries it out")]
 struct Args {
-    /// This cleaner's id, as in site.toml (needed unless a subcommand is given).
+    /// This cleaner's id, as in site.toml.
     #[arg(long)]
     id: Option<String>,
-    #[arg(long, default_value = "deploy/sites/foodcourt", global = true)]
+    #[arg(long, default_value = "deploy/sites/foodcourt")]
     site: PathBuf,
     /// Simulated seconds per wall second.
     #[arg(long, default_value_t = 1.0)]
@@ -27,21 +27,6 @@ struct Args {
     resume_max_s: f64,
     #[command(flatten)]
     zenoh: node::ZenohArgs,
-    #[command(subcommand)]
-    command: Option<Command>,
-}
-
-#[derive(Debug, clap::Subcommand)]
-enum Command {
-    /// The robot paper's Table 1 on the site: 100/150/200 m^2 sub-maps, a busy hour's heat.
-    Table1 {
-        #[arg(long, default_value_t = 5)]
-        seeds: u64,
-        #[arg(long, default_value_t = 60.0)]
-        minutes: f64,
-        #[arg(long)]
-        json: bool,
-    },
 }
 
 fn main() -> anyhow::Result<()> {
@@ -51,12 +36,6 @@ fn main() -> anyhow::Result<()> {
 async fn main_async() -> anyhow::Result<()> {
     node::init_tracing();
     let a = Args::parse();
-    if let Some(Command::Table1 { seeds, minutes, json }) = a.command {
-        let site = site::Site::load(&a.site)?;
-        let t = cleaner_agent::table1::table1(&site, &(1..=seeds).collect::<Vec<_>>(), minutes)?;
-        println!("{}", if json { serde_json::to_string(&t)? } else { t.text() });
-        return Ok(());
-    }
     let config = cleaner_agent::Config {
         site_dir: a.site,
         id: a.id.ok_or_else(|| anyhow::anyhow!("--id is required"))?,

@@ -60,6 +60,15 @@ pub enum Command {
         #[command(flatten)]
         args: proxemap_tools::ros2_bench::RobotBenchArgs,
     },
+    /// The robot paper's Table 1 on the site: 100/150/200 m^2 sub-maps, a busy hour's heat.
+    Table1 {
+        #[arg(long, default_value_t = 5)]
+        seeds: u64,
+        #[arg(long, default_value_t = 60.0)]
+        minutes: f64,
+        #[arg(long)]
+        json: bool,
+    },
     /// Costs the uniform, paper and proxemap plans over one heat, and the split among N
     /// cleaners.
     PlanBench {
@@ -123,6 +132,12 @@ pub async fn run(command: Command, site_dir: &Path, zenoh: node::ZenohArgs) -> a
             } else {
                 println!("{}", serde_json::to_string_pretty(&r)?);
             }
+            Ok(())
+        }
+        Command::Table1 { seeds, minutes, json } => {
+            let site = site::Site::load(site_dir)?;
+            let t = proxemap_tools::table1::table1(&site, &(1..=seeds).collect::<Vec<_>>(), minutes)?;
+            println!("{}", if json { serde_json::to_string(&t)? } else { t.text() });
             Ok(())
         }
         Command::HubSoak { soak } => proxemap_tools::soak::soak(site_dir, &soak).await.map(|_| ()),

@@ -7,3 +7,4 @@ pub mod hostile;
 pub mod hub_bench;
 pub mod ros2_bench;
 pub mod soak;
+pub mod table1;

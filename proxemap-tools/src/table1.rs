@@ -1,4 +1,4 @@
-//! `cleaner-agent table1`: the robot paper's Table 1 on this site. Sub-maps of about
+//! `proxemap-tools table1`: the robot paper's Table 1 on this site. Sub-maps of about
 //! 100, 150 and 200 m^2 (the west 8, 12 and 16 m of the hall), heat from a simulated
 //! busy hour of `crowd-sim` (its ground-truth person-seconds), each planner's time and
 //! litres, and one cleaner against two; every figure is the mean over the seeds.

@@ -4,10 +4,10 @@
 //! slower hot cells, the turns of L joins). It ends with what the plan would cost if no transit cost more
 //! than the mean U-turn: about the most any reordering of its lanes could give.
 //!
-//! cargo run --release -p cleaner-agent --example join_breakdown -- [SITE] [MAP 1-3] [SEED] [MINUTES]
+//! cargo run --release -p proxemap-tools --example join_breakdown -- [SITE] [MAP 1-3] [SEED] [MINUTES]
 
-use cleaner_agent::table1::{busy_heat, model, starts, sub_maps};
 use planner::{demand, paper, proxemap_for, simulate, Step};
+use proxemap_tools::table1::{busy_heat, model, starts, sub_maps};
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
