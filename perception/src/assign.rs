@@ -113,4 +113,55 @@ mod tests {
         check(&[&[X]], &[None]);
         check(&[], &[]);
     }
+
+    /// (pairs matched, their total cost) of the best assignment, by trying them all.
+    fn brute(cost: &[Vec<f64>], row: usize, used: &mut Vec<bool>) -> (usize, f64) {
+        if row == cost.len() {
+            return (0, 0.0);
+        }
+        let mut best = brute(cost, row + 1, used);
+        for c in 0..used.len() {
+            if !used[c] && cost[row][c].is_finite() {
+                used[c] = true;
+                let (n, t) = brute(cost, row + 1, used);
+                used[c] = false;
+                let cand = (n + 1, t + cost[row][c]);
+                if cand.0 > best.0 || (cand.0 == best.0 && cand.1 < best.1 - 1e-9) {
+                    best = cand;
+                }
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn the_assignment_is_the_best_on_every_small_matrix() {
+        // A seeded sample of matrices up to 5 x 5, a fifth of their pairs forbidden.
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = |n: u64| {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed % n
+        };
+        for _ in 0..2000 {
+            let (rows, cols) = (1 + next(5) as usize, 1 + next(5) as usize);
+            let cost: Vec<Vec<f64>> = (0..rows)
+                .map(|_| (0..cols).map(|_| if next(5) == 0 { X } else { next(10) as f64 }).collect())
+                .collect();
+            let got = assign(&cost);
+            let mut cols_used = vec![false; cols];
+            for (r, c) in got.iter().enumerate() {
+                if let Some(c) = *c {
+                    assert!(cost[r][c].is_finite() && !cols_used[c], "{cost:?} -> {got:?}");
+                    cols_used[c] = true;
+                }
+            }
+            let n = got.iter().flatten().count();
+            let total: f64 = got.iter().enumerate().filter_map(|(r, c)| c.map(|c| cost[r][c])).sum();
+            let (bn, bt) = brute(&cost, 0, &mut vec![false; cols]);
+            assert_eq!(n, bn, "{cost:?} -> {got:?}");
+            assert!((total - bt).abs() < 1e-9, "{cost:?} -> {got:?}: {total} where {bt}");
+        }
+    }
 }

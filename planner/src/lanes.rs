@@ -3,6 +3,8 @@
 
 use site::GridGeometry;
 
+use crate::graph::{cheapest_cover, max_matching};
+
 /// Which way lanes run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub enum Axis {
@@ -228,121 +230,6 @@ pub(crate) struct CoverCost {
     pub cell_s: f64,
 }
 
-/// The cheapest cover of the bipartite graph `adj` (left runs to right runs, one edge
-/// per wanted cell): run costs `wx` and `wy`, and `both` more for each edge with both ends
-/// chosen. A minimum s-t cut (Dinic): a left run is chosen when on the sink side, a right
-/// run when on the source side; an uncovered edge is an infinite cut, a doubly covered
-/// one cuts `both`. Returns which runs of each side are chosen.
-fn cheapest_cover(adj: &[Vec<usize>], wx: &[f64], wy: &[f64], both: f64) -> (Vec<bool>, Vec<bool>) {
-    let (nx, ny) = (wx.len(), wy.len());
-    let (s, t) = (nx + ny, nx + ny + 1);
-    let mut f = Flow::new(nx + ny + 2);
-    for (x, &w) in wx.iter().enumerate() {
-        f.add(s, x, w, 0.0);
-    }
-    for (y, &w) in wy.iter().enumerate() {
-        f.add(nx + y, t, w, 0.0);
-    }
-    for (x, ys) in adj.iter().enumerate() {
-        for &y in ys {
-            f.add(x, nx + y, f64::INFINITY, both);
-        }
-    }
-    f.max_flow(s, t);
-    let source = f.reachable(s);
-    ((0..nx).map(|x| !source[x]).collect(), (0..ny).map(|y| source[nx + y]).collect())
-}
-
-/// A flow network for `cheapest_cover`: edges in pairs, `e ^ 1` the reverse of `e`.
-struct Flow {
-    first: Vec<usize>,
-    to: Vec<usize>,
-    next: Vec<usize>,
-    cap: Vec<f64>,
-}
-
-impl Flow {
-    fn new(n: usize) -> Flow {
-        Flow { first: vec![usize::MAX; n], to: Vec::new(), next: Vec::new(), cap: Vec::new() }
-    }
-
-    fn add(&mut self, a: usize, b: usize, cap: f64, back: f64) {
-        for (u, v, c) in [(a, b, cap), (b, a, back)] {
-            self.to.push(v);
-            self.cap.push(c);
-            self.next.push(self.first[u]);
-            self.first[u] = self.to.len() - 1;
-        }
-    }
-
-    fn levels(&self, s: usize) -> Vec<usize> {
-        let mut level = vec![usize::MAX; self.first.len()];
-        level[s] = 0;
-        let mut queue = std::collections::VecDeque::from([s]);
-        while let Some(u) = queue.pop_front() {
-            let mut e = self.first[u];
-            while e != usize::MAX {
-                let v = self.to[e];
-                if self.cap[e] > 1e-12 && level[v] == usize::MAX {
-                    level[v] = level[u] + 1;
-                    queue.push_back(v);
-                }
-                e = self.next[e];
-            }
-        }
-        level
-    }
-
-    fn reachable(&self, s: usize) -> Vec<bool> {
-        self.levels(s).iter().map(|&l| l != usize::MAX).collect()
-    }
-
-    fn max_flow(&mut self, s: usize, t: usize) {
-        loop {
-            let level = self.levels(s);
-            if level[t] == usize::MAX {
-                return;
-            }
-            let mut it = self.first.clone();
-            while self.push(s, t, &level, &mut it) > 1e-12 {}
-        }
-    }
-
-    /// One augmenting path of the level graph, depth first, iteratively.
-    fn push(&mut self, s: usize, t: usize, level: &[usize], it: &mut [usize]) -> f64 {
-        let mut path: Vec<usize> = Vec::new();
-        let mut u = s;
-        loop {
-            if u == t {
-                let f = path.iter().map(|&e| self.cap[e]).fold(f64::INFINITY, f64::min);
-                for &e in &path {
-                    self.cap[e] -= f;
-                    self.cap[e ^ 1] += f;
-                }
-                return f;
-            }
-            let mut advanced = false;
-            while it[u] != usize::MAX {
-                let e = it[u];
-                let v = self.to[e];
-                if self.cap[e] > 1e-12 && level[v] == level[u] + 1 {
-                    path.push(e);
-                    u = v;
-                    advanced = true;
-                    break;
-                }
-                it[u] = self.next[e];
-            }
-            if !advanced {
-                // Dead end: retreat and skip the edge that led here.
-                let Some(e) = path.pop() else { return 0.0 };
-                u = self.to[e ^ 1];
-                it[u] = self.next[it[u]];
-            }
-        }
-    }
-}
-
 /// Drops lane ends whose cells are not wanted or are `held` elsewhere, and lanes left
 /// with nothing.
 fn trim(ls: &mut Vec<Lane>, g: &GridGeometry, want: impl Fn(u32, u32) -> bool, held: &[bool]) {
@@ -362,59 +249,6 @@ fn trim(ls: &mut Vec<Lane>, g: &GridGeometry, want: impl Fn(u32, u32) -> bool, h
         }
         l.lo <= l.hi
     });
-}
-
-/// A maximum matching of the bipartite graph `adj` (left to right, `right` vertices), by
-/// augmenting paths (Kuhn), iteratively. Returns each side's partner or `usize::MAX`.
-fn max_matching(adj: &[Vec<usize>], right: usize) -> (Vec<usize>, Vec<usize>) {
-    let mut mx = vec![usize::MAX; adj.len()];
-    let mut my = vec![usize::MAX; right];
-    // Greedy start, then augment from each free left vertex.
-    for x in 0..adj.len() {
-        if let Some(&y) = adj[x].iter().find(|&&y| my[y] == usize::MAX) {
-            mx[x] = y;
-            my[y] = x;
-        }
-    }
-    let mut seen = vec![usize::MAX; right];
-    for root in 0..adj.len() {
-        if mx[root] != usize::MAX {
-            continue;
-        }
-        // Depth-first search for an augmenting path; `path` holds (x, next edge index).
-        let mut path: Vec<(usize, usize)> = vec![(root, 0)];
-        let mut via: Vec<usize> = Vec::new();
-        let mut found = false;
-        while let Some(&(x, e)) = path.last() {
-            if e >= adj[x].len() {
-                path.pop();
-                via.pop();
-                continue;
-            }
-            let y = adj[x][e];
-            if let Some(top) = path.last_mut() {
-                top.1 += 1;
-            }
-            if seen[y] == root {
-                continue;
-            }
-            seen[y] = root;
-            via.push(y);
-            if my[y] == usize::MAX {
-                found = true;
-                break;
-            }
-            path.push((my[y], 0));
-        }
-        if found {
-            for (k, &(x, _)) in path.iter().enumerate() {
-                let y = via[k];
-                mx[x] = y;
-                my[y] = x;
-            }
-        }
-    }
-    (mx, my)
 }
 
 /// Where a visit starts and ends, as cells.

@@ -19,6 +19,7 @@ mod bench;
 mod compare;
 mod dose;
 mod floor;
+mod graph;
 mod heat;
 mod improve;
 mod lanes;
