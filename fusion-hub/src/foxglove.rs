@@ -1,11 +1,11 @@
 //! Foxglove's well-known schemas in their JSON encoding, and the conversions from the
 //! hub's messages. The schemas themselves (and `stamp`, `base64`) live in
-//! `proto::foxglove`, shared with robot-agent's RGB-D recordings.
+//! the `foxglove-json` crate, shared with robot-agent's RGB-D recordings.
 
 use proto::{Alert, AlertState, CleaningPlan, Heatmap, Tracks};
 use serde_json::{json, Value};
 
-pub use proto::foxglove::{base64, schema, stamp, FRAME_TRANSFORM, GRID, LOG, MAP_FRAME, POSE_IN_FRAME, SCENE_UPDATE};
+pub use foxglove_json::{base64, schema, stamp, FRAME_TRANSFORM, GRID, LOG, MAP_FRAME, POSE_IN_FRAME, SCENE_UPDATE};
 
 /// A pose in the map plane at height `z`, turned `yaw_rad` about +z.
 pub fn planar_pose(x: f64, y: f64, z: f64, yaw_rad: f64) -> Value {

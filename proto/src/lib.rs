@@ -4,7 +4,6 @@
 //! these types into their own internal ones at the edge.
 
 pub mod codec;
-pub mod foxglove;
 pub mod keys;
 pub mod msg;
 pub mod validate;

@@ -4,8 +4,8 @@
 
 use std::collections::BTreeMap;
 
+use foxglove_json::base64_decode;
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
-use proto::foxglove::base64_decode;
 use serde_json::Value;
 
 use super::{BagEvent, KeypointSource, Taken, CALIBRATION, COLOR, DEPTH, SIM_KEYPOINTS, SIM_TRUTH, TF, TF_STATIC};
@@ -224,7 +224,7 @@ impl Partial {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use proto::foxglove::base64;
+    use foxglove_json::base64;
 
     fn image(encoding: &str, width: u64, height: u64, step: u64, data: &[u8]) -> Value {
         serde_json::json!({"timestamp": {"sec": 1, "nsec": 0}, "frame_id": "camera", "width": width,

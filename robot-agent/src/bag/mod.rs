@@ -1,4 +1,4 @@
-//! RGB-D recordings as MCAP with Foxglove's JSON schemas (`proto::foxglove`):
+//! RGB-D recordings as MCAP with Foxglove's JSON schemas (`foxglove_json`):
 //! `record-sim` writes the simulated robot's stream, `--source mcap` and `eval --mcap`
 //! read one back.
 //!

@@ -7,8 +7,8 @@ use std::io::BufWriter;
 use std::path::Path;
 
 use anyhow::Context;
+use foxglove_json::{self as fx, base64, stamp};
 use nalgebra::Isometry3;
-use proto::foxglove::{self as fx, base64, stamp};
 use serde_json::{json, Value};
 
 use super::{

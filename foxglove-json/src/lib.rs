@@ -2,7 +2,8 @@
 //! `Grid`, `Log`, `RawImage`, `CameraCalibration`) in their JSON encoding, shared by every
 //! process that writes or reads Foxglove MCAP (the hub's recorder, robot-agent's RGB-D
 //! recordings). Field names are Foxglove's; the JSON schemas are written out here (with
-//! the fields we fill) so that Foxglove shows every channel without a plug-in.
+//! the fields we fill) so that Foxglove shows every channel without a plug-in. Not part
+//! of the wire (`proto`): nothing on Zenoh is in these schemas.
 
 use serde_json::{json, Value};
 
@@ -171,49 +172,20 @@ pub fn stamp(ns: u64) -> Value {
 
 /// Standard base64 with padding (RFC 4648), as JSON `bytes` fields carry them.
 pub fn base64(bytes: &[u8]) -> String {
-    const A: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
-    for c in bytes.chunks(3) {
-        let n =
-            (u32::from(c[0]) << 16) | (u32::from(*c.get(1).unwrap_or(&0)) << 8) | u32::from(*c.get(2).unwrap_or(&0));
-        for k in 0..4 {
-            if k <= c.len() {
-                out.push(A[((n >> (18 - 6 * k)) & 63) as usize] as char);
-            } else {
-                out.push('=');
-            }
-        }
-    }
-    out
+    use base64::Engine;
+    base64::engine::general_purpose::STANDARD.encode(bytes)
 }
 
-/// The inverse of `base64` (standard alphabet, padding optional); None on a bad character.
+/// The inverse of `base64` (standard alphabet, padding optional); None when it is not
+/// base64.
 pub fn base64_decode(text: &str) -> Option<Vec<u8>> {
-    let val = |c: u8| -> Option<u32> {
-        Some(match c {
-            b'A'..=b'Z' => c - b'A',
-            b'a'..=b'z' => c - b'a' + 26,
-            b'0'..=b'9' => c - b'0' + 52,
-            b'+' => 62,
-            b'/' => 63,
-            _ => return None,
-        } as u32)
-    };
-    let bytes = text.trim_end_matches('=').as_bytes();
-    let mut out = Vec::with_capacity(bytes.len() * 3 / 4);
-    for c in bytes.chunks(4) {
-        if c.len() == 1 {
-            return None;
-        }
-        let mut n = 0u32;
-        for (k, &b) in c.iter().enumerate() {
-            n |= val(b)? << (18 - 6 * k);
-        }
-        for k in 0..c.len() - 1 {
-            out.push((n >> (16 - 8 * k)) as u8);
-        }
-    }
-    Some(out)
+    use base64::engine::{DecodePaddingMode, GeneralPurpose, GeneralPurposeConfig};
+    use base64::Engine;
+    const ENGINE: GeneralPurpose = GeneralPurpose::new(
+        &base64::alphabet::STANDARD,
+        GeneralPurposeConfig::new().with_decode_padding_mode(DecodePaddingMode::Indifferent),
+    );
+    ENGINE.decode(text).ok()
 }
 
 #[cfg(test)]
