@@ -10,6 +10,7 @@ pub mod fusion;
 pub mod grid;
 pub mod http;
 mod hub;
+pub mod in_process;
 pub mod input;
 pub mod intake;
 pub mod job;

@@ -9,49 +9,17 @@ use std::time::Duration;
 use proto::{keys, CleanerState, Format, Health, PlanRequest, Progress};
 use zenoh::bytes::Encoding;
 
-/// A peer session on 127.0.0.1:0 and the hub, in-process (source clock), connected to it.
-async fn start_hub() -> (zenoh::Session, tokio::sync::oneshot::Sender<()>, tokio::task::JoinHandle<anyhow::Result<()>>)
-{
-    let mut c = zenoh::Config::default();
-    c.insert_json5("mode", "\"peer\"").expect("mode");
-    c.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]").expect("listen");
-    c.insert_json5("scouting/multicast/enabled", "false").expect("scouting");
-    let s = tokio::time::timeout(Duration::from_secs(10), zenoh::open(c)).await.expect("open in time").expect("open");
-    let locator = s.info().locators().await.first().expect("a locator").to_string();
-    let config = fusion_hub::Config {
-        site_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt"),
-        zenoh: node::ZenohArgs { connect: vec![locator], listen: vec!["tcp/127.0.0.1:0".into()], ..Default::default() },
-        out: None,
-        clock: fusion_hub::ClockMode::Source,
-        record: None,
-        http: None,
-        resilience: Default::default(),
-    };
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let hub = tokio::spawn(fusion_hub::run(config, async move {
-        let _ = stopped.await;
-    }));
-    health(&s).await;
-    (s, stop, hub)
+/// The hub in-process (source clock), connected to a peer session of the test's.
+async fn start_hub() -> fusion_hub::in_process::InProcess {
+    let site = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt");
+    fusion_hub::in_process::start(&site, fusion_hub::ClockMode::Source, None, Duration::from_secs(30))
+        .await
+        .expect("hub up")
 }
 
-/// The hub's health, once it answers (generous deadline for a loaded machine).
+/// The hub's health (generous deadline for a loaded machine).
 async fn health(s: &zenoh::Session) -> Health {
-    tokio::time::timeout(Duration::from_secs(30), async {
-        loop {
-            if let Ok(replies) = s.get(keys::health("foodcourt", keys::HUB_PROCESS)).await {
-                if let Ok(r) = replies.recv_async().await {
-                    if let Ok(sample) = r.result() {
-                        return proto::decode(&sample.payload().to_bytes(), node::format_of(sample.encoding()))
-                            .expect("health");
-                    }
-                }
-            }
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
-    })
-    .await
-    .expect("hub answers")
+    fusion_hub::in_process::health(s, "foodcourt", Duration::from_secs(30)).await.expect("hub answers")
 }
 
 fn report(cleaner: &str, seq: u64) -> Progress {
@@ -84,7 +52,8 @@ fn count(h: &Health, name: &str) -> u64 {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_progress_flood_is_rate_limited_in_its_own_lane() {
-    let (s, stop, hub) = start_hub().await;
+    let hub = start_hub().await;
+    let s = hub.session.clone();
     const FLOOD: u64 = 3000;
     for seq in 1..=FLOOD {
         put(&s, &report("cleaner-1", seq)).await;
@@ -116,13 +85,13 @@ async fn a_progress_flood_is_rate_limited_in_its_own_lane() {
     })
     .await
     .expect("cleaner-2's reports are taken after cleaner-1's flood");
-    stop.send(()).expect("hub running");
-    tokio::time::timeout(Duration::from_secs(60), hub).await.expect("hub stops").expect("join").expect("run ok");
+    tokio::time::timeout(Duration::from_secs(60), hub.stop()).await.expect("hub stops").expect("run ok");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_plan_query_without_a_liveliness_token_gets_no_plan() {
-    let (s, stop, hub) = start_hub().await;
+    let hub = start_hub().await;
+    let s = hub.session.clone();
     for who in ["ghost", "cleaner-1"] {
         let req = PlanRequest { version: proto::VERSION, cleaner: who.into(), pos_map_m: Some([8.0, 5.0]) };
         let replies = s
@@ -139,6 +108,5 @@ async fn a_plan_query_without_a_liveliness_token_gets_no_plan() {
     let h = health(&s).await;
     assert_eq!(count(&h, "plan_not_live"), 2, "{h:?}");
     assert_eq!(count(&h, "plans_out"), 0, "{h:?}");
-    stop.send(()).expect("hub running");
-    tokio::time::timeout(Duration::from_secs(60), hub).await.expect("hub stops").expect("join").expect("run ok");
+    tokio::time::timeout(Duration::from_secs(60), hub.stop()).await.expect("hub stops").expect("run ok");
 }

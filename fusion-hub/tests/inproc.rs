@@ -57,58 +57,22 @@ async fn wait_frames(s: &zenoh::Session, n: u64) -> Health {
     panic!("hub never saw {n} frames");
 }
 
-struct Running {
-    s: zenoh::Session,
-    stop: tokio::sync::oneshot::Sender<()>,
-    hub: tokio::task::JoinHandle<anyhow::Result<()>>,
-    out: std::path::PathBuf,
-    first_health: Health,
-}
-
-/// A peer session on 127.0.0.1:0 and the hub, in-process, connected to it.
-async fn start_hub(tag: &str) -> Running {
-    let mut c = zenoh::Config::default();
-    c.insert_json5("mode", "\"peer\"").expect("mode");
-    c.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]").expect("listen");
-    c.insert_json5("scouting/multicast/enabled", "false").expect("scouting");
-    let s = tokio::time::timeout(Duration::from_secs(10), zenoh::open(c)).await.expect("open in time").expect("open");
-    let locator = s.info().locators().await.first().expect("a locator").to_string();
+/// The hub in-process (source clock), connected to a peer session of the test's, writing
+/// its outputs to a directory of its own.
+async fn start_hub(tag: &str) -> (fusion_hub::in_process::InProcess, std::path::PathBuf) {
     let out = std::env::temp_dir().join(format!("proxemap-inproc-{tag}-{}", std::process::id()));
-    let config = fusion_hub::Config {
-        site_dir: Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt"),
-        zenoh: node::ZenohArgs { connect: vec![locator], listen: vec!["tcp/127.0.0.1:0".into()], ..Default::default() },
-        out: Some(out.clone()),
-        clock: fusion_hub::ClockMode::Source,
-        record: None,
-        http: None,
-        resilience: Default::default(),
-    };
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let hub = tokio::spawn(fusion_hub::run(config, async move {
-        let _ = stopped.await;
-    }));
-    // The hub is up once its health queryable answers.
-    let first_health: Health = tokio::time::timeout(Duration::from_secs(20), async {
-        loop {
-            if let Ok(replies) = s.get(keys::health("foodcourt", keys::HUB_PROCESS)).await {
-                if let Ok(r) = replies.recv_async().await {
-                    if let Ok(sample) = r.result() {
-                        return proto::decode(&sample.payload().to_bytes(), node::format_of(sample.encoding()))
-                            .expect("health");
-                    }
-                }
-            }
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
-    })
-    .await
-    .expect("hub up");
-    Running { s, stop, hub, out, first_health }
+    let site = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt");
+    let hub =
+        fusion_hub::in_process::start(&site, fusion_hub::ClockMode::Source, Some(out.clone()), Duration::from_secs(20))
+            .await
+            .expect("hub up");
+    (hub, out)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn windows_stats_and_rejects_through_the_wire() {
-    let Running { s, stop, hub, out, first_health: h0 } = start_hub("windows").await;
+    let (hub, out) = start_hub("windows").await;
+    let (s, h0) = (hub.session.clone(), hub.first_health.clone());
     assert_eq!(h0.frames_in, 0);
 
     let key = keys::detections("foodcourt", SourceKind::Camera, "cam-1");
@@ -188,8 +152,7 @@ async fn windows_stats_and_rejects_through_the_wire() {
     let v: serde_json::Value = serde_json::from_slice(&sample.payload().to_bytes()).expect("json");
     assert_eq!(v["tracks"].as_array().map(|a| a.len()), Some(1));
 
-    stop.send(()).expect("hub still running");
-    tokio::time::timeout(Duration::from_secs(10), hub).await.expect("hub stops").expect("join").expect("run ok");
+    tokio::time::timeout(Duration::from_secs(10), hub.stop()).await.expect("hub stops").expect("run ok");
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("report.json")).expect("report")).expect("json");
     assert_eq!(report["frames_accepted"], 8);
@@ -200,7 +163,8 @@ async fn windows_stats_and_rejects_through_the_wire() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn live_cleaners_split_the_work_and_no_cell_goes_to_two() {
-    let Running { s, stop, hub, out, .. } = start_hub("split").await;
+    let (hub, out) = start_hub("split").await;
+    let s = hub.session.clone();
     // Two cleaners are alive: their liveliness tokens, as cleaner-agent declares them.
     let _a =
         s.liveliness().declare_token(keys::health("foodcourt", &keys::cleaner_process("ca"))).await.expect("token");
@@ -285,9 +249,8 @@ async fn live_cleaners_split_the_work_and_no_cell_goes_to_two() {
         sa.intersection(&sc).count(),
         sb.intersection(&sc).count()
     );
-    stop.send(()).expect("hub still running");
     // At shutdown the report compares the planners on the whole run's heat: seconds.
-    tokio::time::timeout(Duration::from_secs(60), hub).await.expect("hub stops").expect("join").expect("run ok");
+    tokio::time::timeout(Duration::from_secs(60), hub.stop()).await.expect("hub stops").expect("run ok");
     std::fs::remove_dir_all(&out).ok();
 }
 
@@ -300,7 +263,8 @@ async fn live_cleaners_split_the_work_and_no_cell_goes_to_two() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_source_frames_are_not_dropped_for_another_source_timestamps() {
     use zenoh::time::{Timestamp, NTP64};
-    let Running { s, stop, hub, out, .. } = start_hub("timestamps").await;
+    let (hub, out) = start_hub("timestamps").await;
+    let s = hub.session.clone();
     let id = *s.new_timestamp().get_id();
     // Milliseconds from now: in the past, or under Zenoh's 500 ms bound on stamps ahead of
     // the receiver's clock (one further ahead is stamped anew by the hub's session).
@@ -333,7 +297,6 @@ async fn a_source_frames_are_not_dropped_for_another_source_timestamps() {
     let accepted = |src: &str| h.counters.get(&format!("{}camera/{src}", node::FRAMES_ACCEPTED_PREFIX)).copied();
     assert_eq!((accepted("cam-1"), accepted("cam-2")), (Some(2), Some(2)), "{h:?}");
     assert_eq!(h.rejected.get("unknown_source").copied(), Some(1), "{h:?}");
-    stop.send(()).expect("hub still running");
-    tokio::time::timeout(Duration::from_secs(60), hub).await.expect("hub stops").expect("join").expect("run ok");
+    tokio::time::timeout(Duration::from_secs(60), hub.stop()).await.expect("hub stops").expect("run ok");
     std::fs::remove_dir_all(&out).ok();
 }

@@ -86,26 +86,9 @@ fn memory_gb_per_s() -> f64 {
 
 /// Puts frames with a fresh person into an in-process hub and times until `tracks` shows them.
 async fn latency(site_dir: &std::path::Path, samples: usize) -> anyhow::Result<Vec<f64>> {
-    let mut c = zenoh::Config::default();
-    c.insert_json5("mode", "\"peer\"").map_err(|e| anyhow::anyhow!("{e}"))?;
-    c.insert_json5("listen/endpoints", "[\"tcp/127.0.0.1:0\"]").map_err(|e| anyhow::anyhow!("{e}"))?;
-    c.insert_json5("scouting/multicast/enabled", "false").map_err(|e| anyhow::anyhow!("{e}"))?;
-    let s = zenoh::open(c).await.map_err(|e| anyhow::anyhow!("{e}"))?;
-    let locator =
-        s.info().locators().await.first().map(|l| l.to_string()).ok_or_else(|| anyhow::anyhow!("no locator"))?;
-    let config = fusion_hub::Config {
-        site_dir: site_dir.to_path_buf(),
-        zenoh: node::ZenohArgs { connect: vec![locator], listen: vec!["tcp/127.0.0.1:0".into()], ..Default::default() },
-        out: None,
-        clock: fusion_hub::ClockMode::Wall,
-        record: None,
-        http: None,
-        resilience: Default::default(),
-    };
-    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let hub = tokio::spawn(fusion_hub::run(config, async move {
-        let _ = stopped.await;
-    }));
+    let hub =
+        fusion_hub::in_process::start(site_dir, fusion_hub::ClockMode::Wall, None, Duration::from_secs(30)).await?;
+    let s = hub.session.clone();
     // One of the site's own cameras: the hub takes only sources its site names.
     let site = Site::load(site_dir)?;
     let cam =
@@ -171,8 +154,7 @@ async fn latency(site_dir: &std::path::Path, samples: usize) -> anyhow::Result<V
         }
     }
     bar.finish_and_clear();
-    let _ = stop.send(());
-    let _ = tokio::time::timeout(Duration::from_secs(10), hub).await;
+    let _ = tokio::time::timeout(Duration::from_secs(10), hub.stop()).await;
     Ok(out)
 }
 
