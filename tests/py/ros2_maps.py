@@ -20,6 +20,8 @@ import zenoh
 import zenoh.ext
 from rosbags.typesys import Stores, get_typestore
 
+from proxemap_zenoh import client, get_json
+
 ENDPOINT, SITE, WINDOW = sys.argv[1], sys.argv[2], sys.argv[3]
 RISK_CEILING, HEAT_CEILING = float(sys.argv[4]), float(sys.argv[5])
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -58,12 +60,7 @@ def latest(session, topic, typename, within_s=10.0):
 
 
 def hub_map(session, family):
-    for _ in range(50):
-        for r in session.get(f"proxemap/{SITE}/{family}/{WINDOW}?format=json", timeout=3.0):
-            if r.ok is not None:
-                return json.loads(r.ok.payload.to_bytes())
-        time.sleep(0.2)
-    fail(f"the hub did not answer {family}/{WINDOW}")
+    return get_json(session, f"proxemap/{SITE}/{family}/{WINDOW}?format=json")
 
 
 def scaled(v, ceiling):
@@ -105,11 +102,7 @@ def check_grid(session, topic, family, ceiling):
 
 
 def main():
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([ENDPOINT]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    with zenoh.open(conf) as session:
+    with client(ENDPOINT) as session:
         risk = check_grid(session, "/proxemap/risk", "risk", RISK_CEILING)
         heat = check_grid(session, "/proxemap/heatmap", "heatmap", HEAT_CEILING)
         if risk["nonzero"] == 0:

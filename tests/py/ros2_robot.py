@@ -181,7 +181,6 @@ def dds(name):
 
 
 def live(endpoint, keys, spec):
-    import zenoh
     import zenoh.ext
     robot = Robot(spec)
     domain = spec.get("domain_id", 0)
@@ -192,13 +191,8 @@ def live(endpoint, keys, spec):
             return t
         return f"{domain}/{t}/{dds(ty)}/{TS.hash_rihs01(ty)}"
 
-    cfg = zenoh.Config()
-    cfg.insert_json5("mode", '"client"')
-    cfg.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    cfg.insert_json5("scouting/multicast/enabled", "false")
-    # As rmw_zenoh's default session config: transient-local publishers need timestamps.
-    cfg.insert_json5("timestamping/enabled", "true")
-    s = zenoh.open(cfg)
+    from proxemap_zenoh import client
+    s = client(endpoint, timestamping=True)
     pubs = {}
 
     def put(topic, ty, msg):

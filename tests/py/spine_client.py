@@ -12,6 +12,8 @@ import time
 
 import zenoh
 
+from proxemap_zenoh import client, get_json
+
 ENDPOINT = sys.argv[1] if len(sys.argv) > 1 else "tcp/127.0.0.1:7447"
 SITE = "foodcourt"
 DET = f"proxemap/{SITE}/detections/camera/cam-2"
@@ -25,17 +27,6 @@ def frame(seq):
                         "mask": "unknown", "conf": 0.8}]}
 
 
-def get_json(session, selector):
-    for _ in range(50):
-        replies = list(session.get(selector, timeout=3.0))
-        for r in replies:
-            if r.ok is not None:
-                assert str(r.ok.encoding).startswith("application/json"), r.ok.encoding
-                return json.loads(r.ok.payload.to_bytes())
-        time.sleep(0.2)
-    raise SystemExit(f"no reply to {selector}")
-
-
 def heat_at(hm, x, y):
     i = int((x - hm["origin_m"][0]) / hm["resolution_m"])
     j = int((y - hm["origin_m"][1]) / hm["resolution_m"])
@@ -43,11 +34,7 @@ def heat_at(hm, x, y):
 
 
 def main():
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([ENDPOINT]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    with zenoh.open(conf) as s:
+    with client(ENDPOINT) as s:
         hm0 = get_json(s, f"proxemap/{SITE}/heatmap/all?format=json")
         h0 = get_json(s, f"proxemap/{SITE}/health/fusion-hub?format=json")
         for key in ("origin_m", "resolution_m", "width", "height", "cells"):
