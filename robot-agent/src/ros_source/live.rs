@@ -131,6 +131,72 @@ fn poll(live: &mut Live, arrived: Instant) -> Vec<Out> {
         .collect()
 }
 
+/// What keeps the robot's topics coming: the subscriptions and their graph tokens.
+struct Subscriptions {
+    _plain: Vec<zenoh::pubsub::Subscriber<()>>,
+    _advanced: Vec<zenoh_ext::AdvancedSubscriber<()>>,
+    _tokens: Vec<zenoh::liveliness::LivelinessToken>,
+    _node: Option<ros2::Node>,
+    count: usize,
+}
+
+impl Subscriptions {
+    /// Every topic of `args` into `shared`; with rmw_zenoh keys, the node and its
+    /// subscriptions in the ROS 2 graph too, so `ros2 node list` on the robot sees us.
+    async fn declare(
+        session: &zenoh::Session,
+        args: &Ros2Args,
+        robot: &str,
+        shared: &Arc<Shared>,
+    ) -> anyhow::Result<Subscriptions> {
+        let node = match args.mapping.domain_id() {
+            Some(d) => {
+                Some(ros2::Node::declare(session, d, "", &format!("proxemap_{}", robot.replace('-', "_"))).await?)
+            }
+            None => None,
+        };
+        let keys_carry_type = matches!(args.mapping, Mapping::RmwZenoh { .. });
+        let mut out =
+            Subscriptions { _plain: Vec::new(), _advanced: Vec::new(), _tokens: Vec::new(), _node: None, count: 0 };
+        for (topic, role) in args.topics.subscriptions(keys_carry_type) {
+            let ty = role.ros_type();
+            let key = args.mapping.subscribe_key(&topic, &ty)?;
+            let (sh, t) = (shared.clone(), topic.clone());
+            let handler = move |s: zenoh::sample::Sample| sh.take(&t, role, &s.payload().to_bytes());
+            let failed = |e: zenoh::Error| anyhow::anyhow!("subscribing to {key}: {e}");
+            if role == Role::TfStatic {
+                // Transient local: a late joiner still gets the robot's static transforms,
+                // from the publishers' caches (rmw_zenoh's transient-local publishers).
+                use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig};
+                let history = HistoryConfig::default().detect_late_publishers();
+                let s = session.declare_subscriber(key.clone()).callback(handler).advanced().history(history).await;
+                out._advanced.push(s.map_err(failed)?);
+            } else {
+                out._plain.push(session.declare_subscriber(key.clone()).callback(handler).await.map_err(failed)?);
+            }
+            if let Some(n) = &node {
+                let qos = if role == Role::TfStatic { ros2::Qos::LATCHED } else { ros2::Qos::STREAM };
+                let tk = n.endpoint_key(n.next_entity(), "MS", &topic, &ty, &qos.token());
+                out._tokens.push(session.liveliness().declare_token(tk).await.map_err(|e| anyhow::anyhow!("{e}"))?);
+            }
+            out.count += 1;
+            tracing::info!(%topic, ?role, %key, "Subscribed");
+        }
+        out._node = node;
+        Ok(out)
+    }
+}
+
+/// Tells the pose thread to stop when dropped (the run's future is dropped at shutdown).
+struct Stop(Arc<Shared>);
+
+impl Drop for Stop {
+    fn drop(&mut self) {
+        self.0.lock().stopped = true;
+        self.0.wake.notify_all();
+    }
+}
+
 /// `--source ros2`: subscribes to the robot's topics on `session` and publishes its
 /// people through `out` until stopped.
 pub async fn run(
@@ -150,59 +216,12 @@ pub async fn run(
         health: health.clone(),
         warn: node::Throttle::new(),
     });
-    // The node and its subscriptions in the ROS 2 graph, so `ros2 node list` sees us.
-    let node = match args.mapping.domain_id() {
-        Some(d) => Some(ros2::Node::declare(session, d, "", &format!("proxemap_{}", robot.replace('-', "_"))).await?),
-        None => None,
-    };
-    let keys_carry_type = matches!(args.mapping, Mapping::RmwZenoh { .. });
-    let mut subs = Vec::new();
-    let mut adv = Vec::new();
-    let mut tokens = Vec::new();
-    for (topic, role) in args.topics.subscriptions(keys_carry_type) {
-        let ty = role.ros_type();
-        let key = args.mapping.subscribe_key(&topic, &ty)?;
-        let (sh, t) = (shared.clone(), topic.clone());
-        let handler = move |s: zenoh::sample::Sample| sh.take(&t, role, &s.payload().to_bytes());
-        if role == Role::TfStatic {
-            // Transient local: a late joiner still gets the robot's static transforms, from
-            // the publishers' caches (rmw_zenoh's transient-local publishers).
-            use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig};
-            let s = session
-                .declare_subscriber(key.clone())
-                .callback(handler)
-                .advanced()
-                .history(HistoryConfig::default().detect_late_publishers())
-                .await
-                .map_err(|e| anyhow::anyhow!("subscribing to {key}: {e}"))?;
-            adv.push(s);
-        } else {
-            let s = session
-                .declare_subscriber(key.clone())
-                .callback(handler)
-                .await
-                .map_err(|e| anyhow::anyhow!("subscribing to {key}: {e}"))?;
-            subs.push(s);
-        }
-        if let Some(n) = &node {
-            let qos = if role == Role::TfStatic { ros2::Qos::LATCHED } else { ros2::Qos::STREAM };
-            let tk = n.endpoint_key(n.next_entity(), "MS", &topic, &ty, &qos.token());
-            tokens.push(session.liveliness().declare_token(tk).await.map_err(|e| anyhow::anyhow!("{e}"))?);
-        }
-        tracing::info!(%topic, ?role, %key, "Subscribed");
-    }
+    let subs = Subscriptions::declare(session, args, robot, &shared).await?;
     // Ready: every subscription is declared (a supervisor or test may wait for this).
-    health.set("ros2_subscriptions", (subs.len() + adv.len()) as u64);
+    health.set("ros2_subscriptions", subs.count as u64);
     let (tx, mut rx) = tokio::sync::mpsc::channel(4);
     let sh = shared.clone();
     let thread = std::thread::Builder::new().name("ros2-pose".into()).spawn(move || pose_thread(sh, pose, tx))?;
-    struct Stop(Arc<Shared>);
-    impl Drop for Stop {
-        fn drop(&mut self) {
-            self.0.lock().stopped = true;
-            self.0.wake.notify_all();
-        }
-    }
     let _stop = Stop(shared.clone());
     while let Some((outs, counts)) = rx.recv().await {
         for (o, pose, arrived) in outs {
@@ -210,7 +229,7 @@ pub async fn run(
         }
         out.counts(&counts);
     }
-    drop((subs, adv, tokens));
+    drop(subs);
     thread.join().map_err(|_| anyhow::anyhow!("the ROS 2 pose thread panicked"))?;
     anyhow::bail!("the ROS 2 pose thread stopped")
 }
