@@ -94,6 +94,10 @@ fn quantile(v: &mut [f64], q: f64) -> f64 {
 }
 
 /// Runs `minutes` of `scenario` and measures.
+///
+/// Long by design: one simulated clock steps every process of the pipeline in a fixed order each
+/// tick; the steps share the run's state, and kept in one reading the order is plain (a measuring
+/// tool, not deployed).
 pub fn evaluate(
     site_dir: &Path,
     minutes: f64,

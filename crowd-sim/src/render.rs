@@ -117,6 +117,9 @@ struct Hit {
 }
 
 /// Ray casts the scene as seen by `model`. `rng` draws the depth noise and dropouts.
+///
+/// Long by design: the ray caster's per-pixel loop (floor, walls, furniture, people); split, the
+/// hot loop would pass a dozen locals around.
 pub fn render(model: &CameraModel, scene: &Scene, people: &[SimPerson], rng: &mut ChaCha8Rng) -> RgbdImage {
     let (w, h) = (model.width as usize, model.height as usize);
     let mut best: Vec<Option<Hit>> = vec![None; w * h];

@@ -176,6 +176,7 @@ fn main() -> anyhow::Result<()> {
     node::run_main(main_async())
 }
 
+/// Long by design: one arm per subcommand, each a few lines.
 async fn main_async() -> anyhow::Result<()> {
     node::init_tracing();
     let a = Args::parse();

@@ -173,6 +173,9 @@ pub struct Stages {
 /// The whole per-frame path on a video: decode (ffmpeg child), pose, floor placement and
 /// tracking through `cal` (or the image plane scaled to metres-like units without one),
 /// and publishing's share (encoding the frame for the wire). Mean ms per frame per stage.
+///
+/// Long by design: the stages timed in the order a frame takes them, in one loop, so no stage's
+/// time hides in another's.
 pub fn bench(
     video: &Path,
     frames: u64,

@@ -20,6 +20,8 @@ pub const CAMERA_CALIBRATION: &str = "foxglove.CameraCalibration";
 pub const MAP_FRAME: &str = "map";
 
 /// The JSON Schema (draft 2020-12 subset Foxglove reads) of one of the names above.
+///
+/// Long by design: a table of seven JSON Schemas: data, not logic.
 pub fn schema(name: &str) -> Option<Value> {
     let body = match name {
         SCENE_UPDATE => json!({

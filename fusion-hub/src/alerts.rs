@@ -74,6 +74,9 @@ impl AlertBook {
 
 impl HubState {
     /// Feeds every rule's levels through the hysteresis book; events go to `outbox`.
+    ///
+    /// Long by design: every rule kind's level, then the hysteresis book, in one pass over the
+    /// rules.
     pub(crate) fn evaluate_alerts(&mut self, present: &[FusedTrack]) {
         const TILE: u32 = 10;
         let g = self.geom;

@@ -160,6 +160,9 @@ impl Fusion {
     /// Cost: one pass over the tracks (expiry, this source's links, a spatial index of
     /// predicted positions in cells of `gate_m`), then per person only the tracks in the
     /// 3 x 3 cells around it, so a frame costs O(tracks + people x people nearby).
+    ///
+    /// Long by design: expiry, the spatial index, gating, assignment and new tracks are one pass
+    /// over one frame and share the index; each phase is a few lines.
     pub fn update(&mut self, source: &Source, at_ns: u64, people: &[Person]) -> Vec<usize> {
         self.expire(at_ns);
         let fresh_ns = (self.cfg.fresh_s * 1e9) as u64;

@@ -43,6 +43,9 @@ pub struct ReplayReport {
 }
 
 /// Replays `file` against the site in `site_dir` and writes the outputs to `out`.
+///
+/// Long by design: one linear pass over the file, one arm per channel kind; the order of its steps
+/// is what makes two replays byte-identical, so it reads in one piece.
 pub fn replay(site_dir: &Path, file: &Path, out: &Path) -> anyhow::Result<ReplayReport> {
     let site = Site::load(site_dir)?;
     let buf = std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;

@@ -65,6 +65,8 @@ pub struct BenchReport {
 
 /// Runs every planner from `start`, and the split among cleaners at `split_starts`.
 /// `variants` adds a row per `proxemap` variant.
+///
+/// Long by design: one row per planner and per split, in the table's order.
 #[allow(clippy::too_many_arguments)]
 pub fn bench(
     site: &str,

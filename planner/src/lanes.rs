@@ -136,6 +136,9 @@ pub(crate) fn lanes(
 /// `lane_s` and `cell_s` per bridged cell, and each wanted cell in both a chosen X and a
 /// chosen Y run `cell_s` more (it is crossed twice), a minimum cut (`cheapest_cover`).
 /// The smallest cover of the demo floor crosses 15% of its needy cells twice.
+///
+/// Long by design: one construction: the runs of both axes, König's cover from the matching or the
+/// min cut, then the trim.
 pub(crate) fn cover(
     b: Bounds,
     g: &GridGeometry,

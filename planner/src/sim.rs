@@ -66,6 +66,9 @@ pub struct Simulation {
 }
 
 /// Costs `steps` executed from `start` (at rest) on a grid of `cell_m` cells.
+///
+/// Long by design: the base's motion per step (accelerate, cruise, brake, turn, spray) in one loop:
+/// the arithmetic every plan is costed by, kept where it can be read against the dose model.
 pub fn simulate(model: &DoseModel, cell_m: f64, start: [f64; 2], steps: &[Step]) -> Simulation {
     let n = steps.len();
     let top = model.top_speed();

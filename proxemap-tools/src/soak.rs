@@ -95,6 +95,9 @@ fn percentile(v: &mut [f64], q: f64) -> f64 {
 }
 
 /// Runs the soak and prints its table; returns the memory growth after warm-up (hub, %).
+///
+/// Long by design: the soak's phases in order (start the processes, warm up, sample, report); a
+/// tool, not deployed.
 pub async fn soak(site_dir: &Path, args: &SoakArgs) -> anyhow::Result<f64> {
     let dir = std::env::temp_dir().join(format!("proxemap-soak-{}", std::process::id()));
     let (cams, robots) = scaled_site(site_dir, &dir, args.load.max(1))?;

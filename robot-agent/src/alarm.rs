@@ -90,6 +90,9 @@ impl Alarms {
 
     /// One step at time `t_s` with the robot at `pos` seeing `seen` people: the alarm events
     /// to publish (raised once per episode, cleared once).
+    ///
+    /// Long by design: both alarm kinds (near a hub alert, a crowd seen) and their once-per-episode
+    /// hysteresis, which share the episode book.
     pub fn step(&mut self, t_s: f64, pos: [f64; 2], seen: &[u64]) -> Vec<Alert> {
         let mut out = Vec::new();
         let near_m = self.cfg.near_m;

@@ -56,6 +56,8 @@ impl Site {
     }
 
     /// Semantic checks that TOML syntax cannot express.
+    ///
+    /// Long by design: a list of independent checks of the site file, each a few lines.
     fn check(&self, text: &str, file: &Path) -> Result<(), SiteError> {
         let at = |needle: &str, message: String| SiteError::At {
             file: file.to_path_buf(),

@@ -65,6 +65,8 @@ const MAX_GAP_NS: u64 = 3_600_000_000_000;
 
 /// `--source mcap`: plays a recording into the robot's outputs at `speed` times recorded
 /// speed (0: as fast as it goes).
+///
+/// Long by design: pacing, re-stamping and placing are one loop over the recording's events.
 pub async fn play(
     path: &Path,
     speed: f64,
