@@ -90,7 +90,7 @@ fn pose_thread(shared: Arc<Shared>, mut pose: Pose, tx: tokio::sync::mpsc::Sende
                     return;
                 }
                 if let Some(p) = live.newest.take() {
-                    break (Some(p.0), p.1);
+                    break p;
                 }
                 // Woken by every message: frames waiting for a transform are polled then.
                 live = node::sync::wait_timeout(&shared.wake, live, Duration::from_millis(100));
@@ -105,7 +105,6 @@ fn pose_thread(shared: Arc<Shared>, mut pose: Pose, tx: tokio::sync::mpsc::Sende
                 }
             }
         };
-        let Some(pair) = pair else { continue };
         let frame = pair.frame(&mut pose);
         let mut live = shared.lock();
         match frame {
