@@ -463,3 +463,32 @@ fn live_tokens_beyond_the_bound_get_no_place_in_the_split() {
     assert!(matches!(planner.pull(&state, &req("ghost-099", [8.0, 5.0]), &live), Pull::NotLive));
     assert!(planner.owners().is_empty() && planner.outbox.is_empty());
 }
+
+#[test]
+fn a_lease_without_progress_for_lease_s_ends_and_its_cells_are_split_again() {
+    let (_site, mut state, mut planner) = setup(1e9);
+    let live = vec!["cleaner-1".to_string(), "cleaner-2".to_string()];
+    let a = ask(&mut planner, &state, &req("cleaner-1", [1.0, 1.0]), &live).expect("live");
+    let b = ask(&mut planner, &state, &req("cleaner-2", [15.0, 1.0]), &live).expect("live");
+    planner.outbox.clear();
+    // cleaner-2 reports within its lease; cleaner-1, still live, reports nothing.
+    let lease_ns = planner.lease_ns();
+    state.now_ns += lease_ns / 2;
+    let first: Vec<[u32; 2]> = sprayed(&b).into_iter().take(3).collect();
+    assert!(planner.progress(&mut state, &progress("cleaner-2", &b, 1, first)).expect("known"));
+    // Just before cleaner-1's lease runs out nothing moves.
+    state.now_ns += lease_ns / 2 - 1_000_000;
+    assert_eq!(planner.revise(&state, &live), None);
+    assert!(planner.lease_of("cleaner-1").is_some());
+    // Past it, the lease ends, though both tokens are live, and the live cleaners split
+    // its cells again at once: each under a new lease, none in two.
+    state.now_ns += 2_000_000;
+    assert_eq!(planner.revise(&state, &live), Some(Revision::CleanerLost));
+    assert!(planner.lease_of("cleaner-1").is_none_or(|p| p.plan_id != a.plan_id), "the silent lease lives on");
+    let owners = planner.owners();
+    assert!(owners.values().all(|w| w.len() == 1), "a cell in two leases");
+    let g = state.geom;
+    for c in sprayed(&a) {
+        assert!(owners.contains_key(&g.index(c[0], c[1])), "cell {c:?} of the ended lease is in no lease");
+    }
+}

@@ -53,4 +53,39 @@ mod tests {
         let g = wait_timeout(&cv, lock(&m), Duration::from_millis(1));
         assert_eq!(*g, 2);
     }
+
+    /// Set in the child process [`a_poisoned_lock_ends_the_process_with_code_70`] starts.
+    const CHILD: &str = "PROXEMAP_SYNC_POISON_CHILD";
+
+    /// In the child: a thread panics holding the lock, then the lock is taken again. Run on
+    /// its own this test only returns, so it passes.
+    #[test]
+    fn poison_a_lock_then_take_it() {
+        if std::env::var_os(CHILD).is_none() {
+            return;
+        }
+        let m = std::sync::Arc::new(Mutex::new(0u32));
+        let m2 = m.clone();
+        let _ = std::thread::spawn(move || {
+            let mut g = lock(&m2);
+            *g += 1;
+            panic!("half-way through an update");
+        })
+        .join();
+        assert!(m.is_poisoned());
+        let _g = lock(&m);
+        unreachable!("lock() returned a poisoned lock's guard");
+    }
+
+    #[test]
+    fn a_poisoned_lock_ends_the_process_with_code_70() {
+        // The test binary again, running only the child test above: the exit is the
+        // whole process's, so it cannot happen in this one.
+        let out = std::process::Command::new(std::env::current_exe().expect("test binary"))
+            .args(["--exact", "sync::tests::poison_a_lock_then_take_it", "--test-threads", "1"])
+            .env(CHILD, "1")
+            .output()
+            .expect("the test binary runs");
+        assert_eq!(out.status.code(), Some(EXIT_POISONED), "{}", String::from_utf8_lossy(&out.stderr));
+    }
 }
