@@ -49,6 +49,27 @@ ros_types! {
     MARKER_ARRAY = "visualization_msgs/msg/MarkerArray", "RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf";
 }
 
+/// `sensor_msgs/msg/Image`'s definition as an MCAP `ros2msg` schema holds it (rosbag2's
+/// layout: the message, then each type it uses after a separator line), so Foxglove and
+/// `ros2 bag` decode the CDR images of robot-agent's recordings. Checked against PyPI
+/// `rosbags`' `generate_msgdef` by `tests/tests/ros2_wire.rs`.
+pub const IMAGE_DEFINITION: &str = "std_msgs/Header header
+uint32 height
+uint32 width
+string encoding
+uint8 is_bigendian
+uint32 step
+uint8[] data
+================================================================================
+MSG: std_msgs/Header
+builtin_interfaces/Time stamp
+string frame_id
+================================================================================
+MSG: builtin_interfaces/Time
+int32 sec
+uint32 nanosec
+";
+
 #[cfg(test)]
 mod tests {
     use super::*;

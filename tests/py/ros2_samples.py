@@ -83,7 +83,9 @@ def main():
             "be": TS.serialize_cdr(msg, name, little_endian=False).tobytes().hex(),
         }
     hashes = {name: TS.hash_rihs01(name) for name in sys.argv[1:]}
-    print(json.dumps({"samples": out, "hashes": hashes}))
+    # The message definition an MCAP's `ros2msg` schema holds, as rosbag2 writes it.
+    definitions = {name: TS.generate_msgdef(name, ros_version=2)[0] for name in sys.argv[1:]}
+    print(json.dumps({"samples": out, "hashes": hashes, "definitions": definitions}))
 
 
 if __name__ == "__main__":

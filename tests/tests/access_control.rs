@@ -72,6 +72,8 @@ async fn plan_replies(s: &zenoh::Session, selector: &str, cleaner: &str) -> Vec<
     plans
 }
 
+// Long by design: one router, one certificate after another, each allowed and denied key
+// checked in turn against the same running site; split, the steps would share all their state.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_site_router_lets_each_certificate_touch_only_its_own_keys() {
     let certs = Certs::make("acl", &DEVICES);

@@ -7,6 +7,8 @@ use std::time::{Duration, Instant};
 use proto::{keys, Progress};
 use tests::{client, free_port, get, Proc};
 
+// Long by design: two cleaners, one killed mid-plan, the other finishing its cells: one
+// story in order, each step checked on the state the last left.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_killed_cleaners_cells_are_finished_by_the_other() {
     let port = free_port();

@@ -25,6 +25,8 @@ struct Seen {
     p: Progress,
 }
 
+// Long by design: one outage told in order (before, during, after the hub is away), each
+// phase's checks on what the phase before left.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_cleaner_keeps_cleaning_through_a_hub_outage_and_nothing_is_lost() {
     let ep = format!("tcp/127.0.0.1:{}", free_port());

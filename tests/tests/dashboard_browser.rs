@@ -154,6 +154,8 @@ async fn open_browser(url: &str) -> (Proc, Page) {
     (chromium, Page { ws, next_id: 0 })
 }
 
+// Long by design: one page in one browser, checked as an operator would use it, step by
+// step on what the last step showed.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_dashboard_shows_live_heat_windows_and_alerts_in_chromium() {
     let (zport, hport) = (free_port(), free_port());

@@ -113,6 +113,8 @@ async fn health(s: &zenoh::Session) -> proto::Health {
     get(s, &keys::health("foodcourt", keys::HUB_PROCESS), None, Duration::from_secs(20)).await
 }
 
+// Long by design: record, read in Python, replay twice and compare with the live hub: one
+// recording's life in order.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_live_recording_reads_in_python_and_replays_to_the_live_heatmap() {
     let dir = scratch("live");

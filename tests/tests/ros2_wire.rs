@@ -1,7 +1,7 @@
 //! The ROS 2 wire against an independent implementation (issue 15, item 1): PyPI `rosbags`
 //! serialises one message of every type the `ros2` crate knows, little and big endian;
 //! each decodes to the same message here, re-encodes to rosbags' bytes exactly, and its
-//! type hash is rosbags' RIHS01.
+//! type hash is rosbags' RIHS01 (and the Image definition an MCAP schema holds, rosbags').
 
 use std::collections::BTreeMap;
 use std::process::Command;
@@ -16,6 +16,7 @@ use tests::root;
 struct Rosbags {
     samples: BTreeMap<String, Sample>,
     hashes: BTreeMap<String, String>,
+    definitions: BTreeMap<String, String>,
 }
 
 #[derive(serde::Deserialize)]
@@ -48,10 +49,16 @@ fn every_message_type_matches_rosbags_byte_for_byte() {
         .output()
         .expect("python3 runs (deploy/setup-python installs rosbags)");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let Rosbags { samples, hashes } = serde_json::from_slice(&out.stdout).expect("JSON");
+    let Rosbags { samples, hashes, definitions } = serde_json::from_slice(&out.stdout).expect("JSON");
     for t in ros2::types::ALL {
         assert_eq!(Some(t.hash), hashes.get(t.name).map(String::as_str), "{}: our type hash is not rosbags'", t.name);
     }
+    // The schema robot-agent's recordings give their images.
+    assert_eq!(
+        Some(ros2::types::IMAGE_DEFINITION),
+        definitions.get(ros2::types::IMAGE.name).map(String::as_str),
+        "our sensor_msgs/msg/Image definition is not rosbags'"
+    );
 
     let img: Image = round_trip(&samples);
     assert_eq!((img.width, img.height, img.encoding.as_str(), img.step), (3, 2, "16UC1", 6));

@@ -18,6 +18,8 @@ fn off_path(p: [f64; 2]) -> f64 {
     ((p[0] - x).powi(2) + (p[1] - Y).powi(2)).sqrt()
 }
 
+// Long by design: one walk through every process, from the camera's frames to the plan,
+// checked at each hop in the order the data takes.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_walker_becomes_heat_along_its_path_and_the_plan_follows_it() {
     let port = free_port();

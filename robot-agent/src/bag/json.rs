@@ -1,6 +1,7 @@
 //! Our recordings' messages: JSON with Foxglove's schemas (and the simulator's side
-//! channels), each checked; a frame is whole once its depth, calibration and keypoints (or
-//! colour, for the pose model) of one timestamp are in.
+//! channels), images in ROS 2 CDR (through `ros_source::decode`, as a robot's; older
+//! recordings' base64 JSON images are still read), each checked; a frame is whole once its
+//! depth, calibration and keypoints (or colour, for the pose model) of one timestamp are in.
 
 use std::collections::BTreeMap;
 
@@ -12,6 +13,7 @@ use super::{BagEvent, KeypointSource, Taken, CALIBRATION, COLOR, DEPTH, SIM_KEYP
 use crate::depth::DepthImage;
 use crate::image::{Colour, RawImage};
 use crate::rgbd::{Frame, Intrinsics};
+use crate::ros_source::{decode, ColourData, Input, Role, Stamped};
 use crate::sim::Truth;
 use crate::tf::CAMERA;
 
@@ -31,6 +33,24 @@ fn image_data(v: &Value) -> Result<Vec<u8>, String> {
 fn parse_color(v: &Value) -> Result<Colour, String> {
     let data = image_data(v)?;
     Ok(parse_raw(v, "colour", &data)?.colour())
+}
+
+/// One part of a frame, parsed.
+enum Part {
+    Depth(DepthImage),
+    Calibration(Intrinsics),
+    Keypoints(Vec<[[f32; 3]; 17]>),
+    Colour(Colour),
+}
+
+/// A CDR `sensor_msgs/msg/Image` on the colour or depth channel, with its stamp.
+fn cdr_image(topic: &str, data: &[u8]) -> Result<(u64, Part), String> {
+    let role = if topic == DEPTH { Role::Depth } else { Role::Color };
+    match decode(role, data).map_err(|r| r.why)? {
+        Input::Depth(d) => Ok((d.stamp_ns, Part::Depth(d.data))),
+        Input::Color(Stamped { stamp_ns, data: ColourData::Rgb(c), .. }) => Ok((stamp_ns, Part::Colour(c))),
+        _ => Err(format!("{topic}: not an image")),
+    }
 }
 
 /// A message's parts gathered per image timestamp until a frame is whole.
@@ -138,6 +158,12 @@ impl Frames {
         if (topic == COLOR || topic == SIM_KEYPOINTS) && topic != source.topic() {
             return Ok(Taken::default());
         }
+        if msg.channel.message_encoding == "cdr" && (topic == COLOR || topic == DEPTH) {
+            return match cdr_image(topic, &msg.data) {
+                Ok((t_ns, part)) => self.part(t_ns, Ok(part), source),
+                Err(why) => Ok(Taken::refused(why)),
+            };
+        }
         let v: Value = match serde_json::from_slice(&msg.data) {
             Ok(v) => v,
             Err(e) => return Ok(Taken::refused(format!("not JSON: {e}"))),
@@ -155,22 +181,29 @@ impl Frames {
                 Some(people) => Taken::event(BagEvent::Truth { t_s, people }),
                 None => Taken::refused("bad truth".into()),
             },
-            DEPTH | CALIBRATION | SIM_KEYPOINTS | COLOR => self.part(topic, &v, t_ns, source)?,
+            DEPTH => self.part(t_ns, parse_depth(&v).map(Part::Depth), source)?,
+            COLOR => self.part(t_ns, parse_color(&v).map(Part::Colour), source)?,
+            CALIBRATION => {
+                self.part(t_ns, parse_calibration(&v).map(Part::Calibration).ok_or("bad calibration".into()), source)?
+            }
+            SIM_KEYPOINTS => {
+                self.part(t_ns, parse_keypoints(&v).map(Part::Keypoints).ok_or("bad keypoints".into()), source)?
+            }
             _ => Taken::default(),
         })
     }
 
     /// A part of the frame at `t_ns`; the frame when it is whole.
-    fn part(&mut self, topic: &str, v: &Value, t_ns: u64, source: &mut KeypointSource) -> anyhow::Result<Taken> {
+    fn part(&mut self, t_ns: u64, part: Result<Part, String>, source: &mut KeypointSource) -> anyhow::Result<Taken> {
         let mut taken = Taken::default();
         let p = self.partial.entry(t_ns).or_default();
-        let refused = match topic {
-            DEPTH => parse_depth(v).map(|d| p.depth = Some(d)).err(),
-            CALIBRATION => parse_calibration(v).map(|c| p.intrinsics = Some(c)).ok_or("bad calibration".into()).err(),
-            COLOR => parse_color(v).map(|c| p.colour = Some(c)).err(),
-            _ => parse_keypoints(v).map(|k| p.keypoints = Some(k)).ok_or("bad keypoints".into()).err(),
-        };
-        taken.refused.extend(refused);
+        match part {
+            Ok(Part::Depth(d)) => p.depth = Some(d),
+            Ok(Part::Calibration(c)) => p.intrinsics = Some(c),
+            Ok(Part::Keypoints(k)) => p.keypoints = Some(k),
+            Ok(Part::Colour(c)) => p.colour = Some(c),
+            Err(why) => taken.refused.push(why),
+        }
         let whole = p.depth.is_some()
             && p.intrinsics.is_some()
             && match source {

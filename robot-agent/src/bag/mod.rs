@@ -1,10 +1,11 @@
-//! RGB-D recordings as MCAP with Foxglove's JSON schemas (`foxglove_json`):
-//! `record-sim` writes the simulated robot's stream, `--source mcap` and `eval --mcap`
-//! read one back.
+//! RGB-D recordings as MCAP, images binary in ROS 2 CDR and the rest JSON with Foxglove's
+//! schemas (`foxglove_json`): `record-sim` writes the simulated robot's stream,
+//! `--source mcap` and `eval --mcap` read one back.
 //!
 //! Channels: `/tf` and `/tf_static` (`foxglove.FrameTransform`: map -> base_link at 10 Hz,
-//! base_link -> camera once), `/camera/color/image` (`foxglove.RawImage`, rgb8),
-//! `/camera/depth/image` (`foxglove.RawImage`, 16UC1 millimetres or 32FC1 metres),
+//! base_link -> camera once), `/camera/color/image` (`sensor_msgs/msg/Image` in CDR, rgb8;
+//! recordings before it was binary have `foxglove.RawImage` JSON, still read),
+//! `/camera/depth/image` (the same, 16UC1 millimetres or 32FC1 metres),
 //! `/camera/calibration` (`foxglove.CameraCalibration`), and from the simulator only:
 //! `/sim/keypoints` (`proxemap.SimKeypoints`: the keypoint side channel) and `/sim/truth`
 //! (`proxemap.SimTruth`: where everyone really was).
@@ -196,7 +197,7 @@ fn messages(path: &Path) -> anyhow::Result<mcap::io::MessageReader<BufReader<Fil
 }
 
 /// Reads `path` and calls `f` with (log time ns, event) in log-time order: our recordings'
-/// JSON messages, or a ROS 2 recording's CDR by the topic flags of `ros`. Bad messages are
+/// messages, or a ROS 2 recording's (profile `ros2`) by the topic flags of `ros`. Bad messages are
 /// counted in `bad` and skipped with a warning; a file that is no MCAP is an error, and so
 /// is `--keypoints pose` without a pose model.
 pub fn read(
@@ -210,9 +211,11 @@ pub fn read(
     let mut frames = json::Frames::default();
     let mut pairer = crate::ros_source::Pairer::new(ros.pair_tolerance);
     let mut warned = false;
+    // Ours also hold CDR (the images), so the file's profile tells which reading it takes.
+    let ros2 = is_ros2(path)?;
     for msg in messages(path)? {
         let msg = msg.with_context(|| format!("reading {}", path.display()))?;
-        let taken = if msg.channel.message_encoding == "cdr" {
+        let taken = if ros2 {
             take_ros2(&msg, ros, &mut pairer, &mut source).with_context(|| path.display().to_string())?
         } else {
             frames.take(&msg, &mut source)?

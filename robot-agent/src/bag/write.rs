@@ -1,5 +1,7 @@
-//! Our recordings written: the simulated robot's stream as MCAP with Foxglove's JSON
-//! schemas (`record-sim`), and the `Writer` tests use to make recordings.
+//! Our recordings written: the simulated robot's stream as MCAP (`record-sim`), images as
+//! ROS 2 `sensor_msgs/msg/Image` in CDR (binary, as a real robot's recording has them, and
+//! as Foxglove reads them) and the rest with Foxglove's JSON schemas; and the `Writer`
+//! tests use to make recordings.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -7,7 +9,7 @@ use std::io::BufWriter;
 use std::path::Path;
 
 use anyhow::Context;
-use foxglove_json::{self as fx, base64, stamp};
+use foxglove_json::{self as fx, stamp};
 use nalgebra::Isometry3;
 use serde_json::{json, Value};
 
@@ -60,8 +62,8 @@ fn proxemap_schema(name: &str) -> Value {
     }
 }
 
-/// An MCAP file of the robot's channels (JSON messages, Foxglove schemas): what
-/// `record-sim` writes and `--source mcap` reads.
+/// An MCAP file of the robot's channels (images in CDR, the rest JSON with Foxglove's
+/// schemas): what `record-sim` writes and `--source mcap` reads.
 pub struct Writer {
     w: mcap::Writer<BufWriter<File>>,
     channels: HashMap<&'static str, u16>,
@@ -78,11 +80,14 @@ impl Writer {
             .library(concat!("proxemap robot-agent ", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(f))?;
         let mut out = Writer { w, channels: HashMap::new(), seq: 0 };
+        let image = out.w.add_schema(ros2::types::IMAGE.name, "ros2msg", ros2::types::IMAGE_DEFINITION.as_bytes())?;
+        for topic in [COLOR, DEPTH] {
+            let cid = out.w.add_channel(image, topic, "cdr", &BTreeMap::new())?;
+            out.channels.insert(topic, cid);
+        }
         for (topic, schema) in [
             (TF, fx::FRAME_TRANSFORM),
             (TF_STATIC, fx::FRAME_TRANSFORM),
-            (COLOR, fx::RAW_IMAGE),
-            (DEPTH, fx::RAW_IMAGE),
             (CALIBRATION, fx::CAMERA_CALIBRATION),
             (SIM_KEYPOINTS, SIM_KEYPOINTS_SCHEMA),
             (SIM_TRUTH, SIM_TRUTH_SCHEMA),
@@ -107,7 +112,8 @@ impl Writer {
         self.put(topic, t_ns, &transform_json(t_ns, parent, child, m))
     }
 
-    /// A `foxglove.RawImage` (`rgb8`, `16UC1`, `32FC1`) of rows `step` bytes apart.
+    /// A `sensor_msgs/msg/Image` (`rgb8`, `16UC1`, `32FC1`, little endian) of rows `step`
+    /// bytes apart, in CDR.
     pub fn image(
         &mut self,
         topic: &'static str,
@@ -117,9 +123,16 @@ impl Writer {
         step: u32,
         data: &[u8],
     ) -> anyhow::Result<()> {
-        let v = json!({"timestamp": stamp(t_ns), "frame_id": CAMERA, "width": width, "height": height,
-                       "encoding": encoding, "step": step, "data": base64(data)});
-        self.put(topic, t_ns, &v)
+        let m = ros2::msg::Image {
+            header: ros2::msg::Header { stamp: ros2::msg::Time::from_ns(t_ns), frame_id: CAMERA.to_string() },
+            height,
+            width,
+            encoding: encoding.to_string(),
+            is_bigendian: 0,
+            step,
+            data: data.to_vec(),
+        };
+        self.put_bytes(topic, t_ns, &ros2::encode(&m))
     }
 
     /// The pinhole `foxglove.CameraCalibration` of `i` on `/camera/calibration`.
@@ -138,11 +151,15 @@ impl Writer {
     }
 
     fn put(&mut self, topic: &'static str, t_ns: u64, v: &Value) -> anyhow::Result<()> {
+        self.put_bytes(topic, t_ns, &serde_json::to_vec(v)?)
+    }
+
+    fn put_bytes(&mut self, topic: &'static str, t_ns: u64, data: &[u8]) -> anyhow::Result<()> {
         let channel_id = *self.channels.get(topic).context("unknown topic")?;
         let header =
             mcap::records::MessageHeader { channel_id, sequence: self.seq, log_time: t_ns, publish_time: t_ns };
         self.seq = self.seq.wrapping_add(1);
-        self.w.write_to_known_channel(&header, &serde_json::to_vec(v)?)?;
+        self.w.write_to_known_channel(&header, data)?;
         Ok(())
     }
 }

@@ -1,6 +1,7 @@
 //! Live on Zenoh: the receive callbacks decode and pair; the newest pair waits in one slot
 //! for the pose thread; its outputs go out through the robot's `Outlet`.
 
+use std::collections::VecDeque;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -18,6 +19,10 @@ struct Live {
     perceiver: Perceiver,
     /// The newest pair not yet taken by the pose model, and when it was whole.
     newest: Option<(Pair, Instant)>,
+    /// When each frame waiting in the perceiver for its transform had its pair whole, by
+    /// stamp, oldest first (no more than the perceiver keeps waiting): a frame placed
+    /// later is timed from then, not from when it was polled.
+    whole_at: VecDeque<(f64, Instant)>,
     stopped: bool,
 }
 
@@ -94,7 +99,7 @@ fn pose_thread(shared: Arc<Shared>, mut pose: Pose, tx: tokio::sync::mpsc::Sende
                 }
                 // Woken by every message: frames waiting for a transform are polled then.
                 live = node::sync::wait_timeout(&shared.wake, live, Duration::from_millis(100));
-                let outs = poll(&mut live, Instant::now());
+                let outs = poll(&mut live);
                 if !outs.is_empty() {
                     let counts = live.perceiver.counts;
                     drop(live);
@@ -108,10 +113,16 @@ fn pose_thread(shared: Arc<Shared>, mut pose: Pose, tx: tokio::sync::mpsc::Sende
         let frame = pair.frame(&mut pose);
         let mut live = shared.lock();
         match frame {
-            Ok(f) => live.perceiver.push(f),
+            Ok(f) => {
+                if live.whole_at.len() >= crate::rgbd::MAX_PENDING {
+                    live.whole_at.pop_front();
+                }
+                live.whole_at.push_back((f.stamp_s, arrived));
+                live.perceiver.push(f);
+            }
             Err(r) => shared.refuse("pair", &r),
         }
-        let outs = poll(&mut live, arrived);
+        let outs = poll(&mut live);
         let counts = live.perceiver.counts;
         drop(live);
         if tx.blocking_send((outs, counts)).is_err() {
@@ -120,11 +131,23 @@ fn pose_thread(shared: Arc<Shared>, mut pose: Pose, tx: tokio::sync::mpsc::Sende
     }
 }
 
-fn poll(live: &mut Live, arrived: Instant) -> Vec<Out> {
+/// The frames placed by now, each with the robot's pose and when its pair was whole.
+fn poll(live: &mut Live) -> Vec<Out> {
     let outs = live.perceiver.poll();
     outs.into_iter()
         .map(|o| {
             let pose = live.perceiver.map_from_base(o.stamp_s);
+            // Frames come out in order; those before this one were given up.
+            while live.whole_at.front().is_some_and(|&(s, _)| s < o.stamp_s) {
+                live.whole_at.pop_front();
+            }
+            let arrived = match live.whole_at.front() {
+                Some(&(s, t)) if s == o.stamp_s => {
+                    live.whole_at.pop_front();
+                    t
+                }
+                _ => Instant::now(),
+            };
             (o, pose, arrived)
         })
         .collect()
@@ -210,7 +233,13 @@ pub async fn run(
     let perceiver =
         crate::bag::perceiver(window, crate::bag::Keypoints::Pose).with_frames(&args.map_frame, &args.base_frame);
     let shared = Arc::new(Shared {
-        live: Mutex::new(Live { pairer: Pairer::new(args.pair_tolerance), perceiver, newest: None, stopped: false }),
+        live: Mutex::new(Live {
+            pairer: Pairer::new(args.pair_tolerance),
+            perceiver,
+            newest: None,
+            whole_at: VecDeque::new(),
+            stopped: false,
+        }),
         wake: Condvar::new(),
         health: health.clone(),
         warn: node::Throttle::new(),
