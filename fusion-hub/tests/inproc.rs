@@ -69,6 +69,8 @@ async fn start_hub(tag: &str) -> (fusion_hub::in_process::InProcess, std::path::
     (hub, out)
 }
 
+// Long by design: one hub fed one scripted sequence of frames; every query family is
+// checked on the state that sequence built.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn windows_stats_and_rejects_through_the_wire() {
     let (hub, out) = start_hub("windows").await;
@@ -161,6 +163,8 @@ async fn windows_stats_and_rejects_through_the_wire() {
     std::fs::remove_dir_all(&out).ok();
 }
 
+// Long by design: two cleaners split the hall, a third joins and re-splits it, and the
+// report compares the planners: one sequence, the lease invariant checked at each step.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn live_cleaners_split_the_work_and_no_cell_goes_to_two() {
     let (hub, out) = start_hub("split").await;

@@ -225,6 +225,7 @@ mod tests {
         dose_s: Vec<f64>,
     }
 
+    // Long by design: a table of plans with their costs worked out by hand, one row each.
     #[test]
     fn costs_worked_by_hand() {
         // t(x): seconds to cover x from rest at 0.5 m/s^2, below the top speed.
