@@ -1,5 +1,9 @@
-//! Camera calibration without measuring anything, as the CCTV paper does it (its
-//! Algorithm 1): from the head and feet of standing people, for a trial focal length each
+//! Camera calibration without measuring anything, from the head and feet of standing
+//! people: the CCTV paper's Algorithm 1 (`paper`, the default), or robust least squares
+//! over every person at once (`robust.rs`, any mounting height and tilt; not yet the
+//! default: see [`Method`]). Either reports each parameter's uncertainty.
+//!
+//! Algorithm 1: from the head and feet of standing people, for a trial focal length each
 //! person gives a tilt and a camera height; their medians are scored by how well they
 //! re-project everyone's head, and an interval search over the focal length keeps the
 //! better side until it is narrow. The result is the image-to-ground homography. A manual
@@ -18,12 +22,15 @@
 //! points are given in (the map frame when taken from the site's map).
 
 mod pairs;
+mod refine;
+mod robust;
 
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use site::{CameraConfig, CameraModel};
 
 pub use pairs::manual;
+pub use refine::{read_pairs_csv, read_points_csv, Refiner};
 
 /// A manual calibration pair: pixel (u, v) and floor (x_m, y_m).
 pub type PixelFloor = ([f64; 2], [f64; 2]);
@@ -35,8 +42,44 @@ pub struct HeadFeet {
     pub feet: [f64; 2],
 }
 
+/// How an automatic calibration is fitted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Method {
+    /// Robust least squares over all people (`robust.rs`): any height and tilt on the
+    /// simulator, but not yet right on vtest.avi (it takes the near-level solution), so
+    /// not yet the default.
+    Robust,
+    /// The CCTV paper's Algorithm 1 (focal interval search, median tilt and height).
+    #[default]
+    Paper,
+}
+
+impl Method {
+    pub fn label(self) -> &'static str {
+        match self {
+            Method::Robust => "robust",
+            Method::Paper => "paper",
+        }
+    }
+}
+
+/// Standard deviations of a robust calibration's parameters, and of a floor distance at
+/// the image centre (the span under a tenth of the image width there).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Uncertainty {
+    pub focal_px: f64,
+    pub tilt_rad: f64,
+    pub height_m: f64,
+    /// The span itself, metres; `None` when the image centre is above the horizon.
+    pub centre_span_m: Option<f64>,
+    pub centre_span_sd_m: Option<f64>,
+    /// The robust scale of the head residuals, pixels.
+    pub scale_px: f64,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AutoOptions {
+    pub method: Method,
     /// Height of the "head" point over the floor: stature for the top of the head.
     pub head_height_m: f64,
     /// The field-of-view interval searched, degrees (the paper's code: 30 to 120).
@@ -51,7 +94,14 @@ pub struct AutoOptions {
 
 impl Default for AutoOptions {
     fn default() -> AutoOptions {
-        AutoOptions { head_height_m: 1.70, fov_deg: (30.0, 120.0), alpha: 0.3, eps_px: 0.5, min_off_centre_px: 20.0 }
+        AutoOptions {
+            method: Method::Paper,
+            head_height_m: 1.70,
+            fov_deg: (30.0, 120.0),
+            alpha: 0.3,
+            eps_px: 0.5,
+            min_off_centre_px: 20.0,
+        }
     }
 }
 
@@ -76,6 +126,15 @@ pub struct Calibration {
     pub samples: usize,
     /// Median head re-projection error (auto) or floor error of the pairs (points, metres).
     pub residual: f64,
+    /// How an automatic calibration was fitted (`robust` or `paper`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub algorithm: Option<String>,
+    /// A robust fit's standard deviations.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub uncertainty: Option<Uncertainty>,
+    /// What the fit noticed about the view (a degenerate geometry it worked around).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub notes: Vec<String>,
 }
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -86,15 +145,23 @@ pub enum CalibError {
     NoSolution,
     #[error("the floor points are degenerate (collinear or repeated)")]
     Degenerate,
+    #[error("the people seen cannot fix the camera's {what}: {why}")]
+    Unfixed { what: &'static str, why: String },
 }
 
-/// The JSON the `calibrate --json` command prints (exactly these keys).
+/// The JSON the `calibrate --json` command prints: these four keys as they always were,
+/// and beside them how it was fitted, the uncertainty and the notes.
 #[derive(Debug, Serialize)]
 pub struct Printed {
     pub focal_px: f64,
     pub tilt_rad: f64,
     pub height_m: f64,
     pub image_to_ground: [[f64; 3]; 3],
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub algorithm: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub uncertainty: Option<Uncertainty>,
+    pub notes: Vec<String>,
 }
 
 impl Calibration {
@@ -104,6 +171,9 @@ impl Calibration {
             tilt_rad: self.tilt_rad,
             height_m: self.height_m,
             image_to_ground: self.image_to_ground,
+            algorithm: self.algorithm.clone(),
+            uncertainty: self.uncertainty.clone(),
+            notes: self.notes.clone(),
         }
     }
 
@@ -283,8 +353,42 @@ fn centred(points: &[HeadFeet], width: u32, height: u32) -> Vec<Centred> {
         .collect()
 }
 
-/// Algorithm 1: the focal-length interval search with median tilt and height.
+/// An automatic calibration by `o.method`.
 pub fn auto(points: &[HeadFeet], width: u32, height: u32, o: &AutoOptions) -> Result<Calibration, CalibError> {
+    match o.method {
+        Method::Paper => paper(points, width, height, o),
+        Method::Robust => {
+            let people = centred(points, width, height);
+            if people.len() < 4 {
+                return Err(CalibError::TooFew { need: 4, have: people.len(), what: "standing people" });
+            }
+            let fit = robust::fit(&people, width, o)?;
+            let (cx, cy) = (f64::from(width) / 2.0, f64::from(height) / 2.0);
+            let g = ground_to_image(fit.focal_px, fit.tilt_rad, fit.height_m, cx, cy);
+            let err2 = head_error(&people, fit.focal_px, fit.tilt_rad, fit.height_m, o.head_height_m)
+                .ok_or(CalibError::NoSolution)?;
+            Ok(Calibration {
+                focal_px: fit.focal_px,
+                tilt_rad: fit.tilt_rad,
+                height_m: fit.height_m,
+                image_to_ground: invert(&g).ok_or(CalibError::NoSolution)?,
+                width,
+                height,
+                method: "auto".into(),
+                pos_m: None,
+                yaw_rad: None,
+                samples: people.len(),
+                residual: err2.sqrt(),
+                algorithm: Some(Method::Robust.label().into()),
+                uncertainty: Some(fit.uncertainty),
+                notes: fit.notes,
+            })
+        }
+    }
+}
+
+/// Algorithm 1: the focal-length interval search with median tilt and height.
+pub fn paper(points: &[HeadFeet], width: u32, height: u32, o: &AutoOptions) -> Result<Calibration, CalibError> {
     let (cx, cy) = (f64::from(width) / 2.0, f64::from(height) / 2.0);
     let people = centred(points, width, height);
     let usable = people.iter().filter(|p| p.fx.abs() >= o.min_off_centre_px).count();
@@ -320,101 +424,10 @@ pub fn auto(points: &[HeadFeet], width: u32, height: u32, o: &AutoOptions) -> Re
         yaw_rad: None,
         samples: usable,
         residual: err2.sqrt(),
+        algorithm: Some(Method::Paper.label().into()),
+        uncertainty: robust::uncertainty(&people, f, tilt, cam_h, width, o.head_height_m),
+        notes: Vec::new(),
     })
-}
-
-/// Calibration that goes on refining while the camera runs: the standing people it sees
-/// are kept (the newest `capacity`), and every `every` new ones Algorithm 1 runs again on
-/// them. A refit replaces the calibration in use when it re-projects those people's heads
-/// from their feet (the paper's Δ) at least as well; a manual calibration is never replaced. `residual` and `samples` of the calibration in use say how sure it is.
-#[derive(Debug, Clone)]
-pub struct Refiner {
-    pub current: Calibration,
-    points: std::collections::VecDeque<HeadFeet>,
-    fresh: usize,
-    every: usize,
-    capacity: usize,
-    options: AutoOptions,
-    pub refits: u64,
-    pub adopted: u64,
-}
-
-impl Refiner {
-    pub fn new(current: Calibration, options: AutoOptions, every: usize, capacity: usize) -> Refiner {
-        Refiner {
-            current,
-            points: std::collections::VecDeque::new(),
-            fresh: 0,
-            every: every.max(1),
-            capacity: capacity.max(every.max(1)),
-            options,
-            refits: 0,
-            adopted: 0,
-        }
-    }
-
-    /// Takes one standing person; returns the new calibration when a refit was adopted.
-    pub fn add(&mut self, p: HeadFeet) -> Option<&Calibration> {
-        if self.current.method != "auto" {
-            return None;
-        }
-        if self.points.len() == self.capacity {
-            self.points.pop_front();
-        }
-        self.points.push_back(p);
-        self.fresh += 1;
-        if self.fresh < self.every {
-            return None;
-        }
-        self.fresh = 0;
-        self.refits += 1;
-        let pts: Vec<HeadFeet> = self.points.iter().copied().collect();
-        let new = auto(&pts, self.current.width, self.current.height, &self.options).ok()?;
-        // Both judged on the same people, the newest: heads re-projected from their feet.
-        let people = centred(&pts, self.current.width, self.current.height);
-        let err = |c: &Calibration| {
-            head_error(&people, c.focal_px, c.tilt_rad, c.height_m, self.options.head_height_m).unwrap_or(f64::INFINITY)
-        };
-        let c = &self.current;
-        if err(&new) <= err(c) {
-            let (pos_m, yaw_rad) = (c.pos_m, c.yaw_rad);
-            self.current = Calibration { pos_m, yaw_rad, ..new };
-            self.adopted += 1;
-            return Some(&self.current);
-        }
-        None
-    }
-}
-
-/// Head/feet rows of a `frame,track,head_u,head_v,feet_u,feet_v` CSV.
-pub fn read_points_csv(text: &str) -> Result<Vec<HeadFeet>, String> {
-    let rows = csv_rows(text, &["frame", "track", "head_u", "head_v", "feet_u", "feet_v"])?;
-    Ok(rows.into_iter().map(|r| HeadFeet { head: [r[2], r[3]], feet: [r[4], r[5]] }).collect())
-}
-
-/// Pixel/floor rows of a `u,v,x_m,y_m` CSV.
-pub fn read_pairs_csv(text: &str) -> Result<Vec<PixelFloor>, String> {
-    let rows = csv_rows(text, &["u", "v", "x_m", "y_m"])?;
-    Ok(rows.into_iter().map(|r| ([r[0], r[1]], [r[2], r[3]])).collect())
-}
-
-fn csv_rows(text: &str, header: &[&str]) -> Result<Vec<Vec<f64>>, String> {
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
-    let (_, head) = lines.next().ok_or("empty file")?;
-    let got: Vec<&str> = head.split(',').map(str::trim).collect();
-    if got != header {
-        return Err(format!("line 1: header must be `{}`, found `{}`", header.join(","), head.trim()));
-    }
-    lines
-        .map(|(i, l)| {
-            let vals: Result<Vec<f64>, _> = l.split(',').map(|v| v.trim().parse::<f64>()).collect();
-            match vals {
-                Ok(v) if v.len() == header.len() && v.iter().all(|x| x.is_finite()) => Ok(v),
-                Ok(v) => Err(format!("line {}: {} finite numbers expected, found {}", i + 1, header.len(), v.len())),
-                Err(e) => Err(format!("line {}: {e}", i + 1)),
-            }
-        })
-        .collect()
 }
 
 #[cfg(test)]

@@ -65,6 +65,10 @@ enum Cmd {
         /// Assumed standing height of people, metres.
         #[arg(long, default_value_t = 1.70)]
         stature_m: f64,
+        /// How people's heads and feet are fitted: the CCTV paper's Algorithm 1, or robust
+        /// least squares over everyone (for low or level cameras; not yet the default).
+        #[arg(long, value_enum, default_value_t = edge_camera::calibrate::Method::Paper)]
+        method: edge_camera::calibrate::Method,
         /// Video frames read (about every other one is used).
         #[arg(long, default_value_t = 400)]
         frames: usize,
@@ -181,7 +185,7 @@ async fn main_async() -> anyhow::Result<()> {
     node::init_tracing();
     let a = Args::parse();
     match a.cmd {
-        Some(Cmd::Calibrate { video, points, pairs, image_size, stature_m, frames, pose: p, out, json }) => {
+        Some(Cmd::Calibrate { video, points, pairs, image_size, stature_m, method, frames, pose: p, out, json }) => {
             let size = image_size.as_deref().map(tools::parse_size).transpose()?;
             let from = match (video, points, pairs, size) {
                 (Some(path), _, _, _) => CalibrateFrom::Video { path, frames, pose: pose(&p)? },
@@ -189,7 +193,7 @@ async fn main_async() -> anyhow::Result<()> {
                 (_, _, Some(csv), Some(size)) => CalibrateFrom::Pairs { csv, size },
                 _ => anyhow::bail!("calibrate needs --video FILE, or --points/--pairs FILE.csv with --image-size WxH"),
             };
-            let cal = tools::calibrate(from, stature_m, &out)?;
+            let cal = tools::calibrate(from, stature_m, method, &out)?;
             if json {
                 println!("{}", serde_json::to_string(&cal.printed())?);
             } else {

@@ -35,12 +35,17 @@ pub enum CalibrateFrom {
 }
 
 /// Runs a calibration and writes it to `out`; returns it.
-pub fn calibrate(from: CalibrateFrom, stature_m: f64, out: &Path) -> anyhow::Result<Calibration> {
+pub fn calibrate(
+    from: CalibrateFrom,
+    stature_m: f64,
+    method: calibrate::Method,
+    out: &Path,
+) -> anyhow::Result<Calibration> {
     let cal = match from {
         CalibrateFrom::Points { csv, size } => {
             let text = std::fs::read_to_string(&csv).with_context(|| format!("reading {}", csv.display()))?;
             let pts = calibrate::read_points_csv(&text).map_err(|e| anyhow::anyhow!("{}: {e}", csv.display()))?;
-            let o = AutoOptions { head_height_m: stature_m, ..AutoOptions::default() };
+            let o = AutoOptions { head_height_m: stature_m, method, ..AutoOptions::default() };
             calibrate::auto(&pts, size.0, size.1, &o)?
         }
         CalibrateFrom::Pairs { csv, size } => {
@@ -50,7 +55,7 @@ pub fn calibrate(from: CalibrateFrom, stature_m: f64, out: &Path) -> anyhow::Res
         }
         CalibrateFrom::Video { path, frames, pose } => {
             let (pts, w, h) = head_feet_from_video(&path, frames, &pose)?;
-            calibrate::auto(&pts, w, h, &pose_auto_options(stature_m))?
+            calibrate::auto(&pts, w, h, &AutoOptions { method, ..pose_auto_options(stature_m) })?
         }
     };
     let json = serde_json::to_string_pretty(&cal)?;

@@ -80,7 +80,9 @@ fn calibration(config: &Config, input: &VideoInput, src: &str) -> anyhow::Result
         None if !input.is_stream() => {
             let out = std::env::temp_dir().join(format!("proxemap-{}-calibration.json", config.id));
             let from = tools::CalibrateFrom::Video { path: PathBuf::from(src), frames: 300, pose: config.pose };
-            tokio::task::block_in_place(|| tools::calibrate(from, body_stature(), &out))?
+            tokio::task::block_in_place(|| {
+                tools::calibrate(from, body_stature(), crate::calibrate::Method::default(), &out)
+            })?
         }
         None => anyhow::bail!("a stream needs --calibration FILE (edge-camera calibrate)"),
     };

@@ -41,8 +41,17 @@ fn calibrate_points_prints_the_json_and_writes_the_file() {
         .expect("runs");
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let v: serde_json::Value = serde_json::from_slice(&run.stdout).expect("json");
-    let keys: Vec<&String> = v.as_object().expect("object").keys().collect();
-    assert_eq!(keys.len(), 4, "{v}");
+    // The four keys as they always were, and beside them how the fit was made and how
+    // sure it is (issue 21).
+    let obj = v.as_object().expect("object");
+    for k in ["focal_px", "tilt_rad", "height_m", "image_to_ground", "algorithm", "uncertainty", "notes"] {
+        assert!(obj.contains_key(k), "no {k}: {v}");
+    }
+    assert_eq!(v["algorithm"], "paper");
+    let u = &v["uncertainty"];
+    for k in ["focal_px", "tilt_rad", "height_m", "centre_span_sd_m"] {
+        assert!(u[k].as_f64().is_some_and(|x| x.is_finite() && x >= 0.0), "uncertainty.{k}: {v}");
+    }
     let f = v["focal_px"].as_f64().expect("focal");
     assert!((f / cfg.fx - 1.0).abs() < 0.08, "{v}");
     assert!((v["tilt_rad"].as_f64().expect("tilt") - cfg.pitch_rad).abs() < 0.04, "{v}");

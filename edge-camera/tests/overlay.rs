@@ -47,6 +47,9 @@ async fn heat_lands_on_the_floor_and_people_are_marked() {
         yaw_rad: Some(0.0),
         samples: 55,
         residual: 5.8,
+        algorithm: Some("paper".into()),
+        uncertainty: None,
+        notes: Vec::new(),
     };
     // One hot cell 18 m ahead, 2 m to the left: the lawn in the front left of the view.
     let (ox, oy, res, w, h) = (10.0, -12.0, 0.5, 60u32, 48u32);

@@ -63,6 +63,9 @@ pub fn manual(pairs: &[PixelFloor], width: u32, height: u32) -> Result<Calibrati
         yaw_rad: Some(yaw),
         samples: pairs.len(),
         residual: median(&mut errs).unwrap_or(0.0),
+        algorithm: None,
+        uncertainty: None,
+        notes: Vec::new(),
     })
 }
 
