@@ -363,33 +363,48 @@ pub fn auto(points: &[HeadFeet], width: u32, height: u32, o: &AutoOptions) -> Re
                 return Err(CalibError::TooFew { need: 4, have: people.len(), what: "standing people" });
             }
             let fit = robust::fit(&people, width, o)?;
-            let (cx, cy) = (f64::from(width) / 2.0, f64::from(height) / 2.0);
-            let g = ground_to_image(fit.focal_px, fit.tilt_rad, fit.height_m, cx, cy);
             let err2 = head_error(&people, fit.focal_px, fit.tilt_rad, fit.height_m, o.head_height_m)
                 .ok_or(CalibError::NoSolution)?;
+            let c = in_camera_frame((fit.focal_px, fit.tilt_rad, fit.height_m), (width, height), Method::Robust)?;
             Ok(Calibration {
-                focal_px: fit.focal_px,
-                tilt_rad: fit.tilt_rad,
-                height_m: fit.height_m,
-                image_to_ground: invert(&g).ok_or(CalibError::NoSolution)?,
-                width,
-                height,
-                method: "auto".into(),
-                pos_m: None,
-                yaw_rad: None,
                 samples: people.len(),
                 residual: err2.sqrt(),
-                algorithm: Some(Method::Robust.label().into()),
                 uncertainty: Some(fit.uncertainty),
                 notes: fit.notes,
+                ..c
             })
         }
     }
 }
 
+/// An automatic calibration of camera (f, tilt, height) by `method`, in the camera's ground
+/// frame, its samples, residual and uncertainty yet to be filled in.
+fn in_camera_frame(
+    (f, tilt, cam_h): (f64, f64, f64),
+    (width, height): (u32, u32),
+    method: Method,
+) -> Result<Calibration, CalibError> {
+    let g = ground_to_image(f, tilt, cam_h, f64::from(width) / 2.0, f64::from(height) / 2.0);
+    Ok(Calibration {
+        focal_px: f,
+        tilt_rad: tilt,
+        height_m: cam_h,
+        image_to_ground: invert(&g).ok_or(CalibError::NoSolution)?,
+        width,
+        height,
+        method: "auto".into(),
+        pos_m: None,
+        yaw_rad: None,
+        samples: 0,
+        residual: 0.0,
+        algorithm: Some(method.label().into()),
+        uncertainty: None,
+        notes: Vec::new(),
+    })
+}
+
 /// Algorithm 1: the focal-length interval search with median tilt and height.
 pub fn paper(points: &[HeadFeet], width: u32, height: u32, o: &AutoOptions) -> Result<Calibration, CalibError> {
-    let (cx, cy) = (f64::from(width) / 2.0, f64::from(height) / 2.0);
     let people = centred(points, width, height);
     let usable = people.iter().filter(|p| p.fx.abs() >= o.min_off_centre_px).count();
     if usable < 3 {
@@ -411,22 +426,12 @@ pub fn paper(points: &[HeadFeet], width: u32, height: u32, o: &AutoOptions) -> R
     }
     let f = (hi + lo) / 2.0;
     let (tilt, cam_h, err2) = at_focal(&people, f, o).ok_or(CalibError::NoSolution)?;
-    let g = ground_to_image(f, tilt, cam_h, cx, cy);
+    let c = in_camera_frame((f, tilt, cam_h), (width, height), Method::Paper)?;
     Ok(Calibration {
-        focal_px: f,
-        tilt_rad: tilt,
-        height_m: cam_h,
-        image_to_ground: invert(&g).ok_or(CalibError::NoSolution)?,
-        width,
-        height,
-        method: "auto".into(),
-        pos_m: None,
-        yaw_rad: None,
         samples: usable,
         residual: err2.sqrt(),
-        algorithm: Some(Method::Paper.label().into()),
         uncertainty: robust::uncertainty(&people, f, tilt, cam_h, width, o.head_height_m),
-        notes: Vec::new(),
+        ..c
     })
 }
 

@@ -92,9 +92,14 @@ fn weights(r: &[Option<[f64; 2]>], s: f64) -> Vec<f64> {
     r.iter().map(|x| x.map_or(0.0, |[a, b]| 1.0 / (1.0 + (a * a + b * b) / (s * s)))).collect()
 }
 
-/// The weighted normal matrix and gradient at `p` (central differences).
-fn normal(people: &[Centred], p: &Params, head_h: f64, w: &[f64]) -> Option<(Matrix3<f64>, Vector3<f64>)> {
-    let r0 = residuals(people, p, head_h)?;
+/// The weighted normal matrix and gradient at `p` (central differences), `r0` its residuals.
+fn normal(
+    people: &[Centred],
+    p: &Params,
+    r0: &[Option<[f64; 2]>],
+    head_h: f64,
+    w: &[f64],
+) -> Option<(Matrix3<f64>, Vector3<f64>)> {
     let step = [1e-5, 1e-5, 1e-5];
     let mut jac: Vec<[Vector3<f64>; 2]> = vec![[Vector3::zeros(); 2]; people.len()];
     for (k, d) in step.iter().enumerate() {
@@ -125,13 +130,12 @@ fn normal(people: &[Centred], p: &Params, head_h: f64, w: &[f64]) -> Option<(Mat
 /// Levenberg-Marquardt with Cauchy re-weighting from `start`.
 fn polish(people: &[Centred], start: Params, head_h: f64) -> Option<Params> {
     let mut p = start;
-    let mut s = scale(&residuals(people, &p, head_h)?);
+    let mut r = residuals(people, &p, head_h)?;
+    let mut s = scale(&r);
     let mut lambda = 1e-3;
     for _ in 0..200 {
-        let r = residuals(people, &p, head_h)?;
         let here = cost(&r, s);
-        let w = weights(&r, s);
-        let (jtj, jtr) = normal(people, &p, head_h, &w)?;
+        let (jtj, jtr) = normal(people, &p, &r, head_h, &weights(&r, s))?;
         let mut improved = false;
         while lambda < 1e9 {
             let damped = jtj + Matrix3::from_diagonal(&jtj.diagonal()) * lambda + Matrix3::identity() * 1e-12;
@@ -140,6 +144,7 @@ fn polish(people: &[Centred], start: Params, head_h: f64) -> Option<Params> {
             if let Some(rq) = residuals(people, &q, head_h) {
                 if cost(&rq, s) < here {
                     p = q;
+                    r = rq;
                     lambda = (lambda / 3.0).max(1e-9);
                     improved = dp.norm() > 1e-10;
                     break;
@@ -147,7 +152,7 @@ fn polish(people: &[Centred], start: Params, head_h: f64) -> Option<Params> {
             }
             lambda *= 4.0;
         }
-        let s2 = scale(&residuals(people, &p, head_h)?);
+        let s2 = scale(&r);
         let rescaled = (s2 - s).abs() > 0.01 * s;
         s = s2;
         if !improved && !rescaled {
@@ -243,7 +248,7 @@ pub(super) fn uncertainty(people: &[Centred], f: f64, t: f64, h: f64, width: u32
     let w = f64::from(width);
     let r = residuals(people, &p, head_h)?;
     let s = scale(&r);
-    let (jtj, _) = normal(people, &p, head_h, &weights(&r, s))?;
+    let (jtj, _) = normal(people, &p, &r, head_h, &weights(&r, s))?;
     // Covariance in (ln f, t, ln H); a singular normal matrix fixes nothing.
     let cov = jtj.try_inverse().map(|m| m * s * s);
     let sd = |k: usize| cov.map_or(f64::INFINITY, |c| c[(k, k)].max(0.0).sqrt());

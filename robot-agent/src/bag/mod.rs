@@ -105,6 +105,11 @@ impl KeypointSource {
 /// is `ros2`), read by the ROS 2 topic flags, rather than one of ours.
 pub fn is_ros2(path: &Path) -> anyhow::Result<bool> {
     let mut f = File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    header_is_ros2(&mut f, path)
+}
+
+/// [`is_ros2`] on an open file at its start.
+fn header_is_ros2(f: &mut impl Read, path: &Path) -> anyhow::Result<bool> {
     let mut head = [0u8; 8 + 1 + 8 + 4];
     f.read_exact(&mut head).with_context(|| format!("{} is too short for an MCAP file", path.display()))?;
     anyhow::ensure!(head[..8] == mcap::MAGIC[..] && head[8] == 0x01, "{} is not an MCAP file", path.display());
@@ -180,20 +185,18 @@ fn take_ros2(
     })
 }
 
-/// The messages of an MCAP file, streamed: a recording of RGB-D frames runs to gigabytes.
-/// No record is longer than the file, which bounds what a corrupt length can make it
-/// allocate.
-fn messages(path: &Path) -> anyhow::Result<mcap::io::MessageReader<BufReader<File>>> {
+/// The messages of an MCAP file, streamed (a recording of RGB-D frames runs to
+/// gigabytes), and whether it is a ROS 2 recording ([`is_ros2`]). No record is longer than
+/// the file, which bounds what a corrupt length can make it allocate.
+fn messages(path: &Path) -> anyhow::Result<(mcap::io::MessageReader<BufReader<File>>, bool)> {
     let opened = File::open(path).with_context(|| format!("opening {}", path.display()))?;
     let len = opened.metadata().with_context(|| format!("reading {}", path.display()))?.len();
     let mut file = BufReader::new(opened);
-    let mut magic = [0u8; 8];
-    let is_mcap = file.read_exact(&mut magic).is_ok() && magic == mcap::MAGIC;
-    anyhow::ensure!(is_mcap, "{} is not an MCAP file", path.display());
+    let ros2 = header_is_ros2(&mut file, path)?;
     file.rewind().with_context(|| format!("reading {}", path.display()))?;
     let limit = usize::try_from(len).unwrap_or(usize::MAX);
     let options = mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(limit);
-    Ok(mcap::io::MessageReader::new_with_options(file, options))
+    Ok((mcap::io::MessageReader::new_with_options(file, options), ros2))
 }
 
 /// Reads `path` and calls `f` with (log time ns, event) in log-time order: our recordings'
@@ -212,8 +215,8 @@ pub fn read(
     let mut pairer = crate::ros_source::Pairer::new(ros.pair_tolerance);
     let mut warned = false;
     // Ours also hold CDR (the images), so the file's profile tells which reading it takes.
-    let ros2 = is_ros2(path)?;
-    for msg in messages(path)? {
+    let (messages, ros2) = messages(path)?;
+    for msg in messages {
         let msg = msg.with_context(|| format!("reading {}", path.display()))?;
         let taken = if ros2 {
             take_ros2(&msg, ros, &mut pairer, &mut source).with_context(|| path.display().to_string())?
