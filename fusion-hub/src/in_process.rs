@@ -26,6 +26,17 @@ pub async fn start(
     out: Option<PathBuf>,
     within: Duration,
 ) -> anyhow::Result<InProcess> {
+    start_with(site_dir, clock, out, Default::default(), within).await
+}
+
+/// `start` with the given snapshot, history and intake settings.
+pub async fn start_with(
+    site_dir: &Path,
+    clock: ClockMode,
+    out: Option<PathBuf>,
+    resilience: crate::ResilienceArgs,
+    within: Duration,
+) -> anyhow::Result<InProcess> {
     let err = |e: zenoh::Error| anyhow::anyhow!("{e}");
     let mut c = zenoh::Config::default();
     c.insert_json5("mode", "\"peer\"").map_err(err)?;
@@ -41,7 +52,7 @@ pub async fn start(
         clock,
         record: None,
         http: None,
-        resilience: Default::default(),
+        resilience,
     };
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let hub = tokio::spawn(crate::run(config, async move {

@@ -8,6 +8,7 @@ pub mod clock;
 pub mod foxglove;
 pub mod fusion;
 pub mod grid;
+pub mod history;
 pub mod http;
 mod hub;
 pub mod in_process;
@@ -71,6 +72,11 @@ pub struct ResilienceArgs {
     pub snapshot: Option<PathBuf>,
     #[arg(long, default_value_t = 1000)]
     pub snapshot_every_ms: u64,
+    /// History store (a redb file, made if missing): per-minute statistics and the grids
+    /// per `[history] grid_step_s`, kept `retention_days`, answered on `history/*`.
+    /// Without it history is kept in memory for as long as the hub runs.
+    #[arg(long)]
+    pub history: Option<PathBuf>,
     #[command(flatten)]
     pub intake: intake::IntakeArgs,
     /// The longest the shutdown may take, seconds (1-3600; default 90): a phase that

@@ -22,6 +22,8 @@ pub(crate) struct Queries {
     pub(crate) health: Arc<Health>,
     /// The operators' views, told of every plan handed out.
     pub(crate) views: Arc<crate::views::Views>,
+    /// What the history queryables read.
+    pub(crate) history: Arc<crate::history::store::Store>,
 }
 
 impl Queries {
@@ -54,6 +56,17 @@ impl Queries {
             }
         })
         .await?;
+        for what in keys::HISTORY {
+            let key = keys::history(&site_id, what);
+            let (hub, site, store, health, k) =
+                (self.hub.clone(), self.site.clone(), self.history.clone(), self.health.clone(), key.clone());
+            self.spawn(&key, "queries_shed.history", move |query: Query| {
+                let (hub, site, store, health, k) =
+                    (hub.clone(), site.clone(), store.clone(), health.clone(), k.clone());
+                async move { crate::history::task::answer(&query, &k, what, &hub, &site, store, &health).await }
+            })
+            .await?;
+        }
         let (hub, id) = (self.hub.clone(), site_id.clone());
         self.spawn(&keys::tracks(&site_id), "queries_shed.tracks", move |query: Query| {
             let (hub, id) = (hub.clone(), id.clone());

@@ -12,6 +12,8 @@ use proto::{keys, Format};
 use site::Site;
 
 use crate::clock::HubClock;
+use crate::history::store::Store as HistoryStore;
+use crate::history::task::Writer as HistoryWriter;
 use crate::hub::{lock, Hub, Shared};
 use crate::intake::{self, Lanes};
 use crate::plan::Planner;
@@ -62,9 +64,14 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let progress = crate::progress_lanes::ProgressLanes::subscribe(&session, &site, health.clone()).await?;
     Progress { hub: hub.clone(), health: health.clone(), hub_clock, lanes: progress }.spawn();
 
+    let store = Arc::new(open_history(config.resilience.history.as_deref(), &health)?);
+    let retention_s = u64::from(site.config.history.retention_days) * 86_400;
+    let width = site.grid.width as usize;
+    let writer =
+        HistoryWriter { hub: hub.clone(), store: store.clone(), health: health.clone(), retention_s, width }.spawn();
     let views = crate::views::serve(&session, &site_id, health.clone()).await?;
     let (s, h, hp, v) = (session.clone(), hub.clone(), health.clone(), views.clone());
-    Queries { session: s, hub: h, site: site.clone(), health: hp, views: v }.serve().await?;
+    Queries { session: s, hub: h, site: site.clone(), health: hp, views: v, history: store.clone() }.serve().await?;
     let revisions = crate::cleaning::spawn_revisions(&session, hub.clone(), site_id.clone(), health.clone()).await?;
 
     // Health and the liveliness token come last: once they answer, every subscriber and
@@ -79,10 +86,33 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
 
     let ticker = ticker.spawn();
     shutdown.await;
-    let tasks = [ticker, revisions, drain].into_iter().chain(snapshots).chain(ros2_out).collect();
+    let tasks = [ticker, revisions, drain, writer].into_iter().chain(snapshots).chain(ros2_out).collect();
     let (out, record, snapshot, deadline_s) =
         (config.out, config.record, config.resilience.snapshot, config.resilience.shutdown_s);
-    crate::shutdown::stop(Stopping { site, hub, health, rec, session, tasks, snapshot, out, record, deadline_s }).await
+    let history = Some((store, retention_s));
+    let stopping = Stopping { site, hub, health, rec, session, tasks, snapshot, history, out, record, deadline_s };
+    crate::shutdown::stop(stopping).await
+}
+
+/// Opens the history store at `path` (in memory without one). A file that is not a store
+/// is reported, counted (`history_store_reset`) and set aside as `<path>.bad`, and a new
+/// store is started: the hub never stops for its history, and the old file is kept.
+fn open_history(path: Option<&std::path::Path>, health: &Health) -> anyhow::Result<HistoryStore> {
+    let Some(path) = path else { return HistoryStore::in_memory() };
+    match HistoryStore::open(path) {
+        Ok(s) => {
+            tracing::info!(path = %path.display(), "History store open");
+            Ok(s)
+        }
+        Err(error) if path.is_file() => {
+            let bad = path.with_extension("redb.bad");
+            tracing::error!(path = %path.display(), error = %format!("{error:#}"), aside = %bad.display(), "History store unreadable: set aside, starting a new one");
+            health.add("history_store_reset", 1);
+            std::fs::rename(path, &bad).with_context(|| format!("setting {} aside", path.display()))?;
+            HistoryStore::open(path)
+        }
+        Err(error) => Err(error),
+    }
 }
 
 /// Restores `state` from the snapshot at `path`. Anything wrong with the file is logged

@@ -45,6 +45,8 @@ pub(crate) struct Stopping {
     /// The hub's own tasks (ticker, revisions, intake, snapshots): aborted first.
     pub(crate) tasks: Vec<tokio::task::JoinHandle<()>>,
     pub(crate) snapshot: Option<PathBuf>,
+    /// The history store and its retention (s): the open minute and steps are written.
+    pub(crate) history: Option<(Arc<crate::history::store::Store>, u64)>,
     pub(crate) out: Option<PathBuf>,
     pub(crate) record: Option<PathBuf>,
     /// The overall deadline, seconds (`--shutdown-s`, default `DEFAULT_SHUTDOWN_S`).
@@ -71,6 +73,14 @@ pub(crate) async fn stop(s: Stopping) -> anyhow::Result<()> {
     }
     if let Some(path) = &s.snapshot {
         down.phase("snapshot", share(2), write_snapshot(path, &s.hub, &s.health)).await;
+    }
+    if let Some((store, retention_s)) = s.history {
+        let hub = s.hub.clone();
+        match down.blocking("history", share(1), move || crate::history::task::flush(&hub, &store, retention_s)).await {
+            Some(Ok(n)) => tracing::info!(records = n, "History written"),
+            Some(Err(e)) => keep(e.context("writing history")),
+            None => {}
+        }
     }
     let (hub, site, health, out) = (s.hub.clone(), s.site, s.health.clone(), s.out);
     let outputs = down.blocking("outputs", share(6), move || {

@@ -99,6 +99,8 @@ pub struct HubState {
     pub(crate) zone_cells: Vec<Vec<usize>>,
     pub(crate) sources: SourceClocks,
     pub(crate) samples: Samples,
+    /// The open minute and grid steps of history, and what closed (`history.rs`).
+    pub history: crate::history::Recorder,
     pub(crate) ticks: u64,
     pub(crate) rules: Vec<site::AlertRule>,
     pub(crate) book: AlertBook,
@@ -173,6 +175,10 @@ impl HubState {
             zone_cells,
             sources: SourceClocks::default(),
             samples: Samples::new(max_window),
+            history: crate::history::Recorder::new(
+                site.config.history.grid_step_s,
+                site.config.zones.iter().map(|z| z.id.clone()).collect(),
+            ),
             ticks: 0,
             rules: site.config.alerts.clone(),
             book: AlertBook::default(),
@@ -198,8 +204,9 @@ impl HubState {
         let old_sec = self.now_ns / 1_000_000_000;
         self.now_ns = now_ns;
         let sec = now_ns / 1_000_000_000;
-        self.heat.advance(sec);
-        self.risk.advance(sec);
+        let history = &mut self.history;
+        self.heat.advance_with(sec, |s, slab| history.grid_second(Family::Heat, s, slab));
+        self.risk.advance_with(sec, |s, slab| history.grid_second(Family::Risk, s, slab));
         if sec > old_sec {
             self.per_second(sec);
         }
@@ -267,6 +274,7 @@ impl HubState {
         sample.groups = sizes.len() as u32;
         sample.max_group = sizes.values().copied().max().unwrap_or(0);
         sample.violations = pairs.len() as u32;
+        self.history.sample(&sample);
         self.samples.push(sample);
         self.ticks += 1;
         self.evaluate_alerts(&present);

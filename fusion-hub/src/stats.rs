@@ -93,6 +93,30 @@ impl Aggregate {
         }
     }
 
+    /// Adds another aggregate's seconds (zones by position).
+    pub fn merge(&mut self, o: &Aggregate) {
+        self.seconds += o.seconds;
+        self.people_sum += o.people_sum;
+        self.people_peak = self.people_peak.max(o.people_peak);
+        for k in 0..3 {
+            self.masks[k] += o.masks[k];
+        }
+        for k in 0..6 {
+            self.postures[k] += o.postures[k];
+        }
+        self.groups_sum += o.groups_sum;
+        self.max_group = self.max_group.max(o.max_group);
+        self.violations_sum += o.violations_sum;
+        if self.zone_sum.len() < o.zone_sum.len() {
+            self.zone_sum.resize(o.zone_sum.len(), 0);
+        }
+        if self.zone_peak.len() < o.zone_peak.len() {
+            self.zone_peak.resize(o.zone_peak.len(), 0);
+        }
+        o.zone_sum.iter().enumerate().for_each(|(k, v)| self.zone_sum[k] += v);
+        o.zone_peak.iter().enumerate().for_each(|(k, v)| self.zone_peak[k] = self.zone_peak[k].max(*v));
+    }
+
     pub fn mean(&self, sum: u64) -> f32 {
         if self.seconds == 0 {
             0.0

@@ -96,6 +96,11 @@ impl Windows {
 
     /// Moves the clock to second `now_s`. Time never runs backwards.
     pub fn advance(&mut self, now_s: u64) {
+        self.advance_with(now_s, |_, _| {});
+    }
+
+    /// `advance`, showing `completed` the second that just ended and its slab.
+    pub fn advance_with(&mut self, now_s: u64, mut completed: impl FnMut(u64, &[f32])) {
         let Some((cur_sec, _)) = &self.current else {
             self.current = Some((now_s, vec![0.0; self.n]));
             return;
@@ -106,6 +111,7 @@ impl Windows {
         }
         // The current second is complete: every window takes it once.
         if let Some((sec, slab)) = self.current.take() {
+            completed(sec, &slab);
             for sum in &mut self.sums {
                 sum.iter_mut().zip(&slab).for_each(|(s, v)| *s += v);
             }

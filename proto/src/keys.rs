@@ -5,6 +5,8 @@
 //!   `proxemap/<site>/cleaner/<id>/progress`, `proxemap/<site>/alerts`
 //! - hub queryables: `proxemap/<site>/heatmap/<window>`, `proxemap/<site>/risk/<window>`,
 //!   `proxemap/<site>/stats/<window>`, `proxemap/<site>/tracks`, `proxemap/<site>/plan/<cleaner>`
+//! - hub history queryables (Zenoh's `_time` selector parameter picks the range):
+//!   `proxemap/<site>/history/{stats,zones,heatmap,risk}`
 //! - every process: queryable `proxemap/<site>/health/<process>` and a liveliness token on
 //!   the same key.
 
@@ -113,6 +115,16 @@ pub fn stats(site: &str, window: &str) -> String {
     format!("{ROOT}/{site}/stats/{window}")
 }
 
+/// The history families the hub answers with `_time=[from..to]`: `stats` and `zones`
+/// (`StatsHistory`, `ZonesHistory`), `heatmap` and `risk` (`Heatmap` over the range).
+pub const HISTORY: [&str; 4] = ["stats", "zones", "heatmap", "risk"];
+
+/// Queryable (hub), reply payload by `what` (one of `HISTORY`); the selector's `_time`
+/// parameter (Zenoh's time range syntax) picks the span, the last hour without it.
+pub fn history(site: &str, what: &str) -> String {
+    format!("{ROOT}/{site}/history/{what}")
+}
+
 /// Queryable, reply payload `Tracks`.
 pub fn tracks(site: &str) -> String {
     format!("{ROOT}/{site}/tracks")
@@ -165,6 +177,7 @@ mod tests {
             (heatmap("foodcourt", "all"), "proxemap/foodcourt/heatmap/all"),
             (stats("foodcourt", "10s"), "proxemap/foodcourt/stats/10s"),
             (tracks("foodcourt"), "proxemap/foodcourt/tracks"),
+            (history("foodcourt", "stats"), "proxemap/foodcourt/history/stats"),
             (plan("foodcourt", "cleaner-1"), "proxemap/foodcourt/plan/cleaner-1"),
             (plan_current("foodcourt", "cleaner-1"), "proxemap/foodcourt/plan/cleaner-1/current"),
             (alerts_active("foodcourt", "fusion-hub/3"), "proxemap/foodcourt/alerts/active/fusion-hub/3"),

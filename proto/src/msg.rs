@@ -225,6 +225,72 @@ pub struct Stats {
     pub zones: Vec<ZoneStats>,
 }
 
+/// One zone over one minute of history.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ZoneMinute {
+    pub zone: String,
+    pub people_mean: f32,
+    pub people_peak: u32,
+}
+
+/// One minute of a site's statistics as history keeps it: aggregates only (no track ids,
+/// no positions). `start_ns` is the minute's first second; `seconds` how many of its
+/// seconds the hub sampled.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MinuteStats {
+    pub start_ns: u64,
+    pub seconds: u32,
+    pub people_mean: f32,
+    pub people_peak: u32,
+    pub mask_share: MaskShare,
+    pub posture_share: BTreeMap<String, f32>,
+    pub groups_mean: f32,
+    pub group_size_max: u32,
+    pub violations_mean: f32,
+    pub zones: Vec<ZoneMinute>,
+}
+
+/// Answered on `keys::history(site, "stats")`: every stored minute in `[from_ns, to_ns)`,
+/// oldest first (minutes the hub did not run are absent).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StatsHistory {
+    pub version: u16,
+    pub site: String,
+    pub from_ns: u64,
+    pub to_ns: u64,
+    pub minutes: Vec<MinuteStats>,
+}
+
+/// One minute's point of a zone's occupancy series.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ZonePoint {
+    pub start_ns: u64,
+    pub people_mean: f32,
+    pub people_peak: u32,
+}
+
+/// One zone over a history range: its per-minute occupancy, and the range's mean (over
+/// the sampled seconds) and peak.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ZoneSeries {
+    pub zone: String,
+    pub people_mean: f32,
+    pub people_peak: u32,
+    pub minutes: Vec<ZonePoint>,
+}
+
+/// Answered on `keys::history(site, "zones")`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ZonesHistory {
+    pub version: u16,
+    pub site: String,
+    pub from_ns: u64,
+    pub to_ns: u64,
+    /// Seconds sampled in the range.
+    pub seconds: u64,
+    pub zones: Vec<ZoneSeries>,
+}
+
 /// One fused or per-source track, listed on `keys::tracks`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Track {

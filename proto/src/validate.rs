@@ -233,3 +233,38 @@ impl Validate for Health {
         Ok(())
     }
 }
+
+fn minute(m: &MinuteStats) -> Result<(), DecodeError> {
+    finite("minutes.people_mean", f64::from(m.people_mean))?;
+    finite("minutes.groups_mean", f64::from(m.groups_mean))?;
+    finite("minutes.violations_mean", f64::from(m.violations_mean))?;
+    for v in [m.mask_share.masked, m.mask_share.unmasked, m.mask_share.unknown] {
+        range("minutes.mask_share", f64::from(v), 0.0, 1.0)?;
+    }
+    for v in m.posture_share.values() {
+        range("minutes.posture_share", f64::from(*v), 0.0, 1.0)?;
+    }
+    m.zones.iter().try_for_each(|z| finite("minutes.zones.people_mean", f64::from(z.people_mean)).map(|_| ()))
+}
+
+impl Validate for StatsHistory {
+    fn validate(&self, limits: &Limits) -> Result<(), DecodeError> {
+        version(self.version)?;
+        id("site", &self.site)?;
+        count("minutes", self.minutes.len(), limits.max_cells)?;
+        self.minutes.iter().try_for_each(minute)
+    }
+}
+
+impl Validate for ZonesHistory {
+    fn validate(&self, limits: &Limits) -> Result<(), DecodeError> {
+        version(self.version)?;
+        id("site", &self.site)?;
+        count("zones", self.zones.len(), limits.max_cells)?;
+        self.zones.iter().try_for_each(|z| {
+            finite("zones.people_mean", f64::from(z.people_mean))?;
+            count("zones.minutes", z.minutes.len(), limits.max_cells)?;
+            z.minutes.iter().try_for_each(|p| finite("zones.minutes.people_mean", f64::from(p.people_mean)).map(|_| ()))
+        })
+    }
+}

@@ -31,6 +31,8 @@ pub struct SiteConfig {
     pub alerts: Vec<AlertRule>,
     #[serde(default)]
     pub sim: SimConfig,
+    #[serde(default)]
+    pub history: HistoryConfig,
     /// The hub's maps and people out to ROS 2 (RViz2, Foxglove, Nav2), when present.
     pub ros2: Option<Ros2Config>,
 }
@@ -100,6 +102,37 @@ pub struct GridConfig {
 impl Default for GridConfig {
     fn default() -> Self {
         GridConfig { resolution_m: 0.1 }
+    }
+}
+
+/// `[history]`: what the hub keeps over time. Statistics per minute, always; the heat and
+/// risk grids summed over `grid_step_s`; everything older than `retention_days` dropped.
+/// Aggregates only: never a detection, a position of one person or a track id.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HistoryConfig {
+    /// A whole number of minutes that divides a day (60, 300, 600, 900, 1800, 3600 ...).
+    pub grid_step_s: u32,
+    pub retention_days: u32,
+}
+
+impl Default for HistoryConfig {
+    fn default() -> Self {
+        HistoryConfig { grid_step_s: 300, retention_days: 30 }
+    }
+}
+
+impl HistoryConfig {
+    /// Why the values cannot be used, if they cannot.
+    pub fn problem(&self) -> Option<String> {
+        let s = self.grid_step_s;
+        if s < 60 || !s.is_multiple_of(60) || !86_400u32.is_multiple_of(s) {
+            return Some(format!("history grid_step_s = {s} (want whole minutes that divide a day: 60, 300, 900 ...)"));
+        }
+        if self.retention_days == 0 {
+            return Some("history retention_days = 0 (want 1 or more)".into());
+        }
+        None
     }
 }
 

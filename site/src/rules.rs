@@ -73,6 +73,9 @@ pub(crate) fn check(config: &SiteConfig, text: &str, file: &Path) -> Result<(), 
             return Err(at(w.span().start, format!("windows_s names {s} twice")));
         }
     }
+    if let Some(why) = config.history.problem() {
+        return Err(SiteError::Whole { file: file.to_path_buf(), message: why });
+    }
     let mut zones = HashSet::new();
     for z in &located.zones {
         if !zones.insert(z.id.get_ref().as_str()) {

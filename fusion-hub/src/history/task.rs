@@ -1,0 +1,187 @@
+//! The history's process side: the writer (closed records off the hub's lock into the
+//! store, every second) and the queryables on `keys::history`.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use node::Health;
+use site::Site;
+use tokio::task::JoinHandle;
+use zenoh::bytes::Encoding;
+use zenoh::query::Query;
+
+use super::store::{Skipped, Store};
+use super::{query, Closed, MAX_PENDING};
+use crate::hub::{lock, Shared};
+use crate::state::Family;
+
+const NS: u64 = 1_000_000_000;
+/// How often closed records are written.
+const WRITE_EVERY: Duration = Duration::from_secs(1);
+
+/// Moves closed minutes and grid steps from the hub's state into the store.
+pub(crate) struct Writer {
+    pub(crate) hub: Shared,
+    pub(crate) store: Arc<Store>,
+    pub(crate) health: Arc<Health>,
+    pub(crate) retention_s: u64,
+    /// The grid's width in cells.
+    pub(crate) width: usize,
+}
+
+impl Writer {
+    pub(crate) fn spawn(self) -> JoinHandle<()> {
+        tokio::spawn(async move {
+            // Records a failed write keeps for the next round (at most `MAX_PENDING`).
+            let mut pending: Vec<Closed> = Vec::new();
+            loop {
+                tokio::time::sleep(WRITE_EVERY).await;
+                self.round(&mut pending).await;
+            }
+        })
+    }
+
+    async fn round(&self, pending: &mut Vec<Closed>) {
+        let (fresh, now_ns) = {
+            let mut h = lock(&self.hub);
+            self.health.set("history_dropped", h.state.history.dropped);
+            (h.state.history.take(), h.state.now_ns)
+        };
+        pending.extend(fresh);
+        if pending.is_empty() {
+            return;
+        }
+        let batch = std::mem::take(pending);
+        let (store, keep_from, width) = (self.store.clone(), keep_from_s(now_ns, self.retention_s), self.width);
+        let done = tokio::task::spawn_blocking(move || {
+            let r = store.write(&batch, width, keep_from);
+            (batch, r, store.bytes())
+        })
+        .await;
+        match done {
+            Ok((batch, Ok(replaced), bytes)) => {
+                self.health.add("history_written", batch.len() as u64);
+                self.health.add("history_unreadable", replaced);
+                self.health.set("history_bytes", bytes);
+            }
+            Ok((batch, Err(error), _)) => {
+                tracing::warn!(error = %format!("{error:#}"), records = batch.len(), "History not written: will retry");
+                self.health.add("history_write_errors", 1);
+                let over = batch.len().saturating_sub(MAX_PENDING);
+                self.health.add("history_dropped_unwritten", over as u64);
+                pending.extend(batch.into_iter().skip(over));
+            }
+            Err(error) => {
+                tracing::error!(%error, "History writer panicked");
+                self.health.add("history_write_errors", 1);
+            }
+        }
+    }
+}
+
+fn keep_from_s(now_ns: u64, retention_s: u64) -> u64 {
+    (now_ns / NS).saturating_sub(retention_s)
+}
+
+/// At shutdown: closes the open minute and steps and writes everything, so a short run
+/// leaves its history too. Blocking.
+pub(crate) fn flush(hub: &Shared, store: &Store, retention_s: u64) -> anyhow::Result<usize> {
+    let (records, now_ns, width) = {
+        let mut h = lock(hub);
+        h.state.history.flush();
+        (h.state.history.take(), h.state.now_ns, h.state.geom.width as usize)
+    };
+    store.write(&records, width, keep_from_s(now_ns, retention_s))?;
+    Ok(records.len())
+}
+
+/// What one history answer is.
+enum Answer {
+    Stats(proto::StatsHistory),
+    Zones(proto::ZonesHistory),
+    Map(Option<proto::Heatmap>),
+}
+
+/// Answers one query on the history key `key` of family `what` (one of `keys::HISTORY`).
+pub(crate) async fn answer(
+    query: &Query,
+    key: &str,
+    what: &'static str,
+    hub: &Shared,
+    site: &Site,
+    store: Arc<Store>,
+    health: &Health,
+) {
+    let grids = matches!(what, "heatmap" | "risk");
+    let (now_ns, step_s, unwritten) = {
+        let h = lock(hub);
+        (h.state.now_ns, h.state.history.step_s(), h.state.history.unwritten(grids))
+    };
+    let span = match query::span(query.parameters().get("_time"), now_ns) {
+        Ok(s) => s,
+        Err(why) => {
+            health.reject("history_bad_time");
+            if let Err(error) = query.reply_err(why).await {
+                tracing::debug!(%key, %error, "Error reply not sent");
+            }
+            return;
+        }
+    };
+    let (site_id, geom) = (site.id().to_string(), site.grid);
+    let read = tokio::task::spawn_blocking(move || -> anyhow::Result<(Answer, Skipped)> {
+        Ok(match what {
+            "stats" => {
+                let (a, s) = query::stats(&store, &site_id, span, &unwritten)?;
+                (Answer::Stats(a), s)
+            }
+            "zones" => {
+                let (a, s) = query::zones(&store, &site_id, span, &unwritten)?;
+                (Answer::Zones(a), s)
+            }
+            _ => {
+                let family = Family::parse(what).unwrap_or(Family::Heat);
+                let (a, s) = query::grid(&store, family, span, &geom, step_s, &unwritten)?;
+                (Answer::Map(a), s)
+            }
+        })
+    })
+    .await;
+    let (answer, skipped) = match read {
+        Ok(Ok(x)) => x,
+        Ok(Err(error)) => {
+            health.add("history_read_errors", 1);
+            let _ = query.reply_err(format!("history store: {error:#}")).await;
+            return;
+        }
+        Err(error) => {
+            health.add("history_read_errors", 1);
+            tracing::error!(%error, "History read panicked");
+            return;
+        }
+    };
+    health.add("history_unreadable", skipped.unreadable);
+    health.add("history_other_grid", skipped.other_grid);
+    health.add("history_queries", 1);
+    match answer {
+        Answer::Stats(a) => node::reply(query, key, &a).await,
+        Answer::Zones(a) => node::reply(query, key, &a).await,
+        Answer::Map(None) => {
+            let why =
+                format!("no {what} history stored in {}..{}", query::rfc3339(span.from_ns), query::rfc3339(span.to_ns));
+            let _ = query.reply_err(why).await;
+        }
+        Answer::Map(Some(map)) => {
+            if query.parameters().get("format") == Some("png") {
+                let num =
+                    |k: &str| query.parameters().get(k).and_then(|v| v.parse::<f32>().ok()).filter(|v| v.is_finite());
+                let scale = crate::render::Scale { min: num("min"), max: num("max") };
+                let png = crate::render::render_png(&site.map, &site.grid, &map.cells, scale);
+                if let Err(error) = query.reply(key, png).encoding(Encoding::IMAGE_PNG).await {
+                    tracing::debug!(%key, %error, "Reply not sent");
+                }
+            } else {
+                node::reply(query, key, &map).await;
+            }
+        }
+    }
+}
