@@ -5,6 +5,7 @@ pub mod alerts;
 pub mod analytics;
 mod cleaning;
 pub mod clock;
+pub mod flows;
 pub mod foxglove;
 pub mod fusion;
 pub mod grid;

@@ -99,6 +99,8 @@ pub struct HubState {
     pub(crate) zone_cells: Vec<Vec<usize>>,
     pub(crate) sources: SourceClocks,
     pub(crate) samples: Samples,
+    /// Line crossings and zone visits of the fused tracks (`flows.rs`).
+    pub(crate) flows: crate::flows::Flows,
     /// The open minute and grid steps of history, and what closed (`history.rs`).
     pub history: crate::history::Recorder,
     pub(crate) ticks: u64,
@@ -175,9 +177,11 @@ impl HubState {
             zone_cells,
             sources: SourceClocks::default(),
             samples: Samples::new(max_window),
+            flows: crate::flows::Flows::new(site.config.zones.clone(), site.config.lines.clone()),
             history: crate::history::Recorder::new(
                 site.config.history.grid_step_s,
                 site.config.zones.iter().map(|z| z.id.clone()).collect(),
+                site.config.lines.iter().map(|l| l.id.clone()).collect(),
             ),
             ticks: 0,
             rules: site.config.alerts.clone(),
@@ -260,7 +264,16 @@ impl HubState {
                 self.risk.add(&self.splat, a as f32);
             }
         }
-        let mut sample = Sample { sec, zone_people: vec![0; self.zones.len()], ..Default::default() };
+        let here: Vec<(u64, [f64; 2])> = present.iter().map(|t| (t.id, t.pos_m)).collect();
+        let flows = self.flows.second(sec, &here);
+        let mut sample = Sample {
+            sec,
+            zone_people: vec![0; self.zones.len()],
+            line_in: flows.entries,
+            line_out: flows.exits,
+            zone_dwell: flows.dwell_s,
+            ..Default::default()
+        };
         for t in &present {
             sample.count(t.person.mask, t.person.posture);
             for (k, z) in self.zones.iter().enumerate() {

@@ -39,6 +39,11 @@ pub struct Sample {
     pub max_group: u32,
     pub violations: u32,
     pub zone_people: Vec<u32>,
+    /// Per line: entries and exits this second (`flows.rs`).
+    pub line_in: Vec<u32>,
+    pub line_out: Vec<u32>,
+    /// Per zone: the dwell of the visits that ended this second, seconds.
+    pub zone_dwell: Vec<Vec<u32>>,
 }
 
 impl Sample {
@@ -67,6 +72,33 @@ pub struct Aggregate {
     pub violations_sum: u64,
     pub zone_sum: Vec<u64>,
     pub zone_peak: Vec<u32>,
+    pub line_in: Vec<u64>,
+    pub line_out: Vec<u64>,
+    /// Per zone: the dwell of every visit that ended, seconds (at most `MAX_DWELL` each).
+    pub zone_dwell: Vec<Vec<u32>>,
+}
+
+/// Dwell values an aggregate keeps per zone: a food court's busiest day is a few thousand
+/// visits, and `all` must not grow without bound over months.
+pub const MAX_DWELL: usize = 100_000;
+
+fn add_into(sum: &mut Vec<u64>, v: impl IntoIterator<Item = u64>) {
+    for (k, x) in v.into_iter().enumerate() {
+        if sum.len() <= k {
+            sum.resize(k + 1, 0);
+        }
+        sum[k] += x;
+    }
+}
+
+fn extend_dwell(into: &mut Vec<Vec<u32>>, from: &[Vec<u32>]) {
+    if into.len() < from.len() {
+        into.resize(from.len(), Vec::new());
+    }
+    for (d, f) in into.iter_mut().zip(from) {
+        let room = MAX_DWELL.saturating_sub(d.len());
+        d.extend(f.iter().take(room));
+    }
 }
 
 impl Aggregate {
@@ -91,6 +123,27 @@ impl Aggregate {
             self.zone_sum[k] += u64::from(*z);
             self.zone_peak[k] = self.zone_peak[k].max(*z);
         }
+        add_into(&mut self.line_in, s.line_in.iter().map(|&v| u64::from(v)));
+        add_into(&mut self.line_out, s.line_out.iter().map(|&v| u64::from(v)));
+        extend_dwell(&mut self.zone_dwell, &s.zone_dwell);
+    }
+
+    /// Each line's crossings as the wire has them, named by `lines`.
+    pub fn line_stats(&self, lines: &[String]) -> Vec<proto::LineStats> {
+        lines
+            .iter()
+            .enumerate()
+            .map(|(k, l)| proto::LineStats {
+                line: l.clone(),
+                entries: self.line_in.get(k).copied().unwrap_or(0) as u32,
+                exits: self.line_out.get(k).copied().unwrap_or(0) as u32,
+            })
+            .collect()
+    }
+
+    /// Zone `k`'s ended visits.
+    pub fn dwell(&self, k: usize) -> &[u32] {
+        self.zone_dwell.get(k).map_or(&[], Vec::as_slice)
     }
 
     /// Adds another aggregate's seconds (zones by position).
@@ -115,6 +168,9 @@ impl Aggregate {
         }
         o.zone_sum.iter().enumerate().for_each(|(k, v)| self.zone_sum[k] += v);
         o.zone_peak.iter().enumerate().for_each(|(k, v)| self.zone_peak[k] = self.zone_peak[k].max(*v));
+        add_into(&mut self.line_in, o.line_in.iter().copied());
+        add_into(&mut self.line_out, o.line_out.iter().copied());
+        extend_dwell(&mut self.zone_dwell, &o.zone_dwell);
     }
 
     pub fn mean(&self, sum: u64) -> f32 {
@@ -232,6 +288,10 @@ impl HubState {
                 people_mean: agg.mean(agg.zone_sum.get(k).copied().unwrap_or(0)),
                 people_peak: agg.zone_peak.get(k).copied().unwrap_or(0),
                 heat: self.zone_cells[k].iter().map(|&c| cells[c]).sum(),
+                visits: agg.dwell(k).len() as u32,
+                dwell_median_s: crate::flows::quantile(agg.dwell(k), 0.5),
+                dwell_p90_s: crate::flows::quantile(agg.dwell(k), 0.9),
+                dwell_hist: crate::flows::histogram(agg.dwell(k)),
             })
             .collect();
         Some(proto::Stats {
@@ -257,6 +317,7 @@ impl HubState {
             violations_mean: agg.mean(agg.violations_sum),
             violators_now: violators.len() as u32,
             zones,
+            lines: agg.line_stats(&self.flows.line_ids()),
         })
     }
 }

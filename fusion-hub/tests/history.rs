@@ -35,6 +35,12 @@ fn people(t_s: u64) -> Vec<Person> {
     if t_s < 360 {
         p.push(Person::standing(3, [8.0, 10.0], MaskState::Masked, 0.9));
     }
+    // Someone comes in through the south door at 2 min, crossing its line (y = 1 m), and
+    // goes out again at 4 min.
+    if (120..=240).contains(&t_s) {
+        let y = if t_s < 180 { 0.4 + (t_s - 120) as f32 * 0.05 } else { 3.4 - (t_s - 180) as f32 * 0.05 };
+        p.push(Person::standing(4, [7.5, y], MaskState::Masked, 0.9));
+    }
     p
 }
 
@@ -124,6 +130,7 @@ async fn history_answers_time_ranges_and_outlives_the_hub() {
     assert!(full.iter().all(|m| m.seconds >= 59), "{:?}", h.minutes.iter().map(|m| m.seconds).collect::<Vec<_>>());
     let first = &h.minutes[1];
     assert!((first.people_mean - 3.0).abs() < 0.1, "minute 1: {} people on average", first.people_mean);
+    assert_eq!(h.minutes[2].lines.iter().find(|l| l.line == "south-door").map(|l| l.entries), Some(1));
     let zone = |m: &proto::MinuteStats, z: &str| m.zones.iter().find(|x| x.zone == z).expect("zone").clone();
     assert!((zone(first, "seating").people_mean - 2.0).abs() < 0.1 && zone(first, "stalls").people_peak == 1);
     assert!(zone(&h.minutes[8], "stalls").people_peak == 0, "the third person left at 6 min");
@@ -140,6 +147,16 @@ async fn history_answers_time_ranges_and_outlives_the_hub() {
     assert_eq!(stalls.minutes.len(), 6);
     assert!((stalls.people_mean - 1.0).abs() < 0.05, "stalls mean {}", stalls.people_mean);
     assert_eq!(z.seconds, 360);
+    let door = z.lines.iter().find(|l| l.line == "south-door").expect("the south door's line");
+    assert_eq!((door.entries, door.exits), (1, 1), "{door:?}");
+    assert_eq!(door.minutes.iter().map(|m| (m.entries, m.exits)).filter(|c| *c != (0, 0)).count(), 2);
+    // The stalls visit ended at 6 min (after the grace): it is not in 0..6 min, it is in 0..7.
+    assert_eq!(stalls.visits, 0);
+    let z: proto::ZonesHistory = get(&s, &sel("zones", 0, 420)).await;
+    let stalls = z.zones.iter().find(|x| x.zone == "stalls").expect("stalls");
+    assert_eq!(stalls.visits, 1);
+    assert!((stalls.dwell_median_s - 360.0).abs() <= 2.0, "stalls dwell {}", stalls.dwell_median_s);
+    assert_eq!(stalls.dwell_hist.iter().sum::<u32>(), 1);
 
     // Grids: heat over the first step where the two walked, none at the empty counter;
     // risk averaged per second.

@@ -173,6 +173,26 @@ pub struct ZoneStats {
     pub people_peak: u32,
     /// Sum of the window's heat over the zone's cells.
     pub heat: f32,
+    /// Visits to the zone that ended in the window, and how long they lasted (seconds):
+    /// median, 90th percentile, and counts per `dwell_bins_s` bin (up to the first edge,
+    /// between edges, over the last).
+    pub visits: u32,
+    pub dwell_median_s: f32,
+    pub dwell_p90_s: f32,
+    pub dwell_hist: Vec<u32>,
+}
+
+/// The upper edges of the dwell histograms' bins, seconds (`ZoneStats::dwell_hist`,
+/// `ZoneSeries::dwell_hist` have one bin more: over the last edge).
+pub const DWELL_BINS_S: [u32; 9] = [30, 60, 120, 300, 600, 900, 1800, 2700, 3600];
+
+/// Crossings of one counting line (`[[lines]]` in `site.toml`): `entries` along its
+/// `inward`, `exits` against it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LineStats {
+    pub line: String,
+    pub entries: u32,
+    pub exits: u32,
 }
 
 /// A DBSCAN group of people present now.
@@ -223,6 +243,8 @@ pub struct Stats {
     /// People now within the violation distance of someone.
     pub violators_now: u32,
     pub zones: Vec<ZoneStats>,
+    /// Line crossings over the window.
+    pub lines: Vec<LineStats>,
 }
 
 /// One zone over one minute of history.
@@ -231,6 +253,10 @@ pub struct ZoneMinute {
     pub zone: String,
     pub people_mean: f32,
     pub people_peak: u32,
+    /// Visits that ended in the minute, and their dwell (seconds).
+    pub visits: u32,
+    pub dwell_median_s: f32,
+    pub dwell_p90_s: f32,
 }
 
 /// One minute of a site's statistics as history keeps it: aggregates only (no track ids,
@@ -248,6 +274,7 @@ pub struct MinuteStats {
     pub group_size_max: u32,
     pub violations_mean: f32,
     pub zones: Vec<ZoneMinute>,
+    pub lines: Vec<LineStats>,
 }
 
 /// Answered on `keys::history(site, "stats")`: every stored minute in `[from_ns, to_ns)`,
@@ -276,7 +303,29 @@ pub struct ZoneSeries {
     pub zone: String,
     pub people_mean: f32,
     pub people_peak: u32,
+    /// Visits that ended in the range and their dwell (seconds), as in `ZoneStats`.
+    pub visits: u32,
+    pub dwell_median_s: f32,
+    pub dwell_p90_s: f32,
+    pub dwell_hist: Vec<u32>,
     pub minutes: Vec<ZonePoint>,
+}
+
+/// One minute's crossings of a line.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LinePoint {
+    pub start_ns: u64,
+    pub entries: u32,
+    pub exits: u32,
+}
+
+/// One counting line over a history range: its totals and per-minute counts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LineSeries {
+    pub line: String,
+    pub entries: u32,
+    pub exits: u32,
+    pub minutes: Vec<LinePoint>,
 }
 
 /// Answered on `keys::history(site, "zones")`.
@@ -289,6 +338,7 @@ pub struct ZonesHistory {
     /// Seconds sampled in the range.
     pub seconds: u64,
     pub zones: Vec<ZoneSeries>,
+    pub lines: Vec<LineSeries>,
 }
 
 /// One fused or per-source track, listed on `keys::tracks`.

@@ -156,6 +156,8 @@ impl Validate for Stats {
         }
         self.zones.iter().try_for_each(|z| {
             finite("zones.heat", f64::from(z.heat))?;
+            finite("zones.dwell_median_s", f64::from(z.dwell_median_s))?;
+            finite("zones.dwell_p90_s", f64::from(z.dwell_p90_s))?;
             finite("zones.people_mean", f64::from(z.people_mean)).map(|_| ())
         })
     }

@@ -28,6 +28,8 @@ pub struct SiteConfig {
     #[serde(default)]
     pub zones: Vec<ZoneConfig>,
     #[serde(default)]
+    pub lines: Vec<LineConfig>,
+    #[serde(default)]
     pub alerts: Vec<AlertRule>,
     #[serde(default)]
     pub sim: SimConfig,
@@ -466,6 +468,64 @@ pub struct CleanerConfig {
 pub struct ZoneConfig {
     pub id: String,
     pub polygon: Vec<[f64; 2]>,
+}
+
+/// `[[lines]]`: a counting line from `a` to `b`. A fused track crossing it along `inward`
+/// (a vector pointing inside) is an entry, against it an exit; each crossing once.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LineConfig {
+    pub id: String,
+    pub a: [f64; 2],
+    pub b: [f64; 2],
+    pub inward: [f64; 2],
+}
+
+impl LineConfig {
+    fn unit_normal(&self) -> Option<[f64; 2]> {
+        let (dx, dy) = (self.b[0] - self.a[0], self.b[1] - self.a[1]);
+        let len = dx.hypot(dy);
+        if !(len > 1e-6) {
+            return None;
+        }
+        // The normal on the `inward` side.
+        let n = [-dy / len, dx / len];
+        let dot = n[0] * self.inward[0] + n[1] * self.inward[1];
+        if !(dot.abs() > 1e-9) {
+            return None;
+        }
+        Some(if dot > 0.0 { n } else { [-n[0], -n[1]] })
+    }
+
+    /// Signed distance of `p` from the line, metres, positive inside; `None` for a line of
+    /// no length or an `inward` along it (refused by the site file's checks).
+    pub fn side(&self, p: [f64; 2]) -> Option<f64> {
+        let n = self.unit_normal()?;
+        Some((p[0] - self.a[0]) * n[0] + (p[1] - self.a[1]) * n[1])
+    }
+
+    /// Whether `p` projects onto the segment, `margin_m` past its ends allowed.
+    pub fn spans(&self, p: [f64; 2], margin_m: f64) -> bool {
+        let (dx, dy) = (self.b[0] - self.a[0], self.b[1] - self.a[1]);
+        let len = dx.hypot(dy);
+        if !(len > 1e-6) {
+            return false;
+        }
+        let t = ((p[0] - self.a[0]) * dx + (p[1] - self.a[1]) * dy) / len;
+        (-margin_m..=len + margin_m).contains(&t)
+    }
+
+    /// Why the line cannot count, if it cannot.
+    pub fn problem(&self) -> Option<String> {
+        let finite = self.a.iter().chain(&self.b).chain(&self.inward).all(|v| v.is_finite());
+        if !finite || self.unit_normal().is_none() {
+            return Some(format!(
+                "line `{}`: a and b must be two distinct points and inward must point across the line",
+                self.id
+            ));
+        }
+        None
+    }
 }
 
 /// A seat: where a person sits and the way they face.

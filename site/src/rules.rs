@@ -76,6 +76,16 @@ pub(crate) fn check(config: &SiteConfig, text: &str, file: &Path) -> Result<(), 
     if let Some(why) = config.history.problem() {
         return Err(SiteError::Whole { file: file.to_path_buf(), message: why });
     }
+    let mut lines = HashSet::new();
+    for l in &config.lines {
+        if !proto::valid_id(&l.id) || !lines.insert(l.id.as_str()) {
+            let message = format!("line id `{}` is named twice or is not 1-64 of [A-Za-z0-9_.-]", l.id);
+            return Err(SiteError::Whole { file: file.to_path_buf(), message });
+        }
+        if let Some(why) = l.problem() {
+            return Err(SiteError::Whole { file: file.to_path_buf(), message: why });
+        }
+    }
     let mut zones = HashSet::new();
     for z in &located.zones {
         if !zones.insert(z.id.get_ref().as_str()) {

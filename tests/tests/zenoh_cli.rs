@@ -52,6 +52,36 @@ fn check_map(cmd: &str, v: &Value, window: &str) {
     assert!(max > 0.0, "`{cmd}`: no heat although the scene is playing");
 }
 
+/// A history answer: the open minute (or grid step) of the playing scene is in it.
+fn check_history(cmd: &str, v: &Value, what: &str) -> &'static str {
+    assert_eq!(v["site"].as_str().unwrap_or("foodcourt"), "foodcourt", "`{cmd}`");
+    match what {
+        "stats" => {
+            let minutes = v["minutes"].as_array().expect("minutes");
+            let last = minutes.last().unwrap_or_else(|| panic!("`{cmd}`: no minute"));
+            assert!(last["people_peak"].as_u64() > Some(GROUP_SIZE), "`{cmd}`: {last}");
+            assert!(last["zones"].as_array().is_some_and(|z| !z.is_empty()), "`{cmd}`: no zones");
+            assert!(v.get("tracks").is_none() && !v.to_string().contains("pos_map_m"), "`{cmd}`: a person in history");
+            "history-stats"
+        }
+        "zones" => {
+            let zones = v["zones"].as_array().expect("zones");
+            let seating =
+                zones.iter().find(|z| z["zone"] == "seating").unwrap_or_else(|| panic!("`{cmd}`: no seating"));
+            assert!(seating["people_peak"].as_u64() >= Some(GROUP_SIZE), "`{cmd}`: {seating}");
+            assert!(!seating["minutes"].as_array().expect("minutes").is_empty(), "`{cmd}`");
+            "history-zones"
+        }
+        "risk" | "heatmap" => {
+            let cells = v["cells"].as_array().expect("cells");
+            assert!(cells.iter().filter_map(Value::as_f64).any(|c| c > 0.0), "`{cmd}`: nothing over the range");
+            assert!(v["window"].as_str().is_some_and(|w| w.contains("..")), "`{cmd}`: window {}", v["window"]);
+            "history-grid"
+        }
+        other => panic!("`{cmd}`: no check for history/{other}"),
+    }
+}
+
 /// Checks one command's output by the key its selector names; returns the key family.
 fn check(cmd: &str, stdout: &str, dir: &std::path::Path) -> &'static str {
     let sel = cmd.split('\'').nth(1).unwrap_or_else(|| panic!("`{cmd}` has no quoted selector"));
@@ -59,10 +89,14 @@ fn check(cmd: &str, stdout: &str, dir: &std::path::Path) -> &'static str {
         let file = cmd.rsplit('>').next().expect("a redirect").trim();
         let png = std::fs::read(dir.join(file)).expect("the PNG file");
         assert!(png.starts_with(b"\x89PNG\r\n\x1a\n"), "`{cmd}` did not write a PNG");
-        return "heatmap-png";
+        return if sel.contains("/history/") { "history-png" } else { "heatmap-png" };
     }
     let lines = json_lines(cmd, stdout);
     let v = &lines[0];
+    if let Some(what) = sel.split("/history/").nth(1).and_then(|r| r.split('?').next()) {
+        assert!(sel.contains("_time="), "`{cmd}`: a history command names its range");
+        return check_history(cmd, v, what);
+    }
     let window = |family: &str| sel.split(&format!("/{family}/")).nth(1).and_then(|r| r.split('?').next());
     if let Some(w) = window("heatmap") {
         check_map(cmd, v, w);
@@ -163,7 +197,9 @@ async fn the_readme_zenoh_cli_commands_read_every_live_key() {
         assert!(out.status.success(), "`{cmd}` failed:\n{stdout}\n{stderr}");
         seen.push(check(cmd, &stdout, &dir));
     }
-    for family in ["heatmap", "risk", "stats", "tracks", "alerts", "plan", "health", "heatmap-png"] {
+    let families = ["heatmap", "risk", "stats", "tracks", "alerts", "plan", "health", "heatmap-png"];
+    let history = ["history-stats", "history-zones", "history-grid", "history-png"];
+    for family in families.into_iter().chain(history) {
         assert!(seen.contains(&family), "the README has no zenoh command for {family} (has {seen:?})");
     }
     stop.store(true, Ordering::Relaxed);

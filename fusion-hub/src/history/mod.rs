@@ -22,8 +22,8 @@ const MINUTE_S: u64 = 60;
 /// One closed record, ready for the store.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Closed {
-    /// A minute's statistics: zone names in the order of `agg.zone_*`.
-    Minute { start_s: u64, zones: Vec<String>, agg: Aggregate },
+    /// A minute's statistics: zone and line names in the order of `agg.zone_*`, `agg.line_*`.
+    Minute { start_s: u64, zones: Vec<String>, lines: Vec<String>, agg: Aggregate },
     /// A grid step: the sum of `seconds` per-second slabs starting at `start_s`.
     Grid { family: Family, start_s: u64, seconds: u32, cells: Vec<f32> },
 }
@@ -49,6 +49,7 @@ struct Step {
 pub struct Recorder {
     step_s: u64,
     zones: Vec<String>,
+    lines: Vec<String>,
     minute: Option<(u64, Aggregate)>,
     heat: Option<Step>,
     risk: Option<Step>,
@@ -64,10 +65,11 @@ pub struct Recorder {
 pub const MAX_PENDING: usize = 64;
 
 impl Recorder {
-    pub fn new(step_s: u32, zones: Vec<String>) -> Recorder {
+    pub fn new(step_s: u32, zones: Vec<String>, lines: Vec<String>) -> Recorder {
         Recorder {
             step_s: u64::from(step_s.max(1)),
             zones,
+            lines,
             minute: None,
             heat: None,
             risk: None,
@@ -119,7 +121,8 @@ impl Recorder {
         let mut out =
             self.closed.iter().filter(|c| grids || matches!(c, Closed::Minute { .. })).cloned().collect::<Vec<_>>();
         if let Some((start_s, agg)) = &self.minute {
-            out.push(Closed::Minute { start_s: *start_s, zones: self.zones.clone(), agg: agg.clone() });
+            let (zones, lines) = (self.zones.clone(), self.lines.clone());
+            out.push(Closed::Minute { start_s: *start_s, zones, lines, agg: agg.clone() });
         }
         if grids {
             for (family, st) in [(Family::Heat, &self.heat), (Family::Risk, &self.risk)] {
@@ -154,7 +157,8 @@ impl Recorder {
     fn close_minute(&mut self) {
         if let Some((start_s, agg)) = self.minute.take() {
             if agg.seconds > 0 {
-                self.push(Closed::Minute { start_s, zones: self.zones.clone(), agg });
+                let (zones, lines) = (self.zones.clone(), self.lines.clone());
+                self.push(Closed::Minute { start_s, zones, lines, agg });
             }
         }
     }
@@ -182,7 +186,7 @@ mod tests {
 
     #[test]
     fn minutes_close_when_the_next_begins_and_flush_keeps_the_part_minute() {
-        let mut r = Recorder::new(300, vec!["seating".into()]);
+        let mut r = Recorder::new(300, vec!["seating".into()], vec![]);
         for sec in 119..=181 {
             r.sample(&sample(sec, 2));
         }
@@ -199,7 +203,7 @@ mod tests {
 
     #[test]
     fn grid_steps_sum_their_seconds_on_step_boundaries() {
-        let mut r = Recorder::new(300, vec![]);
+        let mut r = Recorder::new(300, vec![], vec![]);
         for sec in 298..=301 {
             r.grid_second(Family::Heat, sec, &[1.0, 2.0]);
         }
@@ -216,7 +220,7 @@ mod tests {
 
     #[test]
     fn a_writer_that_falls_behind_loses_the_oldest_records_not_the_hub() {
-        let mut r = Recorder::new(60, vec![]);
+        let mut r = Recorder::new(60, vec![], vec![]);
         for m in 0..(MAX_PENDING as u64 + 10) {
             r.sample(&sample(m * 60, 1));
         }

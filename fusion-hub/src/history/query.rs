@@ -7,7 +7,9 @@ use zenoh::query::{TimeBound, TimeRange};
 
 use super::store::{GridSum, Skipped, Store, StoredMinute};
 use super::Closed;
+use crate::flows::{histogram, quantile};
 use crate::state::Family;
+use crate::stats::Aggregate;
 
 const NS: u64 = 1_000_000_000;
 /// The span asked for when a selector names no `_time`: the last hour.
@@ -107,8 +109,12 @@ pub fn minute_stats(start_s: u64, m: &StoredMinute) -> proto::MinuteStats {
                 zone: z.clone(),
                 people_mean: mean(a.zone_sum.get(k).copied().unwrap_or(0), s),
                 people_peak: a.zone_peak.get(k).copied().unwrap_or(0),
+                visits: a.dwell(k).len() as u32,
+                dwell_median_s: quantile(a.dwell(k), 0.5),
+                dwell_p90_s: quantile(a.dwell(k), 0.9),
             })
             .collect(),
+        lines: a.line_stats(&m.lines),
     }
 }
 
@@ -121,11 +127,11 @@ fn minutes_with(
 ) -> anyhow::Result<(Vec<(u64, StoredMinute)>, Skipped)> {
     let (mut rows, skipped) = store.minutes(a, b)?;
     for c in unwritten {
-        let Closed::Minute { start_s, zones, agg } = c else { continue };
+        let Closed::Minute { start_s, zones, lines, agg } = c else { continue };
         if !(a..b).contains(start_s) {
             continue;
         }
-        let m = StoredMinute { zones: zones.clone(), agg: agg.clone() };
+        let m = StoredMinute { zones: zones.clone(), lines: lines.clone(), agg: agg.clone() };
         match rows.binary_search_by_key(start_s, |(k, _)| *k) {
             Ok(at) => rows[at].1.merge(&m),
             Err(at) => rows.insert(at, (*start_s, m)),
@@ -154,7 +160,8 @@ pub fn stats(
     Ok((h, skipped))
 }
 
-/// Each zone's occupancy per minute over `span`, and over the whole span.
+/// Each zone's occupancy per minute over `span` and over the whole span with the visits
+/// that ended in it, and each line's crossings per minute and in all.
 pub fn zones(
     store: &Store,
     site: &str,
@@ -163,39 +170,65 @@ pub fn zones(
 ) -> anyhow::Result<(proto::ZonesHistory, Skipped)> {
     let (a, b) = span.starts(60);
     let (rows, skipped) = minutes_with(store, a, b, unwritten)?;
-    let mut zones: Vec<(proto::ZoneSeries, u64)> = Vec::new();
-    let mut seconds = 0u64;
+    // The range as one minute: zones and lines by name, everything summed.
+    let mut all = StoredMinute { zones: vec![], lines: vec![], agg: Aggregate::default() };
+    let mut zones: Vec<proto::ZoneSeries> = Vec::new();
+    let mut lines: Vec<proto::LineSeries> = Vec::new();
     for (start, m) in &rows {
-        seconds += u64::from(m.agg.seconds);
+        all.merge(m);
+        let secs = u64::from(m.agg.seconds);
         for (k, z) in m.zones.iter().enumerate() {
-            let at = match zones.iter().position(|(s, _)| &s.zone == z) {
-                Some(at) => at,
+            let series = match zones.iter().position(|s| &s.zone == z) {
+                Some(at) => &mut zones[at],
                 None => {
-                    let series =
-                        proto::ZoneSeries { zone: z.clone(), people_mean: 0.0, people_peak: 0, minutes: vec![] };
-                    zones.push((series, 0));
-                    zones.len() - 1
+                    zones.push(proto::ZoneSeries {
+                        zone: z.clone(),
+                        people_mean: 0.0,
+                        people_peak: 0,
+                        visits: 0,
+                        dwell_median_s: 0.0,
+                        dwell_p90_s: 0.0,
+                        dwell_hist: vec![],
+                        minutes: vec![],
+                    });
+                    zones.last_mut().expect("just pushed")
                 }
             };
-            let (sum, peak) =
-                (m.agg.zone_sum.get(k).copied().unwrap_or(0), m.agg.zone_peak.get(k).copied().unwrap_or(0));
-            let (series, total) = &mut zones[at];
-            *total += sum;
-            series.people_peak = series.people_peak.max(peak);
             series.minutes.push(proto::ZonePoint {
                 start_ns: start * NS,
-                people_mean: mean(sum, u64::from(m.agg.seconds)),
-                people_peak: peak,
+                people_mean: mean(m.agg.zone_sum.get(k).copied().unwrap_or(0), secs),
+                people_peak: m.agg.zone_peak.get(k).copied().unwrap_or(0),
+            });
+        }
+        for (k, l) in m.lines.iter().enumerate() {
+            let series = match lines.iter().position(|s| &s.line == l) {
+                Some(at) => &mut lines[at],
+                None => {
+                    lines.push(proto::LineSeries { line: l.clone(), entries: 0, exits: 0, minutes: vec![] });
+                    lines.last_mut().expect("just pushed")
+                }
+            };
+            series.minutes.push(proto::LinePoint {
+                start_ns: start * NS,
+                entries: m.agg.line_in.get(k).copied().unwrap_or(0) as u32,
+                exits: m.agg.line_out.get(k).copied().unwrap_or(0) as u32,
             });
         }
     }
-    let zones = zones
-        .into_iter()
-        .map(|(mut s, total)| {
-            s.people_mean = mean(total, seconds);
-            s
-        })
-        .collect();
+    let seconds = u64::from(all.agg.seconds);
+    for z in &mut zones {
+        let k = all.zones.iter().position(|x| x == &z.zone).unwrap_or(usize::MAX);
+        let d = all.agg.dwell(k);
+        z.people_mean = mean(all.agg.zone_sum.get(k).copied().unwrap_or(0), seconds);
+        z.people_peak = all.agg.zone_peak.get(k).copied().unwrap_or(0);
+        (z.visits, z.dwell_median_s, z.dwell_p90_s, z.dwell_hist) =
+            (d.len() as u32, quantile(d, 0.5), quantile(d, 0.9), histogram(d));
+    }
+    for l in &mut lines {
+        let k = all.lines.iter().position(|x| x == &l.line).unwrap_or(usize::MAX);
+        l.entries = all.agg.line_in.get(k).copied().unwrap_or(0) as u32;
+        l.exits = all.agg.line_out.get(k).copied().unwrap_or(0) as u32;
+    }
     let h = proto::ZonesHistory {
         version: proto::VERSION,
         site: site.to_string(),
@@ -203,6 +236,7 @@ pub fn zones(
         to_ns: span.to_ns,
         seconds,
         zones,
+        lines,
     };
     Ok((h, skipped))
 }

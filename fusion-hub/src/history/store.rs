@@ -23,34 +23,56 @@ use crate::stats::Aggregate;
 const MINUTES: TableDefinition<u64, &[u8]> = TableDefinition::new("minutes");
 const GRIDS: TableDefinition<(u8, u64), &[u8]> = TableDefinition::new("grids");
 
-/// A minute as stored: the zones its `agg.zone_*` columns are.
+/// A minute as stored: the zones and lines its `agg.zone_*` and `agg.line_*` columns are.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StoredMinute {
     pub zones: Vec<String>,
+    pub lines: Vec<String>,
     pub agg: Aggregate,
 }
 
+/// Where `name` is in `names`, added at the end if missing.
+fn column(names: &mut Vec<String>, name: &str) -> usize {
+    match names.iter().position(|x| x == name) {
+        Some(at) => at,
+        None => {
+            names.push(name.to_string());
+            names.len() - 1
+        }
+    }
+}
+
+fn at_least<T: Clone + Default>(v: &mut Vec<T>, len: usize) {
+    if v.len() < len {
+        v.resize(len, T::default());
+    }
+}
+
 impl StoredMinute {
-    /// Adds `o` (another part of the same minute), zone by zone name.
+    /// Adds `o` (another part of the same minute), zones and lines by name.
     pub fn merge(&mut self, o: &StoredMinute) {
         let mut agg = o.agg.clone();
         let zone_sum = std::mem::take(&mut agg.zone_sum);
         let zone_peak = std::mem::take(&mut agg.zone_peak);
+        let zone_dwell = std::mem::take(&mut agg.zone_dwell);
+        let (line_in, line_out) = (std::mem::take(&mut agg.line_in), std::mem::take(&mut agg.line_out));
         self.agg.merge(&agg);
+        let a = &mut self.agg;
         for (k, z) in o.zones.iter().enumerate() {
-            let at = match self.zones.iter().position(|x| x == z) {
-                Some(at) => at,
-                None => {
-                    self.zones.push(z.clone());
-                    self.zones.len() - 1
-                }
-            };
-            if self.agg.zone_sum.len() < self.zones.len() {
-                self.agg.zone_sum.resize(self.zones.len(), 0);
-                self.agg.zone_peak.resize(self.zones.len(), 0);
-            }
-            self.agg.zone_sum[at] += zone_sum.get(k).copied().unwrap_or(0);
-            self.agg.zone_peak[at] = self.agg.zone_peak[at].max(zone_peak.get(k).copied().unwrap_or(0));
+            let at = column(&mut self.zones, z);
+            let n = self.zones.len();
+            (at_least(&mut a.zone_sum, n), at_least(&mut a.zone_peak, n), at_least(&mut a.zone_dwell, n));
+            a.zone_sum[at] += zone_sum.get(k).copied().unwrap_or(0);
+            a.zone_peak[at] = a.zone_peak[at].max(zone_peak.get(k).copied().unwrap_or(0));
+            let room = crate::stats::MAX_DWELL.saturating_sub(a.zone_dwell[at].len());
+            a.zone_dwell[at].extend(zone_dwell.get(k).into_iter().flatten().take(room));
+        }
+        for (k, l) in o.lines.iter().enumerate() {
+            let at = column(&mut self.lines, l);
+            let n = self.lines.len();
+            (at_least(&mut a.line_in, n), at_least(&mut a.line_out, n));
+            a.line_in[at] += line_in.get(k).copied().unwrap_or(0);
+            a.line_out[at] += line_out.get(k).copied().unwrap_or(0);
         }
     }
 }
@@ -139,8 +161,8 @@ impl Store {
             let mut grids = tx.open_table(GRIDS)?;
             for r in records {
                 match r {
-                    Closed::Minute { start_s, zones, agg } => {
-                        let mut m = StoredMinute { zones: zones.clone(), agg: agg.clone() };
+                    Closed::Minute { start_s, zones, lines, agg } => {
+                        let mut m = StoredMinute { zones: zones.clone(), lines: lines.clone(), agg: agg.clone() };
                         if let Some(old) = minutes.get(*start_s)? {
                             match postcard::from_bytes::<StoredMinute>(old.value()) {
                                 Ok(mut old) => {
@@ -254,7 +276,7 @@ mod tests {
             zone_peak: vec![3],
             ..Default::default()
         };
-        Closed::Minute { start_s, zones: vec!["seating".into()], agg }
+        Closed::Minute { start_s, zones: vec!["seating".into()], lines: vec![], agg }
     }
 
     #[test]
@@ -295,10 +317,12 @@ mod tests {
     #[test]
     fn zones_merge_by_name_when_the_site_file_changed_inside_a_minute() {
         let mut a = StoredMinute {
+            lines: vec![],
             zones: vec!["a".into(), "b".into()],
             agg: Aggregate { seconds: 10, zone_sum: vec![1, 2], zone_peak: vec![1, 1], ..Default::default() },
         };
         let b = StoredMinute {
+            lines: vec![],
             zones: vec!["b".into(), "c".into()],
             agg: Aggregate { seconds: 10, zone_sum: vec![5, 7], zone_peak: vec![2, 3], ..Default::default() },
         };

@@ -1,0 +1,193 @@
+//! People flows from fused tracks, once a second: crossings of the site's counting lines
+//! (`[[lines]]`) and visits to its zones (how long each stays).
+//!
+//! - A line is crossed when a track's firm side of it flips: a side is firm once the track
+//!   is over `LINE_BAND_M` from the line and over the segment. Jitter on the line changes
+//!   nothing, so each crossing counts once; walking around a line's end counts nothing.
+//! - A visit to a zone starts the first second a track is inside and ends once it has been
+//!   outside (or gone) for over `VISIT_GRACE_S`; its dwell is first to last second inside.
+//!   A person stepping over the border and back is one visit.
+//!
+//! Only counts and durations leave this module: the per-track state stays in memory.
+
+use std::collections::HashMap;
+
+use proto::DWELL_BINS_S;
+use site::{LineConfig, ZoneConfig};
+
+/// How far from a line a side is firm, metres.
+pub const LINE_BAND_M: f64 = 0.25;
+/// How long outside a zone ends a visit, seconds.
+pub const VISIT_GRACE_S: u64 = 3;
+/// A track unseen this long is forgotten by the line counter, seconds.
+const FORGET_S: u64 = 30;
+
+#[derive(Debug, Clone, Copy)]
+struct Visit {
+    first_s: u64,
+    last_in_s: u64,
+}
+
+/// What one second's flows were.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Second {
+    /// Per line: entries and exits.
+    pub entries: Vec<u32>,
+    pub exits: Vec<u32>,
+    /// Per zone: the dwell of every visit that ended, seconds.
+    pub dwell_s: Vec<Vec<u32>>,
+}
+
+/// The flow counter's per-track state.
+#[derive(Debug, Clone)]
+pub struct Flows {
+    lines: Vec<LineConfig>,
+    zones: Vec<ZoneConfig>,
+    /// (track, line) → firm side (+1 inside, -1 outside) and the second last seen.
+    sides: HashMap<(u64, usize), (i8, u64)>,
+    visits: HashMap<(u64, usize), Visit>,
+}
+
+impl Flows {
+    pub fn new(zones: Vec<ZoneConfig>, lines: Vec<LineConfig>) -> Flows {
+        Flows { lines, zones, sides: HashMap::new(), visits: HashMap::new() }
+    }
+
+    pub fn line_ids(&self) -> Vec<String> {
+        self.lines.iter().map(|l| l.id.clone()).collect()
+    }
+
+    /// Takes second `sec` with the tracks `present` (id, map position).
+    pub fn second(&mut self, sec: u64, present: &[(u64, [f64; 2])]) -> Second {
+        let mut out = Second {
+            entries: vec![0; self.lines.len()],
+            exits: vec![0; self.lines.len()],
+            dwell_s: vec![Vec::new(); self.zones.len()],
+        };
+        for &(id, p) in present {
+            for (k, line) in self.lines.iter().enumerate() {
+                let Some(d) = line.side(p) else { continue };
+                if d.abs() <= LINE_BAND_M || !line.spans(p, LINE_BAND_M) {
+                    if let Some(s) = self.sides.get_mut(&(id, k)) {
+                        s.1 = sec;
+                    }
+                    continue;
+                }
+                let side: i8 = if d > 0.0 { 1 } else { -1 };
+                if let Some((was, _)) = self.sides.insert((id, k), (side, sec)) {
+                    match (was, side) {
+                        (-1, 1) => out.entries[k] += 1,
+                        (1, -1) => out.exits[k] += 1,
+                        _ => {}
+                    }
+                }
+            }
+            for (k, zone) in self.zones.iter().enumerate() {
+                if zone.contains(p[0], p[1]) {
+                    self.visits.entry((id, k)).or_insert(Visit { first_s: sec, last_in_s: sec }).last_in_s = sec;
+                }
+            }
+        }
+        self.sides.retain(|_, (_, seen)| sec.saturating_sub(*seen) <= FORGET_S);
+        let dwell = &mut out.dwell_s;
+        self.visits.retain(|&(_, k), v| {
+            let over = sec.saturating_sub(v.last_in_s) > VISIT_GRACE_S;
+            if over {
+                dwell[k].push((v.last_in_s - v.first_s + 1) as u32);
+            }
+            !over
+        });
+        out
+    }
+}
+
+/// The histogram of `dwell` over `DWELL_BINS_S`.
+pub fn histogram(dwell: &[u32]) -> Vec<u32> {
+    let mut h = vec![0u32; DWELL_BINS_S.len() + 1];
+    for &d in dwell {
+        h[DWELL_BINS_S.iter().position(|&e| d <= e).unwrap_or(DWELL_BINS_S.len())] += 1;
+    }
+    h
+}
+
+/// The `q` quantile (0..=1) of `values`, linear between ranks; 0 for none.
+pub fn quantile(values: &[u32], q: f64) -> f32 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    let mut v = values.to_vec();
+    v.sort_unstable();
+    let at = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
+    let (lo, hi) = (at.floor() as usize, at.ceil() as usize);
+    let f = at - lo as f64;
+    (f64::from(v[lo]) * (1.0 - f) + f64::from(v[hi]) * f) as f32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn door() -> LineConfig {
+        LineConfig { id: "door".into(), a: [0.0, 1.0], b: [4.0, 1.0], inward: [0.0, 1.0] }
+    }
+
+    fn room() -> ZoneConfig {
+        ZoneConfig { id: "room".into(), polygon: vec![[0.0, 2.0], [4.0, 2.0], [4.0, 6.0], [0.0, 6.0]] }
+    }
+
+    #[test]
+    fn a_crossing_counts_once_however_the_track_jitters_on_the_line() {
+        let mut f = Flows::new(vec![], vec![door()]);
+        let path = [0.2, 0.5, 0.9, 1.1, 0.95, 1.05, 0.9, 1.2, 1.6, 2.0];
+        let (mut entries, mut exits) = (0, 0);
+        for (t, y) in path.iter().enumerate() {
+            let s = f.second(t as u64, &[(7, [2.0, *y])]);
+            entries += s.entries[0];
+            exits += s.exits[0];
+        }
+        assert_eq!((entries, exits), (1, 0));
+        // Back out: one exit.
+        for (t, y) in [1.5, 1.0, 0.5].iter().enumerate() {
+            exits += f.second(20 + t as u64, &[(7, [2.0, *y])]).exits[0];
+        }
+        assert_eq!(exits, 1);
+    }
+
+    #[test]
+    fn walking_round_the_end_of_a_line_or_starting_on_it_counts_nothing() {
+        let mut f = Flows::new(vec![], vec![door()]);
+        let mut n = 0;
+        for (t, p) in [[5.0, 0.0], [5.0, 1.0], [5.0, 2.0], [3.0, 2.0]].iter().enumerate() {
+            let s = f.second(t as u64, &[(1, *p)]);
+            n += s.entries[0] + s.exits[0];
+        }
+        // A track first seen inside the band, then inside: no firm side before, no crossing.
+        for (t, y) in [1.1, 1.5].iter().enumerate() {
+            let s = f.second(10 + t as u64, &[(2, [2.0, *y])]);
+            n += s.entries[0] + s.exits[0];
+        }
+        assert_eq!(n, 0);
+    }
+
+    #[test]
+    fn a_visit_lasts_from_first_to_last_second_inside_and_survives_a_short_step_out() {
+        let mut f = Flows::new(vec![room()], vec![]);
+        let mut dwell = Vec::new();
+        for t in 0..40u64 {
+            // Inside 0..=9, out 10..=11 (under the grace), in 12..=19, then gone.
+            let inside = t < 10 || (12..20).contains(&t);
+            let present: Vec<(u64, [f64; 2])> =
+                if t < 20 { vec![(3, [2.0, if inside { 4.0 } else { 1.0 }])] } else { vec![] };
+            dwell.extend(f.second(t, &present).dwell_s[0].iter().copied());
+        }
+        assert_eq!(dwell, vec![20], "one visit, seconds 0..=19");
+    }
+
+    #[test]
+    fn quantiles_and_histogram() {
+        assert_eq!(quantile(&[10, 20, 30, 40], 0.5), 25.0);
+        assert_eq!(quantile(&[], 0.5), 0.0);
+        assert_eq!(quantile(&[5], 0.9), 5.0);
+        assert_eq!(histogram(&[1, 30, 31, 4000]), vec![2, 1, 0, 0, 0, 0, 0, 0, 0, 1]);
+    }
+}
