@@ -485,13 +485,13 @@ impl LineConfig {
     fn unit_normal(&self) -> Option<[f64; 2]> {
         let (dx, dy) = (self.b[0] - self.a[0], self.b[1] - self.a[1]);
         let len = dx.hypot(dy);
-        if !(len > 1e-6) {
+        if len.is_nan() || len <= 1e-6 {
             return None;
         }
         // The normal on the `inward` side.
         let n = [-dy / len, dx / len];
         let dot = n[0] * self.inward[0] + n[1] * self.inward[1];
-        if !(dot.abs() > 1e-9) {
+        if dot.is_nan() || dot.abs() <= 1e-9 {
             return None;
         }
         Some(if dot > 0.0 { n } else { [-n[0], -n[1]] })
@@ -508,7 +508,7 @@ impl LineConfig {
     pub fn spans(&self, p: [f64; 2], margin_m: f64) -> bool {
         let (dx, dy) = (self.b[0] - self.a[0], self.b[1] - self.a[1]);
         let len = dx.hypot(dy);
-        if !(len > 1e-6) {
+        if len.is_nan() || len <= 1e-6 {
             return false;
         }
         let t = ((p[0] - self.a[0]) * dx + (p[1] - self.a[1]) * dy) / len;

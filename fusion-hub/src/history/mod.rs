@@ -23,7 +23,7 @@ const MINUTE_S: u64 = 60;
 #[derive(Debug, Clone, PartialEq)]
 pub enum Closed {
     /// A minute's statistics: zone and line names in the order of `agg.zone_*`, `agg.line_*`.
-    Minute { start_s: u64, zones: Vec<String>, lines: Vec<String>, agg: Aggregate },
+    Minute { start_s: u64, zones: Vec<String>, lines: Vec<String>, agg: Box<Aggregate> },
     /// A grid step: the sum of `seconds` per-second slabs starting at `start_s`.
     Grid { family: Family, start_s: u64, seconds: u32, cells: Vec<f32> },
 }
@@ -122,7 +122,7 @@ impl Recorder {
             self.closed.iter().filter(|c| grids || matches!(c, Closed::Minute { .. })).cloned().collect::<Vec<_>>();
         if let Some((start_s, agg)) = &self.minute {
             let (zones, lines) = (self.zones.clone(), self.lines.clone());
-            out.push(Closed::Minute { start_s: *start_s, zones, lines, agg: agg.clone() });
+            out.push(Closed::Minute { start_s: *start_s, zones, lines, agg: Box::new(agg.clone()) });
         }
         if grids {
             for (family, st) in [(Family::Heat, &self.heat), (Family::Risk, &self.risk)] {
@@ -158,7 +158,7 @@ impl Recorder {
         if let Some((start_s, agg)) = self.minute.take() {
             if agg.seconds > 0 {
                 let (zones, lines) = (self.zones.clone(), self.lines.clone());
-                self.push(Closed::Minute { start_s, zones, lines, agg });
+                self.push(Closed::Minute { start_s, zones, lines, agg: Box::new(agg) });
             }
         }
     }

@@ -131,7 +131,7 @@ fn minutes_with(
         if !(a..b).contains(start_s) {
             continue;
         }
-        let m = StoredMinute { zones: zones.clone(), lines: lines.clone(), agg: agg.clone() };
+        let m = StoredMinute { zones: zones.clone(), lines: lines.clone(), agg: (**agg).clone() };
         match rows.binary_search_by_key(start_s, |(k, _)| *k) {
             Ok(at) => rows[at].1.merge(&m),
             Err(at) => rows.insert(at, (*start_s, m)),

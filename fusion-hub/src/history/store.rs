@@ -61,7 +61,9 @@ impl StoredMinute {
         for (k, z) in o.zones.iter().enumerate() {
             let at = column(&mut self.zones, z);
             let n = self.zones.len();
-            (at_least(&mut a.zone_sum, n), at_least(&mut a.zone_peak, n), at_least(&mut a.zone_dwell, n));
+            at_least(&mut a.zone_sum, n);
+            at_least(&mut a.zone_peak, n);
+            at_least(&mut a.zone_dwell, n);
             a.zone_sum[at] += zone_sum.get(k).copied().unwrap_or(0);
             a.zone_peak[at] = a.zone_peak[at].max(zone_peak.get(k).copied().unwrap_or(0));
             let room = crate::stats::MAX_DWELL.saturating_sub(a.zone_dwell[at].len());
@@ -70,7 +72,8 @@ impl StoredMinute {
         for (k, l) in o.lines.iter().enumerate() {
             let at = column(&mut self.lines, l);
             let n = self.lines.len();
-            (at_least(&mut a.line_in, n), at_least(&mut a.line_out, n));
+            at_least(&mut a.line_in, n);
+            at_least(&mut a.line_out, n);
             a.line_in[at] += line_in.get(k).copied().unwrap_or(0);
             a.line_out[at] += line_out.get(k).copied().unwrap_or(0);
         }
@@ -162,7 +165,7 @@ impl Store {
             for r in records {
                 match r {
                     Closed::Minute { start_s, zones, lines, agg } => {
-                        let mut m = StoredMinute { zones: zones.clone(), lines: lines.clone(), agg: agg.clone() };
+                        let mut m = StoredMinute { zones: zones.clone(), lines: lines.clone(), agg: (**agg).clone() };
                         if let Some(old) = minutes.get(*start_s)? {
                             match postcard::from_bytes::<StoredMinute>(old.value()) {
                                 Ok(mut old) => {
@@ -276,7 +279,7 @@ mod tests {
             zone_peak: vec![3],
             ..Default::default()
         };
-        Closed::Minute { start_s, zones: vec!["seating".into()], lines: vec![], agg }
+        Closed::Minute { start_s, zones: vec!["seating".into()], lines: vec![], agg: Box::new(agg) }
     }
 
     #[test]
