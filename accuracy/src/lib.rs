@@ -32,13 +32,80 @@ pub struct Figures {
     pub missed_pct: f64,
     /// Pearson correlation of the fused `all` heatmap with the truth-fed one.
     pub heat_corr: f64,
+    /// Each counting line's crossings, by the hub and by the truth.
+    pub lines: Vec<LineFigure>,
+    /// Over every line, |hub - truth| of entries and of exits over the truth's total, in %.
+    pub line_count_err_pct: f64,
+    /// Each zone's visits and median dwell, by the hub and by the truth.
+    pub zones: Vec<ZoneFigure>,
+}
+
+/// One line: crossings of the fused tracks, and of the true people by the same rule.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct LineFigure {
+    pub line: String,
+    pub entries: u32,
+    pub exits: u32,
+    pub truth_entries: u32,
+    pub truth_exits: u32,
+}
+
+/// One zone: visits ended and their median dwell, of the fused tracks and of the truth.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ZoneFigure {
+    pub zone: String,
+    pub visits: u32,
+    pub truth_visits: u32,
+    pub dwell_median_s: f32,
+    pub truth_dwell_median_s: f32,
+    /// |hub - truth| / truth median dwell, in %.
+    pub dwell_median_err_pct: f64,
+}
+
+/// Lines and zones of the fused `all` statistics against the truth-fed hub's: the same
+/// counting rules (`fusion_hub::flows`) on the true people's paths.
+fn flows(hub: &HubState, truth: &HubState) -> (Vec<LineFigure>, f64, Vec<ZoneFigure>) {
+    let (Some(h), Some(t)) = (hub.stats("all"), truth.stats("all")) else { return (vec![], 0.0, vec![]) };
+    let lines: Vec<LineFigure> = h
+        .lines
+        .iter()
+        .zip(&t.lines)
+        .map(|(a, b)| LineFigure {
+            line: a.line.clone(),
+            entries: a.entries,
+            exits: a.exits,
+            truth_entries: b.entries,
+            truth_exits: b.exits,
+        })
+        .collect();
+    let off: u32 = lines.iter().map(|l| l.entries.abs_diff(l.truth_entries) + l.exits.abs_diff(l.truth_exits)).sum();
+    let total: u32 = lines.iter().map(|l| l.truth_entries + l.truth_exits).sum();
+    let zones = h
+        .zones
+        .iter()
+        .zip(&t.zones)
+        .map(|(a, b)| ZoneFigure {
+            zone: a.zone.clone(),
+            visits: a.visits,
+            truth_visits: b.visits,
+            dwell_median_s: a.dwell_median_s,
+            truth_dwell_median_s: b.dwell_median_s,
+            dwell_median_err_pct: f64::from((a.dwell_median_s - b.dwell_median_s).abs())
+                / f64::from(b.dwell_median_s.max(1.0))
+                * 100.0,
+        })
+        .collect();
+    (lines, f64::from(off) / f64::from(total.max(1)) * 100.0, zones)
 }
 
 const DT: f64 = 0.1;
 const S: u64 = 1_000_000_000;
-const EPOCH_NS: u64 = 1_800_000_000 * S;
+/// Where the simulated clock starts, seconds since the Unix epoch (on a whole hour).
+pub const EPOCH_S: u64 = 1_800_000_000;
+const EPOCH_NS: u64 = EPOCH_S * S;
 
-fn frame(kind: SourceKind, id: &str, seq: u64, t_s: f64, people: Vec<Person>) -> DetectionFrame {
+/// A frame of `people` at `t_s` seconds of the simulated clock.
+pub fn frame(kind: SourceKind, id: &str, seq: u64, t_s: f64, people: Vec<Person>) -> DetectionFrame {
     DetectionFrame {
         version: proto::VERSION,
         source: Source { kind, id: id.to_string() },
@@ -49,7 +116,8 @@ fn frame(kind: SourceKind, id: &str, seq: u64, t_s: f64, people: Vec<Person>) ->
     }
 }
 
-fn truth_people(world: &World) -> Vec<Person> {
+/// Every true person of `world` as a perfect source would report them.
+pub fn truth_people(world: &World) -> Vec<Person> {
     world
         .people()
         .iter()
@@ -227,6 +295,7 @@ pub fn evaluate(
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     let pct = |a: u64| a as f64 / person_s.max(1) as f64 * 100.0;
     bar.finish_and_clear();
+    let (lines, line_count_err_pct, zones) = flows(&hub, &truth);
     Ok(Figures {
         minutes,
         sources: cams.len() + usize::from(robot.is_some()),
@@ -239,5 +308,8 @@ pub fn evaluate(
         double_count_pct: pct(doubled),
         missed_pct: pct(missed),
         heat_corr: pearson(&heat, &truth_heat),
+        lines,
+        line_count_err_pct,
+        zones,
     })
 }

@@ -5,8 +5,9 @@
 //!   is over `LINE_BAND_M` from the line and over the segment. Jitter on the line changes
 //!   nothing, so each crossing counts once; walking around a line's end counts nothing.
 //! - A visit to a zone starts the first second a track is inside and ends once it has been
-//!   outside (or gone) for over `VISIT_GRACE_S`; its dwell is first to last second inside.
-//!   A person stepping over the border and back is one visit.
+//!   over `ZONE_BAND_M` outside (or gone) for over `VISIT_GRACE_S`; its dwell is first to
+//!   last second inside. A person stepping over the border and back is one visit.
+//! - Lines are judged on every fused-track update (`observe`), visits once a second.
 //!
 //! Only counts and durations leave this module: the per-track state stays in memory.
 
@@ -17,7 +18,10 @@ use site::{LineConfig, ZoneConfig};
 
 /// How far from a line a side is firm, metres.
 pub const LINE_BAND_M: f64 = 0.25;
-/// How long outside a zone ends a visit, seconds.
+/// How far outside its zone a visit goes on, metres: a person standing on the border,
+/// whose estimate jitters across it, stays one visit.
+pub const ZONE_BAND_M: f64 = 0.25;
+/// How long away from a zone ends a visit, seconds.
 pub const VISIT_GRACE_S: u64 = 3;
 /// A track unseen this long is forgotten by the line counter, seconds.
 const FORGET_S: u64 = 30;
@@ -46,45 +50,64 @@ pub struct Flows {
     /// (track, line) → firm side (+1 inside, -1 outside) and the second last seen.
     sides: HashMap<(u64, usize), (i8, u64)>,
     visits: HashMap<(u64, usize), Visit>,
+    /// Crossings observed in the second being filled.
+    entries: Vec<u32>,
+    exits: Vec<u32>,
 }
 
 impl Flows {
     pub fn new(zones: Vec<ZoneConfig>, lines: Vec<LineConfig>) -> Flows {
-        Flows { lines, zones, sides: HashMap::new(), visits: HashMap::new() }
+        let n = lines.len();
+        Flows { lines, zones, sides: HashMap::new(), visits: HashMap::new(), entries: vec![0; n], exits: vec![0; n] }
     }
 
     pub fn line_ids(&self) -> Vec<String> {
         self.lines.iter().map(|l| l.id.clone()).collect()
     }
 
-    /// Takes second `sec` with the tracks `present` (id, map position).
+    /// Takes one fused track's new position (every update, so a quick pass through a
+    /// doorway between two seconds still shows both firm sides).
+    pub fn observe(&mut self, sec: u64, id: u64, p: [f64; 2]) {
+        for k in 0..self.lines.len() {
+            let line = &self.lines[k];
+            let Some(d) = line.side(p) else { continue };
+            if d.abs() <= LINE_BAND_M || !line.spans(p, LINE_BAND_M) {
+                if let Some(s) = self.sides.get_mut(&(id, k)) {
+                    s.1 = sec;
+                }
+                continue;
+            }
+            let side: i8 = if d > 0.0 { 1 } else { -1 };
+            let was = self.sides.insert((id, k), (side, sec)).map(|s| s.0);
+            match (was, side) {
+                (Some(-1), 1) => self.entries[k] += 1,
+                (Some(1), -1) => self.exits[k] += 1,
+                _ => {}
+            }
+        }
+    }
+
+    /// Closes second `sec` with the tracks `present` (id, map position): the crossings
+    /// observed since the last call, and the visits that ended.
     pub fn second(&mut self, sec: u64, present: &[(u64, [f64; 2])]) -> Second {
+        let n = self.lines.len();
         let mut out = Second {
-            entries: vec![0; self.lines.len()],
-            exits: vec![0; self.lines.len()],
+            entries: std::mem::replace(&mut self.entries, vec![0; n]),
+            exits: std::mem::replace(&mut self.exits, vec![0; n]),
             dwell_s: vec![Vec::new(); self.zones.len()],
         };
+        out.entries.resize(n, 0);
+        out.exits.resize(n, 0);
         for &(id, p) in present {
-            for (k, line) in self.lines.iter().enumerate() {
-                let Some(d) = line.side(p) else { continue };
-                if d.abs() <= LINE_BAND_M || !line.spans(p, LINE_BAND_M) {
-                    if let Some(s) = self.sides.get_mut(&(id, k)) {
-                        s.1 = sec;
-                    }
-                    continue;
-                }
-                let side: i8 = if d > 0.0 { 1 } else { -1 };
-                if let Some((was, _)) = self.sides.insert((id, k), (side, sec)) {
-                    match (was, side) {
-                        (-1, 1) => out.entries[k] += 1,
-                        (1, -1) => out.exits[k] += 1,
-                        _ => {}
-                    }
-                }
-            }
             for (k, zone) in self.zones.iter().enumerate() {
-                if zone.contains(p[0], p[1]) {
-                    self.visits.entry((id, k)).or_insert(Visit { first_s: sec, last_in_s: sec }).last_in_s = sec;
+                let open = self.visits.get_mut(&(id, k));
+                // A visit starts inside and goes on within `ZONE_BAND_M` of the zone.
+                match open {
+                    Some(v) if near(zone, p, ZONE_BAND_M) => v.last_in_s = sec,
+                    None if zone.contains(p[0], p[1]) => {
+                        self.visits.insert((id, k), Visit { first_s: sec, last_in_s: sec });
+                    }
+                    _ => {}
                 }
             }
         }
@@ -99,6 +122,21 @@ impl Flows {
         });
         out
     }
+}
+
+/// Whether `p` is inside `zone` or within `band_m` of its border.
+fn near(zone: &ZoneConfig, p: [f64; 2], band_m: f64) -> bool {
+    if zone.contains(p[0], p[1]) {
+        return true;
+    }
+    let poly = &zone.polygon;
+    (0..poly.len()).any(|k| {
+        let (a, b) = (poly[k], poly[(k + 1) % poly.len()]);
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let len2 = dx * dx + dy * dy;
+        let t = if len2 > 0.0 { (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / len2).clamp(0.0, 1.0) } else { 0.0 };
+        (p[0] - a[0] - t * dx).hypot(p[1] - a[1] - t * dy) <= band_m
+    })
 }
 
 /// The histogram of `dwell` over `DWELL_BINS_S`.
@@ -141,6 +179,7 @@ mod tests {
         let path = [0.2, 0.5, 0.9, 1.1, 0.95, 1.05, 0.9, 1.2, 1.6, 2.0];
         let (mut entries, mut exits) = (0, 0);
         for (t, y) in path.iter().enumerate() {
+            f.observe(t as u64, 7, [2.0, *y]);
             let s = f.second(t as u64, &[(7, [2.0, *y])]);
             entries += s.entries[0];
             exits += s.exits[0];
@@ -148,6 +187,7 @@ mod tests {
         assert_eq!((entries, exits), (1, 0));
         // Back out: one exit.
         for (t, y) in [1.5, 1.0, 0.5].iter().enumerate() {
+            f.observe(20 + t as u64, 7, [2.0, *y]);
             exits += f.second(20 + t as u64, &[(7, [2.0, *y])]).exits[0];
         }
         assert_eq!(exits, 1);
@@ -158,11 +198,13 @@ mod tests {
         let mut f = Flows::new(vec![], vec![door()]);
         let mut n = 0;
         for (t, p) in [[5.0, 0.0], [5.0, 1.0], [5.0, 2.0], [3.0, 2.0]].iter().enumerate() {
+            f.observe(t as u64, 1, *p);
             let s = f.second(t as u64, &[(1, *p)]);
             n += s.entries[0] + s.exits[0];
         }
         // A track first seen inside the band, then inside: no firm side before, no crossing.
         for (t, y) in [1.1, 1.5].iter().enumerate() {
+            f.observe(10 + t as u64, 2, [2.0, *y]);
             let s = f.second(10 + t as u64, &[(2, [2.0, *y])]);
             n += s.entries[0] + s.exits[0];
         }
@@ -174,13 +216,19 @@ mod tests {
         let mut f = Flows::new(vec![room()], vec![]);
         let mut dwell = Vec::new();
         for t in 0..40u64 {
-            // Inside 0..=9, out 10..=11 (under the grace), in 12..=19, then gone.
-            let inside = t < 10 || (12..20).contains(&t);
-            let present: Vec<(u64, [f64; 2])> =
-                if t < 20 { vec![(3, [2.0, if inside { 4.0 } else { 1.0 }])] } else { vec![] };
+            // Inside 0..=9, out 10..=11 (under the grace), in 12..=19, on the border (within
+            // the band) 20..=24, then gone.
+            let y = if t < 10 || (12..20).contains(&t) {
+                4.0
+            } else if t < 20 {
+                1.0
+            } else {
+                1.9
+            };
+            let present: Vec<(u64, [f64; 2])> = if t < 25 { vec![(3, [2.0, y])] } else { vec![] };
             dwell.extend(f.second(t, &present).dwell_s[0].iter().copied());
         }
-        assert_eq!(dwell, vec![20], "one visit, seconds 0..=19");
+        assert_eq!(dwell, vec![25], "one visit, seconds 0..=24");
     }
 
     #[test]

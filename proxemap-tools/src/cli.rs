@@ -32,6 +32,22 @@ pub enum Command {
     },
     /// What a bigger floor costs the hub: the site's map tiled k x k, each size in a
     /// process of its own (peak memory, splat rate, latency, full-grid JSON and PNG query).
+    /// A month of the food court's history in a real store: its size, and how fast a
+    /// day's statistics and an hour's heat are read back.
+    HistoryBench {
+        #[arg(long, default_value_t = 30)]
+        days: u32,
+        /// Busy hours a day (from 10:00); the rest are an empty floor.
+        #[arg(long, default_value_t = 12)]
+        open_hours: u32,
+        #[arg(long, default_value_t = 20)]
+        reads: usize,
+        /// The store file (rewritten).
+        #[arg(long, default_value = "target/history-bench.redb")]
+        store: std::path::PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
     FloorBench {
         /// Tiles per side, one size each (1: the site itself; 10: a hundred times its area).
         #[arg(long, value_delimiter = ',', default_value = "1,3,10")]
@@ -158,6 +174,12 @@ pub async fn run(command: Command, site_dir: &Path, zenoh: node::ZenohArgs) -> a
             Ok(())
         }
         Command::HubSoak { soak } => proxemap_tools::soak::soak(site_dir, &soak).await.map(|_| ()),
+        Command::HistoryBench { days, open_hours, reads, store, json } => {
+            use proxemap_tools::history_bench;
+            let r = history_bench::bench(site_dir, &store, days, open_hours, reads)?;
+            println!("{}", if json { serde_json::to_string(&r)? } else { history_bench::table(&r) });
+            Ok(())
+        }
         Command::FloorBench { tiles, one, observations, samples, json } => {
             use proxemap_tools::floor_bench;
             if let Some(k) = one {
@@ -207,6 +229,18 @@ fn accuracy_table(f: &accuracy::Figures) -> String {
     ];
     for (name, v, goal) in rows {
         out.push_str(&format!("{name:<24} {v:>10.3}  {goal}\n"));
+    }
+    out.push_str(&format!("{:<24} {:>10.3}  < 2 over a busy hour\n", "line count error %", f.line_count_err_pct));
+    out.push_str(&format!("\n{:<14} {:>14} {:>14}\n", "line", "in hub/truth", "out hub/truth"));
+    for l in &f.lines {
+        let (a, b) = (format!("{}/{}", l.entries, l.truth_entries), format!("{}/{}", l.exits, l.truth_exits));
+        out.push_str(&format!("{:<14} {a:>14} {b:>14}\n", l.line));
+    }
+    out.push_str(&format!("\n{:<14} {:>14} {:>22} {:>8}\n", "zone", "visits h/t", "dwell median s h/t", "err %"));
+    for z in &f.zones {
+        let v = format!("{}/{}", z.visits, z.truth_visits);
+        let d = format!("{:.0}/{:.0}", z.dwell_median_s, z.truth_dwell_median_s);
+        out.push_str(&format!("{:<14} {v:>14} {d:>22} {:>8.1}\n", z.zone, z.dwell_median_err_pct));
     }
     out
 }
