@@ -25,6 +25,7 @@ mod queries;
 pub mod record;
 pub mod render;
 pub mod replay;
+pub mod report;
 pub mod ros2_out;
 mod serve;
 mod shutdown;
@@ -76,7 +77,7 @@ pub struct ResilienceArgs {
     /// History store (a redb file, made if missing): per-minute statistics and the grids
     /// per `[history] grid_step_s`, kept `retention_days`, answered on `history/*`.
     /// Without it history is kept in memory for as long as the hub runs.
-    #[arg(long)]
+    #[arg(long, global = true)]
     pub history: Option<PathBuf>,
     #[command(flatten)]
     pub intake: intake::IntakeArgs,

@@ -46,6 +46,17 @@ enum Command {
         #[arg(long)]
         max: Option<f32>,
     },
+    /// Writes a report (per-hour heat and risk pictures, occupancy and dwell plots per zone,
+    /// line counts, minutes.csv, index.html) into `--out`, from the history store file
+    /// `--history`, or over Zenoh (`--connect`) from whatever answers `history/*`.
+    Report {
+        /// Start, RFC 3339 (`2026-12-15T12:00:00Z`); the store's first minute by default.
+        #[arg(long)]
+        from: Option<String>,
+        /// End (exclusive); the store's last minute by default.
+        #[arg(long)]
+        to: Option<String>,
+    },
     /// Runs a recording's inputs through the hub on its own clock, as fast as possible,
     /// and writes every window's heat and risk maps and statistics to `--out`.
     Replay { file: PathBuf },
@@ -74,6 +85,14 @@ async fn main_async() -> anyhow::Result<()> {
         }
         Some(Command::Render { heatmap, png, min, max }) => {
             fusion_hub::render::render_file(&a.site, &heatmap, &png, min, max)
+        }
+        Some(Command::Report { from, to }) => {
+            let out = a.out.ok_or_else(|| anyhow::anyhow!("report needs --out DIR"))?;
+            let history = a.resilience.history.as_deref();
+            let made =
+                fusion_hub::report::run(&a.site, history, &a.zenoh, from.as_deref(), to.as_deref(), &out).await?;
+            println!("{}", serde_json::to_string(&made)?);
+            Ok(())
         }
         Some(Command::Replay { file }) => {
             let out = a.out.ok_or_else(|| anyhow::anyhow!("replay needs --out DIR"))?;
