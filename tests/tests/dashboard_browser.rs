@@ -208,6 +208,28 @@ async fn the_dashboard_shows_live_heat_windows_and_alerts_in_chromium() {
     std::fs::create_dir_all(&dir).expect("docs/img");
     std::fs::write(dir.join("dashboard.png"), &png).expect("screenshot written");
 
+    // The usual screen widths: the two maps side by side, filling the width left of the
+    // side panel (no blank column), nothing wider than the window.
+    for (w, h) in [(1280, 800), (1920, 1080)] {
+        let metrics = json!({"width": w, "height": h, "deviceScaleFactor": 1, "mobile": false});
+        page.call("Emulation.setDeviceMetricsOverride", metrics).await;
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let v = page
+            .eval(
+                "(() => { const r = (q) => document.querySelector(q).getBoundingClientRect();                  const [a, b] = [...document.querySelectorAll('.maps figure')].map(f => f.getBoundingClientRect());                  const heat = r('#heat'), over = r('#heat-overlay'), side = r('aside');                  return [a.top, b.top, a.right, b.left, b.right, side.left, side.right,                    document.documentElement.scrollWidth, heat.width, over.width, heat.height, over.height]; })()",
+            )
+            .await;
+        let n: Vec<f64> = v.as_array().expect("numbers").iter().map(|x| x.as_f64().expect("a number")).collect();
+        let [a_top, b_top, a_right, b_left, b_right, side_left, side_right, scroll_w, hw, ow, hh, oh] = n[..] else {
+            panic!("{v}")
+        };
+        assert!((a_top - b_top).abs() < 1.0 && a_right <= b_left, "{w} px: the maps are not side by side: {v}");
+        assert!(side_left - b_right < 40.0, "{w} px: a blank column between the maps and the panel: {v}");
+        assert!(side_right <= f64::from(w) && scroll_w <= f64::from(w), "{w} px: wider than the window: {v}");
+        assert!((hw - ow).abs() < 0.5 && (hh - oh).abs() < 0.5, "{w} px: the overlay is off the map: {v}");
+    }
+    page.call("Emulation.clearDeviceMetricsOverride", json!({})).await;
+
     // The group sits still, so it was plotted once, more than a second ago: the 1 s
     // window has no heat there, while `all` keeps it.
     page.eval("document.querySelector('#windows button[data-window=\"1s\"]').click()").await;
