@@ -29,31 +29,31 @@ const NS: u64 = 1_000_000_000;
 const HOUR_S: u64 = 3600;
 
 /// Where the history comes from.
-pub enum From<'a> {
+pub enum Origin<'a> {
     Store(&'a Store),
     Zenoh(&'a zenoh::Session),
 }
 
-impl From<'_> {
+impl Origin<'_> {
     async fn stats(&self, site: &Site, span: Span) -> anyhow::Result<StatsHistory> {
         match self {
-            From::Store(s) => Ok(query::stats(s, site.id(), span, &[])?.0),
-            From::Zenoh(z) => Ok(get(z, &keys::history(site.id(), "stats"), span).await?.context("no reply")?),
+            Origin::Store(s) => Ok(query::stats(s, site.id(), span, &[])?.0),
+            Origin::Zenoh(z) => Ok(get(z, &keys::history(site.id(), "stats"), span).await?.context("no reply")?),
         }
     }
 
     async fn zones(&self, site: &Site, span: Span) -> anyhow::Result<ZonesHistory> {
         match self {
-            From::Store(s) => Ok(query::zones(s, site.id(), span, &[])?.0),
-            From::Zenoh(z) => Ok(get(z, &keys::history(site.id(), "zones"), span).await?.context("no reply")?),
+            Origin::Store(s) => Ok(query::zones(s, site.id(), span, &[])?.0),
+            Origin::Zenoh(z) => Ok(get(z, &keys::history(site.id(), "zones"), span).await?.context("no reply")?),
         }
     }
 
     async fn grid(&self, site: &Site, family: Family, span: Span) -> anyhow::Result<Option<Heatmap>> {
         let step = u64::from(site.config.history.grid_step_s);
         match self {
-            From::Store(s) => Ok(query::grid(s, family, span, &site.grid, step, &[])?.0),
-            From::Zenoh(z) => get(z, &keys::history(site.id(), family.name()), span).await,
+            Origin::Store(s) => Ok(query::grid(s, family, span, &site.grid, step, &[])?.0),
+            Origin::Zenoh(z) => get(z, &keys::history(site.id(), family.name()), span).await,
         }
     }
 }
@@ -98,7 +98,7 @@ pub struct Made {
 }
 
 /// Writes the report of `[from_ns, to_ns)` into `out`.
-pub async fn make(site: &Site, from: &From<'_>, from_ns: u64, to_ns: u64, out: &Path) -> anyhow::Result<Made> {
+pub async fn make(site: &Site, from: &Origin<'_>, from_ns: u64, to_ns: u64, out: &Path) -> anyhow::Result<Made> {
     anyhow::ensure!(to_ns > from_ns, "the report's end {} is not after its start {}", rfc3339(to_ns), rfc3339(from_ns));
     std::fs::create_dir_all(out).with_context(|| format!("making {}", out.display()))?;
     let span = Span { from_ns, to_ns };
@@ -376,14 +376,14 @@ pub async fn run(
             let span = store.span()?.with_context(|| format!("{} holds no minute", path.display()))?;
             let from_ns = from_ns.unwrap_or(span.0 * NS);
             let to_ns = to_ns.unwrap_or((span.1 + 60) * NS);
-            make(&site, &From::Store(&store), from_ns, to_ns, out).await
+            make(&site, &Origin::Store(&store), from_ns, to_ns, out).await
         }
         None => {
             let (Some(from_ns), Some(to_ns)) = (from_ns, to_ns) else {
                 anyhow::bail!("a report over Zenoh needs --from and --to (or --history FILE)")
             };
             let session = zenoh.open(node::Role::Node).await?;
-            let made = make(&site, &From::Zenoh(&session), from_ns, to_ns, out).await;
+            let made = make(&site, &Origin::Zenoh(&session), from_ns, to_ns, out).await;
             let _ = session.close().await;
             made
         }
@@ -423,7 +423,7 @@ mod tests {
         records.push(Closed::Grid { family: Family::Heat, start_s: t0, seconds: 300, cells });
         store.write(&records, site.grid.width as usize, 0).expect("written");
         let out = std::env::temp_dir().join(format!("proxemap-report-{}", std::process::id()));
-        let made = make(&site, &From::Store(&store), t0 * NS, (t0 + 7200) * NS, &out).await.expect("report");
+        let made = make(&site, &Origin::Store(&store), t0 * NS, (t0 + 7200) * NS, &out).await.expect("report");
         assert_eq!((made.minutes, made.hours), (120, 2));
         assert!(made.files.contains(&"heat-2027-01-15T08.png".to_string()), "{:?}", made.files);
         assert!(!made.files.iter().any(|f| f.starts_with("heat-2027-01-15T09")), "no heat stored in the second hour");
