@@ -138,15 +138,22 @@ async fn answer_map(query: &Query, hub: &Shared, site: &Site, family: Family) {
             continue;
         }
         let Some(map) = lock(hub).state.map(family, &name) else { continue };
-        if query.parameters().get("format") == Some("png") {
-            let num = |k: &str| query.parameters().get(k).and_then(|v| v.parse::<f32>().ok()).filter(|v| v.is_finite());
-            let scale = crate::render::Scale { min: num("min"), max: num("max") };
-            let png = crate::render::render_png(&site.map, &site.grid, &map.cells, scale);
-            if let Err(error) = query.reply(&key, png).encoding(Encoding::IMAGE_PNG).await {
-                tracing::debug!(%key, %error, "Reply not sent");
-            }
-        } else {
-            node::reply(query, &key, &map).await;
+        reply_map(query, &key, site, &map).await;
+    }
+}
+
+/// Replies `map` on `key` in the wire format asked for, or as a PNG over the site's map
+/// for `format=png` (`min`/`max` parameters fix the colour scale; the default is the
+/// map's own min to max).
+pub(crate) async fn reply_map(query: &Query, key: &str, site: &Site, map: &proto::Heatmap) {
+    if query.parameters().get("format") == Some("png") {
+        let num = |k: &str| query.parameters().get(k).and_then(|v| v.parse::<f32>().ok()).filter(|v| v.is_finite());
+        let scale = crate::render::Scale { min: num("min"), max: num("max") };
+        let png = crate::render::render_png(&site.map, &site.grid, &map.cells, scale);
+        if let Err(error) = query.reply(key, png).encoding(Encoding::IMAGE_PNG).await {
+            tracing::debug!(%key, %error, "Reply not sent");
         }
+    } else {
+        node::reply(query, key, map).await;
     }
 }

@@ -216,16 +216,8 @@ fn occupancy_svg(z: &ZonesHistory) -> String {
         let pts: Vec<String> =
             s.minutes.iter().map(|p| format!("{:.1},{:.1}", x(p.start_ns + 30 * NS), y(p.people_mean))).collect();
         let _ = write!(svg, r#"<polyline fill="none" stroke="{c}" stroke-width="2" points="{}"/>"#, pts.join(" "));
-        let _ = write!(
-            svg,
-            r#"<text x="{}" y="{}" fill="{c}">{}</text>"#,
-            W - PAD + 5.0,
-            PAD + 16.0 * k as f64,
-            escape(&s.zone)
-        );
     }
-    svg.push_str("</svg>\n");
-    svg
+    legend(svg, z)
 }
 
 /// Each zone's ended visits per dwell bin, side by side.
@@ -261,6 +253,11 @@ fn dwell_svg(z: &ZonesHistory) -> String {
             );
         }
     }
+    legend(svg, z)
+}
+
+/// Names each zone in its colour right of the plot, and closes the picture.
+fn legend(mut svg: String, z: &ZonesHistory) -> String {
     for (k, s) in z.zones.iter().enumerate() {
         let c = COLOURS[k % COLOURS.len()];
         let _ = write!(

@@ -7,7 +7,6 @@ use std::time::Duration;
 use node::Health;
 use site::Site;
 use tokio::task::JoinHandle;
-use zenoh::bytes::Encoding;
 use zenoh::query::Query;
 
 use super::store::{Skipped, Store};
@@ -170,18 +169,6 @@ pub(crate) async fn answer(
                 format!("no {what} history stored in {}..{}", query::rfc3339(span.from_ns), query::rfc3339(span.to_ns));
             let _ = query.reply_err(why).await;
         }
-        Answer::Map(Some(map)) => {
-            if query.parameters().get("format") == Some("png") {
-                let num =
-                    |k: &str| query.parameters().get(k).and_then(|v| v.parse::<f32>().ok()).filter(|v| v.is_finite());
-                let scale = crate::render::Scale { min: num("min"), max: num("max") };
-                let png = crate::render::render_png(&site.map, &site.grid, &map.cells, scale);
-                if let Err(error) = query.reply(key, png).encoding(Encoding::IMAGE_PNG).await {
-                    tracing::debug!(%key, %error, "Reply not sent");
-                }
-            } else {
-                node::reply(query, key, &map).await;
-            }
-        }
+        Answer::Map(Some(map)) => crate::queries::reply_map(query, key, site, &map).await,
     }
 }
