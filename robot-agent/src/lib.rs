@@ -13,7 +13,8 @@ pub mod ros_source;
 pub mod see;
 pub mod sim;
 pub mod state;
-pub mod tf;
+/// The transform buffer lives in the `ros2` crate: the cleaner's ROS 2 base reads `/tf` too.
+pub use ros2::tf;
 
 use std::future::Future;
 use std::path::PathBuf;

@@ -34,6 +34,22 @@ impl Attachment {
     }
 }
 
+/// The GID of entity `entity` of `session`: the session's id, the entity's below it.
+pub fn gid(session: &zenoh::Session, entity: u64) -> [u8; GID_LEN] {
+    let mut gid = [0u8; GID_LEN];
+    let zid = session.zid().to_le_bytes();
+    gid[..8].copy_from_slice(&zid[..8]);
+    gid[8..].copy_from_slice(&entity.to_le_bytes());
+    gid
+}
+
+/// The wall clock in ns, as a source timestamp.
+pub fn now_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos().min(i64::MAX as u128) as i64)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

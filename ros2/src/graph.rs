@@ -87,6 +87,26 @@ impl Node {
         )
     }
 
+    /// Declares the graph token of a new endpoint (`MP`, `MS`, `SC`, ...) of this node on
+    /// `topic`: its entity id and the token, held as long as the endpoint lives.
+    pub async fn declare_endpoint(
+        &self,
+        session: &zenoh::Session,
+        kind: &str,
+        topic: &str,
+        ty: &RosType,
+        qos: &str,
+    ) -> anyhow::Result<(u64, LivelinessToken)> {
+        let entity = self.next_entity();
+        let tk = self.endpoint_key(entity, kind, topic, ty, qos);
+        let token = session
+            .liveliness()
+            .declare_token(tk.clone())
+            .await
+            .map_err(|e| anyhow::anyhow!("declaring ROS 2 {kind} token {tk}: {e}"))?;
+        Ok((entity, token))
+    }
+
     pub fn zid(&self) -> &str {
         &self.zid
     }

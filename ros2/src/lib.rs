@@ -11,11 +11,15 @@
 //!   publisher GID), read where present and written on what we publish.
 //! - `graph`: the liveliness tokens that make our nodes and publishers visible to
 //!   `ros2 node list` and `ros2 topic list`.
+//! - `service` and `action`: a service client (a get with rmw_zenoh's attachment) and an
+//!   action client (Nav2's `FollowPath`: send goal, result, cancel, feedback, status).
+//! - `tf`: a transform buffer, looked up at a stamp or at the newest.
 //! - `publisher`: a ROS 2 publisher on Zenoh, transient-local the way rmw_zenoh does it (a
 //!   publication cache that late subscribers query).
 //!
 //! Formats as read in the sources: see ARCHITECTURE.md, "ROS 2".
 
+pub mod action;
 pub mod attachment;
 pub mod cdr;
 pub mod graph;
@@ -30,6 +34,8 @@ pub mod hsr {
 pub mod keys;
 pub mod msg;
 pub mod publisher;
+pub mod service;
+pub mod tf;
 pub mod types;
 
 pub use attachment::Attachment;

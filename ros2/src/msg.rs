@@ -323,3 +323,144 @@ pub struct MarkerArray {
     pub markers: Vec<Marker>,
 }
 message!(MarkerArray, types::MARKER_ARRAY);
+
+/// `std_msgs/msg/Empty`: IDL wants one member, so rosidl gives it a byte.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Empty {
+    pub structure_needs_at_least_one_member: u8,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MultiArrayDimension {
+    pub label: String,
+    pub size: u32,
+    pub stride: u32,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MultiArrayLayout {
+    pub dim: Vec<MultiArrayDimension>,
+    pub data_offset: u32,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Float32MultiArray {
+    pub layout: MultiArrayLayout,
+    pub data: Vec<f32>,
+}
+message!(Float32MultiArray, types::FLOAT32_MULTI_ARRAY);
+
+/// `nav2_msgs/msg/SpeedLimit`: `speed_limit` in m/s, or in percent of the robot's top
+/// speed when `percentage`; 0 is no limit.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SpeedLimit {
+    pub header: Header,
+    pub percentage: bool,
+    pub speed_limit: f64,
+}
+message!(SpeedLimit, types::SPEED_LIMIT);
+
+/// `unique_identifier_msgs/msg/UUID`: an action goal's id.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct Uuid {
+    pub uuid: [u8; 16],
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct GoalInfo {
+    pub goal_id: Uuid,
+    pub stamp: Time,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct GoalStatus {
+    pub goal_info: GoalInfo,
+    pub status: i8,
+}
+
+impl GoalStatus {
+    pub const UNKNOWN: i8 = 0;
+    pub const ACCEPTED: i8 = 1;
+    pub const EXECUTING: i8 = 2;
+    pub const CANCELING: i8 = 3;
+    pub const SUCCEEDED: i8 = 4;
+    pub const CANCELED: i8 = 5;
+    pub const ABORTED: i8 = 6;
+
+    /// Whether `status` is one a goal ends in.
+    pub fn terminal(status: i8) -> bool {
+        matches!(status, GoalStatus::SUCCEEDED | GoalStatus::CANCELED | GoalStatus::ABORTED)
+    }
+}
+
+/// `action_msgs/msg/GoalStatusArray`, on an action's `_action/status` topic.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct GoalStatusArray {
+    pub status_list: Vec<GoalStatus>,
+}
+message!(GoalStatusArray, types::GOAL_STATUS_ARRAY);
+
+/// `action_msgs/srv/CancelGoal` request: a zero id and stamp cancel every goal.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct CancelGoalRequest {
+    pub goal_info: GoalInfo,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CancelGoalResponse {
+    pub return_code: i8,
+    pub goals_canceling: Vec<GoalInfo>,
+}
+
+/// An action's SendGoal request: the goal with the id the client chose.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SendGoalRequest<G> {
+    pub goal_id: Uuid,
+    pub goal: G,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct SendGoalResponse {
+    pub accepted: bool,
+    pub stamp: Time,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct GetResultRequest {
+    pub goal_id: Uuid,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct GetResultResponse<R> {
+    pub status: i8,
+    pub result: R,
+}
+
+/// An action's feedback topic: the goal's id and its feedback.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct FeedbackMessage<F> {
+    pub goal_id: Uuid,
+    pub feedback: F,
+}
+
+/// `nav2_msgs/action/FollowPath` (Jazzy): a path for Nav2's controller server to follow.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct FollowPathGoal {
+    pub path: Path,
+    pub controller_id: String,
+    pub goal_checker_id: String,
+    pub progress_checker_id: String,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct FollowPathResult {
+    pub result: Empty,
+    pub error_code: u16,
+    pub error_msg: String,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct FollowPathFeedback {
+    pub distance_to_goal: f32,
+    pub speed: f32,
+}

@@ -86,22 +86,12 @@ impl Publisher {
         let inner = builder.await.map_err(|e| anyhow::anyhow!("declaring ROS 2 publisher {key}: {e}"))?;
         let (entity, token) = match node {
             Some(n) => {
-                let entity = n.next_entity();
-                let tk = n.endpoint_key(entity, "MP", topic, &ty, &qos.token());
-                let token = session
-                    .liveliness()
-                    .declare_token(tk.clone())
-                    .await
-                    .map_err(|e| anyhow::anyhow!("declaring ROS 2 publisher token {tk}: {e}"))?;
+                let (entity, token) = n.declare_endpoint(session, "MP", topic, &ty, &qos.token()).await?;
                 (entity, Some(token))
             }
             None => (0, None),
         };
-        // The GID: the session's id, the entity's below it.
-        let mut gid = [0u8; GID_LEN];
-        let zid = session.zid().to_le_bytes();
-        gid[..8].copy_from_slice(&zid[..8]);
-        gid[8..].copy_from_slice(&entity.to_le_bytes());
+        let gid = crate::attachment::gid(session, entity);
         Ok(Publisher { inner, ty, key, gid, seq: AtomicI64::new(0), _token: token })
     }
 

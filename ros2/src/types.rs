@@ -47,6 +47,23 @@ ros_types! {
     ODOMETRY = "nav_msgs/msg/Odometry", "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0";
     PATH = "nav_msgs/msg/Path", "RIHS01_1957a5bb3cee5da65c4e52e52b65a93df227efce4c20f8458b36e73066ca334b";
     MARKER_ARRAY = "visualization_msgs/msg/MarkerArray", "RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf";
+    FLOAT32_MULTI_ARRAY = "std_msgs/msg/Float32MultiArray", "RIHS01_0599f6f85b4bfca379873a0b4375a0aca022156bd2d7021275d116ed1fa8bfe0";
+    SPEED_LIMIT = "nav2_msgs/msg/SpeedLimit", "RIHS01_83d8e4e842559f4d9a988b19d31b162216ec738536389f98438d1a166f91845a";
+    GOAL_STATUS_ARRAY = "action_msgs/msg/GoalStatusArray", "RIHS01_6c1684b00f177d37438febe6e709fc4e2b0d4248dca4854946f9ed8b30cda83e";
+    FOLLOW_PATH_FEEDBACK_MESSAGE = "nav2_msgs/action/FollowPath_FeedbackMessage", "RIHS01_3f4008700ba56ac4c82b01ef2b7fdd3fc18dc194399c48e5c43ebf8008b891d5";
+}
+
+/// Service types: the hash is of the service ({request, response, event} as REP-2016
+/// describes a service), and rmw_zenoh keys a service by it, not by its request's.
+/// An action is three services and two topics under `<action>/_action/`.
+pub mod srv {
+    use super::RosType;
+
+    ros_types! {
+        FOLLOW_PATH_SEND_GOAL = "nav2_msgs/action/FollowPath_SendGoal", "RIHS01_5b662aee1159e1d7e7b5f8fef21f556b8bc67c818c730a68e18bb29b85f66946";
+        FOLLOW_PATH_GET_RESULT = "nav2_msgs/action/FollowPath_GetResult", "RIHS01_8ab4c588c878f0e997316ec559f172bb56fc210b484c2f6b280d391d3bd6890f";
+        CANCEL_GOAL = "action_msgs/srv/CancelGoal", "RIHS01_573d8b0a534451d7bc2ac8c5ffde8ac14b8593b7001175d0cd6516dcbeb8689a";
+    }
 }
 
 /// `sensor_msgs/msg/Image`'s definition as an MCAP `ros2msg` schema holds it (rosbag2's

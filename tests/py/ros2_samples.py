@@ -4,14 +4,21 @@ for the Rust side to decode and re-encode byte for byte (`tests/tests/ros2_wire.
 
 Prints one JSON object: `samples`, per type name, rosbags' RIHS01 hash and the CDR of one
 message with every field set, little endian (what ROS 2 writes) and big endian; `hashes`,
-rosbags' RIHS01 of every type named on the command line.
+rosbags' RIHS01 of every type named on the command line; `services`, the hash of
+example_interfaces/srv/AddTwoInts derived the way `nav2_types.py` derives every service's
+(checked against the value rmw_zenoh's design document gives).
+
+The store is `nav2_types`' (Jazzy's, with Nav2's FollowPath and SpeedLimit and the
+service types rosidl derives registered).
 """
 import json
+import os
 import sys
 
-from rosbags.typesys import Stores, get_typestore
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import nav2_types  # noqa: E402
 
-TS = get_typestore(Stores.ROS2_JAZZY)
+TS = nav2_types.typestore()
 T = TS.types
 
 
@@ -75,6 +82,36 @@ def main():
             info=T["nav_msgs/msg/MapMetaData"](map_load_time=time(), resolution=0.1, width=3, height=2, origin=pose()),
             data=np.array([0, 25, 50, 75, 100, -1], dtype=np.int8)),
     }
+    uuid = T["unique_identifier_msgs/msg/UUID"](uuid=np.arange(16, dtype=np.uint8))
+    info = T["action_msgs/msg/GoalInfo"](goal_id=uuid, stamp=time())
+    result = T["nav2_msgs/action/FollowPath_Result"](
+        result=T["std_msgs/msg/Empty"](structure_needs_at_least_one_member=0), error_code=105, error_msg="stuck")
+    msgs.update({
+        "std_msgs/msg/Float32MultiArray": T["std_msgs/msg/Float32MultiArray"](
+            layout=T["std_msgs/msg/MultiArrayLayout"](
+                dim=[T["std_msgs/msg/MultiArrayDimension"](label="section", size=3, stride=3)], data_offset=0),
+            data=np.array([0.25, 0.0, 0.125], dtype=np.float32)),
+        "nav2_msgs/msg/SpeedLimit": T["nav2_msgs/msg/SpeedLimit"](header=header("base_link"), percentage=False,
+                                                                 speed_limit=0.35),
+        "action_msgs/msg/GoalStatusArray": T["action_msgs/msg/GoalStatusArray"](
+            status_list=[T["action_msgs/msg/GoalStatus"](goal_info=info, status=6)]),
+        "nav2_msgs/action/FollowPath_FeedbackMessage": T["nav2_msgs/action/FollowPath_FeedbackMessage"](
+            goal_id=uuid, feedback=T["nav2_msgs/action/FollowPath_Feedback"](distance_to_goal=2.5, speed=0.35)),
+        "nav2_msgs/action/FollowPath_SendGoal_Request": T["nav2_msgs/action/FollowPath_SendGoal_Request"](
+            goal_id=uuid, goal=T["nav2_msgs/action/FollowPath_Goal"](
+                path=T["nav_msgs/msg/Path"](header=header("map"), poses=[
+                    T["geometry_msgs/msg/PoseStamped"](header=header("map"), pose=pose(x=k)) for k in range(2)]),
+                controller_id="FollowPath", goal_checker_id="", progress_checker_id="progress")),
+        "nav2_msgs/action/FollowPath_SendGoal_Response": T["nav2_msgs/action/FollowPath_SendGoal_Response"](
+            accepted=True, stamp=time()),
+        "nav2_msgs/action/FollowPath_GetResult_Request": T["nav2_msgs/action/FollowPath_GetResult_Request"](
+            goal_id=uuid),
+        "nav2_msgs/action/FollowPath_GetResult_Response": T["nav2_msgs/action/FollowPath_GetResult_Response"](
+            status=6, result=result),
+        "action_msgs/srv/CancelGoal_Request": T["action_msgs/srv/CancelGoal_Request"](goal_info=info),
+        "action_msgs/srv/CancelGoal_Response": T["action_msgs/srv/CancelGoal_Response"](
+            return_code=0, goals_canceling=[info]),
+    })
     out = {}
     for name, msg in msgs.items():
         out[name] = {
@@ -84,8 +121,12 @@ def main():
         }
     hashes = {name: TS.hash_rihs01(name) for name in sys.argv[1:]}
     # The message definition an MCAP's `ros2msg` schema holds, as rosbag2 writes it.
-    definitions = {name: TS.generate_msgdef(name, ros_version=2)[0] for name in sys.argv[1:]}
-    print(json.dumps({"samples": out, "hashes": hashes, "definitions": definitions}))
+    definitions = {name: TS.generate_msgdef(name, ros_version=2)[0] for name in sys.argv[1:] if "/msg/" in name}
+    d = {}
+    nav2_types.service(d, "example_interfaces/srv/AddTwoInts", "int64 a\nint64 b\n", "int64 sum\n")
+    nav2_types.register(TS, d)
+    services = {"example_interfaces/srv/AddTwoInts": TS.hash_rihs01("example_interfaces/srv/AddTwoInts")}
+    print(json.dumps({"samples": out, "hashes": hashes, "definitions": definitions, "services": services}))
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 //! Step 1: one CDR message of a topic's role to what it gives, or the reason it was refused.
 
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use nalgebra::Isometry3;
 use ros2::msg::{CameraInfo, CompressedImage, Image, Message, TfMessage};
 
 use super::Role;
@@ -62,24 +62,11 @@ pub fn decode(role: Role, bytes: &[u8]) -> Result<Input, Refused> {
             let m: TfMessage = cdr(bytes)?;
             let mut out = Vec::with_capacity(m.transforms.len());
             for t in m.transforms {
-                let (v, q) = (t.transform.translation, t.transform.rotation);
-                let q = Quaternion::new(q.w, q.x, q.y, q.z);
-                let finite = [v.x, v.y, v.z].iter().all(|x| x.is_finite());
-                if !(finite && q.norm() > 0.5 && q.norm() < 1.5) {
-                    return Err(Refused::new(
-                        "transform",
-                        format!("{} -> {}: not a rigid transform", t.header.frame_id, t.child_frame_id),
-                    ));
-                }
-                let (parent, child) = (frame_name(&t.header.frame_id), frame_name(&t.child_frame_id));
-                if parent.is_empty() || child.is_empty() || parent == child {
-                    return Err(Refused::new("transform", format!("frames `{parent}` -> `{child}`")));
-                }
+                let (parent, child, m) = ros2::tf::rigid(&t).map_err(|e| Refused::new("transform", e))?;
                 let t_s = match role {
                     Role::TfStatic => None,
                     _ => Some(stamp_ns(t.header.stamp)? as f64 / 1e9),
                 };
-                let m = Isometry3::from_parts(Translation3::new(v.x, v.y, v.z), UnitQuaternion::from_quaternion(q));
                 out.push(Transform { parent, child, t_s, m });
             }
             Ok(Input::Transforms(out))

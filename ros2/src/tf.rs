@@ -156,6 +156,49 @@ impl TfBuffer {
     }
 }
 
+impl TfBuffer {
+    /// `target_from_source` from the newest transform of every edge on the way (what tf2
+    /// gives for time zero), with the stamp of the first moving edge up from `source`: a
+    /// base's pose is as new as its odometry, however seldom localisation moves `odom`
+    /// (`None` when every edge is static).
+    pub fn latest(&self, target: &str, source: &str) -> Result<(Option<f64>, Isometry3<f64>), TfError> {
+        let mut out = Isometry3::identity();
+        let (mut frame, mut stamp) = (source.to_string(), None::<f64>);
+        for _ in 0..16 {
+            if frame == target {
+                return Ok((stamp, out));
+            }
+            let unknown = || TfError::Unknown { parent: target.to_string(), child: frame.clone() };
+            let e = self.edges.get(&frame).ok_or_else(unknown)?;
+            let &(t, p_from_c) = e.history.back().ok_or_else(unknown)?;
+            if !e.is_static && stamp.is_none() {
+                stamp = Some(t);
+            }
+            out = p_from_c * out;
+            frame = e.parent.clone();
+        }
+        Err(TfError::Unknown { parent: target.to_string(), child: source.to_string() })
+    }
+}
+
+/// One `TransformStamped` as (parent, child, parent_from_child), frames as tf2 names them
+/// (no leading slash); refused when it is not a rigid transform between two named frames.
+pub fn rigid(t: &crate::msg::TransformStamped) -> Result<(String, String, Isometry3<f64>), String> {
+    let (v, q) = (t.transform.translation, t.transform.rotation);
+    let q = nalgebra::Quaternion::new(q.w, q.x, q.y, q.z);
+    let finite = [v.x, v.y, v.z].iter().all(|x| x.is_finite());
+    if !(finite && q.norm() > 0.5 && q.norm() < 1.5) {
+        return Err(format!("{} -> {}: not a rigid transform", t.header.frame_id, t.child_frame_id));
+    }
+    let name = |s: &str| s.trim_start_matches('/').to_string();
+    let (parent, child) = (name(&t.header.frame_id), name(&t.child_frame_id));
+    if parent.is_empty() || child.is_empty() || parent == child {
+        return Err(format!("frames `{parent}` -> `{child}`"));
+    }
+    let m = Isometry3::from_parts(Translation3::new(v.x, v.y, v.z), nalgebra::UnitQuaternion::from_quaternion(q));
+    Ok((parent, child, m))
+}
+
 /// Translation lerp and rotation slerp, `s` in [0, 1].
 pub fn interpolate(a: &Isometry3<f64>, b: &Isometry3<f64>, s: f64) -> Isometry3<f64> {
     let t = a.translation.vector.lerp(&b.translation.vector, s);
