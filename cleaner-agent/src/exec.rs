@@ -8,6 +8,9 @@
 use planner::{simulate, DoseModel, Step};
 use proto::{CleanerState, CleaningPlan, Progress};
 
+/// Steps ahead [`Run::advance`] looks at: a base a few cells off its path still finds it.
+const ADVANCE_WINDOW: usize = 50;
+
 /// A plan being carried out, and where in it the cleaner is.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Run {
@@ -74,6 +77,39 @@ impl Run {
         self.elapsed_s += took_s;
         self.next += 1;
         Some(Did { pos_map_m: [f64::from(s.pos_map_m[0]), f64::from(s.pos_map_m[1])], sprayed, took_s })
+    }
+
+    /// Cells a base that meters its own dose finished (`--base ros2`), the litres it
+    /// sprayed and the seconds it took.
+    pub fn credit(&mut self, cells: &[[u32; 2]], litres: f64, took_s: f64) {
+        self.cells_done += cells.len() as u32;
+        self.fresh.extend_from_slice(cells);
+        self.litres += litres;
+        self.elapsed_s += took_s;
+    }
+
+    /// A base that drives itself is at `pos`: the next step is the nearest of the few
+    /// ahead once the base is within a cell of it (never back).
+    pub fn advance(&mut self, pos: [f64; 2]) {
+        let r = self.plan.resolution_m;
+        let near = self
+            .plan
+            .steps
+            .iter()
+            .enumerate()
+            .skip(self.next)
+            .take(ADVANCE_WINDOW)
+            .map(|(k, s)| (k, (f64::from(s.pos_map_m[0]) - pos[0]).hypot(f64::from(s.pos_map_m[1]) - pos[1])));
+        if let Some((k, d)) = near.min_by(|a, b| a.1.total_cmp(&b.1)) {
+            if d <= r {
+                self.next = self.next.max(k);
+            }
+        }
+    }
+
+    /// The plan ends here (its goal ended): what is not done stays unreported.
+    pub fn end(&mut self) {
+        self.next = self.plan.steps.len();
     }
 
     /// The progress report of everything since the last one.

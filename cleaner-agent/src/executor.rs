@@ -37,13 +37,15 @@ pub struct Executor {
     id: String,
     site_id: String,
     model: DoseModel,
-    spray_l_per_s: f64,
+    pub(crate) spray_l_per_s: f64,
+    /// The hub's grid, which plans number their cells in.
+    pub(crate) grid: site::GridGeometry,
     time_scale: f64,
     state_path: std::path::PathBuf,
-    health: Arc<Health>,
+    pub(crate) health: Arc<Health>,
     outbox: Arc<outbox::Shared>,
-    run: Option<Run>,
-    pos: [f64; 2],
+    pub(crate) run: Option<Run>,
+    pub(crate) pos: [f64; 2],
     /// Progress sequence numbers only grow, across restarts too: the hub dedupes by them.
     seq: u64,
     /// (hub epoch, id) of the plan last taken.
@@ -89,6 +91,7 @@ impl Executor {
             site_id: site_id.to_string(),
             model,
             spray_l_per_s: cleaning.spray_l_per_s,
+            grid: site.grid,
             time_scale: config.time_scale.max(1e-6),
             state_path,
             health,
@@ -165,7 +168,7 @@ impl Executor {
 
     /// Takes `o` if it replaces the current plan (see [`takes`]); a pulled plan with no
     /// steps is nothing to do. The current plan's last cells are reported first.
-    fn consider(&mut self, o: Offer) -> bool {
+    pub(crate) fn consider(&mut self, o: Offer) -> bool {
         let current = self.run.as_ref().map(|r| &r.plan);
         if !takes(current, self.last, &o.plan) || (!o.revised && o.plan.steps.is_empty()) {
             return false;
@@ -188,10 +191,30 @@ impl Executor {
     }
 
     /// Queues the report of everything since the last one.
-    fn emit(&mut self) {
+    pub(crate) fn emit(&mut self) {
         let Some(r) = self.run.as_mut() else { return };
         self.seq += 1;
         self.outbox.push(r.report(&self.id, self.seq, node::now_ns(), self.pos));
+    }
+
+    /// Ends the current plan where it is (its goal ended): the last report says `Done`
+    /// with the cells not reached left out, and the state file is written.
+    pub(crate) fn end_run(&mut self) {
+        if let Some(r) = self.run.as_mut() {
+            r.end();
+        }
+        self.emit();
+        if let Some(r) = &self.run {
+            tracing::info!(
+                plan = r.plan.plan_id,
+                cells = r.cells_done,
+                of = r.cells_total(),
+                litres = r.litres,
+                "Plan ended"
+            );
+        }
+        self.run = None;
+        self.save();
     }
 
     /// Writes the state file; a failure is counted (`state_errors`).

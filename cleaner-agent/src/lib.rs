@@ -1,7 +1,8 @@
 //! cleaner-agent: one cleaning robot. When idle it pulls `proxemap/<site>/plan/<id>`;
 //! it also follows that key, where the hub publishes revised plans, and switches to a
 //! revised plan at the next cell boundary. It drives the plan on its base model (the
-//! planner's simulator, time-scaled), sprays the cells whose step says so, and reports
+//! planner's simulator, time-scaled) or on a real ROS 2 base (`ros2_base`: Nav2's
+//! FollowPath, dose metered from the measured motion), sprays the cells whose step says so, and reports
 //! progress (cells, litres, time, position) through an outbox that survives the hub
 //! being away. A state file lets it resume its plan after a restart.
 //!
@@ -11,8 +12,10 @@
 
 pub mod exec;
 pub mod executor;
+pub mod meter;
 pub mod outbox;
 pub mod puller;
+pub mod ros2_base;
 pub mod state;
 
 use std::future::Future;
@@ -38,6 +41,16 @@ pub struct Config {
     pub state: Option<PathBuf>,
     /// A state file older than this (wall seconds) is not resumed.
     pub resume_max_s: f64,
+    /// What carries the plan out.
+    pub base: Base,
+}
+
+/// What carries a plan out: the planner's own simulator (time-scaled), or a real ROS 2
+/// base over Zenoh (Nav2's FollowPath, a speed limit, the spray command, `/tf`).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Base {
+    Sim,
+    Ros2(Box<ros2_base::RosConfig>),
 }
 
 /// Offers waiting for the executor's next cell boundary.
@@ -58,10 +71,20 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let puller = Puller::new(&session, site_id, id, config.poll_s, health.clone()).await?;
     let (offers, offered) = tokio::sync::mpsc::channel(OFFERS);
     let (idle, idle_at) = tokio::sync::watch::channel(None);
+    let ros = match &config.base {
+        Base::Sim => None,
+        Base::Ros2(cfg) => Some(ros2_base::RosBase::declare(&session, (**cfg).clone(), id).await?),
+    };
     let tasks = [tokio::spawn(sender.run()), tokio::spawn(puller.run(offers, idle_at))];
-    tokio::select! {
-        _ = shutdown => {}
-        _ = executor.run(offered, idle) => {}
+    match ros {
+        None => tokio::select! {
+            _ = shutdown => {}
+            _ = executor.run(offered, idle) => {}
+        },
+        Some(base) => tokio::select! {
+            _ = shutdown => {}
+            _ = executor.run_ros(base, offered, idle) => {}
+        },
     }
     // Give the outbox a moment to drain; what is left is in the state file. Not a phase
     // that can overrun: a hub that is away is no fault of the shutdown.

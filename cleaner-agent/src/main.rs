@@ -25,8 +25,81 @@ struct Args {
     /// Wall seconds a state file stays worth resuming.
     #[arg(long, default_value_t = 300.0)]
     resume_max_s: f64,
+    /// What carries the plan out: the planner's simulator, or a ROS 2 base (Nav2) over Zenoh.
+    #[arg(long, value_enum, default_value = "sim")]
+    base: BaseKind,
+    #[command(flatten)]
+    ros: RosArgs,
     #[command(flatten)]
     zenoh: node::ZenohArgs,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum BaseKind {
+    Sim,
+    Ros2,
+}
+
+/// `--base ros2`: how the base's ROS 2 topics are put on Zenoh, their names and frames.
+#[derive(Debug, clap::Args)]
+struct RosArgs {
+    /// The ROS 2 domain (rmw_zenoh keys start with it).
+    #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0)]
+    ros_domain_id: u32,
+    /// `rmw_zenoh` (ROS 2's Zenoh middleware) or `bridge` (zenoh-bridge-ros2dds).
+    #[arg(long, default_value = "rmw_zenoh")]
+    ros_keys: String,
+    /// `--ros-keys bridge`: the bridge's namespace, if any.
+    #[arg(long)]
+    ros_namespace: Option<String>,
+    /// Nav2's path-following action (the controller server's).
+    #[arg(long, default_value = "/follow_path")]
+    follow_path: String,
+    /// Where the speed each stretch needs goes (`nav2_msgs/msg/SpeedLimit`, m/s).
+    #[arg(long, default_value = "/speed_limit")]
+    speed_limit_topic: String,
+    /// Where the spray command goes (`std_msgs/msg/Float32MultiArray`, L/min per section).
+    #[arg(long, default_value = "/sprayer/flow_lpm")]
+    spray_topic: String,
+    #[arg(long, default_value = "/tf")]
+    tf_topic: String,
+    #[arg(long, default_value = "/tf_static")]
+    tf_static_topic: String,
+    #[arg(long, default_value = "map")]
+    map_frame: String,
+    #[arg(long, default_value = "base_link")]
+    base_frame: String,
+    /// Nav2's controller, goal checker and progress checker plugins (empty: the server's default).
+    #[arg(long, default_value = "")]
+    controller_id: String,
+    #[arg(long, default_value = "")]
+    goal_checker_id: String,
+    #[arg(long, default_value = "")]
+    progress_checker_id: String,
+}
+
+impl RosArgs {
+    fn parse(self) -> anyhow::Result<cleaner_agent::ros2_base::RosConfig> {
+        let mapping = ros2::Mapping::parse(&self.ros_keys, self.ros_domain_id, self.ros_namespace.as_deref())?;
+        // Every name checked now, not at the first plan.
+        for t in [&self.follow_path, &self.speed_limit_topic, &self.spray_topic, &self.tf_topic, &self.tf_static_topic]
+        {
+            mapping.subscribe_key(t, &ros2::types::TF_MESSAGE)?;
+        }
+        Ok(cleaner_agent::ros2_base::RosConfig {
+            mapping,
+            follow_path: self.follow_path,
+            speed_limit: self.speed_limit_topic,
+            spray: self.spray_topic,
+            tf: self.tf_topic,
+            tf_static: self.tf_static_topic,
+            map_frame: self.map_frame,
+            base_frame: self.base_frame,
+            controller_id: self.controller_id,
+            goal_checker_id: self.goal_checker_id,
+            progress_checker_id: self.progress_checker_id,
+        })
+    }
 }
 
 fn main() -> anyhow::Result<()> {
@@ -44,6 +117,10 @@ async fn main_async() -> anyhow::Result<()> {
         poll_s: a.poll_s,
         state: a.state,
         resume_max_s: a.resume_max_s,
+        base: match a.base {
+            BaseKind::Sim => cleaner_agent::Base::Sim,
+            BaseKind::Ros2 => cleaner_agent::Base::Ros2(Box::new(a.ros.parse()?)),
+        },
     };
     cleaner_agent::run(config, node::shutdown_signal()).await
 }

@@ -350,6 +350,7 @@ pub(crate) fn report(site: &Site, hub: &Hub) -> serde_json::Value {
         "off_floor_reports": totals.off_floor_reports,
         "refused_cells": totals.refused_cells,
         "unknown_cleaner_reports": totals.unknown_cleaner_reports,
+        "returned_cells": totals.returned_cells,
         "recurring_cells": totals.recurring_cells,
         "recurrences": totals.recurrences,
         "most_cleaned": totals.most_cleaned,

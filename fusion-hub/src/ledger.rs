@@ -131,6 +131,9 @@ pub struct Counts {
     pub recurrences: u64,
     /// Live cleaners beyond `MAX_OTHER_CLEANERS`, at the last count (not split, no book).
     pub over_limit: u64,
+    /// Cells of plans their cleaner ended before cleaning them (a goal its base aborted or
+    /// refused), given back to be planned again.
+    pub returned: u64,
 }
 
 /// Per-cleaner books and per-cell accounting.

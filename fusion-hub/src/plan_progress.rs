@@ -42,6 +42,8 @@ pub struct CleaningTotals {
     pub refused_cells: u64,
     /// Reports from cleaners the hub does not know, not used.
     pub unknown_cleaner_reports: u64,
+    /// Cells of plans ended unfinished (`Done` with cells left), planned again.
+    pub returned_cells: u64,
     /// Distinct cells cleaned more than once: heat that keeps coming back.
     pub recurring_cells: u64,
     pub recurrences: u64,
@@ -56,7 +58,9 @@ impl Planner {
     /// Otherwise only the cells of the plan it names, when that plan is its lease's or the
     /// one just before, are cleaned and leave its lease, which is renewed; the others are
     /// counted (`refused_cells`). A cleaner working on a plan the hub does not hold for it
-    /// is revised at the next tick.
+    /// is revised at the next tick. A `Done` report on its lease's plan ends the lease:
+    /// cells it did not clean (its base aborted or refused the path) go back at once
+    /// (`returned_cells`) for any cleaner's next plan.
     pub fn progress(&mut self, state: &mut HubState, p: &Progress) -> Result<bool, ProgressRefused> {
         if !self.ledger.knows(&p.cleaner, self.leases.holds(&p.cleaner)) {
             self.ledger.counts.unknown_cleaner += 1;
@@ -92,6 +96,12 @@ impl Planner {
             let r =
                 Report { litres: f64::from(p.litres_used), seconds: f64::from(p.elapsed_s), cells_done: p.cells_done };
             self.ledger.account(&p.cleaner, p.plan_id, r);
+            let ended = self.leases.get(&p.cleaner).is_some_and(|l| l.plan.plan_id == p.plan_id);
+            if p.state == proto::CleanerState::Done && ended {
+                if let Some(l) = self.leases.release(&p.cleaner) {
+                    self.ledger.counts.returned += l.cells.len() as u64;
+                }
+            }
         } else if p.state == proto::CleanerState::Cleaning {
             self.orphans.insert(p.cleaner.clone());
         }
@@ -112,6 +122,7 @@ impl Planner {
             off_floor_reports: c.off_floor,
             refused_cells: c.refused_cells,
             unknown_cleaner_reports: c.unknown_cleaner,
+            returned_cells: c.returned,
             recurring_cells,
             recurrences: c.recurrences,
             most_cleaned,

@@ -105,6 +105,33 @@ fn two_cleaners_share_the_work_and_a_lost_ones_cells_go_to_the_other() {
 }
 
 #[test]
+fn a_plan_ended_unfinished_gives_its_cells_back_at_once() {
+    let (_site, mut state, mut planner) = setup(1e9);
+    let live = vec!["cleaner-1".to_string(), "cleaner-2".to_string()];
+    let a = ask(&mut planner, &state, &req("cleaner-1", [1.0, 1.0]), &live).expect("live");
+    let planned = sprayed(&a);
+    let done: Vec<[u32; 2]> = planned.iter().take(5).copied().collect();
+    let held = |planner: &Planner| planner.owners().keys().copied().collect::<BTreeSet<usize>>();
+    let g = state.geom;
+    let k = |c: &[u32; 2]| g.index(c[0], c[1]);
+    let left: BTreeSet<usize> = planned.iter().filter(|c| !done.contains(c)).map(k).collect();
+    assert!(left.is_subset(&held(&planner)));
+    // Its base aborted the path: the last report says Done with five cells of many.
+    let mut p = progress("cleaner-1", &a, 9, done.clone());
+    p.state = CleanerState::Done;
+    assert!(planner.progress(&mut state, &p).expect("known"));
+    assert!(planner.lease_of("cleaner-1").is_none(), "the lease ended with the plan");
+    assert!(held(&planner).is_disjoint(&left), "the cells not cleaned are no one's");
+    assert_eq!(planner.totals().returned_cells, left.len() as u64);
+    // The next plan made takes them up (here its own, asked again where it stopped).
+    let b = ask(&mut planner, &state, &req("cleaner-1", [2.0, 2.0]), &live).expect("live");
+    assert_ne!(b.plan_id, a.plan_id);
+    let mine: BTreeSet<usize> = sprayed(&b).iter().map(k).collect();
+    assert!(left.is_subset(&mine), "{} of {} returned cells replanned", left.intersection(&mine).count(), left.len());
+    assert!(done.iter().all(|c| !mine.contains(&k(c))), "cleaned cells planned again");
+}
+
+#[test]
 fn progress_counts_once_and_cleaning_resets_the_soiling() {
     let (_site, mut state, mut planner) = setup(1e9);
     let live = vec!["cleaner-1".to_string()];
