@@ -58,7 +58,8 @@ pub fn render_png(map: &OccupancyMap, geom: &GridGeometry, cells: &[f32], scale:
     encode_png(w, h, &rgb)
 }
 
-fn put(rgb: &mut [u8], w: u32, x: u32, y: u32, c: [u8; 3]) {
+/// Sets pixel (x, y) of a `w`-wide RGB image; outside it, nothing.
+pub fn put(rgb: &mut [u8], w: u32, x: u32, y: u32, c: [u8; 3]) {
     let k = ((y * w + x) * 3) as usize;
     if k + 3 <= rgb.len() {
         rgb[k..k + 3].copy_from_slice(&c);
@@ -105,7 +106,8 @@ fn glyph(c: char) -> [u8; 5] {
     }
 }
 
-fn draw_text(rgb: &mut [u8], w: u32, x0: u32, y0: u32, s: &str) {
+/// `s` in the 3x5 font at 2x, its top left at (x0, y0).
+pub fn draw_text(rgb: &mut [u8], w: u32, x0: u32, y0: u32, s: &str) {
     for (n, c) in s.chars().enumerate() {
         let g = glyph(c);
         for (row, bits) in g.iter().enumerate() {
@@ -120,7 +122,8 @@ fn draw_text(rgb: &mut [u8], w: u32, x0: u32, y0: u32, s: &str) {
     }
 }
 
-fn encode_png(w: u32, h: u32, rgb: &[u8]) -> Vec<u8> {
+/// An RGB image as PNG (empty, logged, if encoding fails).
+pub fn encode_png(w: u32, h: u32, rgb: &[u8]) -> Vec<u8> {
     let mut out = Vec::new();
     {
         let mut enc = png::Encoder::new(&mut out, w, h);

@@ -24,6 +24,12 @@ pub enum Command {
         #[arg(long, default_value_t = 10.0)]
         honest_hz: f64,
     },
+    /// The hub's whole path under 1 to 1,000 sources through a real router: the offered
+    /// load ramped until the hub saturates; accepted rate, latency, CPU, memory, refusals.
+    LoadBench {
+        #[command(flatten)]
+        load: proxemap_tools::load_bench::LoadArgs,
+    },
     /// Runs the site at twice its load for a while (real processes), printing memory and
     /// latency.
     HubSoak {
@@ -171,6 +177,12 @@ pub async fn run(command: Command, site_dir: &Path, zenoh: node::ZenohArgs) -> a
             let site = site::Site::load(site_dir)?;
             let t = proxemap_tools::table1::table1(&site, &(1..=seeds).collect::<Vec<_>>(), minutes)?;
             println!("{}", if json { serde_json::to_string(&t)? } else { t.text() });
+            Ok(())
+        }
+        Command::LoadBench { load } => {
+            use proxemap_tools::load_bench;
+            let r = load_bench::bench(site_dir, &load).await?;
+            println!("{}", if load.json { serde_json::to_string(&r)? } else { load_bench::table(&r) });
             Ok(())
         }
         Command::HubSoak { soak } => proxemap_tools::soak::soak(site_dir, &soak).await.map(|_| ()),

@@ -7,6 +7,7 @@ pub mod fuzz;
 pub mod history_bench;
 pub mod hostile;
 pub mod hub_bench;
+pub mod load_bench;
 pub mod ros2_bench;
 pub mod soak;
 pub mod table1;

@@ -29,8 +29,9 @@ pub struct SoakArgs {
     pub warmup_minutes: f64,
 }
 
-/// The site scaled by `load`, written beside the original's map files in `dir`.
-fn scaled_site(site_dir: &Path, dir: &Path, load: u32) -> anyhow::Result<(Vec<String>, Vec<String>)> {
+/// Copies the files of `site_dir` into `dir` (the map beside `site.toml`) and gives its
+/// `site.toml` to be changed and written back.
+pub fn copy_site(site_dir: &Path, dir: &Path) -> anyhow::Result<toml::Value> {
     std::fs::create_dir_all(dir)?;
     for e in std::fs::read_dir(site_dir)? {
         let e = e?;
@@ -39,7 +40,12 @@ fn scaled_site(site_dir: &Path, dir: &Path, load: u32) -> anyhow::Result<(Vec<St
         }
     }
     let text = std::fs::read_to_string(site_dir.join("site.toml"))?;
-    let mut v: toml::Value = toml::from_str(&text).context("site.toml")?;
+    toml::from_str(&text).context("site.toml")
+}
+
+/// The site scaled by `load`, written beside the original's map files in `dir`.
+fn scaled_site(site_dir: &Path, dir: &Path, load: u32) -> anyhow::Result<(Vec<String>, Vec<String>)> {
+    let mut v = copy_site(site_dir, dir)?;
     let l = f64::from(load);
     let mut ids = (Vec::new(), Vec::new());
     for (table, out) in [("cameras", &mut ids.0), ("robots", &mut ids.1)] {
@@ -75,7 +81,8 @@ pub fn rss_kb(pid: u32) -> Option<u64> {
     s.lines().find(|l| l.starts_with("VmRSS:"))?.split_whitespace().nth(1)?.parse().ok()
 }
 
-struct Kids(Vec<Child>);
+/// Child processes killed and reaped when dropped.
+pub struct Kids(pub Vec<Child>);
 
 impl Drop for Kids {
     fn drop(&mut self) {
@@ -86,7 +93,8 @@ impl Drop for Kids {
     }
 }
 
-fn percentile(v: &mut [f64], q: f64) -> f64 {
+/// The `q` quantile of `v` (sorted in place); NaN for none.
+pub fn percentile(v: &mut [f64], q: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }
