@@ -73,6 +73,7 @@ impl Hub {
     pub(crate) fn report(&self, health: &Health, queued: u64) {
         let s = &self.state;
         health.set("fused_tracks_opened", s.fusion.opened());
+        health.set("fused_tracks_merged", s.fusion.merged());
         health.set("late_frames", s.late_frames);
         health.set("clock_resyncs", s.resyncs());
         health.set("seq_resets", s.seq_resets());

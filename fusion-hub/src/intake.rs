@@ -42,16 +42,35 @@ pub struct IntakeArgs {
     /// frames (hundreds of people each) hold tens of megabytes per lane.
     #[arg(long, default_value_t = 4 << 20)]
     pub source_queue_bytes: usize,
+    /// Payload bytes waiting in all lanes together: past it a frame is refused
+    /// (`queue_full`) from a source holding more than its fair share (the total over the
+    /// lanes holding any), so a thousand lanes cannot add up to gigabytes.
+    #[arg(long, default_value_t = 256 << 20)]
+    pub intake_bytes: usize,
+    /// A frame that has waited this long in its lane is shed unread (`overload`): past
+    /// saturation the hub serves the freshest frames of every source, and what it shows
+    /// is this far behind at most. The lanes are served in turn, so each source keeps
+    /// the same share of the hub (the slowest sources lose nothing).
+    #[arg(long, default_value_t = 200)]
+    pub max_queue_delay_ms: u64,
 }
 
 impl Default for IntakeArgs {
     fn default() -> Self {
-        IntakeArgs { source_rate_hz: 100.0, source_burst: 3000.0, source_queue: 4096, source_queue_bytes: 4 << 20 }
+        IntakeArgs {
+            source_rate_hz: 100.0,
+            source_burst: 3000.0,
+            source_queue: 4096,
+            source_queue_bytes: 4 << 20,
+            intake_bytes: 256 << 20,
+            max_queue_delay_ms: 200,
+        }
     }
 }
 
 struct Lane {
-    queue: VecDeque<Sample>,
+    /// Frames waiting, each with when it was queued.
+    queue: VecDeque<(Instant, Sample)>,
     /// Payload bytes in `queue`.
     bytes: usize,
     tokens: f64,
@@ -91,24 +110,33 @@ fn lag_ns(sample: &Sample) -> Option<i128> {
 pub struct Lanes {
     args: IntakeArgs,
     site_id: String,
-    known: Vec<Source>,
-    lanes: Mutex<BTreeMap<String, Lane>>,
+    known: std::collections::BTreeSet<Source>,
+    lanes: Mutex<LaneSet>,
     ready: tokio::sync::Notify,
     health: Arc<Health>,
 }
 
 const OTHER: &str = "*other*";
 
+/// The lanes by name, and the payload bytes waiting in all of them.
+#[derive(Default)]
+struct LaneSet {
+    by_name: BTreeMap<String, Lane>,
+    bytes: usize,
+    /// Lanes holding at least one frame.
+    busy: usize,
+}
+
 impl Lanes {
     pub fn new(args: IntakeArgs, site: &site::Site, health: Arc<Health>) -> Arc<Lanes> {
-        let mut known: Vec<Source> =
+        let mut known: std::collections::BTreeSet<Source> =
             site.config.cameras.iter().map(|c| Source { kind: SourceKind::Camera, id: c.id.clone() }).collect();
         known.extend(site.config.robots.iter().map(|r| Source { kind: SourceKind::Robot, id: r.id.clone() }));
         Arc::new(Lanes {
             args,
             site_id: site.id().to_string(),
             known,
-            lanes: Mutex::new(BTreeMap::new()),
+            lanes: Mutex::new(LaneSet::default()),
             ready: tokio::sync::Notify::new(),
             health,
         })
@@ -126,48 +154,14 @@ impl Lanes {
     /// The health counter a sample on `key` counts under: its source's for sources of the
     /// site file, `other` for every other key.
     pub fn counter_of(&self, key: &str) -> String {
-        match self.lane_of(key) {
-            name if name == OTHER => "other".to_string(),
-            name => name,
-        }
+        self.counter_of_lane(&self.lane_of(key))
     }
 
     /// Called by the subscriber for every sample: never blocks, refuses what is over the
-    /// lane's rate or queue (counted).
+    /// lane's rate or queue, or over the intake's bytes (counted).
     pub fn offer(&self, sample: Sample) {
-        let name = self.lane_of(sample.key_expr().as_str());
-        let known = name != OTHER;
-        let now = Instant::now();
         let lag = lag_ns(&sample);
-        let mut recovered = false;
-        let refused = {
-            let mut lanes = node::sync::lock(&self.lanes);
-            let lane = lanes.entry(name).or_insert_with(|| Lane {
-                queue: VecDeque::new(),
-                bytes: 0,
-                tokens: self.args.source_burst,
-                refilled: now,
-                lag: Lag::default(),
-            });
-            if let (true, Some(l)) = (known, lag) {
-                recovered = lane.lag.late(l);
-            }
-            let dt = now.duration_since(lane.refilled).as_secs_f64();
-            lane.tokens = (lane.tokens + dt * self.args.source_rate_hz).min(self.args.source_burst);
-            lane.refilled = now;
-            if lane.tokens < 1.0 {
-                Some("rate_limited")
-            } else if lane.queue.len() >= self.args.source_queue
-                || lane.bytes + sample.payload().len() > self.args.source_queue_bytes
-            {
-                Some("queue_full")
-            } else {
-                lane.tokens -= 1.0;
-                lane.bytes += sample.payload().len();
-                lane.queue.push_back(sample);
-                None
-            }
-        };
+        let (refused, recovered) = self.offer_at(sample, Instant::now(), lag);
         match refused {
             Some(reason) => {
                 self.health.reject(reason);
@@ -182,17 +176,90 @@ impl Lanes {
         }
     }
 
-    /// One frame from each lane that has one, in lane order.
+    /// `offer` at `now`: the reason a frame was refused, if it was, and whether it came
+    /// from a replay buffer.
+    fn offer_at(&self, sample: Sample, now: Instant, lag: Option<i128>) -> (Option<&'static str>, bool) {
+        let name = self.lane_of(sample.key_expr().as_str());
+        let known = name != OTHER;
+        let mut recovered = false;
+        let mut set = node::sync::lock(&self.lanes);
+        let LaneSet { by_name, bytes: total, busy } = &mut *set;
+        let lane = by_name.entry(name).or_insert_with(|| Lane {
+            queue: VecDeque::new(),
+            bytes: 0,
+            tokens: self.args.source_burst,
+            refilled: now,
+            lag: Lag::default(),
+        });
+        if let (true, Some(l)) = (known, lag) {
+            recovered = lane.lag.late(l);
+        }
+        let dt = now.saturating_duration_since(lane.refilled).as_secs_f64();
+        lane.tokens = (lane.tokens + dt * self.args.source_rate_hz).min(self.args.source_burst);
+        lane.refilled = now;
+        let len = sample.payload().len();
+        // Over the intake's bytes, a lane at or past its share of them is refused.
+        let over_share = *total + len > self.args.intake_bytes && lane.bytes * (*busy).max(1) >= *total;
+        let refused = if lane.tokens < 1.0 {
+            Some("rate_limited")
+        } else if lane.queue.len() >= self.args.source_queue || lane.bytes + len > self.args.source_queue_bytes || over_share
+        {
+            Some("queue_full")
+        } else {
+            lane.tokens -= 1.0;
+            if lane.queue.is_empty() {
+                *busy += 1;
+            }
+            lane.bytes += len;
+            *total += len;
+            lane.queue.push_back((now, sample));
+            None
+        };
+        (refused, recovered)
+    }
+
+    /// One frame from each lane that has one, in lane order; frames that waited longer
+    /// than `max_queue_delay_ms` are shed (`overload`, counted under their source).
     fn round(&self) -> Vec<Sample> {
-        let mut lanes = node::sync::lock(&self.lanes);
-        lanes
-            .values_mut()
-            .filter_map(|l| {
-                let s = l.queue.pop_front()?;
+        let (batch, shed) = self.round_at(Instant::now());
+        for name in shed {
+            self.health.reject("overload");
+            self.health.frame_in_from(&self.counter_of_lane(&name));
+        }
+        batch
+    }
+
+    fn round_at(&self, now: Instant) -> (Vec<Sample>, Vec<String>) {
+        let max_wait = Duration::from_millis(self.args.max_queue_delay_ms);
+        let mut set = node::sync::lock(&self.lanes);
+        let LaneSet { by_name, bytes: total, busy } = &mut *set;
+        let mut batch = Vec::new();
+        let mut shed = Vec::new();
+        for (name, l) in by_name.iter_mut() {
+            while let Some((at, s)) = l.queue.pop_front() {
                 l.bytes -= s.payload().len();
-                Some(s)
-            })
-            .collect()
+                *total -= s.payload().len();
+                if l.queue.is_empty() {
+                    *busy -= 1;
+                }
+                if now.saturating_duration_since(at) > max_wait {
+                    shed.push(name.clone());
+                    continue;
+                }
+                batch.push(s);
+                break;
+            }
+        }
+        (batch, shed)
+    }
+
+    /// The health counter of lane `name`.
+    fn counter_of_lane(&self, name: &str) -> String {
+        if name == OTHER {
+            "other".to_string()
+        } else {
+            name.to_string()
+        }
     }
 
     /// Feeds `take` every queued frame, one lane after another, until shutdown (the
@@ -214,7 +281,7 @@ impl Lanes {
     /// Frames waiting in every lane (a health gauge).
     pub fn queued(&self) -> u64 {
         let lanes = node::sync::lock(&self.lanes);
-        lanes.values().map(|l| l.queue.len() as u64).sum()
+        lanes.by_name.values().map(|l| l.queue.len() as u64).sum()
     }
 }
 
@@ -293,6 +360,84 @@ pub async fn subscribe(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn lanes(args: IntakeArgs) -> Arc<Lanes> {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt");
+        let site = site::Site::load(dir).expect("the food court loads");
+        Lanes::new(args, &site, Health::new("test"))
+    }
+
+    fn frame(source: &str, bytes: usize, at_ms: u64) -> Sample {
+        let key = zenoh::key_expr::KeyExpr::try_from(keys::detections("foodcourt", SourceKind::Camera, source))
+            .expect("a valid key");
+        let mut payload = at_ms.to_le_bytes().to_vec();
+        payload.resize(bytes.max(8), 0);
+        zenoh::sample::SampleBuilder::put(key, payload).into()
+    }
+
+    fn sent_ms(s: &Sample) -> u64 {
+        let b = s.payload().to_bytes();
+        u64::from_le_bytes(b[..8].try_into().expect("8 bytes"))
+    }
+
+    /// Past saturation: the hub takes one frame per lane per round, at three rounds' worth
+    /// of one lane per millisecond, while cam-1 offers ten frames a millisecond and cam-2
+    /// one every 10 ms. cam-2 loses nothing; cam-1 keeps its share and sheds the rest,
+    /// counted; nothing taken waited longer than the bound, and the queue stays bounded.
+    #[test]
+    fn past_saturation_every_source_keeps_its_share_and_waits_are_bounded() {
+        let args = IntakeArgs { source_rate_hz: 1e9, source_burst: 1e9, ..Default::default() };
+        let max_wait = args.max_queue_delay_ms;
+        let l = lanes(args);
+        let t0 = Instant::now();
+        let (mut taken, mut shed, mut refused, mut most_queued) = (BTreeMap::new(), BTreeMap::new(), 0, 0);
+        for ms in 0..2000u64 {
+            let now = t0 + Duration::from_millis(ms);
+            for _ in 0..10 {
+                refused += u64::from(l.offer_at(frame("cam-1", 200, ms), now, None).0.is_some());
+            }
+            if ms % 10 == 0 {
+                assert_eq!(l.offer_at(frame("cam-2", 200, ms), now, None).0, None);
+            }
+            let (batch, gone) = l.round_at(now);
+            for s in &batch {
+                assert!(ms - sent_ms(s) <= max_wait, "a frame taken {} ms after it came", ms - sent_ms(s));
+                *taken.entry(s.key_expr().as_str().rsplit('/').next().unwrap_or("").to_string()).or_insert(0) += 1;
+            }
+            for name in gone {
+                *shed.entry(name).or_insert(0) += 1;
+            }
+            most_queued = most_queued.max(l.queued());
+        }
+        assert_eq!(taken.get("cam-2"), Some(&200), "{taken:?}");
+        assert!(!shed.contains_key("camera/cam-2"), "{shed:?}");
+        // cam-1: one frame a round, every round; 20,000 offered, the rest shed or refused.
+        assert_eq!(taken.get("cam-1"), Some(&2000), "{taken:?}");
+        let cam1_shed = shed.get("camera/cam-1").copied().unwrap_or(0);
+        assert!(cam1_shed > 15_000, "{shed:?}");
+        assert_eq!(2000 + cam1_shed + refused + l.queued(), 20_000);
+        // At most the frames of the wait bound wait: 10 a millisecond for 200 ms.
+        assert!(most_queued <= 10 * (max_wait + 1) + 1, "{most_queued}");
+    }
+
+    /// Over the intake's bytes a source at its share is refused, one below it is not.
+    #[test]
+    fn over_the_intake_bytes_the_source_over_its_share_is_refused() {
+        let args = IntakeArgs { source_rate_hz: 1e9, source_burst: 1e9, intake_bytes: 100_000, ..Default::default() };
+        let l = lanes(args);
+        let now = Instant::now();
+        let mut first_refused = None;
+        for k in 0..200 {
+            if l.offer_at(frame("cam-1", 1000, 0), now, None).0.is_some() {
+                first_refused.get_or_insert(k);
+            }
+        }
+        assert_eq!(first_refused, Some(100), "cam-1 fills the intake to its bytes and no further");
+        for _ in 0..40 {
+            assert_eq!(l.offer_at(frame("cam-2", 1000, 0), now, None).0, None, "cam-2 holds under its share");
+        }
+        assert_eq!(l.offer_at(frame("cam-1", 1000, 0), now, None).0, Some("queue_full"));
+    }
 
     const MS: i128 = 1_000_000;
 

@@ -94,7 +94,7 @@ pub struct HubState {
     pub(crate) cfg: HubConfig,
     pub(crate) risk_cfg: RiskConfig,
     pub(crate) clock: ClockMode,
-    pub(crate) known: Vec<Source>,
+    pub(crate) known: std::collections::BTreeSet<Source>,
     pub(crate) zones: Vec<ZoneConfig>,
     pub(crate) zone_cells: Vec<Vec<usize>>,
     pub(crate) sources: SourceClocks,
@@ -129,7 +129,7 @@ impl HubState {
     pub fn new(site: &Site, clock: ClockMode) -> HubState {
         let geom = site.grid;
         let hub = site.config.hub.clone();
-        let mut known: Vec<Source> =
+        let mut known: std::collections::BTreeSet<Source> =
             site.config.cameras.iter().map(|c| Source { kind: proto::SourceKind::Camera, id: c.id.clone() }).collect();
         known.extend(site.config.robots.iter().map(|r| Source { kind: proto::SourceKind::Robot, id: r.id.clone() }));
         let zones = site.config.zones.clone();
@@ -216,8 +216,7 @@ impl HubState {
         }
     }
 
-    fn stencil_of(&mut self, t: &FusedTrack) -> std::sync::Arc<crate::kernel::Stencil> {
-        let p = &t.person;
+    fn stencil_of(&mut self, p: &proto::Person) -> std::sync::Arc<crate::kernel::Stencil> {
         let f = size_factor(
             p.height_m.map(f64::from),
             p.shoulder_m.map(f64::from),
@@ -235,7 +234,7 @@ impl HubState {
         let g = self.geom;
         for t in &present {
             let Some((i, j)) = g.cell_of(t.pos_m[0], t.pos_m[1]) else { continue };
-            let st = self.stencil_of(t);
+            let st = self.stencil_of(&t.person);
             st.add_to(&g, i, j, 1.0, &mut self.soil);
             if self.cfg.heatmap_mode == HeatMode::Dwell {
                 if let Some(cur) = self.heat.current_mut() {
@@ -346,23 +345,21 @@ impl HubState {
         if self.cfg.heatmap_mode == HeatMode::Replot {
             let g = self.geom;
             for ti in idx {
-                let t = self.fusion.tracks()[ti].clone();
-                let at = t.settled_m;
+                let t = &self.fusion.tracks()[ti];
+                let (at, plotted_cell, plotted_at, person) = (t.settled_m, t.plotted_cell, t.plotted_at_m, t.person.clone());
                 let Some(cell) = g.cell_of(at[0], at[1]) else { continue };
                 // The paper's rule: same id in the same cell is not plotted again.
                 // With noisy estimates a standing person's cell flickers: a move counts
                 // once the track is also `replot_min_move_m` from where it was plotted.
-                let moved = (at[0] - t.plotted_at_m[0]).hypot(at[1] - t.plotted_at_m[1]);
-                if t.plotted_cell.is_some() && (t.plotted_cell == Some(cell) || moved < self.cfg.replot_min_move_m) {
+                let moved = (at[0] - plotted_at[0]).hypot(at[1] - plotted_at[1]);
+                if plotted_cell.is_some() && (plotted_cell == Some(cell) || moved < self.cfg.replot_min_move_m) {
                     continue;
                 }
-                let st = self.stencil_of(&t);
+                let st = self.stencil_of(&person);
                 if let Some(cur) = self.heat.current_mut() {
                     st.add_to(&g, cell.0, cell.1, 1.0, cur);
                 }
-                let tm = &mut self.fusion.tracks_mut()[ti];
-                tm.plotted_cell = Some(cell);
-                tm.plotted_at_m = at;
+                self.fusion.mark_plotted(ti, cell, at);
             }
         }
         Ok(())

@@ -30,6 +30,25 @@ pub struct Health {
     drops: AtomicU64,
     rejected: Mutex<BTreeMap<String, u64>>,
     counters: Mutex<BTreeMap<String, u64>>,
+    /// Per source: frames in and frames accepted (shown as `frames_in.<source>` and
+    /// `frames_accepted.<source>` counters), kept apart so a frame costs no key string.
+    sources: Mutex<BTreeMap<String, [u64; 2]>>,
+}
+
+/// Adds `n` to `m[name]`, allocating the key only the first time.
+fn bump(m: &mut BTreeMap<String, u64>, name: &str, n: u64) {
+    match m.get_mut(name) {
+        Some(v) => *v += n,
+        None => {
+            m.insert(name.to_string(), n);
+        }
+    }
+}
+
+/// The latency histogram's counter names, made once.
+fn bucket_names() -> &'static [String; LATENCY_BUCKETS_MS.len()] {
+    static NAMES: std::sync::OnceLock<[String; LATENCY_BUCKETS_MS.len()]> = std::sync::OnceLock::new();
+    NAMES.get_or_init(|| LATENCY_BUCKETS_MS.map(|b| format!("{LATENCY_BUCKET_PREFIX}{b}")))
 }
 
 impl Health {
@@ -42,6 +61,7 @@ impl Health {
             drops: AtomicU64::new(0),
             rejected: Mutex::new(BTreeMap::new()),
             counters: Mutex::new(BTreeMap::new()),
+            sources: Mutex::new(BTreeMap::new()),
         })
     }
 
@@ -57,13 +77,25 @@ impl Health {
     /// the per-source counter `frames_in.<source>`.
     pub fn frame_in_from(&self, source: &str) {
         self.frame_in();
-        self.add(&format!("{FRAMES_IN_PREFIX}{source}"), 1);
+        self.source(source, 0);
     }
 
     /// Counts one frame accepted from `source` (`camera/cam-1`) in
     /// `frames_accepted.<source>`.
     pub fn accepted_from(&self, source: &str) {
-        self.add(&format!("{FRAMES_ACCEPTED_PREFIX}{source}"), 1);
+        self.source(source, 1);
+    }
+
+    fn source(&self, source: &str, k: usize) {
+        let mut m = crate::sync::lock(&self.sources);
+        match m.get_mut(source) {
+            Some(c) => c[k] += 1,
+            None => {
+                let mut c = [0; 2];
+                c[k] = 1;
+                m.insert(source.to_string(), c);
+            }
+        }
     }
 
     /// Sets `rss_kb` to this process's resident memory (Linux; elsewhere nothing).
@@ -78,11 +110,13 @@ impl Health {
     pub fn latency(&self, d: Duration) {
         let ms = d.as_secs_f64() * 1e3;
         let mut m = crate::sync::lock(&self.counters);
-        for b in LATENCY_BUCKETS_MS.iter().filter(|&&b| ms <= b as f64) {
-            *m.entry(format!("{LATENCY_BUCKET_PREFIX}{b}")).or_default() += 1;
+        for (b, name) in LATENCY_BUCKETS_MS.iter().zip(bucket_names()) {
+            if ms <= *b as f64 {
+                bump(&mut m, name, 1);
+            }
         }
-        *m.entry(LATENCY_COUNT.to_string()).or_default() += 1;
-        *m.entry(LATENCY_SUM_US.to_string()).or_default() += d.as_micros() as u64;
+        bump(&mut m, LATENCY_COUNT, 1);
+        bump(&mut m, LATENCY_SUM_US, d.as_micros() as u64);
     }
 
     pub fn frame_out(&self) {
@@ -95,14 +129,12 @@ impl Health {
 
     /// Counts one rejected input under `reason`.
     pub fn reject(&self, reason: &str) {
-        let mut m = crate::sync::lock(&self.rejected);
-        *m.entry(reason.to_string()).or_default() += 1;
+        bump(&mut crate::sync::lock(&self.rejected), reason, 1);
     }
 
     /// Adds `n` to the process-specific counter `name`.
     pub fn add(&self, name: &str, n: u64) {
-        let mut m = crate::sync::lock(&self.counters);
-        *m.entry(name.to_string()).or_default() += n;
+        bump(&mut crate::sync::lock(&self.counters), name, n);
     }
 
     /// Sets the process-specific gauge `name`.
@@ -126,7 +158,18 @@ impl Health {
             frames_out: self.frames_out.load(Ordering::Relaxed),
             drops: self.drops.load(Ordering::Relaxed),
             rejected: crate::sync::lock(&self.rejected).clone(),
-            counters: crate::sync::lock(&self.counters).clone(),
+            counters: {
+                let mut c = crate::sync::lock(&self.counters).clone();
+                for (source, [frames_in, accepted]) in crate::sync::lock(&self.sources).iter() {
+                    if *frames_in > 0 {
+                        c.insert(format!("{FRAMES_IN_PREFIX}{source}"), *frames_in);
+                    }
+                    if *accepted > 0 {
+                        c.insert(format!("{FRAMES_ACCEPTED_PREFIX}{source}"), *accepted);
+                    }
+                }
+                c
+            },
         }
     }
 }
