@@ -74,6 +74,8 @@ impl Hub {
         let s = &self.state;
         health.set("fused_tracks_opened", s.fusion.opened());
         health.set("fused_tracks_merged", s.fusion.merged());
+        health.set("second_tick_us", s.second_us);
+        health.set("second_tick_us_max", s.second_us_max);
         health.set("late_frames", s.late_frames);
         health.set("clock_resyncs", s.resyncs());
         health.set("seq_resets", s.seq_resets());

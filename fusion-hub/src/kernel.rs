@@ -2,6 +2,7 @@
 //! the form of Kirby (2010), wider in front than behind, scaled by body size, turned to
 //! the person's facing. Values below `CUTOFF` are not plotted.
 
+use std::ops::Range;
 use std::f64::consts::{PI, TAU};
 
 use site::GridGeometry;
@@ -146,6 +147,30 @@ mod tests {
     }
 
     #[test]
+    fn stencils_added_in_bands_on_any_threads_are_the_serial_sums() {
+        let g = GridGeometry { origin_m: [0.0, 0.0], resolution_m: 0.1, width: 210, height: 170 };
+        let mut cache = StencilCache::new(0.1, Sigmas::default(), 0.8, 1.25);
+        let stencils: Vec<(u32, u32, std::sync::Arc<Stencil>)> = (0..40u32)
+            .map(|k| ((k * 37) % 210, (k * 53) % 170, cache.get(f64::from(k) * 0.7, 1.0, k % 5 == 0)))
+            .collect();
+        let mut serial = vec![0.0f32; g.len()];
+        for (ci, cj, st) in &stencils {
+            st.add_to(&g, *ci, *cj, 0.5, &mut serial);
+        }
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a pool");
+            let mut banded = vec![0.0f32; g.len()];
+            let wrote = pool.install(|| add_stencils(&g, &stencils, 0.5, &mut banded));
+            let bits = |v: &[f32]| v.iter().map(|c| c.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&banded), bits(&serial), "{threads} threads");
+            // Every cell written is inside a range it gave.
+            for (k, c) in banded.iter().enumerate() {
+                assert!(*c == 0.0 || wrote.iter().any(|r| r.contains(&k)), "cell {k}");
+            }
+        }
+    }
+
+    #[test]
     fn splat_is_truncated_at_the_cutoff_and_wider_in_front() {
         let g = GridGeometry { origin_m: [0.0, 0.0], resolution_m: 0.1, width: 300, height: 300 };
         let mut out = Vec::new();
@@ -215,12 +240,39 @@ impl Stencil {
     }
 
     /// Adds `weight` × the stencil centred on cell (ci, cj) into `cells`, clipped to the grid.
-    pub fn add_to(&self, geom: &GridGeometry, ci: u32, cj: u32, weight: f32, cells: &mut [f32]) {
+    pub fn add_to(&self, geom: &GridGeometry, ci: u32, cj: u32, weight: f32, cells: &mut [f32]) -> Option<Range<usize>> {
+        self.add_rows(geom, ci, cj, weight, cells, 0..i64::from(geom.height))
+    }
+
+    /// The grid rows the stencil centred on row `cj` reaches (before clipping).
+    pub fn rows(&self, cj: u32) -> Range<i64> {
+        match (self.spans.first(), self.spans.last()) {
+            (Some(a), Some(b)) => i64::from(cj) + i64::from(a.dj)..i64::from(cj) + i64::from(b.dj) + 1,
+            _ => 0..0,
+        }
+    }
+
+    /// `add_to` of the stencil's part in grid rows `rows`, into `band`: the cells of those
+    /// rows only. Gives the range of the grid's cells written.
+    pub fn add_rows(
+        &self,
+        geom: &GridGeometry,
+        ci: u32,
+        cj: u32,
+        weight: f32,
+        band: &mut [f32],
+        rows: Range<i64>,
+    ) -> Option<Range<usize>> {
         let (w, h) = (geom.width as i64, geom.height as i64);
+        let base = rows.start * w;
+        let mut wrote: Option<Range<usize>> = None;
         for sp in &self.spans {
             let j = i64::from(cj) + i64::from(sp.dj);
-            if j < 0 || j >= h {
+            if j < 0 || j >= h || j < rows.start {
                 continue;
+            }
+            if j >= rows.end {
+                break;
             }
             let i0 = i64::from(ci) + i64::from(sp.di0);
             let lo = (-i0).max(0) as usize;
@@ -229,12 +281,51 @@ impl Stencil {
                 continue;
             }
             let start = (j * w + i0 + lo as i64) as usize;
-            let dst = &mut cells[start..start + (hi - lo)];
+            let at = start - base as usize;
+            let dst = &mut band[at..at + (hi - lo)];
             for (d, v) in dst.iter_mut().zip(&sp.vals[lo..hi]) {
                 *d += v * weight;
             }
+            let end = start + (hi - lo);
+            wrote = Some(wrote.map_or(start..end, |r| r.start.min(start)..r.end.max(end)));
         }
+        wrote
     }
+}
+
+/// Rows per band of `add_stencils`' parallel work.
+const BAND_ROWS: usize = 16;
+
+/// Adds `weight` x each stencil at its cell into `cells`, in parallel over bands of
+/// rows. Every cell takes the stencils in their order, whatever the threads, so the sums
+/// are the same bits as `add_to` one after another. Gives the ranges written.
+pub fn add_stencils(
+    geom: &GridGeometry,
+    stencils: &[(u32, u32, std::sync::Arc<Stencil>)],
+    weight: f32,
+    cells: &mut [f32],
+) -> Vec<Range<usize>> {
+    use rayon::prelude::*;
+    let (w, h) = (geom.width as usize, geom.height as i64);
+    if w == 0 || stencils.is_empty() {
+        return Vec::new();
+    }
+    let wrote: Vec<Vec<Range<usize>>> = cells
+        .par_chunks_mut(BAND_ROWS * w)
+        .enumerate()
+        .map(|(b, band)| {
+            let rows = (b * BAND_ROWS) as i64..(((b + 1) * BAND_ROWS) as i64).min(h);
+            stencils
+                .iter()
+                .filter(|(_, cj, st)| {
+                    let r = st.rows(*cj);
+                    r.start < rows.end && r.end > rows.start
+                })
+                .filter_map(|(ci, cj, st)| st.add_rows(geom, *ci, *cj, weight, band, rows.clone()))
+                .collect()
+        })
+        .collect();
+    wrote.into_iter().flatten().collect()
 }
 
 /// Precomputed kernels by (facing, size, symmetric), made on first use. A person's

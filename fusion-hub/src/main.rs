@@ -24,6 +24,10 @@ struct Args {
     /// Serve the live dashboard and `/metrics` over HTTP here (e.g. 127.0.0.1:8080).
     #[arg(long)]
     http: Option<std::net::SocketAddr>,
+    /// Threads for the grid work (window sums, per-second chunks); 0: one per core. The
+    /// outputs do not depend on it.
+    #[arg(long, default_value_t = 0, global = true)]
+    threads: usize,
     #[command(flatten)]
     resilience: fusion_hub::ResilienceArgs,
     #[command(flatten)]
@@ -70,6 +74,11 @@ async fn main_async() -> anyhow::Result<()> {
     node::init_tracing();
     progress_bar::enable();
     let a = Args::parse();
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(a.threads)
+        .thread_name(|k| format!("grid-{k}"))
+        .build_global()
+        .map_err(|e| anyhow::anyhow!("starting {} grid threads: {e}", a.threads))?;
     match a.command {
         None => {
             let config = fusion_hub::Config {

@@ -20,7 +20,7 @@ use crate::ClockMode;
 
 const MAGIC: &[u8; 8] = b"PXMSNAP\0";
 /// Bumped whenever `Persisted` changes shape; an older file is refused, not misread.
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 const HEADER: usize = 8 + 4 + 8 + 4;
 
 /// Why a snapshot could not be read; `reason()` names its health counter.

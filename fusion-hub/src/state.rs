@@ -113,9 +113,12 @@ pub struct HubState {
     pub late_frames: u64,
     /// Sources not in the site file forgotten to make room (`MAX_OTHER_SOURCES`).
     pub sources_forgotten: u64,
-    pub(crate) splat: Vec<(usize, f32)>,
     /// Hub clock, nanoseconds.
     pub now_ns: u64,
+    /// The last second's tick (windows, dwell, risk, statistics, alerts), microseconds
+    /// of this machine's time, and the longest so far (health).
+    pub second_us: u64,
+    pub second_us_max: u64,
 }
 
 const NS: f64 = 1e9;
@@ -190,8 +193,9 @@ impl HubState {
             frames: 0,
             late_frames: 0,
             sources_forgotten: 0,
-            splat: Vec::new(),
             now_ns: 0,
+            second_us: 0,
+            second_us_max: 0,
         }
     }
 
@@ -209,10 +213,15 @@ impl HubState {
         self.now_ns = now_ns;
         let sec = now_ns / 1_000_000_000;
         let history = &mut self.history;
-        self.heat.advance_with(sec, |s, slab| history.grid_second(Family::Heat, s, slab));
-        self.risk.advance_with(sec, |s, slab| history.grid_second(Family::Risk, s, slab));
+        let started = std::time::Instant::now();
+        self.heat.advance_with(sec, |s, slab, rs| history.grid_second(Family::Heat, s, slab, rs));
+        self.risk.advance_with(sec, |s, slab, rs| history.grid_second(Family::Risk, s, slab, rs));
         if sec > old_sec {
             self.per_second(sec);
+            // Timed for health only: nothing the hub computes reads it.
+            let us = started.elapsed().as_micros() as u64;
+            self.second_us = us;
+            self.second_us_max = self.second_us_max.max(us);
         }
     }
 
@@ -232,15 +241,16 @@ impl HubState {
         self.fusion.expire(now);
         let present: Vec<FusedTrack> = self.fusion.present(now).cloned().collect();
         let g = self.geom;
+        // Every present person's kernel into soiling (and dwell heat), in parallel over
+        // bands of rows (`kernel::add_stencils`: the same sums on any threads).
+        let mut stencils = Vec::with_capacity(present.len());
         for t in &present {
             let Some((i, j)) = g.cell_of(t.pos_m[0], t.pos_m[1]) else { continue };
-            let st = self.stencil_of(&t.person);
-            st.add_to(&g, i, j, 1.0, &mut self.soil);
-            if self.cfg.heatmap_mode == HeatMode::Dwell {
-                if let Some(cur) = self.heat.current_mut() {
-                    st.add_to(&g, i, j, 1.0, cur);
-                }
-            }
+            stencils.push((i, j, self.stencil_of(&t.person)));
+        }
+        crate::kernel::add_stencils(&g, &stencils, 1.0, &mut self.soil);
+        if self.cfg.heatmap_mode == HeatMode::Dwell {
+            self.heat.add_with(|cur| crate::kernel::add_stencils(&g, &stencils, 1.0, cur));
         }
         let points: Vec<[f64; 2]> = present.iter().map(|t| t.pos_m).collect();
         let labels = analytics::dbscan(&points, self.cfg.dbscan_eps_m, self.cfg.dbscan_min_samples);
@@ -256,12 +266,27 @@ impl HubState {
             self.cfg.risk_bandwidth_min_m,
             self.cfg.risk_bandwidth_max_m,
         );
-        for (k, t) in present.iter().enumerate() {
-            let a = analytics::risk_weight(in_vio[k], t.person.mask, t.person.posture, &self.risk_cfg);
-            if a > 0.0 {
-                gaussian_splat(&g, t.pos_m, h, &mut self.splat);
-                self.risk.add(&self.splat, a as f32);
-            }
+        // The risky people's kernels made in parallel, added in their order.
+        let risky: Vec<([f64; 2], f32)> = present
+            .iter()
+            .enumerate()
+            .map(|(k, t)| (t.pos_m, analytics::risk_weight(in_vio[k], t.person.mask, t.person.posture, &self.risk_cfg)))
+            .filter(|(_, a)| *a > 0.0)
+            .map(|(p, a)| (p, a as f32))
+            .collect();
+        let splats: Vec<Vec<(usize, f32)>> = {
+            use rayon::prelude::*;
+            risky
+                .par_iter()
+                .map(|(p, _)| {
+                    let mut splat = Vec::new();
+                    gaussian_splat(&g, *p, h, &mut splat);
+                    splat
+                })
+                .collect()
+        };
+        for (splat, (_, a)) in splats.iter().zip(&risky) {
+            self.risk.add(splat, *a);
         }
         let here: Vec<(u64, [f64; 2])> = present.iter().map(|t| (t.id, t.pos_m)).collect();
         let flows = self.flows.second(sec, &here);
@@ -356,9 +381,7 @@ impl HubState {
                     continue;
                 }
                 let st = self.stencil_of(&person);
-                if let Some(cur) = self.heat.current_mut() {
-                    st.add_to(&g, cell.0, cell.1, 1.0, cur);
-                }
+                self.heat.add_with(|cur| st.add_to(&g, cell.0, cell.1, 1.0, cur));
                 self.fusion.mark_plotted(ti, cell, at);
             }
         }

@@ -5,8 +5,20 @@
 //! just left it. A query returns a window's running sum plus the current slab. So an
 //! observation touches one grid, a second boundary costs O(cells) per window, and nothing
 //! depends on how long a window is.
+//!
+//! What grows with the floor grows with what changed: each slab notes which chunks of
+//! `CHUNK` cells it touched, and only those are added to the sums, taken out of them,
+//! shown to history and cleared; a still floor's second costs nothing. The chunks are
+//! worked on in parallel (rayon's pool, `--threads`), each cell by one thread in one
+//! order, so the sums are the same whatever the number of threads.
 
 use std::collections::VecDeque;
+use std::ops::Range;
+
+use rayon::prelude::*;
+
+/// Cells per chunk: the unit of "touched" and of the parallel work.
+pub const CHUNK: usize = 4096;
 
 /// A named window: `1s`, `10s`, ... or `all` (`len_s` = None).
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -37,6 +49,40 @@ pub struct Windows {
     history: VecDeque<(u64, Vec<f32>)>,
     max_len_s: u32,
     n: usize,
+    /// The chunks the current slab touched; and per slab of `history`, its. A missing or
+    /// mis-sized one (a snapshot from before) means every chunk.
+    #[serde(default)]
+    touched: Vec<bool>,
+    #[serde(default)]
+    history_touched: VecDeque<Vec<bool>>,
+}
+
+/// The chunks `touched` names (every chunk of `n` cells if it is not one per chunk), as
+/// cell ranges.
+fn ranges(n: usize, touched: Option<&Vec<bool>>) -> Vec<Range<usize>> {
+    let chunks = n.div_ceil(CHUNK);
+    let all = touched.is_none_or(|t| t.len() != chunks);
+    (0..chunks)
+        .filter(|&k| all || touched.is_some_and(|t| t[k]))
+        .map(|k| k * CHUNK..((k + 1) * CHUNK).min(n))
+        .collect()
+}
+
+/// `dst[r] += sign * src[r]` over every range, in parallel over them.
+fn add_ranges(dst: &mut [f32], src: &[f32], rs: &[Range<usize>], sign: f32) {
+    let mut parts: Vec<&mut [f32]> = Vec::with_capacity(rs.len());
+    let mut rest = dst;
+    let mut at = 0;
+    for r in rs {
+        let (_, tail) = rest.split_at_mut(r.start - at);
+        let (part, tail) = tail.split_at_mut(r.len());
+        parts.push(part);
+        rest = tail;
+        at = r.end;
+    }
+    parts.into_par_iter().zip(rs.par_iter()).for_each(|(d, r)| {
+        d.iter_mut().zip(&src[r.clone()]).for_each(|(d, s)| *d += sign * s);
+    });
 }
 
 impl Windows {
@@ -45,7 +91,16 @@ impl Windows {
         specs.dedup();
         specs.push(WindowSpec::all());
         let max_len_s = finite_s.iter().copied().max().unwrap_or(1).max(1);
-        Windows { sums: vec![vec![0.0; n]; specs.len()], specs, current: None, history: VecDeque::new(), max_len_s, n }
+        Windows {
+            sums: vec![vec![0.0; n]; specs.len()],
+            specs,
+            current: None,
+            history: VecDeque::new(),
+            max_len_s,
+            n,
+            touched: vec![false; n.div_ceil(CHUNK)],
+            history_touched: VecDeque::new(),
+        }
     }
 
     pub fn specs(&self) -> &[WindowSpec] {
@@ -73,6 +128,13 @@ impl Windows {
         if let Some(bad) = slabs.map(Vec::len).find(|&len| len != self.n) {
             return Err(format!("snapshot holds a slab of {bad} cells in windows of {}", self.n));
         }
+        if self.history_touched.len() > self.history.len() {
+            return Err(format!(
+                "snapshot notes touched chunks of {} seconds for {} held",
+                self.history_touched.len(),
+                self.history.len()
+            ));
+        }
         if self.history.len() > self.max_len_s as usize {
             return Err(format!(
                 "snapshot holds {} seconds for a longest window of {} s",
@@ -96,57 +158,98 @@ impl Windows {
 
     /// Moves the clock to second `now_s`. Time never runs backwards.
     pub fn advance(&mut self, now_s: u64) {
-        self.advance_with(now_s, |_, _| {});
+        self.advance_with(now_s, |_, _, _| {});
     }
 
-    /// `advance`, showing `completed` the second that just ended and its slab.
-    pub fn advance_with(&mut self, now_s: u64, mut completed: impl FnMut(u64, &[f32])) {
+    /// `advance`, showing `completed` the second that just ended, its slab and the cell
+    /// ranges it touched (the rest of it is zero).
+    pub fn advance_with(&mut self, now_s: u64, mut completed: impl FnMut(u64, &[f32], &[Range<usize>])) {
         let Some((cur_sec, _)) = &self.current else {
             self.current = Some((now_s, vec![0.0; self.n]));
+            self.touched = vec![false; self.n.div_ceil(CHUNK)];
             return;
         };
         let cur_sec = *cur_sec;
         if now_s <= cur_sec {
             return;
         }
+        let chunks = self.n.div_ceil(CHUNK);
         // The current second is complete: every window takes it once.
         if let Some((sec, slab)) = self.current.take() {
-            completed(sec, &slab);
+            let touched = std::mem::replace(&mut self.touched, vec![false; chunks]);
+            let rs = ranges(self.n, Some(&touched));
+            completed(sec, &slab, &rs);
             for sum in &mut self.sums {
-                sum.iter_mut().zip(&slab).for_each(|(s, v)| *s += v);
+                add_ranges(sum, &slab, &rs, 1.0);
+            }
+            // A snapshot from before kept no touched chunks: its slabs count whole.
+            while self.history_touched.len() < self.history.len() {
+                self.history_touched.push_front(Vec::new());
             }
             self.history.push_back((sec, slab));
+            self.history_touched.push_back(touched);
         }
         // Window L at second `now` holds seconds (now - L, now]: slabs of seconds in
         // (cur_sec - L, now_s - L] leave it now.
         for (spec, sum) in self.specs.iter().zip(&mut self.sums) {
             let Some(len) = spec.len_s.map(u64::from) else { continue };
-            for (sec, slab) in &self.history {
+            for ((sec, slab), touched) in self.history.iter().zip(&self.history_touched) {
                 if *sec + len > cur_sec && *sec + len <= now_s {
-                    sum.iter_mut().zip(slab).for_each(|(s, v)| *s -= v);
+                    add_ranges(sum, slab, &ranges(self.n, Some(touched)), -1.0);
                 }
             }
         }
         let keep_from = now_s.saturating_sub(u64::from(self.max_len_s));
         let mut recycled = None;
         while self.history.front().is_some_and(|(sec, _)| *sec <= keep_from) {
-            recycled = self.history.pop_front().map(|(_, v)| v);
+            let touched = self.history_touched.pop_front();
+            recycled = self.history.pop_front().map(|(_, v)| (v, touched));
         }
-        let mut slab = recycled.unwrap_or_else(|| vec![0.0; self.n]);
-        slab.iter_mut().for_each(|c| *c = 0.0);
+        let slab = match recycled {
+            Some((mut slab, touched)) => {
+                for r in ranges(self.n, touched.as_ref()) {
+                    slab[r].iter_mut().for_each(|c| *c = 0.0);
+                }
+                slab
+            }
+            None => vec![0.0; self.n],
+        };
         self.current = Some((now_s, slab));
+    }
+
+    fn touch(&mut self, cells: Range<usize>) {
+        let chunks = self.n.div_ceil(CHUNK);
+        if self.touched.len() != chunks {
+            self.touched = vec![true; chunks];
+        }
+        if cells.is_empty() {
+            return;
+        }
+        for k in cells.start / CHUNK..=((cells.end - 1) / CHUNK).min(chunks.saturating_sub(1)) {
+            self.touched[k] = true;
+        }
     }
 
     /// Adds `weight` times `splat` at the current second (call `advance` first).
     pub fn add(&mut self, splat: &[(usize, f32)], weight: f32) {
         if let Some((_, slab)) = &mut self.current {
             crate::grid::add_splat(slab, splat, weight);
+            let lo = splat.iter().map(|s| s.0).min();
+            let hi = splat.iter().map(|s| s.0).max();
+            if let (Some(lo), Some(hi)) = (lo, hi) {
+                self.touch(lo..hi + 1);
+            }
         }
     }
 
-    /// The current second's slab, for splatting code that writes cells directly.
-    pub fn current_mut(&mut self) -> Option<&mut [f32]> {
-        self.current.as_mut().map(|(_, v)| v.as_mut_slice())
+    /// Lets `write` add to the current second's slab directly; it returns the ranges of
+    /// cells it wrote.
+    pub fn add_with<I: IntoIterator<Item = Range<usize>>>(&mut self, write: impl FnOnce(&mut [f32]) -> I) {
+        if let Some((_, slab)) = &mut self.current {
+            for r in write(slab) {
+                self.touch(r);
+            }
+        }
     }
 }
 
@@ -180,6 +283,53 @@ mod tests {
             assert_eq!(w.get("5s").unwrap()[1], 0.0);
         }
         assert!(w.get("7s").is_none());
+    }
+
+    /// Over a grid of several chunks, with heat now here and now there: every window
+    /// holds exactly the sum of its seconds' heat, only touched chunks ever being worked
+    /// on; and one thread or four give the same bits.
+    #[test]
+    fn touched_chunks_give_exact_windows_whatever_the_threads() {
+        use rand::{Rng, SeedableRng};
+        let n = 3 * CHUNK + 17;
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a pool");
+            pool.install(|| {
+                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+                let mut w = Windows::new(n, &[1, 5]);
+                let mut log: Vec<(u64, usize, f32)> = Vec::new();
+                let mut seen = Vec::new();
+                for sec in 100..160u64 {
+                    w.advance(sec);
+                    // Quiet seconds, and seconds with heat in one chunk or across two.
+                    for _ in 0..rng.gen_range(0..3) {
+                        let at = if rng.gen_bool(0.5) {
+                            rng.gen_range(0..n - 50)
+                        } else {
+                            rng.gen_range(1..3) * CHUNK - rng.gen_range(1..50)
+                        };
+                        let splat: Vec<(usize, f32)> = (at..at + 50).map(|k| (k, rng.gen_range(0.1..1.0))).collect();
+                        w.add(&splat, 1.0);
+                        log.extend(splat.iter().map(|&(k, v)| (sec, k, v)));
+                    }
+                    for (name, len) in [("1s", Some(1)), ("5s", Some(5)), ("all", None)] {
+                        let mut want = vec![0.0f64; n];
+                        for &(s, k, v) in &log {
+                            if len.is_none_or(|l| s + l > sec) {
+                                want[k] += f64::from(v);
+                            }
+                        }
+                        let got = w.get(name).expect("window");
+                        for k in 0..n {
+                            assert!((f64::from(got[k]) - want[k]).abs() < 1e-3, "{name} cell {k} at {sec}");
+                        }
+                        seen.push(got.iter().map(|c| c.to_bits()).collect::<Vec<_>>());
+                    }
+                }
+                seen
+            })
+        };
+        assert_eq!(run(1), run(4));
     }
 
     /// A restored layout must be the site's: windows, cells, sums and slabs.

@@ -30,6 +30,10 @@ pub struct FloorRow {
     pub json_query_ms: f64,
     pub json_mb: f64,
     pub png_query_ms: f64,
+    /// The longest per-second tick of the hub (windows, dwell, risk, statistics) while
+    /// the people were spread and the maps queried, ms (0 in figures from before).
+    #[serde(default)]
+    pub second_tick_ms: f64,
 }
 
 /// A PGM's width, height and pixels (binary `P5`, maxval 255).
@@ -185,6 +189,10 @@ pub async fn one(site_dir: &Path, k: u32, observations: usize, samples: usize) -
     let key = keys::heatmap(site.id(), "all");
     let (json_ms, json_bytes) = query_ms(&hub.session, &format!("{key}?format=json"), 5).await?;
     let (png_ms, _) = query_ms(&hub.session, &format!("{key}?format=png"), 3).await?;
+    // The ticker sets health every 200 ms.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let health = crate::load_bench::hub_health(&hub.session, site.id()).await.context("the hub's health")?;
+    let second_tick_ms = health.counters.get("second_tick_us_max").copied().unwrap_or(0) as f64 / 1e3;
     let _ = tokio::time::timeout(Duration::from_secs(20), hub.stop()).await;
     let row = FloorRow {
         tiles: k,
@@ -199,6 +207,7 @@ pub async fn one(site_dir: &Path, k: u32, observations: usize, samples: usize) -
         json_query_ms: json_ms,
         json_mb: json_bytes as f64 / 1e6,
         png_query_ms: png_ms,
+        second_tick_ms,
     };
     std::fs::remove_dir_all(&dir).ok();
     Ok(row)
@@ -229,7 +238,7 @@ pub fn all(site_dir: &Path, tiles: &[u32], observations: usize, samples: usize) 
 /// The rows as a table, with the goals where one applies.
 pub fn table(rows: &[FloorRow]) -> String {
     let mut s = format!(
-        "{:>6} {:>9} {:>9} | {:>8} | {:>9} {:>7} | {:>7} {:>7} | {:>8} {:>9} {:>7} | {:>8}\n",
+        "{:>6} {:>9} {:>9} | {:>8} | {:>9} {:>7} | {:>7} {:>7} | {:>8} {:>9} {:>7} | {:>8} | {:>7}\n",
         "tiles",
         "m2",
         "cells",
@@ -241,11 +250,12 @@ pub fn table(rows: &[FloorRow]) -> String {
         "heated",
         "json ms",
         "json MB",
-        "png ms"
+        "png ms",
+        "tick ms"
     );
     for r in rows {
         s.push_str(&format!(
-            "{:>6} {:>9.0} {:>9} | {:>8.0} | {:>9.0} {:>7.2} | {:>7.2} {:>7.2} | {:>8} {:>9.1} {:>7.1} | {:>8.1}\n",
+            "{:>6} {:>9.0} {:>9} | {:>8.0} | {:>9.0} {:>7.2} | {:>7.2} {:>7.2} | {:>8} {:>9.1} {:>7.1} | {:>8.1} | {:>7.1}\n",
             format!("{0}x{0}", r.tiles),
             r.area_m2,
             r.cells,
@@ -257,7 +267,8 @@ pub fn table(rows: &[FloorRow]) -> String {
             r.heated_cells,
             r.json_query_ms,
             r.json_mb,
-            r.png_query_ms
+            r.png_query_ms,
+            r.second_tick_ms
         ));
     }
     if let (Some(a), Some(b)) = (rows.first(), rows.last()) {

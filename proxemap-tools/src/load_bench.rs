@@ -161,7 +161,7 @@ fn person(track: u64, x: f32, y: f32) -> Person {
 }
 
 /// The hub's health: accepted frames and refusals by reason.
-async fn hub_health(s: &zenoh::Session, site: &str) -> Option<proto::Health> {
+pub(crate) async fn hub_health(s: &zenoh::Session, site: &str) -> Option<proto::Health> {
     let replies = s.get(keys::health(site, keys::HUB_PROCESS)).timeout(Duration::from_secs(5)).await.ok()?;
     while let Ok(r) = replies.recv_async().await {
         if let Ok(sample) = r.result() {

@@ -5,8 +5,9 @@
 //!    seated, unmasked group the test injects (which raises a risk alert), plus one JSON
 //!    frame and one malformed payload. Python finds every channel with its Foxglove
 //!    schema, the summary and chunk indexes, and exactly as many detection and progress
-//!    messages as the hub counted in. Two replays of the file are byte-identical, and
-//!    their `all` heatmap is the live hub's `heatmap_all.json`, byte for byte.
+//!    messages as the hub counted in. Two replays of the file (one grid thread, three)
+//!    are byte-identical, and their `all` heatmap is the live hub's `heatmap_all.json`
+//!    (one thread per core), byte for byte.
 //! 2. A recording hub killed with SIGKILL leaves a file Python reads up to the kill,
 //!    holding every frame the hub had taken in a flush interval before, and `replay`
 //!    replays it.
@@ -39,11 +40,11 @@ fn python_read(file: &Path) -> Value {
     serde_json::from_str(stdout.trim()).expect("one JSON line")
 }
 
-/// Runs `fusion-hub replay file --out dir` and returns its report.
-fn replay(file: &Path, out: &Path) -> Value {
+/// Runs `fusion-hub --threads T replay file --out dir` and returns its report.
+fn replay(file: &Path, out: &Path, threads: u32) -> Value {
     let site = tests::foodcourt();
     let o = Command::new(bin("fusion-hub"))
-        .args(["--site", site.to_str().expect("utf-8"), "replay"])
+        .args(["--site", site.to_str().expect("utf-8"), "--threads", &threads.to_string(), "replay"])
         .arg(file)
         .arg("--out")
         .arg(out)
@@ -197,10 +198,11 @@ async fn a_live_recording_reads_in_python_and_replays_to_the_live_heatmap() {
     assert!(alerts >= 1, "the seated group raised no alert");
     assert_eq!(py["indexed_alerts"].as_u64(), Some(alerts), "indexed read by topic disagrees");
 
-    // Two replays, byte for byte; the `all` heatmap is the live one.
+    // Two replays, one on one grid thread and one on three, byte for byte; the `all`
+    // heatmap is the live one.
     let (r1, r2) = (dir.join("r1"), dir.join("r2"));
-    let rep1 = replay(&file, &r1);
-    let rep2 = replay(&file, &r2);
+    let rep1 = replay(&file, &r1, 1);
+    let rep2 = replay(&file, &r2, 3);
     assert_eq!(rep1, rep2);
     let live: Value =
         serde_json::from_slice(&std::fs::read(live_s.join("report.json")).expect("live report")).expect("json");
@@ -274,7 +276,7 @@ async fn a_killed_recorder_leaves_what_it_wrote_readable() {
     assert!(py["summary"].is_null(), "a killed recorder cannot have written its summary: {py}");
     assert_eq!(count(&py, |c| c["type"] == "DetectionFrame"), taken, "{py}");
     assert_eq!(schema_of(&py, "/people"), "foxglove.SceneUpdate");
-    let rep = replay(&file, &dir.join("replay"));
+    let rep = replay(&file, &dir.join("replay"), 2);
     assert_eq!(rep["detections"].as_u64(), Some(taken));
     assert_eq!(rep["accepted"].as_u64(), Some(taken), "{rep}");
     let _ = std::fs::remove_dir_all(&dir);

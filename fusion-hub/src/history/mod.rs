@@ -93,7 +93,8 @@ impl Recorder {
     }
 
     /// Takes one completed second's slab of a grid family.
-    pub fn grid_second(&mut self, family: Family, sec: u64, slab: &[f32]) {
+    /// Adds one second's slab to its grid step; only `touched` holds anything.
+    pub fn grid_second(&mut self, family: Family, sec: u64, slab: &[f32], touched: &[std::ops::Range<usize>]) {
         let start = sec - sec % self.step_s;
         if self.step(family).as_ref().is_some_and(|st| st.start_s != start) {
             self.close_grid(family);
@@ -102,7 +103,9 @@ impl Recorder {
             self.step(family).get_or_insert_with(|| Step { start_s: start, seconds: 0, cells: vec![0.0; slab.len()] });
         if st.cells.len() == slab.len() {
             st.seconds += 1;
-            st.cells.iter_mut().zip(slab).for_each(|(c, v)| *c += v);
+            for r in touched.iter().filter(|r| r.end <= slab.len()) {
+                st.cells[r.clone()].iter_mut().zip(&slab[r.clone()]).for_each(|(c, v)| *c += v);
+            }
         }
     }
 
@@ -205,9 +208,9 @@ mod tests {
     fn grid_steps_sum_their_seconds_on_step_boundaries() {
         let mut r = Recorder::new(300, vec![], vec![]);
         for sec in 298..=301 {
-            r.grid_second(Family::Heat, sec, &[1.0, 2.0]);
+            r.grid_second(Family::Heat, sec, &[1.0, 2.0], &[0..2]);
         }
-        r.grid_second(Family::Risk, 299, &[0.5, 0.0]);
+        r.grid_second(Family::Risk, 299, &[0.5, 0.0], &[0..2]);
         r.flush();
         let closed = r.take();
         let want = vec![
