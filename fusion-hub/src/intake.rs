@@ -202,7 +202,9 @@ impl Lanes {
         let over_share = *total + len > self.args.intake_bytes && lane.bytes * (*busy).max(1) >= *total;
         let refused = if lane.tokens < 1.0 {
             Some("rate_limited")
-        } else if lane.queue.len() >= self.args.source_queue || lane.bytes + len > self.args.source_queue_bytes || over_share
+        } else if lane.queue.len() >= self.args.source_queue
+            || lane.bytes + len > self.args.source_queue_bytes
+            || over_share
         {
             Some("queue_full")
         } else {

@@ -2,8 +2,8 @@
 //! the form of Kirby (2010), wider in front than behind, scaled by body size, turned to
 //! the person's facing. Values below `CUTOFF` are not plotted.
 
-use std::ops::Range;
 use std::f64::consts::{PI, TAU};
+use std::ops::Range;
 
 use site::GridGeometry;
 
@@ -240,7 +240,14 @@ impl Stencil {
     }
 
     /// Adds `weight` × the stencil centred on cell (ci, cj) into `cells`, clipped to the grid.
-    pub fn add_to(&self, geom: &GridGeometry, ci: u32, cj: u32, weight: f32, cells: &mut [f32]) -> Option<Range<usize>> {
+    pub fn add_to(
+        &self,
+        geom: &GridGeometry,
+        ci: u32,
+        cj: u32,
+        weight: f32,
+        cells: &mut [f32],
+    ) -> Option<Range<usize>> {
         self.add_rows(geom, ci, cj, weight, cells, 0..i64::from(geom.height))
     }
 

@@ -371,7 +371,8 @@ impl HubState {
             let g = self.geom;
             for ti in idx {
                 let t = &self.fusion.tracks()[ti];
-                let (at, plotted_cell, plotted_at, person) = (t.settled_m, t.plotted_cell, t.plotted_at_m, t.person.clone());
+                let (at, plotted_cell, plotted_at, person) =
+                    (t.settled_m, t.plotted_cell, t.plotted_at_m, t.person.clone());
                 let Some(cell) = g.cell_of(at[0], at[1]) else { continue };
                 // The paper's rule: same id in the same cell is not plotted again.
                 // With noisy estimates a standing person's cell flickers: a move counts

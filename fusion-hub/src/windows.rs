@@ -62,10 +62,7 @@ pub struct Windows {
 fn ranges(n: usize, touched: Option<&Vec<bool>>) -> Vec<Range<usize>> {
     let chunks = n.div_ceil(CHUNK);
     let all = touched.is_none_or(|t| t.len() != chunks);
-    (0..chunks)
-        .filter(|&k| all || touched.is_some_and(|t| t[k]))
-        .map(|k| k * CHUNK..((k + 1) * CHUNK).min(n))
-        .collect()
+    (0..chunks).filter(|&k| all || touched.is_some_and(|t| t[k])).map(|k| k * CHUNK..((k + 1) * CHUNK).min(n)).collect()
 }
 
 /// `dst[r] += sign * src[r]` over every range, in parallel over them.

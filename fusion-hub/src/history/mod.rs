@@ -208,9 +208,9 @@ mod tests {
     fn grid_steps_sum_their_seconds_on_step_boundaries() {
         let mut r = Recorder::new(300, vec![], vec![]);
         for sec in 298..=301 {
-            r.grid_second(Family::Heat, sec, &[1.0, 2.0], &[0..2]);
+            r.grid_second(Family::Heat, sec, &[1.0, 2.0], std::slice::from_ref(&(0..2)));
         }
-        r.grid_second(Family::Risk, 299, &[0.5, 0.0], &[0..2]);
+        r.grid_second(Family::Risk, 299, &[0.5, 0.0], std::slice::from_ref(&(0..2)));
         r.flush();
         let closed = r.take();
         let want = vec![
