@@ -47,12 +47,18 @@ pub struct IntakeArgs {
     /// lanes holding any), so a thousand lanes cannot add up to gigabytes.
     #[arg(long, default_value_t = 256 << 20)]
     pub intake_bytes: usize,
-    /// A frame that has waited this long in its lane is shed unread (`overload`): past
-    /// saturation the hub serves the freshest frames of every source, and what it shows
-    /// is this far behind at most. The lanes are served in turn, so each source keeps
-    /// the same share of the hub (the slowest sources lose nothing).
+    /// A live frame that has waited this long in its lane, in a backlog at least the
+    /// lanes' mean, is shed unread (`overload`):
+    /// past saturation the hub serves the freshest frames of every source, and what it
+    /// shows is this far behind at most. The lanes are served in turn, so each source
+    /// keeps the same share of the hub (the slowest sources lose nothing). Frames from a
+    /// replay buffer (a gap filled, a late start) are not shed for their wait.
     #[arg(long, default_value_t = 200)]
     pub max_queue_delay_ms: u64,
+    /// Frames are shed for their wait only once the intake has not been empty for this
+    /// long: the hub is saturated, not catching up on one burst.
+    #[arg(long, default_value_t = 2000)]
+    pub overload_after_ms: u64,
 }
 
 impl Default for IntakeArgs {
@@ -64,13 +70,15 @@ impl Default for IntakeArgs {
             source_queue_bytes: 4 << 20,
             intake_bytes: 256 << 20,
             max_queue_delay_ms: 200,
+            overload_after_ms: 2000,
         }
     }
 }
 
 struct Lane {
-    /// Frames waiting, each with when it was queued.
-    queue: VecDeque<(Instant, Sample)>,
+    /// Frames waiting, each with when it was queued and whether it came from a replay
+    /// buffer (those are never shed for their wait: they are what no-loss recovery is).
+    queue: VecDeque<(Instant, bool, Sample)>,
     /// Payload bytes in `queue`.
     bytes: usize,
     tokens: f64,
@@ -117,14 +125,19 @@ pub struct Lanes {
 }
 
 const OTHER: &str = "*other*";
+/// Frames behind a live one in its lane before it may be shed for its wait.
+const SHED_BACKLOG: usize = 16;
 
 /// The lanes by name, and the payload bytes waiting in all of them.
 #[derive(Default)]
 struct LaneSet {
     by_name: BTreeMap<String, Lane>,
     bytes: usize,
-    /// Lanes holding at least one frame.
+    /// Lanes holding at least one frame, and the frames in all.
     busy: usize,
+    frames: usize,
+    /// Since when some lane has held a frame without a break.
+    busy_since: Option<Instant>,
 }
 
 impl Lanes {
@@ -183,7 +196,7 @@ impl Lanes {
         let known = name != OTHER;
         let mut recovered = false;
         let mut set = node::sync::lock(&self.lanes);
-        let LaneSet { by_name, bytes: total, busy } = &mut *set;
+        let LaneSet { by_name, bytes: total, busy, frames, busy_since } = &mut *set;
         let lane = by_name.entry(name).or_insert_with(|| Lane {
             queue: VecDeque::new(),
             bytes: 0,
@@ -212,9 +225,11 @@ impl Lanes {
             if lane.queue.is_empty() {
                 *busy += 1;
             }
+            busy_since.get_or_insert(now);
+            *frames += 1;
             lane.bytes += len;
             *total += len;
-            lane.queue.push_back((now, sample));
+            lane.queue.push_back((now, recovered, sample));
             None
         };
         (refused, recovered)
@@ -233,24 +248,36 @@ impl Lanes {
 
     fn round_at(&self, now: Instant) -> (Vec<Sample>, Vec<String>) {
         let max_wait = Duration::from_millis(self.args.max_queue_delay_ms);
+        let overload_after = Duration::from_millis(self.args.overload_after_ms);
         let mut set = node::sync::lock(&self.lanes);
-        let LaneSet { by_name, bytes: total, busy } = &mut *set;
+        let LaneSet { by_name, bytes: total, busy, frames, busy_since } = &mut *set;
+        let saturated = busy_since.is_some_and(|t| now.saturating_duration_since(t) > overload_after);
         let mut batch = Vec::new();
         let mut shed = Vec::new();
         for (name, l) in by_name.iter_mut() {
-            while let Some((at, s)) = l.queue.pop_front() {
+            while let Some((at, recovered, s)) = l.queue.pop_front() {
+                // Only from a backlog at least the lanes' mean: a lane with a few frames
+                // waits for the others' (or a slow frame, a held lock), and shedding them
+                // would make nobody's wait shorter; the longest backlogs are the ones
+                // over their share.
+                let backlog = l.queue.len();
+                let over_share = backlog >= SHED_BACKLOG && (backlog + 1) * (*busy).max(1) >= *frames;
                 l.bytes -= s.payload().len();
                 *total -= s.payload().len();
+                *frames -= 1;
                 if l.queue.is_empty() {
                     *busy -= 1;
                 }
-                if now.saturating_duration_since(at) > max_wait {
+                if saturated && !recovered && over_share && now.saturating_duration_since(at) > max_wait {
                     shed.push(name.clone());
                     continue;
                 }
                 batch.push(s);
                 break;
             }
+        }
+        if *busy == 0 {
+            *busy_since = None;
         }
         (batch, shed)
     }
@@ -388,7 +415,7 @@ mod tests {
     /// counted; nothing taken waited longer than the bound, and the queue stays bounded.
     #[test]
     fn past_saturation_every_source_keeps_its_share_and_waits_are_bounded() {
-        let args = IntakeArgs { source_rate_hz: 1e9, source_burst: 1e9, ..Default::default() };
+        let args = IntakeArgs { source_rate_hz: 1e9, source_burst: 1e9, overload_after_ms: 100, ..Default::default() };
         let max_wait = args.max_queue_delay_ms;
         let l = lanes(args);
         let t0 = Instant::now();
@@ -420,6 +447,39 @@ mod tests {
         assert_eq!(2000 + cam1_shed + refused + l.queued(), 20_000);
         // At most the frames of the wait bound wait: 10 a millisecond for 200 ms.
         assert!(most_queued <= 10 * (max_wait + 1) + 1, "{most_queued}");
+    }
+
+    /// A burst (a replay buffer's answer, and the live frames around it) waits its turn
+    /// and is not shed while the hub catches up; once the intake has been busy past
+    /// `overload_after_ms` a live frame that waited too long in a long backlog
+    /// is, the replayed never, nor a lane's last few.
+    #[test]
+    fn a_burst_is_not_shed_and_a_replay_buffers_frames_never_are() {
+        for (overload_after_ms, want_shed) in [(2000, 0), (100, 1)] {
+            let args = IntakeArgs { source_rate_hz: 1e9, source_burst: 1e9, overload_after_ms, ..Default::default() };
+            let l = lanes(args);
+            let t0 = Instant::now();
+            let ms = 1_000_000i128;
+            // The usual lag first (a live frame), then 300 frames 30 s late, all at once.
+            assert_eq!(l.offer_at(frame("cam-1", 100, 0), t0, Some(2 * ms)), (None, false));
+            for k in 1..=300 {
+                assert_eq!(l.offer_at(frame("cam-1", 100, k), t0, Some(30_000 * ms)), (None, true));
+            }
+            // A live one behind them.
+            assert_eq!(l.offer_at(frame("cam-1", 100, 301), t0, Some(2 * ms)), (None, false));
+            // Taken a second later.
+            let (mut taken, mut shed) = (Vec::new(), 0);
+            loop {
+                let (batch, gone) = l.round_at(t0 + Duration::from_secs(1));
+                shed += gone.len();
+                if batch.is_empty() {
+                    break;
+                }
+                taken.extend(batch.iter().map(sent_ms));
+            }
+            let want: Vec<u64> = if want_shed == 0 { (0..=301).collect() } else { (1..=301).collect() };
+            assert_eq!((taken, shed), (want, want_shed), "overload after {overload_after_ms} ms");
+        }
     }
 
     /// Over the intake's bytes a source at its share is refused, one below it is not.
