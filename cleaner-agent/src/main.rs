@@ -43,15 +43,8 @@ enum BaseKind {
 /// `--base ros2`: how the base's ROS 2 topics are put on Zenoh, their names and frames.
 #[derive(Debug, clap::Args)]
 struct RosArgs {
-    /// The ROS 2 domain (rmw_zenoh keys start with it).
-    #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0)]
-    ros_domain_id: u32,
-    /// `rmw_zenoh` (ROS 2's Zenoh middleware) or `bridge` (zenoh-bridge-ros2dds).
-    #[arg(long, default_value = "rmw_zenoh")]
-    ros_keys: String,
-    /// `--ros-keys bridge`: the bridge's namespace, if any.
-    #[arg(long)]
-    ros_namespace: Option<String>,
+    #[command(flatten)]
+    wire: ros2::MappingArgs,
     /// Nav2's path-following action (the controller server's).
     #[arg(long, default_value = "/follow_path")]
     follow_path: String,
@@ -80,7 +73,7 @@ struct RosArgs {
 
 impl RosArgs {
     fn parse(self) -> anyhow::Result<cleaner_agent::ros2_base::RosConfig> {
-        let mapping = ros2::Mapping::parse(&self.ros_keys, self.ros_domain_id, self.ros_namespace.as_deref())?;
+        let mapping = self.wire.mapping()?;
         // Every name checked now, not at the first plan.
         for t in [&self.follow_path, &self.speed_limit_topic, &self.spray_topic, &self.tf_topic, &self.tf_static_topic]
         {

@@ -4,7 +4,7 @@
 
 use std::time::{Duration, Instant};
 
-use proto::{keys, DetectionFrame, Format, MaskState, Person, Posture, Source, SourceKind};
+use proto::{keys, DetectionFrame, Format, Source, SourceKind};
 use rand::{Rng, SeedableRng};
 use site::Site;
 
@@ -110,18 +110,7 @@ pub(crate) async fn latency(site_dir: &std::path::Path, samples: usize) -> anyho
             seq,
             stamp_ns: node::now_ns(),
             robot_pose: None,
-            people: vec![Person {
-                track: seq,
-                pos_map_m: [x, 6.0 + (seq % 3) as f32],
-                facing_rad: 0.5,
-                facing_conf: 0.9,
-                height_m: Some(1.7),
-                shoulder_m: Some(0.42),
-                hip_m: Some(0.33),
-                posture: Posture::Standing,
-                mask: MaskState::Masked,
-                conf: 0.9,
-            }],
+            people: vec![crate::load_bench::person(seq, x, 6.0 + (seq % 3) as f32)],
         };
         let t = Instant::now();
         s.put(&key, proto::encode(&frame, Format::Postcard))

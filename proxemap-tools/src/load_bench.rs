@@ -145,7 +145,8 @@ async fn session(ep: &str) -> anyhow::Result<zenoh::Session> {
     zenoh::open(c).await.map_err(|e| anyhow::anyhow!("opening a session to {ep}: {e}"))
 }
 
-fn person(track: u64, x: f32, y: f32) -> Person {
+/// A standing, masked bench person of known size and facing (what `hub-bench` sends too).
+pub(crate) fn person(track: u64, x: f32, y: f32) -> Person {
     Person {
         track,
         pos_map_m: [x, y],

@@ -55,16 +55,8 @@ struct RunArgs {
 /// A ROS 2 robot's topics and frames: `--source ros2`, and ROS 2 recordings.
 #[derive(Debug, clap::Args)]
 struct RosArgs {
-    /// The ROS 2 domain (rmw_zenoh keys start with it).
-    #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0)]
-    ros_domain_id: u32,
-    /// How the robot's topics are put on Zenoh: `rmw_zenoh` (ROS 2 Jazzy's Zenoh
-    /// middleware) or `bridge` (zenoh-bridge-ros2dds, for robots on DDS).
-    #[arg(long, default_value = "rmw_zenoh")]
-    ros_keys: String,
-    /// `--ros-keys bridge`: the bridge's namespace (its `namespace` option), if any.
-    #[arg(long)]
-    ros_namespace: Option<String>,
+    #[command(flatten)]
+    wire: ros2::MappingArgs,
     /// Colour images: `sensor_msgs/Image` (rgb8, bgr8, mono8) or `CompressedImage` (JPEG,
     /// PNG; over bridge keys, a topic ending `/compressed`).
     #[arg(long, default_value = robot_agent::ros_source::HSR_COLOR)]
@@ -91,7 +83,7 @@ struct RosArgs {
 
 impl RosArgs {
     fn parse(self) -> anyhow::Result<robot_agent::ros_source::Ros2Args> {
-        let mapping = ros2::Mapping::parse(&self.ros_keys, self.ros_domain_id, self.ros_namespace.as_deref())?;
+        let mapping = self.wire.mapping()?;
         let topics = robot_agent::ros_source::Topics {
             color: self.color_topic,
             depth: self.depth_topic,

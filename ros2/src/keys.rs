@@ -45,6 +45,28 @@ fn segments(topic: &str) -> Result<Vec<&str>, KeyError> {
     }
 }
 
+/// How a process's ROS 2 topics are put on Zenoh, as command-line flags (every process
+/// that speaks ROS 2 takes these three).
+#[derive(Debug, Clone, clap::Args)]
+pub struct MappingArgs {
+    /// The ROS 2 domain (rmw_zenoh keys start with it).
+    #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0)]
+    pub ros_domain_id: u32,
+    /// How the topics are put on Zenoh: `rmw_zenoh` (ROS 2 Jazzy's Zenoh middleware) or
+    /// `bridge` (zenoh-bridge-ros2dds, for robots on DDS).
+    #[arg(long, default_value = "rmw_zenoh")]
+    pub ros_keys: String,
+    /// `--ros-keys bridge`: the bridge's namespace (its `namespace` option), if any.
+    #[arg(long)]
+    pub ros_namespace: Option<String>,
+}
+
+impl MappingArgs {
+    pub fn mapping(&self) -> Result<Mapping, KeyError> {
+        Mapping::parse(&self.ros_keys, self.ros_domain_id, self.ros_namespace.as_deref())
+    }
+}
+
 impl Mapping {
     /// `rmw_zenoh` on `domain_id`, or `bridge` under `namespace`.
     pub fn parse(keys: &str, domain_id: u32, namespace: Option<&str>) -> Result<Mapping, KeyError> {

@@ -41,6 +41,6 @@ pub mod types;
 pub use attachment::Attachment;
 pub use cdr::{decode, encode, CdrError};
 pub use graph::Node;
-pub use keys::{KeyError, Mapping};
+pub use keys::{KeyError, Mapping, MappingArgs};
 pub use publisher::{Durability, Publisher, Qos};
 pub use types::RosType;
