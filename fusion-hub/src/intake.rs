@@ -48,7 +48,8 @@ pub struct IntakeArgs {
     #[arg(long, default_value_t = 256 << 20)]
     pub intake_bytes: usize,
     /// A live frame that has waited this long in its lane, in a backlog at least the
-    /// lanes' mean, is shed unread (`overload`):
+    /// lanes' mean, from a source offering at least half the busy sources' mean rate, is
+    /// shed unread (`overload`):
     /// past saturation the hub serves the freshest frames of every source, and what it
     /// shows is this far behind at most. The lanes are served in turn, so each source
     /// keeps the same share of the hub (the slowest sources lose nothing). Frames from a
@@ -84,6 +85,35 @@ struct Lane {
     tokens: f64,
     refilled: Instant,
     lag: Lag,
+    /// Frames offered per second (refused ones too), over about `RATE_WINDOW`.
+    offered: Rate,
+}
+
+/// The time constant of a lane's offered rate.
+const RATE_WINDOW: Duration = Duration::from_secs(2);
+
+/// An event rate, exponentially weighted over `RATE_WINDOW`.
+#[derive(Debug, Clone, Copy)]
+struct Rate {
+    per_s: f64,
+    at: Instant,
+}
+
+impl Rate {
+    fn new(now: Instant) -> Rate {
+        Rate { per_s: 0.0, at: now }
+    }
+
+    /// The rate at `now`, decayed since the last event.
+    fn at(&self, now: Instant) -> f64 {
+        let dt = now.saturating_duration_since(self.at).as_secs_f64();
+        self.per_s * (-dt / RATE_WINDOW.as_secs_f64()).exp()
+    }
+
+    fn event(&mut self, now: Instant) {
+        self.per_s = self.at(now) + 1.0 / RATE_WINDOW.as_secs_f64();
+        self.at = self.at.max(now);
+    }
 }
 
 /// A delivery later than the source's usual lag by this much came from a replay buffer.
@@ -203,7 +233,9 @@ impl Lanes {
             tokens: self.args.source_burst,
             refilled: now,
             lag: Lag::default(),
+            offered: Rate::new(now),
         });
+        lane.offered.event(now);
         if let (true, Some(l)) = (known, lag) {
             recovered = lane.lag.late(l);
         }
@@ -252,9 +284,22 @@ impl Lanes {
         let mut set = node::sync::lock(&self.lanes);
         let LaneSet { by_name, bytes: total, busy, frames, busy_since } = &mut *set;
         let saturated = busy_since.is_some_and(|t| now.saturating_duration_since(t) > overload_after);
+        // Only a lane offering at least half the busy lanes' mean rate sheds: a source
+        // slower than its share (an honest camera beside a flood) waits out a stall of
+        // the hub and loses nothing; sources alike all shed alike.
+        let offered_mean = if saturated {
+            let (n, sum) = by_name
+                .values()
+                .filter(|l| !l.queue.is_empty())
+                .fold((0usize, 0.0), |(n, sum), l| (n + 1, sum + l.offered.at(now)));
+            sum / n.max(1) as f64
+        } else {
+            0.0
+        };
         let mut batch = Vec::new();
         let mut shed = Vec::new();
         for (name, l) in by_name.iter_mut() {
+            let fast = saturated && l.offered.at(now) >= 0.5 * offered_mean;
             while let Some((at, recovered, s)) = l.queue.pop_front() {
                 // Only from a backlog at least the lanes' mean: a lane with a few frames
                 // waits for the others' (or a slow frame, a held lock), and shedding them
@@ -268,7 +313,7 @@ impl Lanes {
                 if l.queue.is_empty() {
                     *busy -= 1;
                 }
-                if saturated && !recovered && over_share && now.saturating_duration_since(at) > max_wait {
+                if fast && !recovered && over_share && now.saturating_duration_since(at) > max_wait {
                     shed.push(name.clone());
                     continue;
                 }
@@ -480,6 +525,54 @@ mod tests {
             let want: Vec<u64> = if want_shed == 0 { (0..=301).collect() } else { (1..=301).collect() };
             assert_eq!((taken, shed), (want, want_shed), "overload after {overload_after_ms} ms");
         }
+    }
+
+    /// Two honest cameras at 10 Hz beside a flood of full frames from invented ids at
+    /// 1 kHz (its lane full to its bytes, so the lanes' mean backlog is small), and a hub
+    /// that stalls for 5 s (a held lock, a starved core) while the flood keeps it
+    /// saturated: the cameras' backlogs grow past `SHED_BACKLOG` and past the mean, and
+    /// their frames wait past the bound, yet none is shed, for they offer less than their
+    /// share.
+    #[test]
+    fn a_source_slower_than_its_share_loses_nothing_to_a_stall() {
+        let args = IntakeArgs { source_rate_hz: 1e9, source_burst: 1e9, ..Default::default() };
+        let l = lanes(args);
+        let t0 = Instant::now();
+        let (mut taken, mut shed, mut most_waited) = (BTreeMap::new(), BTreeMap::new(), 0);
+        let tally = |m: &mut BTreeMap<String, u64>, s: &Sample| {
+            *m.entry(s.key_expr().as_str().rsplit('/').next().unwrap_or("").to_string()).or_insert(0) += 1;
+        };
+        for ms in 0..12_000u64 {
+            let now = t0 + Duration::from_millis(ms);
+            let _ = l.offer_at(frame("x9", 200_000, ms), now, None);
+            if ms % 100 == 0 {
+                for cam in ["cam-1", "cam-2"] {
+                    assert_eq!(l.offer_at(frame(cam, 200, ms), now, None).0, None);
+                }
+            }
+            // A round every 2 ms, and none during the stall.
+            if (3000..8000).contains(&ms) || ms % 2 == 1 {
+                continue;
+            }
+            let (batch, gone) = l.round_at(now);
+            for s in &batch {
+                if !s.key_expr().as_str().ends_with("x9") {
+                    most_waited = most_waited.max(ms - sent_ms(s));
+                }
+                tally(&mut taken, s);
+            }
+            for name in gone {
+                *shed.entry(name).or_insert(0) += 1;
+            }
+        }
+        // The backlog drains.
+        for ms in 12_000..12_200u64 {
+            let (batch, _) = l.round_at(t0 + Duration::from_millis(ms));
+            batch.iter().for_each(|s| tally(&mut taken, s));
+        }
+        assert_eq!((taken.get("cam-1"), taken.get("cam-2")), (Some(&120), Some(&120)), "{taken:?} {shed:?}");
+        assert!(most_waited >= 4900, "the stall made the cameras wait: {most_waited} ms");
+        assert!(!shed.keys().any(|k| k.starts_with("camera/")), "{shed:?}");
     }
 
     /// Over the intake's bytes a source at its share is refused, one below it is not.
