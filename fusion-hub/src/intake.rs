@@ -48,7 +48,7 @@ pub struct IntakeArgs {
     #[arg(long, default_value_t = 256 << 20)]
     pub intake_bytes: usize,
     /// A live frame that has waited this long in its lane, in a backlog at least the
-    /// lanes' mean, from a source offering at least half the busy sources' mean rate, is
+    /// lanes' mean, from a source offering at least half the active sources' mean rate, is
     /// shed unread (`overload`):
     /// past saturation the hub serves the freshest frames of every source, and what it
     /// shows is this far behind at most. The lanes are served in turn, so each source
@@ -85,9 +85,12 @@ struct Lane {
     tokens: f64,
     refilled: Instant,
     lag: Lag,
-    /// Frames offered per second (refused ones too), over about `RATE_WINDOW`.
+    /// Live frames offered per second (refused ones too), over about `RATE_WINDOW`.
     offered: Rate,
 }
+
+/// A lane offering more than this (or holding a frame) is an active source.
+const ACTIVE_HZ: f64 = 0.1;
 
 /// The time constant of a lane's offered rate.
 const RATE_WINDOW: Duration = Duration::from_secs(2);
@@ -156,7 +159,7 @@ pub struct Lanes {
 
 const OTHER: &str = "*other*";
 /// Frames behind a live one in its lane before it may be shed for its wait.
-const SHED_BACKLOG: usize = 16;
+const SHED_BACKLOG: usize = 4;
 
 /// The lanes by name, and the payload bytes waiting in all of them.
 #[derive(Default)]
@@ -235,9 +238,12 @@ impl Lanes {
             lag: Lag::default(),
             offered: Rate::new(now),
         });
-        lane.offered.event(now);
         if let (true, Some(l)) = (known, lag) {
             recovered = lane.lag.late(l);
+        }
+        // A replay buffer's answer is not the source's rate.
+        if !recovered {
+            lane.offered.event(now);
         }
         let dt = now.saturating_duration_since(lane.refilled).as_secs_f64();
         lane.tokens = (lane.tokens + dt * self.args.source_rate_hz).min(self.args.source_burst);
@@ -284,14 +290,16 @@ impl Lanes {
         let mut set = node::sync::lock(&self.lanes);
         let LaneSet { by_name, bytes: total, busy, frames, busy_since } = &mut *set;
         let saturated = busy_since.is_some_and(|t| now.saturating_duration_since(t) > overload_after);
-        // Only a lane offering at least half the busy lanes' mean rate sheds: a source
+        // Only a lane offering at least half the active lanes' mean rate sheds: a source
         // slower than its share (an honest camera beside a flood) waits out a stall of
-        // the hub and loses nothing; sources alike all shed alike.
+        // the hub and loses nothing; sources alike all shed alike. Active, not busy: a
+        // flood the intake refuses leaves its lane empty, and still is one.
         let offered_mean = if saturated {
             let (n, sum) = by_name
                 .values()
-                .filter(|l| !l.queue.is_empty())
-                .fold((0usize, 0.0), |(n, sum), l| (n + 1, sum + l.offered.at(now)));
+                .map(|l| (l.offered.at(now), l.queue.is_empty()))
+                .filter(|&(rate, empty)| rate > ACTIVE_HZ || !empty)
+                .fold((0usize, 0.0), |(n, sum), (rate, _)| (n + 1, sum + rate));
             sum / n.max(1) as f64
         } else {
             0.0
@@ -527,15 +535,16 @@ mod tests {
         }
     }
 
-    /// Two honest cameras at 10 Hz beside a flood of full frames from invented ids at
-    /// 1 kHz (its lane full to its bytes, so the lanes' mean backlog is small), and a hub
-    /// that stalls for 5 s (a held lock, a starved core) while the flood keeps it
-    /// saturated: the cameras' backlogs grow past `SHED_BACKLOG` and past the mean, and
-    /// their frames wait past the bound, yet none is shed, for they offer less than their
-    /// share.
+    /// Two honest cameras at 10 Hz beside a flood from invented ids at 1 kHz that the
+    /// intake refuses (each frame over its lane's bytes, so the flood's lane is never busy
+    /// and the backlogs are the cameras' alone), and a hub that stalls for 5 s (a held
+    /// lock, a starved core): the cameras' backlogs grow past `SHED_BACKLOG`, the intake
+    /// counts as saturated and their frames wait past the bound, yet none is shed, for
+    /// they offer less than half the active sources' mean rate.
     #[test]
     fn a_source_slower_than_its_share_loses_nothing_to_a_stall() {
-        let args = IntakeArgs { source_rate_hz: 1e9, source_burst: 1e9, ..Default::default() };
+        let args =
+            IntakeArgs { source_rate_hz: 1e9, source_burst: 1e9, source_queue_bytes: 100_000, ..Default::default() };
         let l = lanes(args);
         let t0 = Instant::now();
         let (mut taken, mut shed, mut most_waited) = (BTreeMap::new(), BTreeMap::new(), 0);
@@ -544,7 +553,7 @@ mod tests {
         };
         for ms in 0..12_000u64 {
             let now = t0 + Duration::from_millis(ms);
-            let _ = l.offer_at(frame("x9", 200_000, ms), now, None);
+            assert_eq!(l.offer_at(frame("x9", 200_000, ms), now, None).0, Some("queue_full"));
             if ms % 100 == 0 {
                 for cam in ["cam-1", "cam-2"] {
                     assert_eq!(l.offer_at(frame(cam, 200, ms), now, None).0, None);
