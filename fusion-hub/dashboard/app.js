@@ -1,5 +1,6 @@
 // Proxemap's live dashboard. Plain JavaScript, no build step, no network beyond the hub:
-// /api/site once, then one server-sent `view` event per refresh for the chosen window.
+// /api/site once, then one server-sent `view` event per refresh for the chosen window;
+// or, in the history view, /api/history for a day's hour range (the hub's history keys).
 "use strict";
 
 const SCALE = 4; // canvas pixels per heat-grid cell
@@ -8,7 +9,10 @@ const RAMP = [[48, 18, 59], [70, 98, 215], [26, 228, 182], [164, 252, 60], [250,
 const FREE = [250, 250, 250];
 const WALL = [120, 124, 130];
 
-const state = { site: null, free: null, window: "all", source: null, shown: null, views: 0, last: null };
+const state = {
+  site: null, free: null, window: "all", source: null, shown: null, views: 0, last: null,
+  mode: "live", history: null, histories: 0, received: 0,
+};
 
 function $(id) { return document.getElementById(id); }
 
@@ -175,11 +179,19 @@ function bars(el, shares) {
 }
 
 function plot(id, history, field) {
-  const c = $(id);
+  plotValues($(id), history.map((h) => h[field]));
+}
+
+// A small line plot of `vals` on canvas `c`, labelled with the last value and the max.
+function plotValues(c, vals, label = "") {
   const ctx = c.getContext("2d");
   ctx.clearRect(0, 0, c.width, c.height);
-  if (history.length < 2) return;
-  const vals = history.map((h) => h[field]);
+  const num = (v) => (Number.isInteger(v) ? String(v) : v.toFixed(1));
+  if (vals.length < 2) {
+    ctx.fillStyle = "#495057"; ctx.font = "10px DejaVu Sans, sans-serif";
+    ctx.fillText(`${label}${vals.length ? num(vals[0]) : "no data"}`, 4, 10);
+    return;
+  }
   const max = Math.max(1, ...vals);
   ctx.strokeStyle = "#1c7ed6"; ctx.lineWidth = 1.5;
   ctx.beginPath();
@@ -190,7 +202,24 @@ function plot(id, history, field) {
   });
   ctx.stroke();
   ctx.fillStyle = "#495057"; ctx.font = "10px DejaVu Sans, sans-serif";
-  ctx.fillText(`${vals[vals.length - 1]} (max ${max})`, 4, 10);
+  ctx.fillText(`${label}${num(vals[vals.length - 1])} (max ${num(max)})`, 4, 10);
+}
+
+// Bars of `counts` (one per bin) on canvas `c`, `labels` under them.
+function barValues(c, counts, labels) {
+  const ctx = c.getContext("2d");
+  ctx.clearRect(0, 0, c.width, c.height);
+  const max = Math.max(1, ...counts);
+  const w = (c.width - 2) / Math.max(counts.length, 1);
+  ctx.font = "9px DejaVu Sans, sans-serif";
+  counts.forEach((n, k) => {
+    const h = (n / max) * (c.height - 24);
+    ctx.fillStyle = "#4dabf7";
+    ctx.fillRect(1 + k * w + 1, c.height - 12 - h, w - 2, h);
+    ctx.fillStyle = "#495057";
+    if (n) ctx.fillText(String(n), 1 + k * w + 2, c.height - 14 - h);
+    ctx.fillText(labels[k], 1 + k * w + 1, c.height - 2);
+  });
 }
 
 function renderStats(v) {
@@ -244,6 +273,9 @@ function renderMovers(v) {
 
 function render(v) {
   state.last = v;
+  state.received += 1;
+  if (v.stamp_ns) defaultHistoryRange(v.stamp_ns);
+  if (state.mode !== "live") return;
   drawGrid("heat", v.heat);
   drawGrid("risk", v.risk);
   drawOverlay("heat-overlay", v);
@@ -261,17 +293,126 @@ function render(v) {
 
 function choose(w) {
   state.window = w;
+  showLive();
   for (const b of document.querySelectorAll("#windows button")) b.classList.toggle("on", b.dataset.window === w);
   if (state.source) state.source.close();
   const src = new EventSource(`/events?window=${encodeURIComponent(w)}`);
   src.addEventListener("view", (e) => {
     if (state.window !== w) return;
     render(JSON.parse(e.data));
+    if (state.mode !== "live") return;
     $("status").textContent = "live";
     $("status").classList.add("live");
   });
   src.onerror = () => { $("status").textContent = "reconnecting…"; $("status").classList.remove("live"); };
   state.source = src;
+}
+
+// History: the range the controls pick, as Zenoh's `_time` takes it.
+function pad(n) { return String(n).padStart(2, "0"); }
+
+function historyRange() {
+  const day = $("h-day").value;
+  const from = Number($("h-from").value), to = Number($("h-to").value);
+  if (!day) return null;
+  const end = to === 24 ? `${nextDay(day)}T00:00:00Z` : `${day}T${pad(to)}:00:00Z`;
+  return { time: `[${day}T${pad(from)}:00:00Z..${end}]`, label: `${day} ${pad(from)}:00–${pad(to)}:00 UTC` };
+}
+
+function nextDay(day) {
+  const d = new Date(`${day}T00:00:00Z`);
+  d.setUTCDate(d.getUTCDate() + 1);
+  return d.toISOString().slice(0, 10);
+}
+
+// Until the operator picks one: the hour the hub's clock is in (on a replay, the
+// replayed time), on its day.
+function defaultHistoryRange(stampNs) {
+  if ($("h-day").value) return;
+  const t = new Date(stampNs / 1e6);
+  $("h-day").value = t.toISOString().slice(0, 10);
+  $("h-from").value = String(t.getUTCHours());
+  $("h-to").value = String(t.getUTCHours() + 1);
+}
+
+function showLive() {
+  state.mode = "live";
+  $("history").hidden = true;
+  $("h-live").hidden = true;
+  $("status").classList.remove("history");
+  if (state.last) render(state.last);
+}
+
+async function showHistory() {
+  const r = historyRange();
+  if (!r) return;
+  $("status").textContent = "loading history…";
+  let h;
+  try {
+    const resp = await fetch(`/api/history?time=${encodeURIComponent(r.time)}`);
+    if (!resp.ok) throw new Error(await resp.text());
+    h = await resp.json();
+  } catch (e) {
+    $("history").hidden = false;
+    $("h-error").hidden = false;
+    $("h-error").textContent = String(e.message || e);
+    $("status").textContent = state.mode === "live" ? "live" : "history";
+    return;
+  }
+  state.mode = "history";
+  state.history = h;
+  renderHistory(h, r.label);
+  state.histories += 1;
+}
+
+function renderHistory(h, label) {
+  $("h-error").hidden = true;
+  $("history").hidden = false;
+  $("h-live").hidden = false;
+  $("status").textContent = "history";
+  $("status").classList.remove("live");
+  $("status").classList.add("history");
+  drawGrid("heat", h.heat);
+  drawGrid("risk", h.risk);
+  // Zones only: history keeps no person.
+  drawOverlay("heat-overlay", {});
+  drawOverlay("risk-overlay", {});
+  $("heat-max").textContent = h.heat ? h.heat.max.toFixed(2) : "0";
+  $("risk-max").textContent = h.risk ? h.risk.max.toFixed(2) : "0";
+  for (const e of document.querySelectorAll(".win")) e.textContent = label;
+  $("h-range").textContent = label;
+  const minutes = h.minutes || [];
+  const mean = minutes.length ? minutes.reduce((a, m) => a + m.people_mean, 0) / minutes.length : 0;
+  const peak = Math.max(0, ...minutes.map((m) => m.people_peak));
+  const counts = [["minutes", minutes.length], ["people mean", mean.toFixed(1)], ["peak", peak]];
+  $("h-counts").innerHTML = counts.map(([k, n]) => `<div><b>${n}</b>${k}</div>`).join("");
+  plotValues($("h-people"), minutes.map((m) => m.people_mean));
+  const zones = h.zones || [];
+  const fmt = (s) => (s >= 60 ? `${(s / 60).toFixed(1)} min` : `${Math.round(s)} s`);
+  $("h-zones").tBodies[0].innerHTML = zones
+    .map((z) => `<tr><td>${z.zone}</td><td>${z.people_mean.toFixed(1)}</td><td>${z.people_peak}</td>` +
+      `<td>${z.visits}</td><td>${z.visits ? fmt(z.dwell_median_s) : "-"}</td><td>${z.visits ? fmt(z.dwell_p90_s) : "-"}</td></tr>`)
+    .join("");
+  const bins = h.dwell_bins_s || [];
+  const binLabels = bins.map((s) => (s < 60 ? `${s}s` : `${s / 60}m`)).concat([`>${bins.length ? bins[bins.length - 1] / 60 : 0}m`]);
+  for (const [box, draw] of [["h-occupancy", (c, z) => plotValues(c, z.minutes.map((m) => m.people_mean), `${z.zone}: `)],
+    ["h-dwell", (c, z) => barValues(c, z.dwell_hist, binLabels)]]) {
+    const el = $(box);
+    el.innerHTML = "";
+    for (const z of zones) {
+      const l = document.createElement("label");
+      l.textContent = z.zone;
+      const c = document.createElement("canvas");
+      c.width = 280; c.height = box === "h-dwell" ? 60 : 48;
+      c.dataset.zone = z.zone;
+      l.appendChild(c);
+      el.appendChild(l);
+      draw(c, z);
+    }
+  }
+  $("h-lines").tBodies[0].innerHTML = (h.lines || [])
+    .map((l) => `<tr><td>${l.line}</td><td>${l.entries}</td><td>${l.exits}</td></tr>`).join("") ||
+    `<tr><td colspan="3">no counting lines</td></tr>`;
 }
 
 async function start() {
@@ -286,10 +427,23 @@ async function start() {
     b.onclick = () => choose(w);
     $("windows").appendChild(b);
   }
+  for (let hr = 0; hr <= 24; hr++) {
+    for (const [id, ok] of [["h-from", hr < 24], ["h-to", hr > 0]]) {
+      if (!ok) continue;
+      const o = document.createElement("option");
+      o.value = String(hr); o.textContent = `${pad(hr)}:00`;
+      $(id).appendChild(o);
+    }
+  }
+  $("h-show").onclick = showHistory;
+  $("h-live").onclick = () => choose(state.window);
   setupCanvases();
   choose("all");
 }
 
 // For tests and the console: where a map point is drawn, and what is shown.
-window.dashboard = { toPixel, get window() { return state.shown; }, get views() { return state.views; } };
+window.dashboard = {
+  toPixel, get window() { return state.shown; }, get views() { return state.views; },
+  get received() { return state.received; }, get mode() { return state.mode; }, get histories() { return state.histories; }, get history() { return state.history; },
+};
 start();

@@ -18,7 +18,7 @@ use axum::routing::get;
 use axum::Router;
 use base64::Engine;
 use node::Health;
-use proto::{keys, Alert, Heatmap, Limits, Progress, RobotPose, Stats, Tracks};
+use proto::{keys, Alert, Heatmap, Limits, Progress, RobotPose, Stats, StatsHistory, Tracks, ZonesHistory};
 use serde::Serialize;
 use serde_json::{json, Value};
 use site::Site;
@@ -59,6 +59,7 @@ pub async fn spawn(
         health,
         alerts: views,
         views: rx,
+        session: session.clone(),
     });
     watch_published(&session, &app).await?;
     tokio::spawn(refresh_loop(session.clone(), app.clone(), tx));
@@ -68,6 +69,7 @@ pub async fn spawn(
         .route("/style.css", get(|| async { page(STYLE_CSS, "text/css; charset=utf-8") }))
         .route("/api/site", get(|State(app): State<Arc<App>>| async move { json_response(app.site_json.to_string()) }))
         .route("/api/view", get(view))
+        .route("/api/history", get(history))
         .route("/events", get(events))
         .route("/metrics", get(metrics))
         .with_state(app);
@@ -95,6 +97,8 @@ struct App {
     alerts: Arc<Views>,
     /// The latest view of each window, as the JSON an event carries.
     views: watch::Receiver<Arc<BTreeMap<String, String>>>,
+    /// The hub's session: history is asked of the hub's own queryables.
+    session: zenoh::Session,
 }
 
 impl App {
@@ -177,6 +181,85 @@ async fn view(State(app): State<Arc<App>>, Query(p): Query<WindowParam>) -> Resp
         Some(b) => json_response(b),
         None => (StatusCode::SERVICE_UNAVAILABLE, "no view yet").into_response(),
     }
+}
+
+#[derive(serde::Deserialize)]
+struct HistoryParam {
+    /// Zenoh's `_time` range, as the history keys take it.
+    time: Option<String>,
+}
+
+/// A past range for the page's history view, asked of the hub's `history/*` queryables
+/// with Zenoh's `_time` selector: the heat and risk over the range (as the live maps are
+/// sent), every zone's occupancy per minute and dwell, and the site's people per minute.
+async fn history(State(app): State<Arc<App>>, Query(p): Query<HistoryParam>) -> Response {
+    let Some(time) = p.time.filter(|t| !t.is_empty()) else {
+        return (StatusCode::BAD_REQUEST, "want ?time=[FROM..TO] (Zenoh's _time range)").into_response();
+    };
+    // Parsed here so a malformed range is a clear 400, and nothing but a range (no `;`
+    // starting another parameter) reaches the selector.
+    if time.contains([';', '&']) || time.parse::<zenoh::query::TimeRange>().is_err() {
+        return (
+            StatusCode::BAD_REQUEST,
+            format!("time={time:?} is not a Zenoh _time range (e.g. [2026-12-15T12:00:00Z..2026-12-15T13:00:00Z])"),
+        )
+            .into_response();
+    }
+    let site = &app.site_id;
+    let sel = |what: &str| format!("{}?_time={time}", keys::history(site, what));
+    let [heat_sel, risk_sel, zones_sel, stats_sel] = ["heatmap", "risk", "zones", "stats"].map(sel);
+    let (heat, risk, zones, stats) = tokio::join!(
+        get_one::<Heatmap>(&app.session, &heat_sel),
+        get_one::<Heatmap>(&app.session, &risk_sel),
+        get_one::<ZonesHistory>(&app.session, &zones_sel),
+        get_one::<StatsHistory>(&app.session, &stats_sel),
+    );
+    let (heat, risk, zones, stats) = match (heat, risk, zones, stats) {
+        (Ok(h), Ok(r), Ok(z), Ok(s)) => (h, r, z, s),
+        (Err(e), ..) | (_, Err(e), ..) | (_, _, Err(e), _) | (.., Err(e)) => {
+            return (StatusCode::BAD_GATEWAY, e).into_response();
+        }
+    };
+    let people: Vec<Value> = stats
+        .iter()
+        .flat_map(|s| &s.minutes)
+        .map(|m| {
+            json!({"start_ns": m.start_ns, "people_mean": m.people_mean, "people_peak": m.people_peak,
+                   "violations_mean": m.violations_mean, "groups_mean": m.groups_mean})
+        })
+        .collect();
+    let body = json!({
+        "time": time,
+        "heat": heat.as_ref().map(grid_json),
+        "risk": risk.as_ref().map(grid_json),
+        "zones": zones.as_ref().map(|z| json!(z.zones)),
+        "lines": zones.as_ref().map(|z| json!(z.lines)),
+        "seconds": zones.as_ref().map(|z| z.seconds),
+        "dwell_bins_s": proto::DWELL_BINS_S,
+        "minutes": people,
+    });
+    json_response(body.to_string())
+}
+
+/// The one answer to `selector`: `None` when nobody answers, the replier's message when
+/// it refuses (a range the hub will not read, say).
+async fn get_one<T: serde::de::DeserializeOwned + proto::Validate>(
+    session: &zenoh::Session,
+    selector: &str,
+) -> Result<Option<T>, String> {
+    let replies =
+        session.get(selector).timeout(Duration::from_secs(5)).await.map_err(|e| format!("asking {selector}: {e}"))?;
+    while let Ok(reply) = replies.recv_async().await {
+        match reply.result() {
+            Ok(sample) => {
+                return node::decode_bytes::<T>(sample.payload(), sample.encoding(), &Limits::default())
+                    .map(Some)
+                    .map_err(|e| format!("{selector}: a bad answer: {e}"));
+            }
+            Err(e) => return Err(format!("{selector}: {}", e.payload().try_to_string().unwrap_or_default())),
+        }
+    }
+    Ok(None)
 }
 
 /// Server-sent events: one `view` event per refresh for the chosen window.

@@ -2,8 +2,10 @@
 //! `deploy/setup-chromium`), driven over the DevTools protocol: a real hub with `--http`,
 //! a scene injected over Zenoh; the page loads, the heatmap canvas shows heat where the
 //! group sits and none far from it, switching the window to 1 s changes that, the risk
-//! alert appears in the page, the cleaner's progress is listed, and `/metrics` counts the
-//! frames. The screenshot it takes is the README's (`docs/img/dashboard.png`).
+//! alert appears in the page, the cleaner's progress is listed, the history view shows
+//! the hour's heat and zones from the hub's history keys, and `/metrics` counts the
+//! frames. The screenshots it takes are the README's (`docs/img/dashboard.png`,
+//! `docs/img/dashboard-history.png`).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -246,6 +248,67 @@ async fn the_dashboard_shows_live_heat_windows_and_alerts_in_chromium() {
         assert!(Instant::now() < until, "window all lost the group's heat");
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
+
+    // History, as an operator picks it: the page offers the hour the hub's clock is in;
+    // the test widens it to the hour before too (a run across an hour's edge). The heat
+    // over the range is where the group sat and none far off, the seating zone's
+    // occupancy is listed with a plot per zone, no person is drawn (history keeps none),
+    // and the live views that keep coming do not replace it until "Back to live".
+    page.wait_for("document.getElementById('h-day').value !== ''", Duration::from_secs(5), "a default history day")
+        .await;
+    page.eval(
+        "(() => { const n = new Date(); document.getElementById('h-day').value = n.toISOString().slice(0, 10); \
+         document.getElementById('h-from').value = String(Math.max(0, n.getUTCHours() - 1)); \
+         document.getElementById('h-to').value = String(n.getUTCHours() + 1); \
+         document.getElementById('h-show').click(); })()",
+    )
+    .await;
+    page.wait_for(
+        "dashboard.mode === 'history' && dashboard.histories === 1",
+        Duration::from_secs(15),
+        "history shown",
+    )
+    .await;
+    assert!(
+        is_heat(page.heat_rgb(GROUP_AT).await),
+        "no heat at the group over the hour: {:?}",
+        page.heat_rgb(GROUP_AT).await
+    );
+    assert!(!is_heat(page.heat_rgb(far).await), "history heat far from anyone");
+    let rows = page
+        .eval("[...document.querySelectorAll('#h-zones tbody tr')].map(r => [...r.cells].map(c => c.textContent))")
+        .await;
+    let seating = rows
+        .as_array()
+        .expect("rows")
+        .iter()
+        .find(|r| r[0] == "seating")
+        .unwrap_or_else(|| panic!("no seating row in the history table: {rows}"));
+    let peak: u64 = seating[2].as_str().and_then(|p| p.parse().ok()).unwrap_or(0);
+    assert!(peak >= scene::GROUP_SIZE, "the seating zone's peak over the hour: {seating}");
+    let zones = rows.as_array().map_or(0, Vec::len);
+    assert_eq!(page.eval("document.querySelectorAll('#h-occupancy canvas').length").await, json!(zones));
+    assert_eq!(page.eval("document.querySelectorAll('#h-dwell canvas').length").await, json!(zones));
+    assert!(page.eval("dashboard.history.minutes.length").await.as_u64() >= Some(1), "no minute in the history");
+    assert_eq!(page.eval("document.getElementById('status').textContent").await, json!("history"));
+    let received = page.eval("dashboard.received").await.as_u64().unwrap_or(0);
+    page.wait_for(&format!("dashboard.received > {received}"), Duration::from_secs(10), "live views go on").await;
+    assert_eq!(page.eval("dashboard.mode").await, json!("history"), "a live view replaced the history");
+    assert!(is_heat(page.heat_rgb(GROUP_AT).await), "the history map was redrawn");
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let shot = page.call("Page.captureScreenshot", json!({"format": "png"})).await;
+    let png = base64::engine::general_purpose::STANDARD.decode(shot["data"].as_str().expect("data")).expect("base64");
+    std::fs::write(dir.join("dashboard-history.png"), &png).expect("history screenshot written");
+    page.eval("document.getElementById('h-live').click()").await;
+    page.wait_for(
+        "dashboard.mode === 'live' && document.getElementById('history').hidden",
+        Duration::from_secs(10),
+        "back to live",
+    )
+    .await;
+    // A range that is not one is refused with the reason, before any query.
+    let (status, body) = http_get_raw(hport, "/api/history?time=yesterday").await.expect("an answer");
+    assert!(status.contains(" 400") && body.contains("_time"), "{status} {body}");
 
     // `/metrics` on the same port: the frames by source, the alert, the latency histogram.
     let metrics = http_get(hport, "/metrics").await;
