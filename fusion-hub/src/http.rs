@@ -249,17 +249,13 @@ async fn get_one<T: serde::de::DeserializeOwned + proto::Validate>(
 ) -> Result<Option<T>, String> {
     let replies =
         session.get(selector).timeout(Duration::from_secs(5)).await.map_err(|e| format!("asking {selector}: {e}"))?;
-    while let Ok(reply) = replies.recv_async().await {
-        match reply.result() {
-            Ok(sample) => {
-                return node::decode_bytes::<T>(sample.payload(), sample.encoding(), &Limits::default())
-                    .map(Some)
-                    .map_err(|e| format!("{selector}: a bad answer: {e}"));
-            }
-            Err(e) => return Err(format!("{selector}: {}", e.payload().try_to_string().unwrap_or_default())),
-        }
+    let Ok(reply) = replies.recv_async().await else { return Ok(None) };
+    match reply.result() {
+        Ok(sample) => node::decode_bytes::<T>(sample.payload(), sample.encoding(), &Limits::default())
+            .map(Some)
+            .map_err(|e| format!("{selector}: a bad answer: {e}")),
+        Err(e) => Err(format!("{selector}: {}", e.payload().try_to_string().unwrap_or_default())),
     }
-    Ok(None)
 }
 
 /// Server-sent events: one `view` event per refresh for the chosen window.
