@@ -11,7 +11,7 @@ const WALL = [120, 124, 130];
 
 const state = {
   site: null, free: null, window: "all", source: null, shown: null, views: 0, last: null,
-  mode: "live", history: null, histories: 0, received: 0,
+  mode: "live", history: null, histories: 0, received: 0, siteId: null, sites: [], overview: null, overviews: 0,
 };
 
 function $(id) { return document.getElementById(id); }
@@ -296,9 +296,10 @@ function choose(w) {
   showLive();
   for (const b of document.querySelectorAll("#windows button")) b.classList.toggle("on", b.dataset.window === w);
   if (state.source) state.source.close();
-  const src = new EventSource(`/events?window=${encodeURIComponent(w)}`);
+  const site = state.siteId;
+  const src = new EventSource(`/events?site=${encodeURIComponent(site)}&window=${encodeURIComponent(w)}`);
   src.addEventListener("view", (e) => {
-    if (state.window !== w) return;
+    if (state.window !== w || state.siteId !== site) return;
     render(JSON.parse(e.data));
     if (state.mode !== "live") return;
     $("status").textContent = "live";
@@ -349,7 +350,7 @@ async function showHistory() {
   $("status").textContent = "loading history…";
   let h;
   try {
-    const resp = await fetch(`/api/history?time=${encodeURIComponent(r.time)}`);
+    const resp = await fetch(`/api/history?site=${encodeURIComponent(state.siteId)}&time=${encodeURIComponent(r.time)}`);
     if (!resp.ok) throw new Error(await resp.text());
     h = await resp.json();
   } catch (e) {
@@ -415,11 +416,16 @@ function renderHistory(h, label) {
     `<tr><td colspan="3">no counting lines</td></tr>`;
 }
 
-async function start() {
-  const site = await (await fetch("/api/site")).json();
+// One site's page: its map, windows and canvases; live on the window shown.
+async function loadSite(id) {
+  const site = await (await fetch(`/api/site?site=${encodeURIComponent(id)}`)).json();
+  state.siteId = site.site;
   state.site = site;
   state.free = decode(site.free_b64);
+  state.last = null;
   $("site").textContent = site.site;
+  $("site-select").value = site.site;
+  $("windows").innerHTML = "";
   for (const w of site.windows) {
     const b = document.createElement("button");
     b.textContent = w;
@@ -427,6 +433,58 @@ async function start() {
     b.onclick = () => choose(w);
     $("windows").appendChild(b);
   }
+  setupCanvases();
+  choose(site.windows.includes(state.window) ? state.window : "all");
+  renderOverview();
+}
+
+// Every site's present statistics (one query for all of them), when there is more than
+// this one to compare.
+async function refreshOverview() {
+  try {
+    const resp = await fetch("/api/overview");
+    if (resp.ok) {
+      state.overview = await resp.json();
+      state.overviews += 1;
+      renderOverview();
+    }
+  } catch (e) { /* the next round tries again */ }
+}
+
+function renderOverview() {
+  const o = state.overview;
+  const el = $("overview");
+  const sites = o ? o.sites : [];
+  el.hidden = state.sites.length < 2;
+  if (el.hidden) return;
+  el.innerHTML = "";
+  for (const s of sites) {
+    const card = document.createElement("div");
+    card.className = "card";
+    card.dataset.site = s.site;
+    card.classList.toggle("on", s.site === state.siteId);
+    card.classList.toggle("hot", (s.alerts_active || 0) > 0);
+    const n = (v, f = (x) => x) => (s.answered ? f(v) : "–");
+    card.innerHTML = `<h2></h2><div class="nums"><span><b>${n(s.people_now)}</b>now</span>` +
+      `<span><b>${n(s.people_mean, (x) => x.toFixed(1))}</b>mean 10s</span><span><b>${n(s.people_peak)}</b>peak</span>` +
+      `<span><b>${n(s.violators_now)}</b>too close</span><span><b>${n(s.groups_now)}</b>groups</span>` +
+      `<span><b>${s.alerts_active}</b>alerts</span></div>`;
+    card.querySelector("h2").textContent = s.answered ? s.site : `${s.site} (no answer)`;
+    card.onclick = () => loadSite(s.site);
+    el.appendChild(card);
+  }
+}
+
+async function start() {
+  const { sites } = await (await fetch("/api/sites")).json();
+  state.sites = sites;
+  for (const id of sites) {
+    const o = document.createElement("option");
+    o.value = id; o.textContent = id;
+    $("site-select").appendChild(o);
+  }
+  $("site-select").hidden = sites.length < 2;
+  $("site-select").onchange = (e) => loadSite(e.target.value);
   for (let hr = 0; hr <= 24; hr++) {
     for (const [id, ok] of [["h-from", hr < 24], ["h-to", hr > 0]]) {
       if (!ok) continue;
@@ -437,13 +495,15 @@ async function start() {
   }
   $("h-show").onclick = showHistory;
   $("h-live").onclick = () => choose(state.window);
-  setupCanvases();
-  choose("all");
+  await loadSite(sites[0]);
+  refreshOverview();
+  setInterval(refreshOverview, 2000);
 }
 
 // For tests and the console: where a map point is drawn, and what is shown.
 window.dashboard = {
   toPixel, get window() { return state.shown; }, get views() { return state.views; },
-  get received() { return state.received; }, get mode() { return state.mode; }, get histories() { return state.histories; }, get history() { return state.history; },
+  get received() { return state.received; }, get site() { return state.siteId; },
+  get overviews() { return state.overviews; }, get mode() { return state.mode; }, get histories() { return state.histories; }, get history() { return state.history; },
 };
 start();

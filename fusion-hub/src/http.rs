@@ -37,37 +37,49 @@ const TRAIL_LEN: usize = 600;
 const HISTORY_LEN: usize = 300;
 const ALERT_LOG_LEN: usize = 20;
 
-/// Binds `addr` and serves the dashboard and `/metrics` until the session closes.
-/// Returns the bound address (the port is chosen by the system for port 0).
+/// Binds `addr` and serves the dashboard and `/metrics` until the session closes, for
+/// each of `sites` (the hub: its own; head office: every site it has the files of), each
+/// with the alerts it follows. Returns the bound address (the port is chosen by the
+/// system for port 0).
 pub async fn spawn(
     addr: SocketAddr,
     session: zenoh::Session,
-    site: &Site,
+    sites: &[(&Site, Arc<Views>)],
     health: Arc<Health>,
-    views: Arc<Views>,
 ) -> anyhow::Result<SocketAddr> {
+    let first =
+        sites.first().map(|(s, _)| s.id().to_string()).ok_or_else(|| anyhow::anyhow!("a dashboard of no site"))?;
     let listener = tokio::net::TcpListener::bind(addr)
         .await
         .map_err(|e| anyhow::anyhow!("binding the dashboard's HTTP port {addr}: {e}"))?;
     let bound = listener.local_addr()?;
-    let (tx, rx) = watch::channel(Arc::new(BTreeMap::new()));
-    let app = Arc::new(App {
-        board: Mutex::new(Board::default()),
-        site_json: site_json(site),
-        site_id: site.id().to_string(),
-        windows: window_names(site),
-        health,
-        alerts: views,
-        views: rx,
-        session: session.clone(),
-    });
-    watch_published(&session, &app).await?;
-    tokio::spawn(refresh_loop(session.clone(), app.clone(), tx));
+    let mut by_id = BTreeMap::new();
+    for (site, views) in sites {
+        let (tx, rx) = watch::channel(Arc::new(BTreeMap::new()));
+        let app = Arc::new(SiteApp {
+            board: Mutex::new(Board::default()),
+            site_json: site_json(site),
+            site_id: site.id().to_string(),
+            windows: window_names(site),
+            health: health.clone(),
+            alerts: views.clone(),
+            views: rx,
+            session: session.clone(),
+        });
+        watch_published(&session, &app).await?;
+        tokio::spawn(refresh_loop(session.clone(), app.clone(), tx));
+        if by_id.insert(site.id().to_string(), app).is_some() {
+            anyhow::bail!("site {} is named twice", site.id());
+        }
+    }
+    let app = Arc::new(App { sites: by_id, first, health, session: session.clone() });
     let router = Router::new()
         .route("/", get(|| async { page(INDEX_HTML, "text/html; charset=utf-8") }))
         .route("/app.js", get(|| async { page(APP_JS, "text/javascript; charset=utf-8") }))
         .route("/style.css", get(|| async { page(STYLE_CSS, "text/css; charset=utf-8") }))
-        .route("/api/site", get(|State(app): State<Arc<App>>| async move { json_response(app.site_json.to_string()) }))
+        .route("/api/sites", get(sites_list))
+        .route("/api/site", get(site_info))
+        .route("/api/overview", get(overview))
         .route("/api/view", get(view))
         .route("/api/history", get(history))
         .route("/events", get(events))
@@ -87,7 +99,51 @@ pub async fn spawn(
     Ok(bound)
 }
 
+/// `fusion-hub dashboard`: the dashboard alone, for one site or several (head office,
+/// with every site's files), reading each through its Zenoh keys on a session of its
+/// own, until `shutdown`. What the ACL keeps on a site (tracks, poses, progress) is simply
+/// not shown.
+pub async fn serve_alone(
+    site_dirs: &[std::path::PathBuf],
+    zenoh: &node::ZenohArgs,
+    addr: SocketAddr,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> anyhow::Result<()> {
+    let sites = site_dirs.iter().map(Site::load).collect::<Result<Vec<Site>, _>>()?;
+    let session = zenoh.open(node::Role::Node).await?;
+    let health = Health::new("dashboard");
+    let mut with_alerts = Vec::with_capacity(sites.len());
+    for site in &sites {
+        with_alerts.push((site, crate::views::follow(&session, site.id(), health.clone()).await?));
+    }
+    let bound = spawn(addr, session.clone(), &with_alerts, health).await?;
+    println!("dashboard on http://{bound}/ for {}", sites.iter().map(Site::id).collect::<Vec<_>>().join(", "));
+    shutdown.await;
+    session.close().await.map_err(|e| anyhow::anyhow!("closing the session: {e}"))?;
+    Ok(())
+}
+
+/// The dashboard's sites, and what they share.
 struct App {
+    sites: BTreeMap<String, Arc<SiteApp>>,
+    /// The site shown when a request names none.
+    first: String,
+    health: Arc<Health>,
+    session: zenoh::Session,
+}
+
+impl App {
+    /// The site `?site=` names (the first by default), or a 404 naming the ones served.
+    fn site(&self, name: Option<&str>) -> Result<&Arc<SiteApp>, Response> {
+        let name = name.unwrap_or(&self.first);
+        self.sites.get(name).ok_or_else(|| {
+            let known: Vec<&String> = self.sites.keys().collect();
+            (StatusCode::NOT_FOUND, format!("no site {name:?} here; one of {known:?}")).into_response()
+        })
+    }
+}
+
+struct SiteApp {
     board: Mutex<Board>,
     site_json: Value,
     site_id: String,
@@ -101,7 +157,7 @@ struct App {
     session: zenoh::Session,
 }
 
-impl App {
+impl SiteApp {
     fn board(&self) -> MutexGuard<'_, Board> {
         node::sync::lock(&self.board)
     }
@@ -156,10 +212,63 @@ fn json_response(body: String) -> Response {
 
 #[derive(serde::Deserialize)]
 struct WindowParam {
+    site: Option<String>,
     window: Option<String>,
 }
 
-impl App {
+#[derive(serde::Deserialize)]
+struct SiteParam {
+    site: Option<String>,
+}
+
+/// The sites this dashboard shows, the default first.
+async fn sites_list(State(app): State<Arc<App>>) -> Response {
+    let mut ids: Vec<&String> = vec![&app.first];
+    ids.extend(app.sites.keys().filter(|k| **k != app.first));
+    json_response(json!({ "sites": ids }).to_string())
+}
+
+/// What the page needs once per site: its grid, free cells, zones and windows.
+async fn site_info(State(app): State<Arc<App>>, Query(p): Query<SiteParam>) -> Response {
+    match app.site(p.site.as_deref()) {
+        Ok(site) => json_response(site.site_json.to_string()),
+        Err(r) => r,
+    }
+}
+
+/// Every site's present statistics side by side: each site's `stats/10s`, all asked at
+/// once. One query per site, not one over `proxemap/*/...`: a router's ACL lets a query
+/// through only where one rule includes all of it, and a site router's rules name their
+/// own site.
+async fn overview(State(app): State<Arc<App>>) -> Response {
+    let t0 = std::time::Instant::now();
+    let session = &app.session;
+    let asks = app.sites.values().map(|site| async move {
+        let stats: Option<Stats> = get_all(session, &keys::stats(&site.site_id, "10s")).await.into_values().next();
+        (site, stats)
+    });
+    let answers = futures_util::future::join_all(asks).await;
+    let sites: Vec<Value> = answers
+        .into_iter()
+        .map(|(site, stats)| {
+            let mut v = json!({"site": site.site_id, "answered": stats.is_some(),
+                               "alerts_active": site.alerts.active().len()});
+            if let Some(s) = stats {
+                v["stamp_ns"] = json!(s.stamp_ns);
+                v["people_now"] = json!(s.people_now);
+                v["people_mean"] = json!(s.people_mean);
+                v["people_peak"] = json!(s.people_peak);
+                v["violators_now"] = json!(s.violators_now);
+                v["groups_now"] = json!(s.groups_now.len());
+                v["sources"] = json!(s.sources);
+            }
+            v
+        })
+        .collect();
+    json_response(json!({ "window": "10s", "asked_ms": t0.elapsed().as_secs_f64() * 1e3, "sites": sites }).to_string())
+}
+
+impl SiteApp {
     fn window(&self, p: &WindowParam) -> Result<String, Response> {
         let w = p.window.clone().unwrap_or_else(|| "all".to_string());
         if self.windows.contains(&w) {
@@ -172,6 +281,10 @@ impl App {
 
 /// The latest view of one window as JSON (what each event carries).
 async fn view(State(app): State<Arc<App>>, Query(p): Query<WindowParam>) -> Response {
+    let app = match app.site(p.site.as_deref()) {
+        Ok(a) => a,
+        Err(r) => return r,
+    };
     let w = match app.window(&p) {
         Ok(w) => w,
         Err(r) => return r,
@@ -185,6 +298,7 @@ async fn view(State(app): State<Arc<App>>, Query(p): Query<WindowParam>) -> Resp
 
 #[derive(serde::Deserialize)]
 struct HistoryParam {
+    site: Option<String>,
     /// Zenoh's `_time` range, as the history keys take it.
     time: Option<String>,
 }
@@ -193,6 +307,10 @@ struct HistoryParam {
 /// with Zenoh's `_time` selector: the heat and risk over the range (as the live maps are
 /// sent), every zone's occupancy per minute and dwell, and the site's people per minute.
 async fn history(State(app): State<Arc<App>>, Query(p): Query<HistoryParam>) -> Response {
+    let app = match app.site(p.site.as_deref()) {
+        Ok(a) => a.clone(),
+        Err(r) => return r,
+    };
     let Some(time) = p.time.filter(|t| !t.is_empty()) else {
         return (StatusCode::BAD_REQUEST, "want ?time=[FROM..TO] (Zenoh's _time range)").into_response();
     };
@@ -260,6 +378,10 @@ async fn get_one<T: serde::de::DeserializeOwned + proto::Validate>(
 
 /// Server-sent events: one `view` event per refresh for the chosen window.
 async fn events(State(app): State<Arc<App>>, Query(p): Query<WindowParam>) -> Response {
+    let app = match app.site(p.site.as_deref()) {
+        Ok(a) => a,
+        Err(r) => return r,
+    };
     let w = match app.window(&p) {
         Ok(w) => w,
         Err(r) => return r,
@@ -283,29 +405,39 @@ async fn events(State(app): State<Arc<App>>, Query(p): Query<WindowParam>) -> Re
 /// active and raised alerts, and each cleaner's plan progress.
 async fn metrics(State(app): State<Arc<App>>) -> Response {
     let mut text = node::prometheus_text(&app.health.snapshot());
-    {
-        let b = app.board();
-        text.push_str(&format!(
-            "# HELP proxemap_alerts_active Alerts raised and not yet cleared.\n# TYPE proxemap_alerts_active gauge\n\
-             proxemap_alerts_active {}\n\
-             # HELP proxemap_alerts_raised_total Alerts raised, seen on the alerts key.\n\
-             # TYPE proxemap_alerts_raised_total counter\nproxemap_alerts_raised_total {}\n",
-            app.alerts.active().len(),
-            app.alerts.raised_total()
-        ));
-        text.push_str(
-            "# HELP proxemap_cleaner_cells_done Cells done of the cleaner's current plan.\n\
-             # TYPE proxemap_cleaner_cells_done gauge\n",
-        );
-        for (id, c) in &b.cleaners {
-            text.push_str(&format!("proxemap_cleaner_cells_done{{cleaner=\"{}\"}} {}\n", label(id), c.cells_done));
-        }
-        text.push_str(
-            "# HELP proxemap_cleaner_cells_total Cells of the cleaner's current plan.\n\
-             # TYPE proxemap_cleaner_cells_total gauge\n",
-        );
-        for (id, c) in &b.cleaners {
-            text.push_str(&format!("proxemap_cleaner_cells_total{{cleaner=\"{}\"}} {}\n", label(id), c.cells_total));
+    // One site: the labels as they always were; several: each series names its site too.
+    let several = app.sites.len() > 1;
+    let site_label = |id: &str| if several { format!("site=\"{}\",", label(id)) } else { String::new() };
+    text.push_str(
+        "# HELP proxemap_alerts_active Alerts raised and not yet cleared.\n# TYPE proxemap_alerts_active gauge\n",
+    );
+    for (id, a) in &app.sites {
+        let l = site_label(id);
+        let l = l.trim_end_matches(',');
+        let l = if l.is_empty() { String::new() } else { format!("{{{l}}}") };
+        text.push_str(&format!("proxemap_alerts_active{l} {}\n", a.alerts.active().len()));
+    }
+    text.push_str(
+        "# HELP proxemap_alerts_raised_total Alerts raised, seen on the alerts key.\n\
+         # TYPE proxemap_alerts_raised_total counter\n",
+    );
+    for (id, a) in &app.sites {
+        let l = site_label(id);
+        let l = l.trim_end_matches(',');
+        let l = if l.is_empty() { String::new() } else { format!("{{{l}}}") };
+        text.push_str(&format!("proxemap_alerts_raised_total{l} {}\n", a.alerts.raised_total()));
+    }
+    for (name, help, field) in [
+        ("proxemap_cleaner_cells_done", "Cells done of the cleaner's current plan.", true),
+        ("proxemap_cleaner_cells_total", "Cells of the cleaner's current plan.", false),
+    ] {
+        text.push_str(&format!("# HELP {name} {help}\n# TYPE {name} gauge\n"));
+        for (id, a) in &app.sites {
+            let b = a.board();
+            for (cleaner, c) in &b.cleaners {
+                let n = if field { c.cells_done } else { c.cells_total };
+                text.push_str(&format!("{name}{{{}cleaner=\"{}\"}} {n}\n", site_label(id), label(cleaner)));
+            }
         }
     }
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")], text).into_response()
@@ -320,7 +452,7 @@ fn label(s: &str) -> String {
 const MAX_SHOWN: usize = 256;
 
 /// Subscribes to robot poses, cleaner progress and alerts; each updates the board.
-async fn watch_published(session: &zenoh::Session, app: &Arc<App>) -> anyhow::Result<()> {
+async fn watch_published(session: &zenoh::Session, app: &Arc<SiteApp>) -> anyhow::Result<()> {
     let limits = Limits::default();
     // Shedding (counted as `dashboard_shed`), never holding up Zenoh's reading of the
     // link: the board shows the newest of each anyway.
@@ -398,7 +530,7 @@ async fn watch_published(session: &zenoh::Session, app: &Arc<App>) -> anyhow::Re
 
 /// Every `REFRESH`, asks the hub's queryables for every window's maps and statistics and
 /// the tracks, and publishes one view per window to the browsers.
-async fn refresh_loop(session: zenoh::Session, app: Arc<App>, tx: watch::Sender<Arc<BTreeMap<String, String>>>) {
+async fn refresh_loop(session: zenoh::Session, app: Arc<SiteApp>, tx: watch::Sender<Arc<BTreeMap<String, String>>>) {
     let site = app.site_id.clone();
     while !session.is_closed() {
         let heat: BTreeMap<String, Heatmap> = get_all(&session, &keys::heatmap(&site, "*")).await;

@@ -22,7 +22,7 @@ struct Args {
     #[arg(long)]
     record: Option<PathBuf>,
     /// Serve the live dashboard and `/metrics` over HTTP here (e.g. 127.0.0.1:8080).
-    #[arg(long)]
+    #[arg(long, global = true)]
     http: Option<std::net::SocketAddr>,
     /// Threads for the grid work (window sums, per-second chunks); 0: one per core. The
     /// outputs do not depend on it.
@@ -60,6 +60,13 @@ enum Command {
         /// End (exclusive); the store's last minute by default.
         #[arg(long)]
         to: Option<String>,
+    },
+    /// Serves the dashboard alone (`--http`, 127.0.0.1:8080 by default) for the sites
+    /// named (head office: every site's directory), reading each through Zenoh.
+    Dashboard {
+        /// Site directories, comma-separated or repeated; `--site` when none.
+        #[arg(long, value_delimiter = ',')]
+        sites: Vec<PathBuf>,
     },
     /// Runs a recording's inputs through the hub on its own clock, as fast as possible,
     /// and writes every window's heat and risk maps and statistics to `--out`.
@@ -102,6 +109,11 @@ async fn main_async() -> anyhow::Result<()> {
                 fusion_hub::report::run(&a.site, history, &a.zenoh, from.as_deref(), to.as_deref(), &out).await?;
             println!("{}", serde_json::to_string(&made)?);
             Ok(())
+        }
+        Some(Command::Dashboard { sites }) => {
+            let sites = if sites.is_empty() { vec![a.site] } else { sites };
+            let addr = a.http.unwrap_or_else(|| std::net::SocketAddr::from(([127, 0, 0, 1], 8080)));
+            fusion_hub::http::serve_alone(&sites, &a.zenoh, addr, node::shutdown_signal()).await
         }
         Some(Command::Replay { file }) => {
             let out = a.out.ok_or_else(|| anyhow::anyhow!("replay needs --out DIR"))?;

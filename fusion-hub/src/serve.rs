@@ -78,7 +78,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     // queryable above is declared, so a peer that waits for health loses nothing.
     let _token = node::serve_health(&session, &site_id, health.clone()).await?;
     if let Some(addr) = config.http {
-        crate::http::spawn(addr, session.clone(), &site, health.clone(), views.clone()).await?;
+        crate::http::spawn(addr, session.clone(), &[(&site, views.clone())], health.clone()).await?;
     }
     let ros2_out = crate::ros2_out::spawn(&session, site.config.ros2.as_ref(), hub.clone(), health.clone()).await?;
     let (h, hp, s) = (hub.clone(), health.clone(), session.clone());

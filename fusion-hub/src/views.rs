@@ -107,8 +107,10 @@ fn expire(active: &mut BTreeMap<(String, u64), (Alert, Instant)>, now: Instant) 
     active.retain(|(raiser, _), (_, at)| raiser == keys::HUB_PROCESS || now.saturating_duration_since(*at) < ALERT_TTL);
 }
 
-/// Subscribes to every raiser's alerts and declares the two read-only queryables.
-pub async fn serve(session: &zenoh::Session, site: &str, health: Arc<node::Health>) -> anyhow::Result<Arc<Views>> {
+/// Follows `site`'s alerts (every raiser's, on `keys::alerts`) and its raisers'
+/// liveliness: the active alerts as the hub keeps them, for the hub itself and for a
+/// dashboard elsewhere (head office), where only the alerts cross.
+pub async fn follow(session: &zenoh::Session, site: &str, health: Arc<node::Health>) -> anyhow::Result<Arc<Views>> {
     let views = Arc::new(Views::new(health.clone()));
     let (sub, mut alerts) = node::subscriber(session, &keys::alerts(site), 1024, health.clone(), "alerts_shed").await?;
     let v = views.clone();
@@ -145,6 +147,12 @@ pub async fn serve(session: &zenoh::Session, site: &str, health: Arc<node::Healt
             }
         }
     });
+    Ok(views)
+}
+
+/// Subscribes to every raiser's alerts and declares the two read-only queryables.
+pub async fn serve(session: &zenoh::Session, site: &str, health: Arc<node::Health>) -> anyhow::Result<Arc<Views>> {
+    let views = follow(session, site, health.clone()).await?;
     let (active_q, mut queries) =
         node::queryable(session, &keys::alerts_active(site, "**"), health.clone(), "queries_shed.alerts").await?;
     let (v, site_a) = (views.clone(), site.to_string());

@@ -15,8 +15,7 @@ use base64::Engine;
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};
 use tests::scene::{self, GROUP_AT};
-use tests::{client, free_port, root, Proc};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tests::{client, free_port, http_get_raw, root, Proc};
 use tokio_tungstenite::tungstenite::Message;
 
 /// A DevTools connection to one page.
@@ -81,35 +80,6 @@ impl Page {
 /// Floor is drawn grey (r = g = b); heat in the saturated colours of the ramp.
 fn is_heat(c: [i64; 3]) -> bool {
     c.iter().max().unwrap_or(&0) - c.iter().min().unwrap_or(&0) > 60
-}
-
-/// One HTTP/1.1 GET on loopback: the status line and the body (read up to its
-/// Content-Length, or until the server closes; each read under a timeout).
-async fn http_get_raw(port: u16, path: &str) -> Option<(String, String)> {
-    let mut s = tokio::net::TcpStream::connect(("127.0.0.1", port)).await.ok()?;
-    let req = format!("GET {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nConnection: close\r\n\r\n");
-    s.write_all(req.as_bytes()).await.ok()?;
-    let mut buf = Vec::new();
-    loop {
-        let mut chunk = [0u8; 65536];
-        let n = match tokio::time::timeout(Duration::from_secs(5), s.read(&mut chunk)).await {
-            Ok(Ok(n)) => n,
-            _ => 0,
-        };
-        buf.extend_from_slice(&chunk[..n]);
-        let text = String::from_utf8_lossy(&buf).to_string();
-        if let Some((head, body)) = text.split_once("\r\n\r\n") {
-            let len = head.lines().find_map(|l| {
-                let (k, v) = l.split_once(':')?;
-                k.eq_ignore_ascii_case("content-length").then(|| v.trim().parse::<usize>().ok()).flatten()
-            });
-            if n == 0 || len.is_some_and(|len| body.len() >= len) {
-                return Some((head.lines().next().unwrap_or("").to_string(), body.to_string()));
-            }
-        } else if n == 0 {
-            return None;
-        }
-    }
 }
 
 /// A GET that must answer 200; the body.

@@ -1,7 +1,8 @@
 //! A site bridged to head office with the deploy configurations: the site router
 //! (`site-router.json5`) connects to the head-office router (`head-office-router.json5`)
-//! over mutual TLS, and head office receives aggregates (stats, heat maps) but never a
-//! detection, a track or a health report, while the site's own operator sees detections.
+//! over mutual TLS, and head office receives aggregates (stats, heat maps, history) but
+//! never a detection, a track or a health report, while the site's own operator sees
+//! detections; the head-office dashboard shows the site's present and past from there.
 
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -116,6 +117,50 @@ async fn head_office_gets_aggregates_and_never_a_detection() {
     assert!(site_n >= 20, "the site operator saw only {site_n} detections");
     assert!(head_keys.is_empty(), "head office received {:?}", &head_keys[..head_keys.len().min(5)]);
     assert!(direct_keys.is_empty(), "the head-office link received {:?}", &direct_keys[..direct_keys.len().min(5)]);
+
+    // The head-office dashboard (`fusion-hub dashboard`), a client of the head-office
+    // router with the head-office operator's certificate and the site's files: the site in
+    // the overview, its live statistics and maps but never a
+    // track (they stay on the site), and its history, which crosses as an aggregate.
+    let hport = free_port();
+    let http = format!("127.0.0.1:{hport}");
+    let mut dash_args = certs.device_flags("operator-head-office", &ho_ep);
+    dash_args.extend(["dashboard", "--sites", site_s, "--http", &http].map(String::from));
+    let dash = Proc::start("fusion-hub", &dash_args.iter().map(String::as_str).collect::<Vec<_>>());
+    let api = |path: &'static str| async move {
+        let until = std::time::Instant::now() + Duration::from_secs(30);
+        loop {
+            if let Some((status, body)) = tests::http_get_raw(hport, path).await {
+                if status.contains(" 200") {
+                    let v: serde_json::Value = serde_json::from_str(&body).expect("JSON");
+                    return v;
+                }
+            }
+            assert!(std::time::Instant::now() < until, "GET {path}: no 200 from the head-office dashboard");
+            tokio::time::sleep(Duration::from_millis(300)).await;
+        }
+    };
+    let until = std::time::Instant::now() + Duration::from_secs(30);
+    let overview = loop {
+        let o = api("/api/overview").await;
+        if o["sites"]
+            .as_array()
+            .is_some_and(|s| s.iter().any(|s| s["site"] == SITE && s["people_now"].as_u64() >= Some(1)))
+        {
+            break o;
+        }
+        assert!(std::time::Instant::now() < until, "the overview never showed {SITE} with its walker: {o}");
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    };
+    let view = api("/api/view?window=10s").await;
+    assert!(view["stats"]["people_now"].as_u64() >= Some(1), "no live statistics at head office: {}", view["stats"]);
+    assert!(view["heat"]["cells_b64"].is_string(), "no live heat map at head office");
+    assert!(view["tracks"].is_null(), "a track reached head office: {}", view["tracks"]);
+    let past = api("/api/history?time=[now(-1h)..now()]").await;
+    assert!(past["minutes"].as_array().is_some_and(|m| !m.is_empty()), "no history at head office: {past}");
+    assert!(past["heat"]["max"].as_f64() > Some(0.0), "no heat over the last hour at head office: {}", past["heat"]);
+    assert!(!past.to_string().contains("pos_map_m"), "a person in history");
+    assert!(dash.stop(), "the head-office dashboard did not exit cleanly");
 
     assert!(ho.is_running() && site.is_running(), "a router died");
     assert!(cam.stop(), "edge-camera did not exit cleanly");
