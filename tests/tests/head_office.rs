@@ -141,7 +141,7 @@ async fn head_office_gets_aggregates_and_never_a_detection() {
         }
     };
     let until = std::time::Instant::now() + Duration::from_secs(30);
-    let overview = loop {
+    loop {
         let o = api("/api/overview").await;
         if o["sites"]
             .as_array()
@@ -151,7 +151,7 @@ async fn head_office_gets_aggregates_and_never_a_detection() {
         }
         assert!(std::time::Instant::now() < until, "the overview never showed {SITE} with its walker: {o}");
         tokio::time::sleep(Duration::from_millis(500)).await;
-    };
+    }
     let view = api("/api/view?window=10s").await;
     assert!(view["stats"]["people_now"].as_u64() >= Some(1), "no live statistics at head office: {}", view["stats"]);
     assert!(view["heat"]["cells_b64"].is_string(), "no live heat map at head office");
