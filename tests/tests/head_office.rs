@@ -147,7 +147,7 @@ async fn head_office_gets_aggregates_and_never_a_detection() {
             .as_array()
             .is_some_and(|s| s.iter().any(|s| s["site"] == SITE && s["people_now"].as_u64() >= Some(1)))
         {
-            break o;
+            break;
         }
         assert!(std::time::Instant::now() < until, "the overview never showed {SITE} with its walker: {o}");
         tokio::time::sleep(Duration::from_millis(500)).await;
