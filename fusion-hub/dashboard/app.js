@@ -504,6 +504,6 @@ async function start() {
 window.dashboard = {
   toPixel, get window() { return state.shown; }, get views() { return state.views; },
   get received() { return state.received; }, get site() { return state.siteId; },
-  get overviews() { return state.overviews; }, get mode() { return state.mode; }, get histories() { return state.histories; }, get history() { return state.history; },
+  get overviews() { return state.overviews; }, get overview() { return state.overview; }, get mode() { return state.mode; }, get histories() { return state.histories; }, get history() { return state.history; },
 };
 start();

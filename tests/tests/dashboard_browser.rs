@@ -92,7 +92,7 @@ async fn http_get(port: u16, path: &str) -> String {
 /// Launches headless Chromium on `url` and connects to its page over DevTools.
 async fn open_browser(url: &str) -> (Proc, Page) {
     let cdp_port = free_port();
-    let profile = std::env::temp_dir().join(format!("proxemap-chromium-{}", std::process::id()));
+    let profile = std::env::temp_dir().join(format!("proxemap-chromium-{}-{cdp_port}", std::process::id()));
     let chromium = Proc::start_external(
         "chromium",
         &[
@@ -297,4 +297,108 @@ async fn the_dashboard_shows_live_heat_windows_and_alerts_in_chromium() {
     player.await.expect("scene player");
     group.store(false, Ordering::Relaxed);
     assert!(hub.stop(), "fusion-hub did not exit cleanly");
+}
+
+/// A copy of the food court under another site id: a second site for the head-office view.
+fn second_site(id: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("proxemap-site-{id}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("site dir");
+    for e in std::fs::read_dir(tests::foodcourt()).expect("site") {
+        let e = e.expect("entry");
+        std::fs::copy(e.path(), dir.join(e.file_name())).expect("copy");
+    }
+    let toml = std::fs::read_to_string(dir.join("site.toml")).expect("site.toml");
+    let renamed = toml.replacen("id = \"foodcourt\"", &format!("id = \"{id}\""), 1);
+    assert_ne!(renamed, toml, "the site file no longer says id = \"foodcourt\"");
+    std::fs::write(dir.join("site.toml"), renamed).expect("site.toml");
+    dir
+}
+
+/// Head office's page (`fusion-hub dashboard --sites A,B`, no hub of its own): both sites'
+/// present statistics side by side, a site selector, and each site's maps on its own.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_head_office_dashboard_compares_sites_and_switches_between_them() {
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let _router = tests::deploy::start_plain_router(&[&ep]);
+    let (a, b) = (tests::foodcourt(), second_site("foodcourt-b"));
+    let (a_s, b_s) = (a.to_str().expect("utf-8"), b.to_str().expect("utf-8"));
+    let client_of = ["--mode", "client", "--connect", ep.as_str(), "--listen", "tcp/127.0.0.1:0"];
+    let hub_a = Proc::start("fusion-hub", &[&["--site", a_s][..], &client_of].concat());
+    let hub_b = Proc::start("fusion-hub", &[&["--site", b_s][..], &client_of].concat());
+    let hport = free_port();
+    let http = format!("127.0.0.1:{hport}");
+    let sites = format!("{a_s},{b_s}");
+    let dash = Proc::start(
+        "fusion-hub",
+        &["--mode", "client", "--connect", &ep, "dashboard", "--sites", &sites, "--http", &http],
+    );
+    let s = client(&ep).await;
+    for site in ["foodcourt", "foodcourt-b"] {
+        let _: proto::Health =
+            tests::get(&s, &proto::keys::health(site, "fusion-hub"), None, Duration::from_secs(30)).await;
+    }
+    let (group, stop) = (Arc::new(AtomicBool::new(true)), Arc::new(AtomicBool::new(false)));
+    let player = tokio::spawn(scene::play(s.clone(), "foodcourt", group.clone(), stop.clone()));
+
+    let (_chromium, mut page) = open_browser(&format!("http://127.0.0.1:{hport}/")).await;
+    page.wait_for("typeof dashboard === 'object' && dashboard.views > 0", Duration::from_secs(30), "first view").await;
+    assert_eq!(
+        page.eval("[...document.querySelectorAll('#site-select option')].map(o => o.value)").await,
+        json!(["foodcourt", "foodcourt-b"])
+    );
+    assert_eq!(page.eval("document.getElementById('site-select').hidden").await, json!(false));
+    // Both sites side by side: the food court with its group, the other answering empty.
+    page.wait_for(
+        &format!(
+            "(() => {{ const o = dashboard.overview; if (!o) return false; \
+             const [a, b] = ['foodcourt', 'foodcourt-b'].map(id => o.sites.find(s => s.site === id)); \
+             return !!a && !!b && a.answered && b.answered && a.people_now >= {} && b.people_now === 0 \
+               && document.querySelectorAll('#overview .card').length === 2; }})()",
+            scene::GROUP_SIZE
+        ),
+        Duration::from_secs(30),
+        "both sites in the overview",
+    )
+    .await;
+    let until = Instant::now() + Duration::from_secs(30);
+    while !is_heat(page.heat_rgb(GROUP_AT).await) {
+        assert!(Instant::now() < until, "no heat at the group on the food court");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let shot = page.call("Page.captureScreenshot", json!({"format": "png"})).await;
+    let png = base64::engine::general_purpose::STANDARD.decode(shot["data"].as_str().expect("data")).expect("base64");
+    std::fs::write(root().join("docs/img/dashboard-head-office.png"), &png).expect("screenshot written");
+
+    // The other site: its own page, empty, live.
+    page.eval(
+        "(() => { const s = document.getElementById('site-select'); s.value = 'foodcourt-b'; \
+               s.dispatchEvent(new Event('change')); })()",
+    )
+    .await;
+    page.wait_for("dashboard.site === 'foodcourt-b'", Duration::from_secs(10), "foodcourt-b shown").await;
+    let received = page.eval("dashboard.received").await.as_u64().unwrap_or(0);
+    page.wait_for(&format!("dashboard.received > {received} + 1"), Duration::from_secs(10), "foodcourt-b's views")
+        .await;
+    assert!(!is_heat(page.heat_rgb(GROUP_AT).await), "foodcourt-b shows the food court's heat");
+    assert_eq!(page.eval("document.getElementById('site').textContent").await, json!("foodcourt-b"));
+    // Back by its card.
+    page.eval("document.querySelector('#overview .card[data-site=\"foodcourt\"]').click()").await;
+    page.wait_for("dashboard.site === 'foodcourt'", Duration::from_secs(10), "the food court again").await;
+    let until = Instant::now() + Duration::from_secs(10);
+    while !is_heat(page.heat_rgb(GROUP_AT).await) {
+        assert!(Instant::now() < until, "the food court's heat did not come back");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    // A site this page does not serve is a 404 naming the ones it does.
+    let (status, body) = http_get_raw(hport, "/api/view?site=mall&window=all").await.expect("an answer");
+    assert!(status.contains(" 404") && body.contains("foodcourt-b"), "{status} {body}");
+
+    stop.store(true, Ordering::Relaxed);
+    player.await.expect("scene player");
+    group.store(false, Ordering::Relaxed);
+    assert!(dash.stop(), "the dashboard did not exit cleanly");
+    assert!(hub_a.stop() && hub_b.stop(), "a hub did not exit cleanly");
+    let _ = std::fs::remove_dir_all(&b);
 }
