@@ -4,6 +4,7 @@
 
 mod args;
 mod health;
+mod http;
 mod metrics;
 mod replay;
 mod shed;
@@ -14,6 +15,7 @@ mod wire;
 
 pub use args::{Role, SimArgs, ZenohArgs};
 pub use health::{rss_kb, serve_health, Health, FRAMES_ACCEPTED_PREFIX, LATENCY_BUCKETS_MS};
+pub use http::http_get;
 pub use metrics::prometheus_text;
 pub use replay::{replay_publisher, ReplayArgs, HEARTBEAT};
 pub use shed::{queryable, shedding, subscriber, Throttle, QUERY_QUEUE};

@@ -30,6 +30,13 @@ pub enum Command {
         #[command(flatten)]
         load: proxemap_tools::load_bench::LoadArgs,
     },
+    /// A chain's head office on this machine: N sites, each with its own router and hub,
+    /// bridged to a head-office router, and the head-office dashboard; how long its
+    /// overview of every site's statistics takes.
+    HeadOfficeBench {
+        #[command(flatten)]
+        ho: proxemap_tools::head_office_bench::HeadOfficeArgs,
+    },
     /// Runs the site at twice its load for a while (real processes), printing memory and
     /// latency.
     HubSoak {
@@ -183,6 +190,12 @@ pub async fn run(command: Command, site_dir: &Path, zenoh: node::ZenohArgs) -> a
             use proxemap_tools::load_bench;
             let r = load_bench::bench(site_dir, &load).await?;
             println!("{}", if load.json { serde_json::to_string(&r)? } else { load_bench::table(&r) });
+            Ok(())
+        }
+        Command::HeadOfficeBench { ho } => {
+            use proxemap_tools::head_office_bench;
+            let r = head_office_bench::bench(site_dir, &ho).await?;
+            println!("{}", if ho.json { serde_json::to_string(&r)? } else { head_office_bench::table(&r) });
             Ok(())
         }
         Command::HubSoak { soak } => proxemap_tools::soak::soak(site_dir, &soak).await.map(|_| ()),

@@ -4,6 +4,7 @@
 
 pub mod floor_bench;
 pub mod fuzz;
+pub mod head_office_bench;
 pub mod history_bench;
 pub mod hostile;
 pub mod hub_bench;

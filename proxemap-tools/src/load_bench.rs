@@ -136,7 +136,7 @@ fn cpu_s(pid: u32) -> Option<f64> {
     Some(ticks / 100.0)
 }
 
-async fn session(ep: &str) -> anyhow::Result<zenoh::Session> {
+pub(crate) async fn session(ep: &str) -> anyhow::Result<zenoh::Session> {
     let mut c = zenoh::Config::default();
     let err = |e: Box<dyn std::error::Error + Send + Sync>| anyhow::anyhow!("{e}");
     c.insert_json5("mode", "\"client\"").map_err(err)?;
@@ -178,7 +178,7 @@ pub(crate) async fn hub_health(s: &zenoh::Session, site: &str) -> Option<proto::
 /// The sources' publishing for one step: every source `fps` frames a second, spread
 /// evenly over the step, each with `people` near its own spot on the floor.
 #[allow(clippy::too_many_arguments)]
-async fn publish(
+pub(crate) async fn publish(
     s: zenoh::Session,
     site: String,
     ids: Vec<String>,
@@ -514,7 +514,7 @@ pub fn table(r: &Report) -> String {
     out
 }
 
-fn machine() -> String {
+pub(crate) fn machine() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|c| {
