@@ -6,7 +6,10 @@
 //!   nothing, so each crossing counts once; walking around a line's end counts nothing.
 //! - A visit to a zone starts the first second a track is inside and ends once it has been
 //!   over `ZONE_BAND_M` outside (or gone) for over `VISIT_GRACE_S`; its dwell is first to
-//!   last second inside. A person stepping over the border and back is one visit.
+//!   last second inside. A person stepping over the border and back is one visit. A track
+//!   that breaks (gone while inside, and a new track starting within `HANDOVER_M` of where
+//!   it was last seen, within the grace) hands its visit on: the person is still there,
+//!   only the tracker lost them, so the visit goes on from its first second.
 //! - Lines are judged on every fused-track update (`observe`), visits once a second.
 //!
 //! Only counts and durations leave this module: the per-track state stays in memory.
@@ -23,6 +26,9 @@ pub const LINE_BAND_M: f64 = 0.25;
 pub const ZONE_BAND_M: f64 = 0.25;
 /// How long away from a zone ends a visit, seconds.
 pub const VISIT_GRACE_S: u64 = 3;
+/// How near a new track in a zone must start to where a gone track was last inside it,
+/// to take over that track's visit, metres.
+pub const HANDOVER_M: f64 = 1.0;
 /// A track unseen this long is forgotten by the line counter, seconds.
 const FORGET_S: u64 = 30;
 
@@ -30,6 +36,8 @@ const FORGET_S: u64 = 30;
 struct Visit {
     first_s: u64,
     last_in_s: u64,
+    /// Where the track last was in (or near) the zone.
+    last_p: [f64; 2],
 }
 
 /// What one second's flows were.
@@ -98,14 +106,41 @@ impl Flows {
         };
         out.entries.resize(n, 0);
         out.exits.resize(n, 0);
+        let here: std::collections::HashSet<u64> = present.iter().map(|&(id, _)| id).collect();
+        // Visits of tracks gone this second, per zone: what a new track may take over (a
+        // short list, whatever the crowd: only broken tracks are on it).
+        let mut orphans: Vec<Vec<((u64, usize), [f64; 2])>> = vec![Vec::new(); self.zones.len()];
+        for (&(t, k), v) in &self.visits {
+            if !here.contains(&t) {
+                orphans[k].push(((t, k), v.last_p));
+            }
+        }
+        for list in &mut orphans {
+            list.sort_by_key(|(key, _)| *key);
+        }
         for &(id, p) in present {
             for (k, zone) in self.zones.iter().enumerate() {
                 let open = self.visits.get_mut(&(id, k));
                 // A visit starts inside and goes on within `ZONE_BAND_M` of the zone.
                 match open {
-                    Some(v) if near(zone, p, ZONE_BAND_M) => v.last_in_s = sec,
+                    Some(v) if near(zone, p, ZONE_BAND_M) => {
+                        v.last_in_s = sec;
+                        v.last_p = p;
+                    }
                     None if zone.contains(p[0], p[1]) => {
-                        self.visits.insert((id, k), Visit { first_s: sec, last_in_s: sec });
+                        // A broken track's visit nearby, if there is one: the nearest.
+                        let orphan = orphans[k]
+                            .iter()
+                            .enumerate()
+                            .map(|(n, &(_, q))| (n, (q[0] - p[0]).hypot(q[1] - p[1])))
+                            .filter(|&(_, d)| d <= HANDOVER_M)
+                            .min_by(|a, b| a.1.total_cmp(&b.1))
+                            .map(|(n, _)| orphans[k].swap_remove(n).0);
+                        let visit = match orphan.and_then(|key| self.visits.remove(&key)) {
+                            Some(v) => Visit { first_s: v.first_s, last_in_s: sec, last_p: p },
+                            None => Visit { first_s: sec, last_in_s: sec, last_p: p },
+                        };
+                        self.visits.insert((id, k), visit);
                     }
                     _ => {}
                 }
@@ -229,6 +264,37 @@ mod tests {
             dwell.extend(f.second(t, &present).dwell_s[0].iter().copied());
         }
         assert_eq!(dwell, vec![25], "one visit, seconds 0..=24");
+    }
+
+    /// The tracker loses a seated person for two seconds and picks them up again under a
+    /// new id half a metre off: one visit, from the first second; a new person starting
+    /// 2 m from where a gone track was is a visit of their own.
+    #[test]
+    fn a_broken_track_hands_its_visit_on_and_a_stranger_does_not_take_it() {
+        let mut f = Flows::new(vec![room()], vec![]);
+        let mut dwell = Vec::new();
+        for t in 0..60u64 {
+            let present: Vec<(u64, [f64; 2])> = match t {
+                0..=19 => vec![(1, [2.0, 4.0])],
+                20..=21 => vec![],
+                22..=39 => vec![(2, [2.4, 4.3])],
+                _ => vec![],
+            };
+            dwell.extend(f.second(t, &present).dwell_s[0].iter().copied());
+        }
+        assert_eq!(dwell, vec![40], "one visit, seconds 0..=39");
+        let mut f = Flows::new(vec![room()], vec![]);
+        let mut dwell = Vec::new();
+        for t in 0..60u64 {
+            let present: Vec<(u64, [f64; 2])> = match t {
+                0..=19 => vec![(1, [1.0, 3.0])],
+                21..=39 => vec![(2, [3.0, 4.5])],
+                _ => vec![],
+            };
+            dwell.extend(f.second(t, &present).dwell_s[0].iter().copied());
+        }
+        dwell.sort_unstable();
+        assert_eq!(dwell, vec![19, 20], "two visits");
     }
 
     #[test]
