@@ -32,6 +32,9 @@ pub const HANDOVER_M: f64 = 1.0;
 /// A track unseen this long is forgotten by the line counter, seconds.
 const FORGET_S: u64 = 30;
 
+/// A visit's track and zone (its index).
+type VisitKey = (u64, usize);
+
 #[derive(Debug, Clone, Copy)]
 struct Visit {
     first_s: u64,
@@ -57,7 +60,7 @@ pub struct Flows {
     zones: Vec<ZoneConfig>,
     /// (track, line) → firm side (+1 inside, -1 outside) and the second last seen.
     sides: HashMap<(u64, usize), (i8, u64)>,
-    visits: HashMap<(u64, usize), Visit>,
+    visits: HashMap<VisitKey, Visit>,
     /// Crossings observed in the second being filled.
     entries: Vec<u32>,
     exits: Vec<u32>,
@@ -109,7 +112,7 @@ impl Flows {
         let here: std::collections::HashSet<u64> = present.iter().map(|&(id, _)| id).collect();
         // Visits of tracks gone this second, per zone: what a new track may take over (a
         // short list, whatever the crowd: only broken tracks are on it).
-        let mut orphans: Vec<Vec<((u64, usize), [f64; 2])>> = vec![Vec::new(); self.zones.len()];
+        let mut orphans: Vec<Vec<(VisitKey, [f64; 2])>> = vec![Vec::new(); self.zones.len()];
         for (&(t, k), v) in &self.visits {
             if !here.contains(&t) {
                 orphans[k].push(((t, k), v.last_p));
