@@ -403,40 +403,46 @@ async fn events(State(app): State<Arc<App>>, Query(p): Query<WindowParam>) -> Re
 
 /// The hub's health counters in Prometheus text, plus what the dashboard sees published:
 /// active and raised alerts, and each cleaner's plan progress.
+/// A metric the dashboard adds: name, help, type, and its value from one `T`.
+type Series<T, V> = (&'static str, &'static str, &'static str, fn(&T) -> V);
+
 async fn metrics(State(app): State<Arc<App>>) -> Response {
     let mut text = node::prometheus_text(&app.health.snapshot());
     // One site: the labels as they always were; several: each series names its site too.
     let several = app.sites.len() > 1;
-    let site_label = |id: &str| if several { format!("site=\"{}\",", label(id)) } else { String::new() };
-    text.push_str(
-        "# HELP proxemap_alerts_active Alerts raised and not yet cleared.\n# TYPE proxemap_alerts_active gauge\n",
-    );
-    for (id, a) in &app.sites {
-        let l = site_label(id);
-        let l = l.trim_end_matches(',');
-        let l = if l.is_empty() { String::new() } else { format!("{{{l}}}") };
-        text.push_str(&format!("proxemap_alerts_active{l} {}\n", a.alerts.active().len()));
-    }
-    text.push_str(
-        "# HELP proxemap_alerts_raised_total Alerts raised, seen on the alerts key.\n\
-         # TYPE proxemap_alerts_raised_total counter\n",
-    );
-    for (id, a) in &app.sites {
-        let l = site_label(id);
-        let l = l.trim_end_matches(',');
-        let l = if l.is_empty() { String::new() } else { format!("{{{l}}}") };
-        text.push_str(&format!("proxemap_alerts_raised_total{l} {}\n", a.alerts.raised_total()));
-    }
-    for (name, help, field) in [
-        ("proxemap_cleaner_cells_done", "Cells done of the cleaner's current plan.", true),
-        ("proxemap_cleaner_cells_total", "Cells of the cleaner's current plan.", false),
-    ] {
-        text.push_str(&format!("# HELP {name} {help}\n# TYPE {name} gauge\n"));
+    let labels = |site: &str, cleaner: Option<&str>| -> String {
+        let mut pairs = Vec::new();
+        if several {
+            pairs.push(format!("site=\"{}\"", label(site)));
+        }
+        if let Some(c) = cleaner {
+            pairs.push(format!("cleaner=\"{}\"", label(c)));
+        }
+        if pairs.is_empty() {
+            String::new()
+        } else {
+            format!("{{{}}}", pairs.join(","))
+        }
+    };
+    let alerts: [Series<Views, u64>; 2] = [
+        ("proxemap_alerts_active", "Alerts raised and not yet cleared.", "gauge", |v| v.active().len() as u64),
+        ("proxemap_alerts_raised_total", "Alerts raised, seen on the alerts key.", "counter", Views::raised_total),
+    ];
+    for (name, help, kind, value) in alerts {
+        text.push_str(&format!("# HELP {name} {help}\n# TYPE {name} {kind}\n"));
         for (id, a) in &app.sites {
-            let b = a.board();
-            for (cleaner, c) in &b.cleaners {
-                let n = if field { c.cells_done } else { c.cells_total };
-                text.push_str(&format!("{name}{{{}cleaner=\"{}\"}} {n}\n", site_label(id), label(cleaner)));
+            text.push_str(&format!("{name}{} {}\n", labels(id, None), value(&a.alerts)));
+        }
+    }
+    let cleaners: [Series<Mover, u32>; 2] = [
+        ("proxemap_cleaner_cells_done", "Cells done of the cleaner's current plan.", "gauge", |c| c.cells_done),
+        ("proxemap_cleaner_cells_total", "Cells of the cleaner's current plan.", "gauge", |c| c.cells_total),
+    ];
+    for (name, help, kind, value) in cleaners {
+        text.push_str(&format!("# HELP {name} {help}\n# TYPE {name} {kind}\n"));
+        for (id, a) in &app.sites {
+            for (cleaner, c) in &a.board().cleaners {
+                text.push_str(&format!("{name}{} {}\n", labels(id, Some(cleaner)), value(c)));
             }
         }
     }

@@ -297,5 +297,22 @@ pub async fn plan_as_live(
     plan
 }
 
+/// A copy of the food court in a temporary directory of its own (`tag`), with the one
+/// place its site.toml says `from` saying `to` instead (a variant for one test).
+pub fn site_copy(tag: &str, from: &str, to: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("proxemap-site-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("site dir");
+    for e in std::fs::read_dir(foodcourt()).expect("site") {
+        let e = e.expect("entry");
+        std::fs::copy(e.path(), dir.join(e.file_name())).expect("copy");
+    }
+    let toml = std::fs::read_to_string(dir.join("site.toml")).expect("site.toml");
+    let changed = toml.replacen(from, to, 1);
+    assert_ne!(changed, toml, "the site file no longer says {from}");
+    std::fs::write(dir.join("site.toml"), changed).expect("site.toml");
+    dir
+}
+
 /// One HTTP/1.1 GET on loopback (`node::http_get`).
 pub use node::http_get as http_get_raw;

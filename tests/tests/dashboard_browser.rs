@@ -62,6 +62,32 @@ impl Page {
         }
     }
 
+    /// Waits until the heat canvas shows heat at `p` (`want`) or none, or fails after
+    /// `deadline` naming `what` and the colour last seen.
+    async fn wait_heat(&mut self, p: [f32; 2], want: bool, deadline: Duration, what: &str) {
+        let until = Instant::now() + deadline;
+        loop {
+            let c = self.heat_rgb(p).await;
+            if is_heat(c) == want {
+                return;
+            }
+            assert!(Instant::now() < until, "{what}: {c:?} at {p:?} after {deadline:?}");
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    }
+
+    /// Takes a screenshot of the page into `path` (a PNG).
+    async fn screenshot(&mut self, path: &std::path::Path) {
+        let shot = self.call("Page.captureScreenshot", json!({"format": "png"})).await;
+        let png =
+            base64::engine::general_purpose::STANDARD.decode(shot["data"].as_str().expect("data")).expect("base64");
+        assert!(png.starts_with(b"\x89PNG"), "screenshot is not a PNG");
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).expect("screenshot directory");
+        }
+        std::fs::write(path, &png).expect("screenshot written");
+    }
+
     /// The heat canvas's colour where map point `p` is drawn.
     async fn heat_rgb(&mut self, p: [f32; 2]) -> [i64; 3] {
         let v = self
@@ -150,11 +176,7 @@ async fn the_dashboard_shows_live_heat_windows_and_alerts_in_chromium() {
     let player = tokio::spawn(scene::play(s.clone(), "foodcourt", group.clone(), stop.clone()));
 
     // Window `all`: heat where the group sits, none on free floor far from anyone.
-    let until = Instant::now() + Duration::from_secs(30);
-    while !is_heat(page.heat_rgb(GROUP_AT).await) {
-        assert!(Instant::now() < until, "no heat drawn at the group: {:?}", page.heat_rgb(GROUP_AT).await);
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
+    page.wait_heat(GROUP_AT, true, Duration::from_secs(30), "no heat drawn at the group").await;
     let far = [3.0, 3.0];
     assert!(!is_heat(page.heat_rgb(far).await), "heat drawn far from anyone: {:?}", page.heat_rgb(far).await);
 
@@ -173,12 +195,8 @@ async fn the_dashboard_shows_live_heat_windows_and_alerts_in_chromium() {
     .await;
     // People dots, the group ring and the robot trail are drawn; then the README's picture.
     tokio::time::sleep(Duration::from_secs(2)).await;
-    let shot = page.call("Page.captureScreenshot", json!({"format": "png"})).await;
-    let png = base64::engine::general_purpose::STANDARD.decode(shot["data"].as_str().expect("data")).expect("base64");
-    assert!(png.starts_with(b"\x89PNG"), "screenshot is not a PNG");
     let dir = root().join("docs/img");
-    std::fs::create_dir_all(&dir).expect("docs/img");
-    std::fs::write(dir.join("dashboard.png"), &png).expect("screenshot written");
+    page.screenshot(&dir.join("dashboard.png")).await;
 
     // The usual screen widths: the two maps side by side, filling the width left of the
     // side panel (no blank column), nothing wider than the window.
@@ -206,18 +224,10 @@ async fn the_dashboard_shows_live_heat_windows_and_alerts_in_chromium() {
     // window has no heat there, while `all` keeps it.
     page.eval("document.querySelector('#windows button[data-window=\"1s\"]').click()").await;
     page.wait_for("dashboard.window === '1s'", Duration::from_secs(10), "window 1s shown").await;
-    let until = Instant::now() + Duration::from_secs(10);
-    while is_heat(page.heat_rgb(GROUP_AT).await) {
-        assert!(Instant::now() < until, "window 1s still shows the group's old plot");
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
+    page.wait_heat(GROUP_AT, false, Duration::from_secs(10), "window 1s still shows the group's old plot").await;
     page.eval("document.querySelector('#windows button[data-window=\"all\"]').click()").await;
     page.wait_for("dashboard.window === 'all'", Duration::from_secs(10), "window all shown").await;
-    let until = Instant::now() + Duration::from_secs(10);
-    while !is_heat(page.heat_rgb(GROUP_AT).await) {
-        assert!(Instant::now() < until, "window all lost the group's heat");
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
+    page.wait_heat(GROUP_AT, true, Duration::from_secs(10), "window all lost the group's heat").await;
 
     // History, as an operator picks it: the page offers the hour the hub's clock is in;
     // the test widens it to the hour before too (a run across an hour's edge). The heat
@@ -266,9 +276,7 @@ async fn the_dashboard_shows_live_heat_windows_and_alerts_in_chromium() {
     assert_eq!(page.eval("dashboard.mode").await, json!("history"), "a live view replaced the history");
     assert!(is_heat(page.heat_rgb(GROUP_AT).await), "the history map was redrawn");
     tokio::time::sleep(Duration::from_millis(500)).await;
-    let shot = page.call("Page.captureScreenshot", json!({"format": "png"})).await;
-    let png = base64::engine::general_purpose::STANDARD.decode(shot["data"].as_str().expect("data")).expect("base64");
-    std::fs::write(dir.join("dashboard-history.png"), &png).expect("history screenshot written");
+    page.screenshot(&dir.join("dashboard-history.png")).await;
     page.eval("document.getElementById('h-live').click()").await;
     page.wait_for(
         "dashboard.mode === 'live' && document.getElementById('history').hidden",
@@ -299,29 +307,13 @@ async fn the_dashboard_shows_live_heat_windows_and_alerts_in_chromium() {
     assert!(hub.stop(), "fusion-hub did not exit cleanly");
 }
 
-/// A copy of the food court under another site id: a second site for the head-office view.
-fn second_site(id: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("proxemap-site-{id}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("site dir");
-    for e in std::fs::read_dir(tests::foodcourt()).expect("site") {
-        let e = e.expect("entry");
-        std::fs::copy(e.path(), dir.join(e.file_name())).expect("copy");
-    }
-    let toml = std::fs::read_to_string(dir.join("site.toml")).expect("site.toml");
-    let renamed = toml.replacen("id = \"foodcourt\"", &format!("id = \"{id}\""), 1);
-    assert_ne!(renamed, toml, "the site file no longer says id = \"foodcourt\"");
-    std::fs::write(dir.join("site.toml"), renamed).expect("site.toml");
-    dir
-}
-
 /// Head office's page (`fusion-hub dashboard --sites A,B`, no hub of its own): both sites'
 /// present statistics side by side, a site selector, and each site's maps on its own.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_head_office_dashboard_compares_sites_and_switches_between_them() {
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     let _router = tests::deploy::start_plain_router(&[&ep]);
-    let (a, b) = (tests::foodcourt(), second_site("foodcourt-b"));
+    let (a, b) = (tests::foodcourt(), tests::site_copy("foodcourt-b", "id = \"foodcourt\"", "id = \"foodcourt-b\""));
     let (a_s, b_s) = (a.to_str().expect("utf-8"), b.to_str().expect("utf-8"));
     let client_of = ["--mode", "client", "--connect", ep.as_str(), "--listen", "tcp/127.0.0.1:0"];
     let hub_a = Proc::start("fusion-hub", &[&["--site", a_s][..], &client_of].concat());
@@ -361,15 +353,9 @@ async fn the_head_office_dashboard_compares_sites_and_switches_between_them() {
         "both sites in the overview",
     )
     .await;
-    let until = Instant::now() + Duration::from_secs(30);
-    while !is_heat(page.heat_rgb(GROUP_AT).await) {
-        assert!(Instant::now() < until, "no heat at the group on the food court");
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
+    page.wait_heat(GROUP_AT, true, Duration::from_secs(30), "no heat at the group on the food court").await;
     tokio::time::sleep(Duration::from_secs(1)).await;
-    let shot = page.call("Page.captureScreenshot", json!({"format": "png"})).await;
-    let png = base64::engine::general_purpose::STANDARD.decode(shot["data"].as_str().expect("data")).expect("base64");
-    std::fs::write(root().join("docs/img/dashboard-head-office.png"), &png).expect("screenshot written");
+    page.screenshot(&root().join("docs/img/dashboard-head-office.png")).await;
 
     // The other site: its own page, empty, live.
     page.eval(
@@ -386,11 +372,7 @@ async fn the_head_office_dashboard_compares_sites_and_switches_between_them() {
     // Back by its card.
     page.eval("document.querySelector('#overview .card[data-site=\"foodcourt\"]').click()").await;
     page.wait_for("dashboard.site === 'foodcourt'", Duration::from_secs(10), "the food court again").await;
-    let until = Instant::now() + Duration::from_secs(10);
-    while !is_heat(page.heat_rgb(GROUP_AT).await) {
-        assert!(Instant::now() < until, "the food court's heat did not come back");
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
+    page.wait_heat(GROUP_AT, true, Duration::from_secs(10), "the food court's heat did not come back").await;
     // A site this page does not serve is a 404 naming the ones it does.
     let (status, body) = http_get_raw(hport, "/api/view?site=mall&window=all").await.expect("an answer");
     assert!(status.contains(" 404") && body.contains("foodcourt-b"), "{status} {body}");

@@ -120,18 +120,7 @@ async fn a_flooding_source_does_not_starve_another() {
 /// A copy of the food court that takes sources it does not name (the worst case for
 /// invented ids), in a temporary directory.
 fn open_site() -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("proxemap-open-site-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("site dir");
-    for e in std::fs::read_dir(tests::foodcourt()).expect("site") {
-        let e = e.expect("entry");
-        std::fs::copy(e.path(), dir.join(e.file_name())).expect("copy");
-    }
-    let toml = std::fs::read_to_string(dir.join("site.toml")).expect("site.toml");
-    let open = toml.replace("accept_unknown_sources = false", "accept_unknown_sources = true");
-    assert_ne!(open, toml, "the site file no longer says accept_unknown_sources = false");
-    std::fs::write(dir.join("site.toml"), open).expect("site.toml");
-    dir
+    tests::site_copy("open", "accept_unknown_sources = false", "accept_unknown_sources = true")
 }
 
 /// Valid but hostile peers (issue 17, item 7), in short (the full run is
