@@ -67,8 +67,9 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let store = Arc::new(open_history(config.resilience.history.as_deref(), &health)?);
     let retention_s = u64::from(site.config.history.retention_days) * 86_400;
     let width = site.grid.width as usize;
-    let writer =
-        HistoryWriter { hub: hub.clone(), store: store.clone(), health: health.clone(), retention_s, width }.spawn();
+    let records = Some(Arc::new(crate::history::task::Records::declare(&session, &site_id, site.grid).await?));
+    let (hu, st, he) = (hub.clone(), store.clone(), health.clone());
+    let writer = HistoryWriter { hub: hu, store: st, health: he, retention_s, width, records: records.clone() }.spawn();
     let views = crate::views::serve(&session, &site_id, health.clone()).await?;
     let (s, h, hp, v) = (session.clone(), hub.clone(), health.clone(), views.clone());
     Queries { session: s, hub: h, site: site.clone(), health: hp, views: v, history: store.clone() }.serve().await?;
@@ -89,7 +90,7 @@ pub async fn run(config: Config, shutdown: impl Future<Output = ()>) -> anyhow::
     let tasks = [ticker, revisions, drain, writer].into_iter().chain(snapshots).chain(ros2_out).collect();
     let (out, record, snapshot, deadline_s) =
         (config.out, config.record, config.resilience.snapshot, config.resilience.shutdown_s);
-    let history = Some((store, retention_s));
+    let history = Some((store, retention_s, records));
     let stopping = Stopping { site, hub, health, rec, session, tasks, snapshot, history, out, record, deadline_s };
     crate::shutdown::stop(stopping).await
 }

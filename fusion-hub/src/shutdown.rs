@@ -45,13 +45,16 @@ pub(crate) struct Stopping {
     /// The hub's own tasks (ticker, revisions, intake, snapshots): aborted first.
     pub(crate) tasks: Vec<tokio::task::JoinHandle<()>>,
     pub(crate) snapshot: Option<PathBuf>,
-    /// The history store and its retention (s): the open minute and steps are written.
-    pub(crate) history: Option<(Arc<crate::history::store::Store>, u64)>,
+    /// The history store, its retention (s) and the records' publisher: the open minute
+    /// and steps are published (before the session closes) and written.
+    pub(crate) history: Option<History>,
     pub(crate) out: Option<PathBuf>,
     pub(crate) record: Option<PathBuf>,
     /// The overall deadline, seconds (`--shutdown-s`, default `DEFAULT_SHUTDOWN_S`).
     pub(crate) deadline_s: Option<f64>,
 }
+
+pub(crate) type History = (Arc<crate::history::store::Store>, u64, Option<Arc<crate::history::task::Records>>);
 
 /// Shuts the hub down within `s.deadline_s`; the first error of any phase, or an
 /// overrun, is the result.
@@ -68,15 +71,19 @@ pub(crate) async fn stop(s: Stopping) -> anyhow::Result<()> {
         tracing::error!(error = %format!("{e:#}"), "Shutdown step failed");
         first_error.get_or_insert(e);
     };
+    let left = s.history.as_ref().map(|_| crate::history::task::close_all(&s.hub));
+    if let (Some(left), Some((_, _, Some(records)))) = (&left, &s.history) {
+        down.phase("history-publish", share(1) / 4, records.publish(&left.records, left.step_s, &s.health)).await;
+    }
     if let Err(e) = down.close_session(&s.session, share(1)).await {
         keep(e);
     }
     if let Some(path) = &s.snapshot {
         down.phase("snapshot", share(2), write_snapshot(path, &s.hub, &s.health)).await;
     }
-    if let Some((store, retention_s)) = s.history {
-        let hub = s.hub.clone();
-        match down.blocking("history", share(1), move || crate::history::task::flush(&hub, &store, retention_s)).await {
+    if let (Some((store, retention_s, _)), Some(left)) = (s.history, left) {
+        match down.blocking("history", share(1), move || crate::history::task::flush(&left, &store, retention_s)).await
+        {
             Some(Ok(n)) => tracing::info!(records = n, "History written"),
             Some(Err(e)) => keep(e.context("writing history")),
             None => {}

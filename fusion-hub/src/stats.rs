@@ -78,6 +78,76 @@ pub struct Aggregate {
     pub zone_dwell: Vec<Vec<u32>>,
 }
 
+impl From<&Aggregate> for proto::MinuteSums {
+    fn from(a: &Aggregate) -> proto::MinuteSums {
+        let Aggregate {
+            seconds,
+            people_sum,
+            people_peak,
+            masks,
+            postures,
+            groups_sum,
+            max_group,
+            violations_sum,
+            zone_sum,
+            zone_peak,
+            line_in,
+            line_out,
+            zone_dwell,
+        } = a.clone();
+        proto::MinuteSums {
+            seconds,
+            people_sum,
+            people_peak,
+            masks,
+            postures,
+            groups_sum,
+            max_group,
+            violations_sum,
+            zone_sum,
+            zone_peak,
+            line_in,
+            line_out,
+            zone_dwell,
+        }
+    }
+}
+
+impl From<proto::MinuteSums> for Aggregate {
+    fn from(m: proto::MinuteSums) -> Aggregate {
+        let proto::MinuteSums {
+            seconds,
+            people_sum,
+            people_peak,
+            masks,
+            postures,
+            groups_sum,
+            max_group,
+            violations_sum,
+            zone_sum,
+            zone_peak,
+            line_in,
+            line_out,
+            zone_dwell,
+        } = m;
+        Aggregate {
+            seconds,
+            people_sum,
+            people_peak,
+            masks,
+            postures,
+            groups_sum,
+            max_group,
+            violations_sum,
+            zone_sum,
+            zone_peak,
+            line_in,
+            line_out,
+            zone_dwell,
+        }
+    }
+}
+
 /// Dwell values an aggregate keeps per zone: a food court's busiest day is a few thousand
 /// visits, and `all` must not grow without bound over months.
 pub const MAX_DWELL: usize = 100_000;

@@ -6,7 +6,8 @@
 //! - hub queryables: `proxemap/<site>/heatmap/<window>`, `proxemap/<site>/risk/<window>`,
 //!   `proxemap/<site>/stats/<window>`, `proxemap/<site>/tracks`, `proxemap/<site>/plan/<cleaner>`
 //! - hub history queryables (Zenoh's `_time` selector parameter picks the range):
-//!   `proxemap/<site>/history/{stats,zones,heatmap,risk}`
+//!   `proxemap/<site>/history/{stats,zones,heatmap,risk}`; the hub publishes what it closes
+//!   on `proxemap/<site>/history/records` for a head office's storage
 //! - every process: queryable `proxemap/<site>/health/<process>` and a liveliness token on
 //!   the same key.
 
@@ -123,6 +124,12 @@ pub const HISTORY: [&str; 4] = ["stats", "zones", "heatmap", "risk"];
 /// parameter (Zenoh's time range syntax) picks the span, the last hour without it.
 pub fn history(site: &str, what: &str) -> String {
     format!("{ROOT}/{site}/history/{what}")
+}
+
+/// Published by the hub, payload `HistoryRecord`: the history it closed, for a storage
+/// (the head-office router's) that answers `history(site, _)` in its stead.
+pub fn history_records(site: &str) -> String {
+    format!("{ROOT}/{site}/history/records")
 }
 
 /// Queryable, reply payload `Tracks`.

@@ -288,6 +288,56 @@ pub struct StatsHistory {
     pub minutes: Vec<MinuteStats>,
 }
 
+/// The sums of one minute's per-second samples, as history keeps them: enough to give the
+/// minute's means, peaks, shares and dwell, and to be added to another part of the same
+/// minute. Aggregates only: counts and durations, never a position or a track id.
+/// `masks` are masked, unmasked, unknown; `postures` standing, sitting, walking, lying,
+/// other, unknown; the `zone_*` and `line_*` columns follow the record's `zones`, `lines`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MinuteSums {
+    pub seconds: u32,
+    pub people_sum: u64,
+    pub people_peak: u32,
+    pub masks: [u64; 3],
+    pub postures: [u64; 6],
+    pub groups_sum: u64,
+    pub max_group: u32,
+    pub violations_sum: u64,
+    pub zone_sum: Vec<u64>,
+    pub zone_peak: Vec<u32>,
+    pub line_in: Vec<u64>,
+    pub line_out: Vec<u64>,
+    /// Per zone: the dwell of every visit that ended in the minute, seconds.
+    pub zone_dwell: Vec<Vec<u32>>,
+}
+
+/// One closed part of a site's history.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum HistoryPart {
+    /// A minute's statistics (or the part of it a hub ran for).
+    Minute { start_s: u64, zones: Vec<String>, lines: Vec<String>, sums: Box<MinuteSums> },
+    /// `family` (`heatmap` or `risk`) summed over `seconds` per-second grids of the step
+    /// starting at `start_s`.
+    Grid { family: String, start_s: u64, seconds: u32, cells: Vec<f32> },
+}
+
+/// Published on `keys::history_records`: the history parts that closed since the hub's
+/// last write (about every second), so that a Zenoh storage away from the site (the
+/// head-office router's) keeps the same history and answers the same `history/*` keys
+/// with no hub running. The grid's geometry and step say how to answer a grid range.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HistoryRecord {
+    pub version: u16,
+    pub site: String,
+    /// The grid step, seconds (`[history] grid_step_s`).
+    pub step_s: u32,
+    pub origin_m: [f64; 2],
+    pub resolution_m: f64,
+    pub width: u32,
+    pub height: u32,
+    pub parts: Vec<HistoryPart>,
+}
+
 /// One minute's point of a zone's occupancy series.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ZonePoint {

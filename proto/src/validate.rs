@@ -249,6 +249,74 @@ fn minute(m: &MinuteStats) -> Result<(), DecodeError> {
     m.zones.iter().try_for_each(|z| finite("minutes.zones.people_mean", f64::from(z.people_mean)).map(|_| ()))
 }
 
+/// Most parts one history record may carry, zones or lines one minute may name, and
+/// visits one zone may list in a minute.
+const MAX_HISTORY_PARTS: usize = 4096;
+const MAX_HISTORY_COLUMNS: usize = 256;
+const MAX_HISTORY_DWELL: usize = 100_000;
+
+fn columns<T>(field: &'static str, v: &[T], names: usize) -> Result<(), DecodeError> {
+    if v.len() <= names {
+        Ok(())
+    } else {
+        Err(DecodeError::Inconsistent(field, format!("{} columns for {names} names", v.len())))
+    }
+}
+
+fn history_part(p: &HistoryPart, r: &HistoryRecord) -> Result<(), DecodeError> {
+    match p {
+        HistoryPart::Minute { start_s, zones, lines, sums } => {
+            if start_s % 60 != 0 {
+                return Err(DecodeError::Inconsistent("parts.start_s", format!("{start_s} is not a minute's start")));
+            }
+            range("parts.seconds", f64::from(sums.seconds), 0.0, 60.0)?;
+            count("parts.zones", zones.len(), MAX_HISTORY_COLUMNS)?;
+            count("parts.lines", lines.len(), MAX_HISTORY_COLUMNS)?;
+            zones.iter().chain(lines).try_for_each(|n| text("parts.zones", n, 128))?;
+            columns("parts.sums.zone_sum", &sums.zone_sum, zones.len())?;
+            columns("parts.sums.zone_peak", &sums.zone_peak, zones.len())?;
+            columns("parts.sums.zone_dwell", &sums.zone_dwell, zones.len())?;
+            columns("parts.sums.line_in", &sums.line_in, lines.len())?;
+            columns("parts.sums.line_out", &sums.line_out, lines.len())?;
+            sums.zone_dwell.iter().try_for_each(|d| count("parts.sums.zone_dwell", d.len(), MAX_HISTORY_DWELL))
+        }
+        HistoryPart::Grid { family, start_s, seconds, cells } => {
+            if !matches!(family.as_str(), "heatmap" | "risk") {
+                return Err(DecodeError::Inconsistent("parts.family", format!("{family:?} is not heatmap or risk")));
+            }
+            if start_s % u64::from(r.step_s) != 0 {
+                return Err(DecodeError::Inconsistent(
+                    "parts.start_s",
+                    format!("{start_s} is not the start of a {} s step", r.step_s),
+                ));
+            }
+            range("parts.seconds", f64::from(*seconds), 0.0, f64::from(r.step_s))?;
+            let n = r.width as usize * r.height as usize;
+            if cells.len() != n {
+                return Err(DecodeError::Inconsistent(
+                    "parts.cells",
+                    format!("{} cells for a {}x{} grid", cells.len(), r.width, r.height),
+                ));
+            }
+            cells.iter().try_for_each(|c| range("parts.cells", f64::from(*c), 0.0, f64::from(f32::MAX)))
+        }
+    }
+}
+
+impl Validate for HistoryRecord {
+    fn validate(&self, limits: &Limits) -> Result<(), DecodeError> {
+        version(self.version)?;
+        id("site", &self.site)?;
+        range("step_s", f64::from(self.step_s), 1.0, 86_400.0)?;
+        finite("origin_m", self.origin_m[0])?;
+        finite("origin_m", self.origin_m[1])?;
+        range("resolution_m", self.resolution_m, 1e-3, 100.0)?;
+        count("cells", self.width as usize * self.height as usize, limits.max_cells)?;
+        count("parts", self.parts.len(), MAX_HISTORY_PARTS)?;
+        self.parts.iter().try_for_each(|p| history_part(p, self))
+    }
+}
+
 impl Validate for StatsHistory {
     fn validate(&self, limits: &Limits) -> Result<(), DecodeError> {
         version(self.version)?;

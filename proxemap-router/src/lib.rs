@@ -1,22 +1,59 @@
 //! proxemap-router: a Zenoh router in a binary of the project. It reads the same JSON5
 //! configuration file as `zenohd` (listeners, TLS, `access_control`, `downsampling`, links
 //! to other routers), forces router mode, and routes until shutdown.
+//!
+//! It carries Zenoh's storage manager (`plugins.storage_manager` in the file), linked in:
+//! the head-office router keeps every site's history in a storage of the
+//! `zenoh-backend-proxemap` volume, a library the storage manager loads by its `__path__`.
 
 use std::future::Future;
 
 use node::{Role, ZenohArgs};
+use zenoh::internal::plugins::PluginsManager;
+use zenoh::internal::runtime::RuntimeBuilder;
 
-/// Opens a router-mode session from `zenoh` and keeps it until `shutdown` resolves.
+/// The one plugin this router carries.
+pub const STORAGE_MANAGER: &str = "storage_manager";
+
+/// Starts the router `zenoh` describes and keeps it until `shutdown` resolves.
 pub async fn run(zenoh: ZenohArgs, shutdown: impl Future<Output = ()>) -> anyhow::Result<()> {
     let config = router_config(&zenoh)?;
-    let session = zenoh::open(config).await.map_err(|e| anyhow::anyhow!("opening the router: {e}"))?;
-    let locators: Vec<String> = session.info().locators().await.iter().map(|l| l.to_string()).collect();
-    tracing::info!(zid = %session.zid(), ?locators, "Router up");
+    let plugins = plugins(&config)?;
+    let mut runtime = RuntimeBuilder::new(config)
+        .plugins_manager(plugins)
+        .build()
+        .await
+        .map_err(|e| anyhow::anyhow!("starting the router: {e}"))?;
+    runtime.start().await.map_err(|e| anyhow::anyhow!("opening the router: {e}"))?;
+    let locators: Vec<String> = runtime.get_locators().iter().map(|l| l.to_string()).collect();
+    tracing::info!(zid = %runtime.zid(), ?locators, "Router up");
     shutdown.await;
     tracing::info!("Router stopping");
     let down = node::Shutdown::begin(node::NODE_SHUTDOWN);
-    down.close_session(&session, node::SESSION_CLOSE).await.map_err(|e| e.context("closing the router"))?;
+    if let Some(Err(e)) = down.phase("router", node::SESSION_CLOSE, runtime.close()).await {
+        return Err(anyhow::anyhow!("closing the router: {e}"));
+    }
     down.finish()
+}
+
+/// The plugins `config` asks for: the storage manager, linked in, or none. Any other is
+/// refused: this router loads no plugin library of its own.
+pub fn plugins(config: &zenoh::Config) -> anyhow::Result<PluginsManager> {
+    let mut manager = PluginsManager::static_plugins_only();
+    let asked: serde_json::Value =
+        config.get_json("plugins").ok().and_then(|j| serde_json::from_str(&j).ok()).unwrap_or(serde_json::Value::Null);
+    let names: Vec<String> = asked.as_object().map(|o| o.keys().cloned().collect()).unwrap_or_default();
+    for name in names {
+        anyhow::ensure!(
+            name == STORAGE_MANAGER,
+            "plugin `{name}`: proxemap-router carries only `{STORAGE_MANAGER}` (linked in)"
+        );
+        manager.declare_static_plugin::<zenoh_plugin_storage_manager::StoragesPlugin, &str>(STORAGE_MANAGER, true);
+        let declared =
+            manager.plugin_mut(STORAGE_MANAGER).ok_or_else(|| anyhow::anyhow!("{STORAGE_MANAGER} not declared"))?;
+        declared.load().map_err(|e| anyhow::anyhow!("loading {STORAGE_MANAGER}: {e}"))?;
+    }
+    Ok(manager)
 }
 
 /// The configuration `zenoh` describes, in router mode whatever the file says.

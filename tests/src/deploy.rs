@@ -112,18 +112,40 @@ pub fn deploy_config(name: &str) -> PathBuf {
 /// Starts the real `proxemap-router` from `deploy/zenoh/<config>` as `cn`, listening on
 /// `listen` (and connecting to `connect`, when given).
 pub fn start_router(config: &str, certs: &Certs, cn: &str, listen: &str, connect: Option<&str>) -> Proc {
+    start_router_with(config, certs, cn, listen, connect, &[])
+}
+
+/// `start_router` with more `--cfg KEY:VALUE` settings, applied last.
+pub fn start_router_with(
+    config: &str,
+    certs: &Certs,
+    cn: &str,
+    listen: &str,
+    connect: Option<&str>,
+    cfg: &[String],
+) -> Proc {
     let mut args: Vec<String> =
         vec!["--config".into(), deploy_config(config).to_string_lossy().into_owned(), "--listen".into(), listen.into()];
     if let Some(c) = connect {
         args.push("--connect".into());
         args.push(c.into());
     }
-    for c in certs.cfg_args(cn) {
+    for c in certs.cfg_args(cn).into_iter().chain(cfg.iter().cloned()) {
         args.push("--cfg".into());
         args.push(c);
     }
     let refs: Vec<&str> = args.iter().map(String::as_str).collect();
     Proc::start("proxemap-router", &refs)
+}
+
+/// `--cfg` settings that point the head-office router's history storage at the volume
+/// library this workspace built and at `dir` for its files.
+pub fn history_storage_cfg(dir: &std::path::Path) -> Vec<String> {
+    let lib = crate::bin("libzenoh_backend_proxemap.so");
+    vec![
+        format!("plugins/storage_manager/volumes/proxemap/__path__:[{:?}]", lib.display().to_string()),
+        format!("plugins/storage_manager/storages/history/volume/dir:{:?}", dir.display().to_string()),
+    ]
 }
 
 /// Opens `config` within `within`; `None` when Zenoh refuses or it takes longer.

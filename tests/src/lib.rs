@@ -24,12 +24,12 @@ pub fn foodcourt() -> PathBuf {
     root().join("deploy/sites/foodcourt")
 }
 
-/// Path of a workspace binary built by `cargo build --bins` (the test command does that
-/// first). Fails clearly when it is missing.
+/// Path of a workspace binary built by `cargo build --bins --lib` (the test command does
+/// that first; `--lib` for the storage volume, a library). Fails clearly when it is missing.
 pub fn bin(name: &str) -> PathBuf {
     let target = std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target"));
     let p = target.join("debug").join(name);
-    assert!(p.exists(), "{} is missing: run `cargo build --workspace --bins` first", p.display());
+    assert!(p.exists(), "{} is missing: run `cargo build --workspace --bins --lib` first", p.display());
     p
 }
 

@@ -7,8 +7,8 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use proto::{keys, Heatmap, Stats};
-use tests::deploy::{open_within, start_router, Certs};
+use proto::{keys, Heatmap, Stats, StatsHistory, ZonesHistory};
+use tests::deploy::{history_storage_cfg, open_within, start_router, start_router_with, Certs};
 use tests::{free_port, get, Proc};
 
 const SITE: &str = "foodcourt";
@@ -55,7 +55,12 @@ async fn head_office_gets_aggregates_and_never_a_detection() {
     let site_s = site_dir.to_str().expect("utf-8 path");
     let epoch = node::now_ns().to_string();
 
-    let mut ho = start_router("head-office-router.json5", &certs, "head-office", &ho_ep, None);
+    // The head-office router keeps every site's history in its storage (the proxemap volume).
+    let store_dir = std::env::temp_dir().join(format!("proxemap-ho-history-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&store_dir);
+    let storage = history_storage_cfg(&store_dir);
+    let start_ho = || start_router_with("head-office-router.json5", &certs, "head-office", &ho_ep, None, &storage);
+    let mut ho = start_ho();
     let mut site = start_router("site-router.json5", &certs, "router-foodcourt", &site_ep, Some(&ho_ep));
     let mut hub_args: Vec<String> = vec!["--site".into(), site_s.into()];
     hub_args.extend(certs.device_flags("fusion-hub", &site_ep));
@@ -108,9 +113,10 @@ async fn head_office_gets_aggregates_and_never_a_detection() {
     // Ten seconds of a camera at 10 fps: the site operator sees its detections; head office none.
     tokio::time::sleep(Duration::from_secs(10)).await;
     let site_n = detections(&site_seen.lock().expect("lock"));
-    // Alerts are aggregates and may cross; nothing else may.
+    // Alerts and history records are aggregates and may cross; nothing else may.
     let not_alert = |v: &Mutex<Vec<String>>| -> Vec<String> {
-        v.lock().expect("lock").iter().filter(|k| **k != keys::alerts(SITE)).cloned().collect()
+        let aggregates = [keys::alerts(SITE), keys::history_records(SITE)];
+        v.lock().expect("lock").iter().filter(|k| !aggregates.contains(k)).cloned().collect()
     };
     let head_keys = not_alert(&head_seen);
     let direct_keys = not_alert(&direct_seen);
@@ -162,7 +168,41 @@ async fn head_office_gets_aggregates_and_never_a_detection() {
     assert!(!past.to_string().contains("pos_map_m"), "a person in history");
     assert!(dash.stop(), "the head-office dashboard did not exit cleanly");
 
-    assert!(ho.is_running() && site.is_running(), "a router died");
+    // The site's hub stops (publishing the minute and grid steps it had open): head office
+    // still answers the hub's own history keys, from the storage its router runs, and again
+    // after that router restarts, from the storage's files.
     assert!(cam.stop(), "edge-camera did not exit cleanly");
     assert!(hub.stop(), "fusion-hub did not exit cleanly");
+    let range = "?_time=[now(-1h)..now()]";
+    let from_storage = |label: &'static str| {
+        let head = &head;
+        async move {
+            let stats: StatsHistory =
+                get(head, &format!("{}{range}", keys::history(SITE, "stats")), None, Duration::from_secs(30)).await;
+            let peak = stats.minutes.iter().map(|m| m.people_peak).max();
+            assert!(peak >= Some(1), "{label}: no walker in the stored minutes: {stats:?}");
+            let zones: ZonesHistory =
+                get(head, &format!("{}{range}", keys::history(SITE, "zones")), None, Duration::from_secs(30)).await;
+            assert!(zones.seconds >= 5, "{label}: only {} seconds stored", zones.seconds);
+            let heat: Heatmap =
+                get(head, &format!("{}{range}", keys::history(SITE, "heatmap")), None, Duration::from_secs(30)).await;
+            assert!(heat.cells.iter().any(|c| *c > 0.0), "{label}: no heat stored");
+            let json = format!("{}{range};format=json", keys::history(SITE, "stats"));
+            let r = head.get(&json).timeout(Duration::from_secs(5)).await.expect("get is sent");
+            let reply = r.recv_async().await.expect("the storage answers in JSON");
+            let body = reply.result().expect("a JSON answer").payload().try_to_string().expect("UTF-8").to_string();
+            assert!(body.contains("\"minutes\"") && !body.contains("pos_map_m"), "{label}: {body}");
+            stats.minutes.len()
+        }
+    };
+    let stored = from_storage("with the hub stopped").await;
+    assert!(ho.stop(), "the head-office router did not exit cleanly");
+    ho = start_ho();
+    let again = from_storage("after the head-office router restarted").await;
+    assert_eq!(stored, again, "the restarted storage lost minutes");
+    let bad = format!("{}?_time=yesterday", keys::history(SITE, "stats"));
+    assert_eq!(replies(&head, &bad).await, 0, "a malformed range got an answer");
+
+    assert!(ho.is_running() && site.is_running(), "a router died");
+    let _ = std::fs::remove_dir_all(&store_dir);
 }

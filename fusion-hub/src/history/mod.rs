@@ -36,6 +36,52 @@ impl Closed {
     }
 }
 
+impl Closed {
+    /// The record as the wire has it (`proto::HistoryPart`).
+    pub fn to_part(&self) -> proto::HistoryPart {
+        match self {
+            Closed::Minute { start_s, zones, lines, agg } => proto::HistoryPart::Minute {
+                start_s: *start_s,
+                zones: zones.clone(),
+                lines: lines.clone(),
+                sums: Box::new(agg.as_ref().into()),
+            },
+            Closed::Grid { family, start_s, seconds, cells } => proto::HistoryPart::Grid {
+                family: family.name().to_string(),
+                start_s: *start_s,
+                seconds: *seconds,
+                cells: cells.clone(),
+            },
+        }
+    }
+
+    /// A validated wire part back (`None`: a family this hub does not keep).
+    pub fn from_part(p: proto::HistoryPart) -> Option<Closed> {
+        Some(match p {
+            proto::HistoryPart::Minute { start_s, zones, lines, sums } => {
+                Closed::Minute { start_s, zones, lines, agg: Box::new((*sums).into()) }
+            }
+            proto::HistoryPart::Grid { family, start_s, seconds, cells } => {
+                Closed::Grid { family: Family::parse(&family)?, start_s, seconds, cells }
+            }
+        })
+    }
+}
+
+/// `parts` of `site`'s history as one published record.
+pub fn record(site: &str, step_s: u64, geom: &site::GridGeometry, parts: &[Closed]) -> proto::HistoryRecord {
+    proto::HistoryRecord {
+        version: proto::VERSION,
+        site: site.to_string(),
+        step_s: u32::try_from(step_s).unwrap_or(u32::MAX),
+        origin_m: geom.origin_m,
+        resolution_m: geom.resolution_m,
+        width: geom.width,
+        height: geom.height,
+        parts: parts.iter().map(Closed::to_part).collect(),
+    }
+}
+
 /// A grid step being summed.
 #[derive(Debug, Clone)]
 struct Step {

@@ -26,6 +26,41 @@ pub(crate) struct Writer {
     pub(crate) retention_s: u64,
     /// The grid's width in cells.
     pub(crate) width: usize,
+    /// Where what closes is published for a storage away from the site
+    /// (`keys::history_records`), with the site and grid it is of.
+    pub(crate) records: Option<Arc<Records>>,
+}
+
+/// The publisher of the history records, and what a record says of the site.
+pub(crate) struct Records {
+    pub(crate) publisher: zenoh::pubsub::Publisher<'static>,
+    pub(crate) site: String,
+    pub(crate) geom: site::GridGeometry,
+}
+
+impl Records {
+    /// Declares the publisher on `keys::history_records(site)`. `Drop`: a congested link
+    /// to head office must never hold up the hub's own store; what it loses is counted.
+    pub(crate) async fn declare(
+        session: &zenoh::Session,
+        site: &str,
+        geom: site::GridGeometry,
+    ) -> anyhow::Result<Records> {
+        let key = proto::keys::history_records(site);
+        let publisher = node::publisher(session, &key, zenoh::qos::CongestionControl::Drop).await?;
+        Ok(Records { publisher, site: site.to_string(), geom })
+    }
+
+    pub(crate) async fn publish(&self, parts: &[Closed], step_s: u64, health: &Health) {
+        let record = super::record(&self.site, step_s, &self.geom, parts);
+        match self.publisher.put(proto::encode(&record, proto::Format::Postcard)).await {
+            Ok(()) => health.add("history_published", parts.len() as u64),
+            Err(error) => {
+                tracing::debug!(%error, "History record not published");
+                health.add("history_publish_errors", 1);
+            }
+        }
+    }
 }
 
 impl Writer {
@@ -41,11 +76,14 @@ impl Writer {
     }
 
     async fn round(&self, pending: &mut Vec<Closed>) {
-        let (fresh, now_ns) = {
+        let (fresh, now_ns, step_s) = {
             let mut h = lock(&self.hub);
             self.health.set("history_dropped", h.state.history.dropped);
-            (h.state.history.take(), h.state.now_ns)
+            (h.state.history.take(), h.state.now_ns, h.state.history.step_s())
         };
+        if let Some(records) = self.records.as_ref().filter(|_| !fresh.is_empty()) {
+            records.publish(&fresh, step_s, &self.health).await;
+        }
         pending.extend(fresh);
         if pending.is_empty() {
             return;
@@ -82,16 +120,27 @@ fn keep_from_s(now_ns: u64, retention_s: u64) -> u64 {
     (now_ns / NS).saturating_sub(retention_s)
 }
 
-/// At shutdown: closes the open minute and steps and writes everything, so a short run
-/// leaves its history too. Blocking.
-pub(crate) fn flush(hub: &Shared, store: &Store, retention_s: u64) -> anyhow::Result<usize> {
-    let (records, now_ns, width) = {
-        let mut h = lock(hub);
-        h.state.history.flush();
-        (h.state.history.take(), h.state.now_ns, h.state.geom.width as usize)
-    };
-    store.write(&records, width, keep_from_s(now_ns, retention_s))?;
-    Ok(records.len())
+/// What is left at shutdown: the open minute and steps closed, with what closed before
+/// the writer took it.
+pub(crate) struct Left {
+    pub(crate) records: Vec<Closed>,
+    now_ns: u64,
+    width: usize,
+    pub(crate) step_s: u64,
+}
+
+/// At shutdown: closes the open minute and steps, so a short run leaves its history too.
+pub(crate) fn close_all(hub: &Shared) -> Left {
+    let mut h = lock(hub);
+    h.state.history.flush();
+    let (now_ns, width, step_s) = (h.state.now_ns, h.state.geom.width as usize, h.state.history.step_s());
+    Left { records: h.state.history.take(), now_ns, width, step_s }
+}
+
+/// Writes what `close_all` left. Blocking.
+pub(crate) fn flush(left: &Left, store: &Store, retention_s: u64) -> anyhow::Result<usize> {
+    store.write(&left.records, left.width, keep_from_s(left.now_ns, retention_s))?;
+    Ok(left.records.len())
 }
 
 /// What one history answer is.
