@@ -38,14 +38,14 @@ impl Origin<'_> {
     async fn stats(&self, site: &Site, span: Span) -> anyhow::Result<StatsHistory> {
         match self {
             Origin::Store(s) => Ok(query::stats(s, site.id(), span, &[])?.0),
-            Origin::Zenoh(z) => Ok(get(z, &keys::history(site.id(), "stats"), span).await?.context("no reply")?),
+            Origin::Zenoh(z) => Ok(get(z, &keys::history(site.id(), "stats"), span).await?.context("no hub or history storage answered")?),
         }
     }
 
     async fn zones(&self, site: &Site, span: Span) -> anyhow::Result<ZonesHistory> {
         match self {
             Origin::Store(s) => Ok(query::zones(s, site.id(), span, &[])?.0),
-            Origin::Zenoh(z) => Ok(get(z, &keys::history(site.id(), "zones"), span).await?.context("no reply")?),
+            Origin::Zenoh(z) => Ok(get(z, &keys::history(site.id(), "zones"), span).await?.context("no hub or history storage answered")?),
         }
     }
 
@@ -58,7 +58,8 @@ impl Origin<'_> {
     }
 }
 
-/// One history answer over `span`; `None` when the peer answers that it holds nothing.
+/// One history answer over `span`; `None` when the peer answers that it holds nothing, or
+/// when nobody answers (a Zenoh storage holding nothing for the range sends no reply).
 async fn get<T: serde::de::DeserializeOwned + proto::Validate>(
     s: &zenoh::Session,
     key: &str,
@@ -78,7 +79,7 @@ async fn get<T: serde::de::DeserializeOwned + proto::Validate>(
                 }
             }
         },
-        Err(_) => anyhow::bail!("{sel}: no reply in 30 s"),
+        Err(_) => Ok(None),
     }
 }
 

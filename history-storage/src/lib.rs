@@ -227,7 +227,8 @@ impl HistoryStorage {
         anyhow::ensure!(params.get("format") != Some("png"), "PNG is drawn on the site's floor plan: ask the hub");
         let format = Format::from_param(params.get("format"));
         let span = query::span(params.get("_time"), now_ns()).map_err(anyhow::Error::msg)?;
-        let h = self.site(site)?;
+        // Only a record opens a site: a query for a site never heard of makes no file.
+        let Some(h) = self.sites.get(site) else { return Ok(None) };
         let bytes = match what {
             "stats" => proto::encode(&query::stats(&h.store, site, span, &[])?.0, format),
             "zones" => proto::encode(&query::zones(&h.store, site, span, &[])?.0, format),

@@ -200,6 +200,25 @@ async fn head_office_gets_aggregates_and_never_a_detection() {
     ho = start_ho();
     let again = from_storage("after the head-office router restarted").await;
     assert_eq!(stored, again, "the restarted storage lost minutes");
+    // A report of the hour, over Zenoh from head office, with no site process up.
+    let report_dir = store_dir.join("report");
+    let hour = |d: i64| {
+        let t = std::time::SystemTime::now().checked_add(Duration::from_secs(60)).expect("time");
+        let t = if d < 0 { t - Duration::from_secs(3600) } else { t };
+        humantime::format_rfc3339_seconds(t).to_string()
+    };
+    let mut report_args = certs.device_flags("operator-head-office", &ho_ep);
+    let (from, to) = (hour(-1), hour(0));
+    let out_s = report_dir.to_str().expect("utf-8 path").to_string();
+    report_args.extend(["--site", site_s, "--out", &out_s, "report", "--from", &from, "--to", &to].map(String::from));
+    let made = std::process::Command::new(tests::bin("fusion-hub")).args(&report_args).output().expect("report runs");
+    assert!(made.status.success(), "report: {}", String::from_utf8_lossy(&made.stderr));
+    let csv = std::fs::read_to_string(report_dir.join("minutes.csv")).expect("minutes.csv");
+    assert_eq!(csv.lines().count(), stored + 1, "the report's minutes are the storage's: {csv}");
+    assert!(report_dir.join("index.html").exists(), "no report page");
+    // Every site's history in one query: the storage is local to the head-office router.
+    let every = replies(&head, "proxemap/*/history/stats?_time=[now(-1h)..now()]").await;
+    assert_eq!(every, 1, "one answer per stored site, from the head-office storage");
     let bad = format!("{}?_time=yesterday", keys::history(SITE, "stats"));
     assert_eq!(replies(&head, &bad).await, 0, "a malformed range got an answer");
 
