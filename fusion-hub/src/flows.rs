@@ -10,6 +10,11 @@
 //!   that breaks (gone while inside, and a new track starting within `HANDOVER_M` of where
 //!   it was last seen, within the grace) hands its visit on: the person is still there,
 //!   only the tracker lost them, so the visit goes on from its first second.
+//! - A track that breaks while crossing (gone for over `LINE_GONE_NS`, and a new track
+//!   first seen within `HANDOVER_M` of where it was last seen, within `LINE_HANDOVER_S`)
+//!   hands its firm sides on, so the new track's first firm side completes the crossing.
+//!   A new person there would have the same side anyway: sides are firm only away from
+//!   the line, and the hand-over is nearer than a stride across it.
 //! - Lines are judged on every fused-track update (`observe`), visits once a second.
 //!
 //! Only counts and durations leave this module: the per-track state stays in memory.
@@ -31,6 +36,11 @@ pub const VISIT_GRACE_S: u64 = 3;
 pub const HANDOVER_M: f64 = 1.0;
 /// A track unseen this long is forgotten by the line counter, seconds.
 const FORGET_S: u64 = 30;
+/// A track unseen this long (ns) is gone for the line counter's hand-over: a track still
+/// updated every frame is never taken over.
+pub const LINE_GONE_NS: u64 = 300_000_000;
+/// How long a gone track's sides wait for a new track to take them, seconds.
+pub const LINE_HANDOVER_S: u64 = 3;
 
 /// A visit's track and zone (its index).
 type VisitKey = (u64, usize);
@@ -60,6 +70,8 @@ pub struct Flows {
     zones: Vec<ZoneConfig>,
     /// (track, line) → firm side (+1 inside, -1 outside) and the second last seen.
     sides: HashMap<(u64, usize), (i8, u64)>,
+    /// Track → where and when (ns) the line counter last saw it.
+    seen: HashMap<u64, ([f64; 2], u64)>,
     visits: HashMap<VisitKey, Visit>,
     /// Crossings observed in the second being filled.
     entries: Vec<u32>,
@@ -69,16 +81,28 @@ pub struct Flows {
 impl Flows {
     pub fn new(zones: Vec<ZoneConfig>, lines: Vec<LineConfig>) -> Flows {
         let n = lines.len();
-        Flows { lines, zones, sides: HashMap::new(), visits: HashMap::new(), entries: vec![0; n], exits: vec![0; n] }
+        Flows {
+            lines,
+            zones,
+            sides: HashMap::new(),
+            seen: HashMap::new(),
+            visits: HashMap::new(),
+            entries: vec![0; n],
+            exits: vec![0; n],
+        }
     }
 
     pub fn line_ids(&self) -> Vec<String> {
         self.lines.iter().map(|l| l.id.clone()).collect()
     }
 
-    /// Takes one fused track's new position (every update, so a quick pass through a
-    /// doorway between two seconds still shows both firm sides).
-    pub fn observe(&mut self, sec: u64, id: u64, p: [f64; 2]) {
+    /// Takes one fused track's new position at `t_ns` (every update, so a quick pass
+    /// through a doorway between two seconds still shows both firm sides).
+    pub fn observe(&mut self, t_ns: u64, id: u64, p: [f64; 2]) {
+        let sec = t_ns / 1_000_000_000;
+        if !self.lines.is_empty() && self.seen.insert(id, (p, t_ns)).is_none() {
+            self.take_over(t_ns, id, p);
+        }
         for k in 0..self.lines.len() {
             let line = &self.lines[k];
             let Some(d) = line.side(p) else { continue };
@@ -94,6 +118,26 @@ impl Flows {
                 (Some(-1), 1) => self.entries[k] += 1,
                 (Some(1), -1) => self.exits[k] += 1,
                 _ => {}
+            }
+        }
+    }
+
+    /// A new track `id` first seen at `p`: the firm sides of the nearest gone track within
+    /// `HANDOVER_M`, gone under `LINE_HANDOVER_S`, become its own.
+    fn take_over(&mut self, t_ns: u64, id: u64, p: [f64; 2]) {
+        let window_ns = LINE_HANDOVER_S * 1_000_000_000;
+        let gone = self
+            .seen
+            .iter()
+            .filter(|&(&g, &(_, at))| g != id && t_ns >= at + LINE_GONE_NS && t_ns - at <= window_ns)
+            .map(|(&g, &(q, _))| (g, (q[0] - p[0]).hypot(q[1] - p[1])))
+            .filter(|&(g, d)| d <= HANDOVER_M && (0..self.lines.len()).any(|k| self.sides.contains_key(&(g, k))))
+            .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+        let Some((g, _)) = gone else { return };
+        self.seen.remove(&g);
+        for k in 0..self.lines.len() {
+            if let Some(side) = self.sides.remove(&(g, k)) {
+                self.sides.insert((id, k), side);
             }
         }
     }
@@ -150,6 +194,7 @@ impl Flows {
             }
         }
         self.sides.retain(|_, (_, seen)| sec.saturating_sub(*seen) <= FORGET_S);
+        self.seen.retain(|_, (_, at)| sec.saturating_sub(*at / 1_000_000_000) <= FORGET_S);
         let dwell = &mut out.dwell_s;
         self.visits.retain(|&(_, k), v| {
             let over = sec.saturating_sub(v.last_in_s) > VISIT_GRACE_S;
@@ -203,6 +248,8 @@ pub fn quantile(values: &[u32], q: f64) -> f32 {
 mod tests {
     use super::*;
 
+    const NS: u64 = 1_000_000_000;
+
     fn door() -> LineConfig {
         LineConfig { id: "door".into(), a: [0.0, 1.0], b: [4.0, 1.0], inward: [0.0, 1.0] }
     }
@@ -217,7 +264,7 @@ mod tests {
         let path = [0.2, 0.5, 0.9, 1.1, 0.95, 1.05, 0.9, 1.2, 1.6, 2.0];
         let (mut entries, mut exits) = (0, 0);
         for (t, y) in path.iter().enumerate() {
-            f.observe(t as u64, 7, [2.0, *y]);
+            f.observe(t as u64 * NS, 7, [2.0, *y]);
             let s = f.second(t as u64, &[(7, [2.0, *y])]);
             entries += s.entries[0];
             exits += s.exits[0];
@@ -225,10 +272,37 @@ mod tests {
         assert_eq!((entries, exits), (1, 0));
         // Back out: one exit.
         for (t, y) in [1.5, 1.0, 0.5].iter().enumerate() {
-            f.observe(20 + t as u64, 7, [2.0, *y]);
+            f.observe((20 + t as u64) * NS, 7, [2.0, *y]);
             exits += f.second(20 + t as u64, &[(7, [2.0, *y])]).exits[0];
         }
         assert_eq!(exits, 1);
+    }
+
+    #[test]
+    fn a_track_broken_while_crossing_hands_its_side_on_and_a_stranger_or_a_live_track_does_not_take_it() {
+        let ms = |v: u64| v * 1_000_000;
+        let mut f = Flows::new(vec![], vec![door()]);
+        // Track 1 comes from outside and is lost on the line; track 2 picks the person up
+        // inside 0.5 s later, 0.5 m on: one entry.
+        for (t, y) in [(0, 0.3), (100, 0.6), (200, 0.9)] {
+            f.observe(ms(t), 1, [2.0, y]);
+        }
+        f.observe(ms(700), 2, [2.0, 1.4]);
+        f.observe(ms(800), 2, [2.0, 1.6]);
+        // Track 3, outside too, still updated when track 4 starts beside it inside: no
+        // hand-over from a live track. Track 5 was lost outside 2 m from where track 6
+        // starts: a stranger.
+        f.observe(ms(600), 3, [3.0, 0.5]);
+        f.observe(ms(700), 4, [3.0, 1.4]);
+        f.observe(ms(800), 3, [3.0, 0.5]);
+        f.observe(ms(100), 5, [0.5, 0.5]);
+        f.observe(ms(900), 6, [0.5, 2.6]);
+        let s = f.second(1, &[(2, [2.0, 1.6]), (3, [3.0, 0.5]), (4, [3.0, 1.4]), (6, [0.5, 2.6])]);
+        assert_eq!((s.entries[0], s.exits[0]), (1, 0));
+        // Long after, a track starting where track 1 was lost takes nothing: its sides left.
+        f.observe(ms(9000), 7, [2.0, 1.4]);
+        let s = f.second(9, &[(7, [2.0, 1.4])]);
+        assert_eq!((s.entries[0], s.exits[0]), (0, 0));
     }
 
     #[test]
@@ -236,13 +310,13 @@ mod tests {
         let mut f = Flows::new(vec![], vec![door()]);
         let mut n = 0;
         for (t, p) in [[5.0, 0.0], [5.0, 1.0], [5.0, 2.0], [3.0, 2.0]].iter().enumerate() {
-            f.observe(t as u64, 1, *p);
+            f.observe(t as u64 * NS, 1, *p);
             let s = f.second(t as u64, &[(1, *p)]);
             n += s.entries[0] + s.exits[0];
         }
         // A track first seen inside the band, then inside: no firm side before, no crossing.
         for (t, y) in [1.1, 1.5].iter().enumerate() {
-            f.observe(10 + t as u64, 2, [2.0, *y]);
+            f.observe((10 + t as u64) * NS, 2, [2.0, *y]);
             let s = f.second(10 + t as u64, &[(2, [2.0, *y])]);
             n += s.entries[0] + s.exits[0];
         }

@@ -38,14 +38,18 @@ impl Origin<'_> {
     async fn stats(&self, site: &Site, span: Span) -> anyhow::Result<StatsHistory> {
         match self {
             Origin::Store(s) => Ok(query::stats(s, site.id(), span, &[])?.0),
-            Origin::Zenoh(z) => Ok(get(z, &keys::history(site.id(), "stats"), span).await?.context("no hub or history storage answered")?),
+            Origin::Zenoh(z) => Ok(get(z, &keys::history(site.id(), "stats"), span)
+                .await?
+                .context("no hub or history storage answered")?),
         }
     }
 
     async fn zones(&self, site: &Site, span: Span) -> anyhow::Result<ZonesHistory> {
         match self {
             Origin::Store(s) => Ok(query::zones(s, site.id(), span, &[])?.0),
-            Origin::Zenoh(z) => Ok(get(z, &keys::history(site.id(), "zones"), span).await?.context("no hub or history storage answered")?),
+            Origin::Zenoh(z) => Ok(get(z, &keys::history(site.id(), "zones"), span)
+                .await?
+                .context("no hub or history storage answered")?),
         }
     }
 

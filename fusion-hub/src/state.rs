@@ -362,10 +362,9 @@ impl HubState {
         }
         self.frames += 1;
         let idx = self.fusion.update(&frame.source, aligned_ns, &frame.people);
-        let sec = self.now_ns / 1_000_000_000;
         for &ti in &idx {
             let t = &self.fusion.tracks()[ti];
-            self.flows.observe(sec, t.id, t.pos_m);
+            self.flows.observe(self.now_ns, t.id, t.pos_m);
         }
         if self.cfg.heatmap_mode == HeatMode::Replot {
             let g = self.geom;

@@ -111,7 +111,8 @@ async fn the_storage_fed_by_the_hubs_records_answers_as_the_hub() {
     let mut storage = HistoryStorage::new(dir.join("head-office"), 30 * 86_400);
     let stamp = Timestamp::new(NTP64(0), TimestampId::rand());
     let records_key = OwnedKeyExpr::try_from("foodcourt/history/records".to_string()).expect("key");
-    for (p, e) in records.lock().expect("lock").clone() {
+    let published = records.lock().expect("lock").clone();
+    for (p, e) in published {
         storage.put(Some(records_key.clone()), p, e, stamp).await.expect("a record the storage takes");
     }
     let range = format!("_time=[{}..{}[", rfc(0), rfc(300));
