@@ -15,12 +15,12 @@ use crate::clock::SourceClocks;
 use crate::fusion::Fusion;
 use crate::state::HubState;
 use crate::stats::Samples;
-use crate::windows::Windows;
+use crate::windows::{SparseGrid, Windows, WindowsState};
 use crate::ClockMode;
 
 const MAGIC: &[u8; 8] = b"PXMSNAP\0";
 /// Bumped whenever `Persisted` changes shape; an older file is refused, not misread.
-pub const FORMAT_VERSION: u32 = 3;
+pub const FORMAT_VERSION: u32 = 4;
 const HEADER: usize = 8 + 4 + 8 + 4;
 
 /// Why a snapshot could not be read; `reason()` names its health counter.
@@ -121,9 +121,9 @@ pub struct Persisted {
     cells: usize,
     /// Whether the windows ran on the source clock.
     clock: bool,
-    heat: Windows,
-    risk: Windows,
-    soil: Vec<f32>,
+    heat: WindowsState,
+    risk: WindowsState,
+    soil: SparseGrid,
     fusion: Fusion,
     sources: SourceClocks,
     samples: Samples,
@@ -141,9 +141,9 @@ impl HubState {
             site_id: self.site_id.clone(),
             cells: self.geom.len(),
             clock: self.clock == ClockMode::Source,
-            heat: self.heat.clone(),
-            risk: self.risk.clone(),
-            soil: self.soil.clone(),
+            heat: self.heat.state(),
+            risk: self.risk.state(),
+            soil: SparseGrid::nonzero(&self.soil),
             fusion: self.fusion.clone(),
             sources: self.sources.clone(),
             samples: self.samples.clone(),
@@ -158,18 +158,22 @@ impl HubState {
     /// Takes a snapshot's state back; refuses one made for another site, grid, clock or
     /// window layout.
     pub fn restore(&mut self, p: Persisted) -> Result<(), String> {
-        if p.site_id != self.site_id || p.cells != self.geom.len() || p.soil.len() != self.geom.len() {
+        let n = self.geom.len();
+        if p.site_id != self.site_id || p.cells != n {
             return Err(format!("snapshot is of site {} with {} cells, not this site's grid", p.site_id, p.cells));
         }
         if p.clock != (self.clock == ClockMode::Source) {
             return Err("snapshot was taken on the other clock mode".into());
         }
-        p.heat.check_layout(&self.heat)?;
-        p.risk.check_layout(&self.risk)?;
+        let heat = Windows::from_state(p.heat, n)?;
+        let risk = Windows::from_state(p.risk, n)?;
+        heat.check_layout(&self.heat)?;
+        risk.check_layout(&self.risk)?;
+        let soil = p.soil.dense(n)?;
         let cfg = self.fusion.cfg;
-        self.heat = p.heat;
-        self.risk = p.risk;
-        self.soil = p.soil;
+        self.heat = heat;
+        self.risk = risk;
+        self.soil = soil;
         self.fusion = p.fusion;
         self.fusion.cfg = cfg;
         self.sources = p.sources;
@@ -187,7 +191,6 @@ impl HubState {
 mod tests {
     use super::*;
     use crate::state::HubState;
-    use crate::windows::Windows;
     use crate::ClockMode;
     use proto::{DetectionFrame, MaskState, Person, Posture, Source, SourceKind};
 
@@ -300,9 +303,9 @@ mod tests {
         let p = ok.persisted();
         let payload = postcard::to_stdvec(&p).expect("payload");
         let head = postcard::to_stdvec(&(&ok.site_id, ok.geom.len(), true)).expect("head");
-        let (_, rest) = postcard::take_from_bytes::<Windows>(&payload[head.len()..]).expect("heat windows");
+        let (_, rest) = postcard::take_from_bytes::<WindowsState>(&payload[head.len()..]).expect("heat windows");
         let half = Windows::new(ok.geom.len() / 2, &site.config.hub.windows_s);
-        let spliced = [head, postcard::to_stdvec(&half).expect("half"), rest.to_vec()].concat();
+        let spliced = [head, postcard::to_stdvec(&half.state()).expect("half"), rest.to_vec()].concat();
         let damaged = decode(&with_header(&spliced), "t").expect("a well-formed file");
         let mut hub = HubState::new(&site, ClockMode::Source);
         let why = hub.restore(damaged).expect_err("refused");

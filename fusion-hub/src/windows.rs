@@ -57,6 +57,79 @@ pub struct Windows {
     history_touched: VecDeque<Vec<bool>>,
 }
 
+/// A grid of `n` cells as a snapshot keeps it: only the chunks of `CHUNK` cells it names
+/// (the rest is zero), so a snapshot grows with the floor people used, not the floor.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SparseGrid {
+    n: u64,
+    /// (chunk index, its cells), indices increasing.
+    chunks: Vec<(u32, Vec<f32>)>,
+}
+
+impl SparseGrid {
+    /// The chunks of `v` that `keep(index, cells)` names.
+    fn of(v: &[f32], keep: impl Fn(usize, &[f32]) -> bool) -> SparseGrid {
+        let chunks =
+            v.chunks(CHUNK).enumerate().filter(|(k, c)| keep(*k, c)).map(|(k, c)| (k as u32, c.to_vec())).collect();
+        SparseGrid { n: v.len() as u64, chunks }
+    }
+
+    /// The chunks of `v` holding anything but zero.
+    pub fn nonzero(v: &[f32]) -> SparseGrid {
+        SparseGrid::of(v, |_, c| c.iter().any(|x| *x != 0.0))
+    }
+
+    /// The chunks of `v` that `touched` marks (every chunk if it is not one per chunk):
+    /// a slab is zero elsewhere, so nothing else need be looked at.
+    fn touched(v: &[f32], touched: &[bool]) -> SparseGrid {
+        let all = touched.len() != v.len().div_ceil(CHUNK);
+        SparseGrid::of(v, |k, _| all || touched[k])
+    }
+
+    /// The grid whole, if it is one of `n` cells with sound chunks.
+    pub fn dense(&self, n: usize) -> Result<Vec<f32>, String> {
+        if self.n != n as u64 {
+            return Err(format!("snapshot grid of {} cells, the site's of {n}", self.n));
+        }
+        let mut out = vec![0.0; n];
+        let mut next = 0usize;
+        for (k, cells) in &self.chunks {
+            let k = *k as usize;
+            let start = k.saturating_mul(CHUNK);
+            let end = (start.saturating_add(CHUNK)).min(n);
+            if k < next || start >= n || cells.len() != end - start {
+                return Err(format!("snapshot grid chunk {k} is out of order or of the wrong size"));
+            }
+            out[start..end].copy_from_slice(cells);
+            next = k + 1;
+        }
+        Ok(out)
+    }
+
+    /// One flag per chunk: whether it is kept.
+    fn flags(&self, chunks: usize) -> Vec<bool> {
+        let mut f = vec![false; chunks];
+        for (k, _) in &self.chunks {
+            if let Some(x) = f.get_mut(*k as usize) {
+                *x = true;
+            }
+        }
+        f
+    }
+}
+
+/// `Windows` as a snapshot keeps them: the running sums' used chunks, and each slab's
+/// touched ones.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct WindowsState {
+    specs: Vec<WindowSpec>,
+    max_len_s: u32,
+    n: u64,
+    sums: Vec<SparseGrid>,
+    current: Option<(u64, SparseGrid)>,
+    history: Vec<(u64, SparseGrid)>,
+}
+
 /// The chunks `touched` names (every chunk of `n` cells if it is not one per chunk), as
 /// cell ranges.
 fn ranges(n: usize, touched: Option<&Vec<bool>>) -> Vec<Range<usize>> {
@@ -98,6 +171,49 @@ impl Windows {
             touched: vec![false; n.div_ceil(CHUNK)],
             history_touched: VecDeque::new(),
         }
+    }
+
+    /// What a snapshot keeps: costs the chunks in use, not the floor.
+    pub fn state(&self) -> WindowsState {
+        let slab_touched = |k: usize| self.history_touched.get(k).map_or(&[][..], Vec::as_slice);
+        WindowsState {
+            specs: self.specs.clone(),
+            max_len_s: self.max_len_s,
+            n: self.n as u64,
+            sums: self.sums.iter().map(|s| SparseGrid::nonzero(s)).collect(),
+            current: self.current.as_ref().map(|(sec, v)| (*sec, SparseGrid::touched(v, &self.touched))),
+            history: self
+                .history
+                .iter()
+                .enumerate()
+                .map(|(k, (sec, v))| {
+                    // `history_touched` may be shorter (a snapshot from before): its front
+                    // slabs count whole.
+                    let at = k.checked_sub(self.history.len() - self.history_touched.len());
+                    (*sec, SparseGrid::touched(v, at.map_or(&[][..], slab_touched)))
+                })
+                .collect(),
+        }
+    }
+
+    /// Windows of `n` cells back from a snapshot's `state`; check them with `check_layout`.
+    pub fn from_state(s: WindowsState, n: usize) -> Result<Windows, String> {
+        if s.n != n as u64 {
+            return Err(format!("snapshot windows of {} cells, the site's of {n}", s.n));
+        }
+        let chunks = n.div_ceil(CHUNK);
+        let sums = s.sums.iter().map(|g| g.dense(n)).collect::<Result<Vec<_>, _>>()?;
+        let (current, touched) = match &s.current {
+            Some((sec, g)) => (Some((*sec, g.dense(n)?)), g.flags(chunks)),
+            None => (None, vec![false; chunks]),
+        };
+        let mut history = VecDeque::new();
+        let mut history_touched = VecDeque::new();
+        for (sec, g) in &s.history {
+            history.push_back((*sec, g.dense(n)?));
+            history_touched.push_back(g.flags(chunks));
+        }
+        Ok(Windows { specs: s.specs, sums, current, history, max_len_s: s.max_len_s, n, touched, history_touched })
     }
 
     pub fn specs(&self) -> &[WindowSpec] {
@@ -253,6 +369,39 @@ impl Windows {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A snapshot of windows over a big floor with heat in one place holds that place
+    /// only, and windows restored from it go on exactly as the originals; a damaged
+    /// chunk list is refused.
+    #[test]
+    fn a_snapshot_state_keeps_the_used_chunks_only_and_restores_exactly() {
+        let n = 100 * CHUNK;
+        let mut a = Windows::new(n, &[1, 5]);
+        for sec in 10..20u64 {
+            a.advance(sec);
+            a.add(&[(7 * CHUNK + 3, 1.0), (7 * CHUNK + 4, 0.5)], 1.0);
+        }
+        let state = a.state();
+        let bytes = postcard::to_stdvec(&state).expect("encodes");
+        assert!(bytes.len() < 20 * CHUNK * 4, "{} bytes for one used chunk of {n} cells", bytes.len());
+        let mut b = Windows::from_state(state.clone(), n).expect("restores");
+        b.check_layout(&Windows::new(n, &[1, 5])).expect("the same layout");
+        for sec in 20..30u64 {
+            for w in [&mut a, &mut b] {
+                w.advance(sec);
+                w.add(&[(50 * CHUNK, 2.0)], 1.0);
+            }
+            for name in ["1s", "5s", "all"] {
+                assert_eq!(a.get(name), b.get(name), "{name} at {sec}");
+            }
+        }
+        assert!(Windows::from_state(state.clone(), n / 2).is_err(), "another grid");
+        let mut bad = state;
+        if let Some((_, g)) = bad.history.first_mut() {
+            g.chunks.push((0, vec![1.0; CHUNK]));
+        }
+        assert!(Windows::from_state(bad, n).unwrap_err().contains("out of order"));
+    }
 
     #[test]
     fn windows_expire_heat_exactly_when_it_leaves() {

@@ -143,6 +143,13 @@ impl Health {
         m.insert(name.to_string(), v);
     }
 
+    /// Raises the gauge `name` to `v` if `v` is more: the largest seen.
+    pub fn raise(&self, name: &str, v: u64) {
+        let mut m = crate::sync::lock(&self.counters);
+        let e = m.entry(name.to_string()).or_insert(0);
+        *e = (*e).max(v);
+    }
+
     pub fn rejected_total(&self) -> u64 {
         let m = crate::sync::lock(&self.rejected);
         m.values().sum()

@@ -34,6 +34,15 @@ pub struct FloorRow {
     /// the people were spread and the maps queried, ms (0 in figures from before).
     #[serde(default)]
     pub second_tick_ms: f64,
+    /// The hub's snapshot (written every second): its size, the longest it held the
+    /// hub's lock to take it, and the last one's take-and-write time (0 in figures from
+    /// before).
+    #[serde(default)]
+    pub snapshot_mb: f64,
+    #[serde(default)]
+    pub snapshot_lock_ms: f64,
+    #[serde(default)]
+    pub snapshot_write_ms: f64,
 }
 
 /// A PGM's width, height and pixels (binary `P5`, maxval 255).
@@ -184,15 +193,28 @@ pub async fn one(site_dir: &Path, k: u32, observations: usize, samples: usize) -
     let mut lat = crate::hub_bench::latency(&dir, samples).await?;
     lat.sort_by(f64::total_cmp);
     let q = |p: f64| if lat.is_empty() { f64::NAN } else { lat[((lat.len() - 1) as f64 * p).round() as usize] };
-    let hub = fusion_hub::in_process::start(&dir, fusion_hub::ClockMode::Wall, None, Duration::from_secs(60)).await?;
+    let resilience = fusion_hub::ResilienceArgs {
+        snapshot: Some(dir.join("hub.snap")),
+        snapshot_every_ms: 1000,
+        ..Default::default()
+    };
+    let hub = fusion_hub::in_process::start_with(
+        &dir,
+        fusion_hub::ClockMode::Wall,
+        None,
+        resilience,
+        Duration::from_secs(60),
+    )
+    .await?;
     let heated = spread_people(&hub.session, &site).await?;
     let key = keys::heatmap(site.id(), "all");
     let (json_ms, json_bytes) = query_ms(&hub.session, &format!("{key}?format=json"), 5).await?;
     let (png_ms, _) = query_ms(&hub.session, &format!("{key}?format=png"), 3).await?;
-    // The ticker sets health every 200 ms.
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    // The ticker sets health every 200 ms; a snapshot is written every second.
+    tokio::time::sleep(Duration::from_millis(2500)).await;
     let health = crate::load_bench::hub_health(&hub.session, site.id()).await.context("the hub's health")?;
-    let second_tick_ms = health.counters.get("second_tick_us_max").copied().unwrap_or(0) as f64 / 1e3;
+    let counter = |k: &str| health.counters.get(k).copied().unwrap_or(0) as f64;
+    let second_tick_ms = counter("second_tick_us_max") / 1e3;
     let _ = tokio::time::timeout(Duration::from_secs(20), hub.stop()).await;
     let row = FloorRow {
         tiles: k,
@@ -208,6 +230,9 @@ pub async fn one(site_dir: &Path, k: u32, observations: usize, samples: usize) -
         json_mb: json_bytes as f64 / 1e6,
         png_query_ms: png_ms,
         second_tick_ms,
+        snapshot_mb: counter("snapshot_bytes") / 1e6,
+        snapshot_lock_ms: counter("snapshot_lock_us_max") / 1e3,
+        snapshot_write_ms: counter("snapshot_write_us") / 1e3,
     };
     std::fs::remove_dir_all(&dir).ok();
     Ok(row)
@@ -238,7 +263,7 @@ pub fn all(site_dir: &Path, tiles: &[u32], observations: usize, samples: usize) 
 /// The rows as a table, with the goals where one applies.
 pub fn table(rows: &[FloorRow]) -> String {
     let mut s = format!(
-        "{:>6} {:>9} {:>9} | {:>8} | {:>9} {:>7} | {:>7} {:>7} | {:>8} {:>9} {:>7} | {:>8} | {:>7}\n",
+        "{:>6} {:>9} {:>9} | {:>8} | {:>9} {:>7} | {:>7} {:>7} | {:>8} {:>9} {:>7} | {:>8} | {:>7} | {:>7} {:>7} {:>8}\n",
         "tiles",
         "m2",
         "cells",
@@ -251,11 +276,14 @@ pub fn table(rows: &[FloorRow]) -> String {
         "json ms",
         "json MB",
         "png ms",
-        "tick ms"
+        "tick ms",
+        "snap MB",
+        "lock ms",
+        "write ms"
     );
     for r in rows {
         s.push_str(&format!(
-            "{:>6} {:>9.0} {:>9} | {:>8.0} | {:>9.0} {:>7.2} | {:>7.2} {:>7.2} | {:>8} {:>9.1} {:>7.1} | {:>8.1} | {:>7.1}\n",
+            "{:>6} {:>9.0} {:>9} | {:>8.0} | {:>9.0} {:>7.2} | {:>7.2} {:>7.2} | {:>8} {:>9.1} {:>7.1} | {:>8.1} | {:>7.1} | {:>7.2} {:>7.1} {:>8.1}\n",
             format!("{0}x{0}", r.tiles),
             r.area_m2,
             r.cells,
@@ -268,7 +296,10 @@ pub fn table(rows: &[FloorRow]) -> String {
             r.json_query_ms,
             r.json_mb,
             r.png_query_ms,
-            r.second_tick_ms
+            r.second_tick_ms,
+            r.snapshot_mb,
+            r.snapshot_lock_ms,
+            r.snapshot_write_ms
         ));
     }
     if let (Some(a), Some(b)) = (rows.first(), rows.last()) {
