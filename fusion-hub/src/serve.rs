@@ -148,10 +148,10 @@ fn restore_snapshot(path: &std::path::Path, state: &mut HubState, health: &Healt
 pub(crate) async fn write_snapshot(path: &std::path::Path, hub: &Shared, health: &Arc<Health>) {
     // Taken under the hub's lock: what it costs is what frames wait for.
     let started = std::time::Instant::now();
-    let persisted = lock(hub).state.persisted();
+    let taken = lock(hub).state.take_snapshot();
     let locked_us = started.elapsed().as_micros() as u64;
     let path_w = path.to_path_buf();
-    match tokio::task::spawn_blocking(move || snapshot::write(&path_w, &persisted)).await {
+    match tokio::task::spawn_blocking(move || snapshot::write(&path_w, &taken.finish())).await {
         Ok(Ok(bytes)) => {
             health.add("snapshots_written", 1);
             health.set("snapshot_bytes", bytes as u64);

@@ -15,7 +15,7 @@ use crate::clock::SourceClocks;
 use crate::fusion::Fusion;
 use crate::state::HubState;
 use crate::stats::Samples;
-use crate::windows::{SparseGrid, Windows, WindowsState};
+use crate::windows::{SparseGrid, Windows, WindowsState, WindowsTaken};
 use crate::ClockMode;
 
 const MAGIC: &[u8; 8] = b"PXMSNAP\0";
@@ -114,16 +114,15 @@ pub fn read(path: &Path) -> Result<Option<Persisted>, SnapshotError> {
     }
 }
 
-/// The part of `HubState` that frames build up: what a snapshot holds.
+/// The part of `HubState` that frames build up: what a snapshot holds. `G` is its grids:
+/// `Grids` in the file, `TakenGrids` as taken under the hub's lock.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-pub struct Persisted {
+pub struct Persisted<G = Grids> {
     site_id: String,
     cells: usize,
     /// Whether the windows ran on the source clock.
     clock: bool,
-    heat: WindowsState,
-    risk: WindowsState,
-    soil: SparseGrid,
+    grids: G,
     fusion: Fusion,
     sources: SourceClocks,
     samples: Samples,
@@ -134,16 +133,64 @@ pub struct Persisted {
     now_ns: u64,
 }
 
+/// The grids as a snapshot keeps them: the chunks in use.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Grids {
+    heat: WindowsState,
+    risk: WindowsState,
+    soil: SparseGrid,
+}
+
+/// The grids as taken under the hub's lock: copies and shared slabs, made `Grids` off it.
+#[derive(Debug, Clone)]
+pub struct TakenGrids {
+    heat: WindowsTaken,
+    risk: WindowsTaken,
+    soil: Vec<f32>,
+}
+
+impl<G> Persisted<G> {
+    fn map<H>(self, f: impl FnOnce(G) -> H) -> Persisted<H> {
+        let Persisted {
+            site_id,
+            cells,
+            clock,
+            grids,
+            fusion,
+            sources,
+            samples,
+            ticks,
+            book,
+            frames,
+            late_frames,
+            now_ns,
+        } = self;
+        let grids = f(grids);
+        Persisted { site_id, cells, clock, grids, fusion, sources, samples, ticks, book, frames, late_frames, now_ns }
+    }
+}
+
+impl Persisted<TakenGrids> {
+    /// The snapshot, off the hub's lock: the grids cut to their chunks in use.
+    pub fn finish(self) -> Persisted {
+        self.map(|g| Grids { heat: g.heat.finish(), risk: g.risk.finish(), soil: SparseGrid::nonzero(&g.soil) })
+    }
+}
+
 impl HubState {
     /// What frames have built up, for a snapshot (the rest comes from the site file).
     pub fn persisted(&self) -> Persisted {
+        self.take_snapshot().finish()
+    }
+
+    /// What must be taken under the hub's lock for a snapshot, as little as can be;
+    /// `finish` it off the lock.
+    pub fn take_snapshot(&self) -> Persisted<TakenGrids> {
         Persisted {
             site_id: self.site_id.clone(),
             cells: self.geom.len(),
             clock: self.clock == ClockMode::Source,
-            heat: self.heat.state(),
-            risk: self.risk.state(),
-            soil: SparseGrid::nonzero(&self.soil),
+            grids: TakenGrids { heat: self.heat.take(), risk: self.risk.take(), soil: self.soil.clone() },
             fusion: self.fusion.clone(),
             sources: self.sources.clone(),
             samples: self.samples.clone(),
@@ -165,11 +212,11 @@ impl HubState {
         if p.clock != (self.clock == ClockMode::Source) {
             return Err("snapshot was taken on the other clock mode".into());
         }
-        let heat = Windows::from_state(p.heat, n)?;
-        let risk = Windows::from_state(p.risk, n)?;
+        let heat = Windows::from_state(p.grids.heat, n)?;
+        let risk = Windows::from_state(p.grids.risk, n)?;
         heat.check_layout(&self.heat)?;
         risk.check_layout(&self.risk)?;
-        let soil = p.soil.dense(n)?;
+        let soil = p.grids.soil.dense(n)?;
         let cfg = self.fusion.cfg;
         self.heat = heat;
         self.risk = risk;

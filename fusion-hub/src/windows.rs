@@ -14,6 +14,7 @@
 
 use std::collections::VecDeque;
 use std::ops::Range;
+use std::sync::Arc;
 
 use rayon::prelude::*;
 
@@ -38,22 +39,21 @@ impl WindowSpec {
 }
 
 /// Grids of `n` cells accumulated over several windows on one clock.
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone)]
 pub struct Windows {
     specs: Vec<WindowSpec>,
     /// Per window: the sum of the completed seconds it holds.
     sums: Vec<Vec<f32>>,
     /// The second being filled, and its heat.
     current: Option<(u64, Vec<f32>)>,
-    /// Completed seconds still inside the longest finite window, oldest first.
-    history: VecDeque<(u64, Vec<f32>)>,
+    /// Completed seconds still inside the longest finite window, oldest first. A slab
+    /// never changes once completed: shared (`Arc`), a snapshot takes it without a copy.
+    history: VecDeque<(u64, Arc<Vec<f32>>)>,
     max_len_s: u32,
     n: usize,
     /// The chunks the current slab touched; and per slab of `history`, its. A missing or
-    /// mis-sized one (a snapshot from before) means every chunk.
-    #[serde(default)]
+    /// mis-sized one means every chunk.
     touched: Vec<bool>,
-    #[serde(default)]
     history_touched: VecDeque<Vec<bool>>,
 }
 
@@ -130,6 +130,30 @@ pub struct WindowsState {
     history: Vec<(u64, SparseGrid)>,
 }
 
+/// `Windows` as taken under the lock, to be made a `WindowsState` off it.
+#[derive(Debug, Clone)]
+pub struct WindowsTaken {
+    specs: Vec<WindowSpec>,
+    max_len_s: u32,
+    n: u64,
+    sums: Vec<Vec<f32>>,
+    current: Option<(u64, SparseGrid)>,
+    history: Vec<(u64, Arc<Vec<f32>>, Vec<bool>)>,
+}
+
+impl WindowsTaken {
+    pub fn finish(self) -> WindowsState {
+        WindowsState {
+            specs: self.specs,
+            max_len_s: self.max_len_s,
+            n: self.n,
+            sums: self.sums.iter().map(|s| SparseGrid::nonzero(s)).collect(),
+            current: self.current,
+            history: self.history.iter().map(|(sec, v, t)| (*sec, SparseGrid::touched(v, t))).collect(),
+        }
+    }
+}
+
 /// The chunks `touched` names (every chunk of `n` cells if it is not one per chunk), as
 /// cell ranges.
 fn ranges(n: usize, touched: Option<&Vec<bool>>) -> Vec<Range<usize>> {
@@ -175,22 +199,28 @@ impl Windows {
 
     /// What a snapshot keeps: costs the chunks in use, not the floor.
     pub fn state(&self) -> WindowsState {
-        let slab_touched = |k: usize| self.history_touched.get(k).map_or(&[][..], Vec::as_slice);
-        WindowsState {
+        self.take().finish()
+    }
+
+    /// The part of `state` that must be taken under the hub's lock, as little as can be:
+    /// the running sums copied, the current slab's touched chunks, the completed slabs
+    /// shared. `WindowsTaken::finish` does the rest off the lock.
+    pub fn take(&self) -> WindowsTaken {
+        let front = self.history.len() - self.history_touched.len().min(self.history.len());
+        WindowsTaken {
             specs: self.specs.clone(),
             max_len_s: self.max_len_s,
             n: self.n as u64,
-            sums: self.sums.iter().map(|s| SparseGrid::nonzero(s)).collect(),
+            sums: self.sums.clone(),
             current: self.current.as_ref().map(|(sec, v)| (*sec, SparseGrid::touched(v, &self.touched))),
+            // Slabs with no touched flags (`front`) count whole.
             history: self
                 .history
                 .iter()
                 .enumerate()
                 .map(|(k, (sec, v))| {
-                    // `history_touched` may be shorter (a snapshot from before): its front
-                    // slabs count whole.
-                    let at = k.checked_sub(self.history.len() - self.history_touched.len());
-                    (*sec, SparseGrid::touched(v, at.map_or(&[][..], slab_touched)))
+                    let flags = k.checked_sub(front).and_then(|at| self.history_touched.get(at)).cloned();
+                    (*sec, v.clone(), flags.unwrap_or_default())
                 })
                 .collect(),
         }
@@ -210,7 +240,7 @@ impl Windows {
         let mut history = VecDeque::new();
         let mut history_touched = VecDeque::new();
         for (sec, g) in &s.history {
-            history.push_back((*sec, g.dense(n)?));
+            history.push_back((*sec, Arc::new(g.dense(n)?)));
             history_touched.push_back(g.flags(chunks));
         }
         Ok(Windows { specs: s.specs, sums, current, history, max_len_s: s.max_len_s, n, touched, history_touched })
@@ -237,7 +267,7 @@ impl Windows {
             return Err(format!("snapshot holds {} running sums for {} windows", self.sums.len(), self.specs.len()));
         }
         let slabs =
-            self.sums.iter().chain(self.current.iter().map(|(_, v)| v)).chain(self.history.iter().map(|(_, v)| v));
+            self.sums.iter().chain(self.current.iter().map(|(_, v)| v)).chain(self.history.iter().map(|(_, v)| &**v));
         if let Some(bad) = slabs.map(Vec::len).find(|&len| len != self.n) {
             return Err(format!("snapshot holds a slab of {bad} cells in windows of {}", self.n));
         }
@@ -299,7 +329,7 @@ impl Windows {
             while self.history_touched.len() < self.history.len() {
                 self.history_touched.push_front(Vec::new());
             }
-            self.history.push_back((sec, slab));
+            self.history.push_back((sec, Arc::new(slab)));
             self.history_touched.push_back(touched);
         }
         // Window L at second `now` holds seconds (now - L, now]: slabs of seconds in
@@ -316,7 +346,8 @@ impl Windows {
         let mut recycled = None;
         while self.history.front().is_some_and(|(sec, _)| *sec <= keep_from) {
             let touched = self.history_touched.pop_front();
-            recycled = self.history.pop_front().map(|(_, v)| (v, touched));
+            // A slab a snapshot still holds is left to it; a fresh one is zero anyway.
+            recycled = self.history.pop_front().and_then(|(_, v)| Arc::try_unwrap(v).ok()).map(|v| (v, touched));
         }
         let slab = match recycled {
             Some((mut slab, touched)) => {
@@ -381,7 +412,17 @@ mod tests {
             a.advance(sec);
             a.add(&[(7 * CHUNK + 3, 1.0), (7 * CHUNK + 4, 0.5)], 1.0);
         }
+        // Taken (as under the hub's lock) and finished later, after the windows have moved
+        // on and recycled their slabs: the snapshot is of the moment it was taken.
+        let taken = a.take();
         let state = a.state();
+        let mut moved = a.clone();
+        for sec in 20..40u64 {
+            moved.advance(sec);
+            moved.add(&[(7 * CHUNK + 3, 9.0)], 1.0);
+        }
+        drop(moved);
+        assert_eq!(taken.finish(), state);
         let bytes = postcard::to_stdvec(&state).expect("encodes");
         assert!(bytes.len() < 20 * CHUNK * 4, "{} bytes for one used chunk of {n} cells", bytes.len());
         let mut b = Windows::from_state(state.clone(), n).expect("restores");
@@ -490,9 +531,9 @@ mod tests {
         let mut short_sums = used.clone();
         short_sums.sums.pop();
         let mut short_slab = used.clone();
-        short_slab.history.back_mut().expect("history").1.pop();
+        Arc::make_mut(&mut short_slab.history.back_mut().expect("history").1).pop();
         let mut long_history = used.clone();
-        long_history.history.extend((0..10).map(|k| (k, vec![0.0; 4])));
+        long_history.history.extend((0..10).map(|k| (k, Arc::new(vec![0.0; 4]))));
         // (restored windows, expected error's start or None for accepted)
         let cases: [(&Windows, Option<&str>); 7] = [
             (&used, None),
