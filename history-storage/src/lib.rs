@@ -208,6 +208,7 @@ impl HistoryStorage {
             width: record.width,
             height: record.height,
         };
+        let replace = record.replace;
         let parts: Vec<Closed> = record.parts.into_iter().filter_map(Closed::from_part).collect();
         let (retention_s, meta_path) = (self.retention_s, self.meta_path(site));
         let h = self.site(site)?;
@@ -216,7 +217,11 @@ impl HistoryStorage {
             h.grid = Some(meta.clone());
         }
         let keep_from = (now_ns() / 1_000_000_000).saturating_sub(retention_s);
-        h.store.write(&parts, meta.width as usize, keep_from)?;
+        if replace {
+            h.store.replace(&parts, meta.width as usize, keep_from)?;
+        } else {
+            h.store.write(&parts, meta.width as usize, keep_from)?;
+        }
         Ok(parts.len())
     }
 
@@ -366,7 +371,7 @@ mod tests {
             },
             Closed::Grid { family: Family::Heat, start_s: step, seconds: 120, cells: vec![1.0, 0.0, 2.0, 0.5] },
         ];
-        fusion_hub::history::record(site, 300, &geom, &parts)
+        fusion_hub::history::record(site, 300, &geom, false, &parts)
     }
 
     /// The store packs grids to 12 bits of their peak (`fusion_hub::history::codec`).

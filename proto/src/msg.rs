@@ -335,6 +335,11 @@ pub struct HistoryRecord {
     pub resolution_m: f64,
     pub width: u32,
     pub height: u32,
+    /// `false`: parts that just closed, added to what a storage holds for the same minute
+    /// or step (a hub restarted inside one sends two parts). `true`: the hub's whole
+    /// stored minutes and steps, sent again after no storage was in reach: they replace
+    /// what a storage holds for them, so sending them twice changes nothing.
+    pub replace: bool,
     pub parts: Vec<HistoryPart>,
 }
 

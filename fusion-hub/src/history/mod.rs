@@ -68,8 +68,14 @@ impl Closed {
     }
 }
 
-/// `parts` of `site`'s history as one published record.
-pub fn record(site: &str, step_s: u64, geom: &site::GridGeometry, parts: &[Closed]) -> proto::HistoryRecord {
+/// `parts` of `site`'s history as one published record (`replace`: see the field).
+pub fn record(
+    site: &str,
+    step_s: u64,
+    geom: &site::GridGeometry,
+    replace: bool,
+    parts: &[Closed],
+) -> proto::HistoryRecord {
     proto::HistoryRecord {
         version: proto::VERSION,
         site: site.to_string(),
@@ -78,6 +84,7 @@ pub fn record(site: &str, step_s: u64, geom: &site::GridGeometry, parts: &[Close
         resolution_m: geom.resolution_m,
         width: geom.width,
         height: geom.height,
+        replace,
         parts: parts.iter().map(Closed::to_part).collect(),
     }
 }

@@ -157,6 +157,16 @@ impl Store {
     /// same minute or step, and deletes everything that starts before `keep_from_s`.
     /// Returns how many stored records could not be read to be added to (replaced).
     pub fn write(&self, records: &[Closed], width: usize, keep_from_s: u64) -> anyhow::Result<u64> {
+        self.write_as(records, width, keep_from_s, true)
+    }
+
+    /// `write`, but each record replaces what the store holds for its minute or step
+    /// (a record that is already the whole of it: a re-send).
+    pub fn replace(&self, records: &[Closed], width: usize, keep_from_s: u64) -> anyhow::Result<u64> {
+        self.write_as(records, width, keep_from_s, false)
+    }
+
+    fn write_as(&self, records: &[Closed], width: usize, keep_from_s: u64, add: bool) -> anyhow::Result<u64> {
         let tx = self.db.begin_write()?;
         let mut replaced = 0;
         {
@@ -166,7 +176,7 @@ impl Store {
                 match r {
                     Closed::Minute { start_s, zones, lines, agg } => {
                         let mut m = StoredMinute { zones: zones.clone(), lines: lines.clone(), agg: (**agg).clone() };
-                        if let Some(old) = minutes.get(*start_s)? {
+                        if let Some(old) = minutes.get(*start_s)?.filter(|_| add) {
                             match postcard::from_bytes::<StoredMinute>(old.value()) {
                                 Ok(mut old) => {
                                     old.merge(&m);
@@ -180,7 +190,7 @@ impl Store {
                     Closed::Grid { family, start_s, seconds, cells } => {
                         let key = (family_byte(*family), *start_s);
                         let (mut seconds, mut cells) = (*seconds, cells.clone());
-                        if let Some(old) = grids.get(key)? {
+                        if let Some(old) = grids.get(key)?.filter(|_| add) {
                             match codec::decode(old.value()) {
                                 Ok((s, c)) if c.len() == cells.len() => {
                                     seconds += s;
@@ -254,6 +264,23 @@ impl Store {
             }
         }
         Ok((sum, skipped))
+    }
+
+    /// Every stored step of `family` starting in `[from_s, to_s)`, each as a record, oldest
+    /// first; with how many could not be read.
+    pub fn steps(&self, family: Family, from_s: u64, to_s: u64) -> anyhow::Result<(Vec<Closed>, Skipped)> {
+        let tx = self.db.begin_read()?;
+        let t = tx.open_table(GRIDS)?;
+        let b = family_byte(family);
+        let (mut out, mut skipped) = (Vec::new(), Skipped::default());
+        for row in t.range((b, from_s)..(b, to_s.max(from_s)))? {
+            let (k, v) = row?;
+            match codec::decode(v.value()) {
+                Ok((seconds, cells)) => out.push(Closed::Grid { family, start_s: k.value().1, seconds, cells }),
+                Err(_) => skipped.unreadable += 1,
+            }
+        }
+        Ok((out, skipped))
     }
 
     /// The oldest and newest minute starts held.

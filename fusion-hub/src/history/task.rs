@@ -51,16 +51,45 @@ impl Records {
         Ok(Records { publisher, site: site.to_string(), geom })
     }
 
+    /// Publishes what just closed.
     pub(crate) async fn publish(&self, parts: &[Closed], step_s: u64, health: &Health) {
-        let record = super::record(&self.site, step_s, &self.geom, parts);
+        self.put(parts, step_s, false, "history_published", health).await;
+    }
+
+    async fn put(&self, parts: &[Closed], step_s: u64, replace: bool, counter: &str, health: &Health) {
+        let record = super::record(&self.site, step_s, &self.geom, replace, parts);
         match self.publisher.put(proto::encode(&record, proto::Format::Postcard)).await {
-            Ok(()) => health.add("history_published", parts.len() as u64),
+            Ok(()) => health.add(counter, parts.len() as u64),
             Err(error) => {
                 tracing::debug!(%error, "History record not published");
                 health.add("history_publish_errors", 1);
             }
         }
     }
+
+    /// Whether anybody (a head-office storage) is subscribed to the records now.
+    async fn heard(&self) -> bool {
+        self.publisher.matching_status().await.map(|m| m.matching()).unwrap_or(true)
+    }
+}
+
+/// History sent again after it was published to nobody (the link to head office was
+/// down): once somebody is subscribed again, the hub's stored minutes and steps from the
+/// first one lost are sent as `replace` records, a span at a time.
+#[derive(Debug, Default)]
+struct Resend {
+    /// The earliest start of the parts published while nobody was subscribed.
+    lost_from_s: Option<u64>,
+    /// Starts still to send again: `[from, to)`.
+    todo: Option<(u64, u64)>,
+}
+
+/// Grid cells sent again per round at most (both families): 16 MB of cells a second.
+const RESEND_CELLS: u64 = 4_000_000;
+
+/// The start of the minute or step holding second `t`, whichever is earlier.
+fn resend_from(t: u64, step_s: u64) -> u64 {
+    (t - t % 60).min(t - t % step_s.max(1))
 }
 
 impl Writer {
@@ -68,25 +97,35 @@ impl Writer {
         tokio::spawn(async move {
             // Records a failed write keeps for the next round (at most `MAX_PENDING`).
             let mut pending: Vec<Closed> = Vec::new();
+            let mut resend = Resend::default();
             loop {
                 tokio::time::sleep(WRITE_EVERY).await;
-                self.round(&mut pending).await;
+                if let Some((now_s, step_s)) = self.round(&mut pending, &mut resend).await {
+                    self.resend(&mut resend, now_s, step_s).await;
+                }
             }
         })
     }
 
-    async fn round(&self, pending: &mut Vec<Closed>) {
+    /// Takes what closed, publishes it and writes it; the hub's second and grid step.
+    async fn round(&self, pending: &mut Vec<Closed>, resend: &mut Resend) -> Option<(u64, u64)> {
         let (fresh, now_ns, step_s) = {
             let mut h = lock(&self.hub);
             self.health.set("history_dropped", h.state.history.dropped);
             (h.state.history.take(), h.state.now_ns, h.state.history.step_s())
         };
         if let Some(records) = self.records.as_ref().filter(|_| !fresh.is_empty()) {
+            if !records.heard().await {
+                let first = fresh.iter().map(Closed::start_s).min().unwrap_or(u64::MAX);
+                resend.lost_from_s = Some(resend.lost_from_s.map_or(first, |f| f.min(first)));
+                self.health.add("history_published_unheard", fresh.len() as u64);
+            }
             records.publish(&fresh, step_s, &self.health).await;
         }
         pending.extend(fresh);
+        let now = Some((now_ns / NS, step_s));
         if pending.is_empty() {
-            return;
+            return now;
         }
         let batch = std::mem::take(pending);
         let (store, keep_from, width) = (self.store.clone(), keep_from_s(now_ns, self.retention_s), self.width);
@@ -112,6 +151,52 @@ impl Writer {
                 tracing::error!(%error, "History writer panicked");
                 self.health.add("history_write_errors", 1);
             }
+        }
+        now
+    }
+
+    /// Once the records are heard again after some were published to nobody, sends the
+    /// stored history from the first one lost again (`Resend`), a span a round.
+    async fn resend(&self, r: &mut Resend, now_s: u64, step_s: u64) {
+        let Some(records) = &self.records else { return };
+        if (r.lost_from_s.is_none() && r.todo.is_none()) || !records.heard().await {
+            return;
+        }
+        if let Some(lost) = r.lost_from_s.take() {
+            let from = resend_from(lost, step_s);
+            let from = r.todo.map_or(from, |(f, _)| f.min(from));
+            r.todo = Some((from, now_s.max(from + 1)));
+            tracing::info!(from_s = from, "History records heard again: sending what nobody heard");
+        }
+        let Some((from, to)) = r.todo else { return };
+        // A span of as many grid steps as `RESEND_CELLS` holds (one at least).
+        let steps = (RESEND_CELLS / (2 * records.geom.len().max(1) as u64)).max(1);
+        let end = (from + steps * step_s.max(60)).min(to);
+        let store = self.store.clone();
+        let read = tokio::task::spawn_blocking(move || -> anyhow::Result<Vec<Closed>> {
+            let (minutes, _) = store.minutes(from, end)?;
+            let mut parts: Vec<Closed> = minutes
+                .into_iter()
+                .map(|(start_s, m)| Closed::Minute { start_s, zones: m.zones, lines: m.lines, agg: Box::new(m.agg) })
+                .collect();
+            for family in [Family::Heat, Family::Risk] {
+                parts.extend(store.steps(family, from, end)?.0);
+            }
+            Ok(parts)
+        })
+        .await;
+        match read {
+            Ok(Ok(parts)) => {
+                if !parts.is_empty() {
+                    records.put(&parts, step_s, true, "history_resent", &self.health).await;
+                }
+                r.todo = (end < to).then_some((end, to));
+            }
+            Ok(Err(error)) => {
+                tracing::warn!(error = %format!("{error:#}"), "History not read to send again: will retry");
+                self.health.add("history_read_errors", 1);
+            }
+            Err(error) => tracing::error!(%error, "History re-send panicked"),
         }
     }
 }
