@@ -59,94 +59,10 @@ impl Sample {
     }
 }
 
-/// Sums of samples: enough to give means, peaks and shares.
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Aggregate {
-    pub seconds: u32,
-    pub people_sum: u64,
-    pub people_peak: u32,
-    pub masks: [u64; 3],
-    pub postures: [u64; 6],
-    pub groups_sum: u64,
-    pub max_group: u32,
-    pub violations_sum: u64,
-    pub zone_sum: Vec<u64>,
-    pub zone_peak: Vec<u32>,
-    pub line_in: Vec<u64>,
-    pub line_out: Vec<u64>,
-    /// Per zone: the dwell of every visit that ended, seconds (at most `MAX_DWELL` each).
-    pub zone_dwell: Vec<Vec<u32>>,
-}
-
-impl From<&Aggregate> for proto::MinuteSums {
-    fn from(a: &Aggregate) -> proto::MinuteSums {
-        let Aggregate {
-            seconds,
-            people_sum,
-            people_peak,
-            masks,
-            postures,
-            groups_sum,
-            max_group,
-            violations_sum,
-            zone_sum,
-            zone_peak,
-            line_in,
-            line_out,
-            zone_dwell,
-        } = a.clone();
-        proto::MinuteSums {
-            seconds,
-            people_sum,
-            people_peak,
-            masks,
-            postures,
-            groups_sum,
-            max_group,
-            violations_sum,
-            zone_sum,
-            zone_peak,
-            line_in,
-            line_out,
-            zone_dwell,
-        }
-    }
-}
-
-impl From<proto::MinuteSums> for Aggregate {
-    fn from(m: proto::MinuteSums) -> Aggregate {
-        let proto::MinuteSums {
-            seconds,
-            people_sum,
-            people_peak,
-            masks,
-            postures,
-            groups_sum,
-            max_group,
-            violations_sum,
-            zone_sum,
-            zone_peak,
-            line_in,
-            line_out,
-            zone_dwell,
-        } = m;
-        Aggregate {
-            seconds,
-            people_sum,
-            people_peak,
-            masks,
-            postures,
-            groups_sum,
-            max_group,
-            violations_sum,
-            zone_sum,
-            zone_peak,
-            line_in,
-            line_out,
-            zone_dwell,
-        }
-    }
-}
+/// Sums of samples: enough to give means, peaks and shares. The wire's `MinuteSums`
+/// itself, so history publishes what the windows and the store keep, with no copy of
+/// its fields; its methods are `Sums`.
+pub type Aggregate = proto::MinuteSums;
 
 /// Dwell values an aggregate keeps per zone: a food court's busiest day is a few thousand
 /// visits, and `all` must not grow without bound over months.
@@ -171,8 +87,26 @@ fn extend_dwell(into: &mut Vec<Vec<u32>>, from: &[Vec<u32>]) {
     }
 }
 
-impl Aggregate {
-    pub fn add(&mut self, s: &Sample) {
+/// What an `Aggregate` does with its sums (a trait: the type is the wire's).
+pub trait Sums {
+    /// Adds one second's sample.
+    fn add(&mut self, s: &Sample);
+    /// Each line's crossings as the wire has them, named by `lines`.
+    fn line_stats(&self, lines: &[String]) -> Vec<proto::LineStats>;
+    /// Zone `k`'s ended visits.
+    fn dwell(&self, k: usize) -> &[u32];
+    /// Adds another aggregate's seconds (zones by position).
+    fn merge(&mut self, o: &Aggregate);
+    /// `sum` over the seconds sampled.
+    fn mean(&self, sum: u64) -> f32;
+    /// The masked, unmasked and unknown shares.
+    fn mask_share(&self) -> proto::MaskShare;
+    /// Each posture's share, by name, those seen only.
+    fn posture_share(&self) -> BTreeMap<String, f32>;
+}
+
+impl Sums for Aggregate {
+    fn add(&mut self, s: &Sample) {
         self.seconds += 1;
         self.people_sum += u64::from(s.people);
         self.people_peak = self.people_peak.max(s.people);
@@ -199,7 +133,7 @@ impl Aggregate {
     }
 
     /// Each line's crossings as the wire has them, named by `lines`.
-    pub fn line_stats(&self, lines: &[String]) -> Vec<proto::LineStats> {
+    fn line_stats(&self, lines: &[String]) -> Vec<proto::LineStats> {
         lines
             .iter()
             .enumerate()
@@ -212,12 +146,12 @@ impl Aggregate {
     }
 
     /// Zone `k`'s ended visits.
-    pub fn dwell(&self, k: usize) -> &[u32] {
+    fn dwell(&self, k: usize) -> &[u32] {
         self.zone_dwell.get(k).map_or(&[], Vec::as_slice)
     }
 
     /// Adds another aggregate's seconds (zones by position).
-    pub fn merge(&mut self, o: &Aggregate) {
+    fn merge(&mut self, o: &Aggregate) {
         self.seconds += o.seconds;
         self.people_sum += o.people_sum;
         self.people_peak = self.people_peak.max(o.people_peak);
@@ -243,7 +177,7 @@ impl Aggregate {
         extend_dwell(&mut self.zone_dwell, &o.zone_dwell);
     }
 
-    pub fn mean(&self, sum: u64) -> f32 {
+    fn mean(&self, sum: u64) -> f32 {
         if self.seconds == 0 {
             0.0
         } else {
@@ -251,13 +185,13 @@ impl Aggregate {
         }
     }
 
-    pub fn mask_share(&self) -> proto::MaskShare {
+    fn mask_share(&self) -> proto::MaskShare {
         let t = self.masks.iter().sum::<u64>();
         let f = |v: u64| if t == 0 { 0.0 } else { v as f32 / t as f32 };
         proto::MaskShare { masked: f(self.masks[0]), unmasked: f(self.masks[1]), unknown: f(self.masks[2]) }
     }
 
-    pub fn posture_share(&self) -> BTreeMap<String, f32> {
+    fn posture_share(&self) -> BTreeMap<String, f32> {
         let t = self.postures.iter().sum::<u64>();
         POSTURES
             .iter()

@@ -15,7 +15,7 @@ pub mod store;
 pub mod task;
 
 use crate::state::Family;
-use crate::stats::{Aggregate, Sample};
+use crate::stats::{Aggregate, Sample, Sums};
 
 const MINUTE_S: u64 = 60;
 
@@ -44,7 +44,7 @@ impl Closed {
                 start_s: *start_s,
                 zones: zones.clone(),
                 lines: lines.clone(),
-                sums: Box::new(agg.as_ref().into()),
+                sums: agg.clone(),
             },
             Closed::Grid { family, start_s, seconds, cells } => proto::HistoryPart::Grid {
                 family: family.name().to_string(),
@@ -59,7 +59,7 @@ impl Closed {
     pub fn from_part(p: proto::HistoryPart) -> Option<Closed> {
         Some(match p {
             proto::HistoryPart::Minute { start_s, zones, lines, sums } => {
-                Closed::Minute { start_s, zones, lines, agg: Box::new((*sums).into()) }
+                Closed::Minute { start_s, zones, lines, agg: sums }
             }
             proto::HistoryPart::Grid { family, start_s, seconds, cells } => {
                 Closed::Grid { family: Family::parse(&family)?, start_s, seconds, cells }

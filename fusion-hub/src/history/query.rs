@@ -9,7 +9,7 @@ use super::store::{GridSum, Skipped, Store, StoredMinute};
 use super::Closed;
 use crate::flows::{histogram, quantile};
 use crate::state::Family;
-use crate::stats::Aggregate;
+use crate::stats::{Aggregate, Sums};
 
 const NS: u64 = 1_000_000_000;
 /// The span asked for when a selector names no `_time`: the last hour.

@@ -18,7 +18,7 @@ use redb::{ReadableDatabase, ReadableTable, TableDefinition};
 
 use super::{codec, Closed};
 use crate::state::Family;
-use crate::stats::Aggregate;
+use crate::stats::{Aggregate, Sums};
 
 const MINUTES: TableDefinition<u64, &[u8]> = TableDefinition::new("minutes");
 const GRIDS: TableDefinition<(u8, u64), &[u8]> = TableDefinition::new("grids");
