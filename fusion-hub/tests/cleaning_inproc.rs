@@ -39,9 +39,13 @@ fn report(cleaner: &str, seq: u64) -> Progress {
     }
 }
 
+/// Puts `p` as a cleaner does: `Block`, so the transport drops none of a flood under
+/// load (with `Drop` a busy machine lost some locally and the flood was never all
+/// accounted for); what is refused is the hub's lanes' doing.
 async fn put(s: &zenoh::Session, p: &Progress) {
     s.put(keys::progress("foodcourt", &p.cleaner), proto::encode(p, Format::Postcard))
         .encoding(Encoding::from(Format::POSTCARD_MIME))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
         .await
         .expect("put");
 }
