@@ -2,11 +2,30 @@
 //! planner's simulator on this cleaner's base), what was sprayed and what it cost, and
 //! the progress reports. Pure: no clock, no I/O.
 //!
-//! Only sprayed steps (`dwell_s` > 0) are cleaning: a cell passed over or a transit
-//! waypoint is never reported as cleaned and costs no liquid.
+//! On the one-cell nozzle only sprayed steps (`dwell_s` > 0) are cleaning: a cell passed
+//! over or a transit waypoint is never reported as cleaned and costs no liquid. On a
+//! nozzle bar the simulated base meters its own spray as a real one does (`meter.rs`):
+//! each section's flow follows the need under it at the speed the base makes, and a
+//! target counts once the liquid that landed on it reached its need. The simulated base
+//! drives a sprayed step at [`SIM_MARGIN`] of its planned speed, the headroom the meter
+//! needs where the plan runs a section at its top flow.
+
+use std::collections::BTreeSet;
 
 use planner::{simulate, DoseModel, Step};
 use proto::{CleanerState, CleaningPlan, Progress};
+use site::GridGeometry;
+
+use crate::meter::{Meter, Nozzle};
+
+/// A sprayed step of a nozzle-bar plan is driven at this share of its planned speed: the
+/// meter finishes a cell at 1.08 of its need (`meter::DONE`) and sets each flow a quarter
+/// cell at a time, and the plan sets the hottest cells' speed for exactly their need at
+/// the section's top flow (at 0.85 one cell in 1,878 of the test's plan came out short).
+pub const SIM_MARGIN: f64 = 0.8;
+
+/// A step of a bar plan is metered in pieces at most this share of a cell long.
+const PIECE_CELLS: f64 = 0.25;
 
 /// Steps ahead [`Run::advance`] looks at: a base a few cells off its path still finds it.
 const ADVANCE_WINDOW: usize = 50;
@@ -25,6 +44,17 @@ pub struct Run {
     pub elapsed_s: f64,
     /// Cleaned cells not yet in a progress report.
     pub fresh: Vec<[u32; 2]>,
+    /// Every cell reported cleaned in this run (a bar plan's targets are not metered
+    /// again after a restart).
+    #[serde(default)]
+    pub credited: BTreeSet<[u32; 2]>,
+    /// Where the simulated base is, and its heading.
+    #[serde(default)]
+    pub at: Option<[f64; 3]>,
+    /// A bar plan's meter: made at its first step, again after a restart (the liquid on
+    /// cells not yet done is lost then, so they are given their whole need again).
+    #[serde(skip)]
+    meter: Option<Meter>,
 }
 
 /// What the cleaner did at one cell boundary.
@@ -39,35 +69,57 @@ pub struct Did {
 impl Run {
     /// Starts `plan` from `pos` on the base of `model`.
     pub fn new(plan: CleaningPlan, model: &DoseModel, pos: [f64; 2]) -> Run {
+        let bar = plan.tool.is_some();
         let steps: Vec<Step> = plan
             .steps
             .iter()
             .map(|s| Step {
                 cell: s.cell,
                 pos_map_m: [f64::from(s.pos_map_m[0]), f64::from(s.pos_map_m[1])],
-                dwell_s: f64::from(s.dwell_s),
-                speed_mps: f64::from(s.speed_mps),
-                spray: s.dwell_s > 0.0,
+                dwell_s: if bar { 0.0 } else { f64::from(s.dwell_s) },
+                speed_mps: f64::from(s.speed_mps) * if bar && s.dwell_s > 0.0 { SIM_MARGIN } else { 1.0 },
+                spray: !bar && s.dwell_s > 0.0,
             })
             .collect();
         let done_s = simulate(model, plan.resolution_m, pos, &steps).done_s;
-        Run { plan, done_s, next: 0, cells_done: 0, litres: 0.0, elapsed_s: 0.0, fresh: Vec::new() }
+        Run {
+            plan,
+            done_s,
+            next: 0,
+            cells_done: 0,
+            litres: 0.0,
+            elapsed_s: 0.0,
+            fresh: Vec::new(),
+            credited: BTreeSet::new(),
+            at: Some([pos[0], pos[1], 0.0]),
+            meter: None,
+        }
     }
 
     pub fn finished(&self) -> bool {
         self.next >= self.plan.steps.len()
     }
 
-    /// Sprayed steps in the plan.
+    /// The cells the plan cleans: a bar plan's targets, or the sprayed steps.
     pub fn cells_total(&self) -> u32 {
-        self.plan.steps.iter().filter(|s| s.dwell_s > 0.0).count() as u32
+        match self.plan.tool {
+            Some(_) => self.plan.targets.len() as u32,
+            None => self.plan.steps.iter().filter(|s| s.dwell_s > 0.0).count() as u32,
+        }
     }
 
-    /// Carries out the next step: `None` when the plan is finished.
-    pub fn step(&mut self, spray_l_per_s: f64) -> Option<Did> {
-        let s = self.plan.steps.get(self.next)?;
+    /// Carries out the next step on the simulated base: `None` when the plan is finished.
+    /// `grid` is the hub's (bar plans' targets are metered on it).
+    pub fn step(&mut self, spray_l_per_s: f64, grid: &GridGeometry) -> Option<Did> {
+        let s = self.plan.steps.get(self.next)?.clone();
         let before = if self.next == 0 { 0.0 } else { self.done_s[self.next - 1] };
         let took_s = (self.done_s[self.next] - before).max(0.0);
+        if self.plan.tool.is_some() {
+            let sprayed = self.meter_step(&s, took_s, spray_l_per_s, grid);
+            self.elapsed_s += took_s;
+            self.next += 1;
+            return Some(Did { pos_map_m: [f64::from(s.pos_map_m[0]), f64::from(s.pos_map_m[1])], sprayed, took_s });
+        }
         let sprayed = s.dwell_s > 0.0;
         if sprayed {
             self.cells_done += 1;
@@ -79,11 +131,45 @@ impl Run {
         Some(Did { pos_map_m: [f64::from(s.pos_map_m[0]), f64::from(s.pos_map_m[1])], sprayed, took_s })
     }
 
+    /// A bar plan's step on the simulated base: the base goes from where it is to the
+    /// step in `took_s`, metering in pieces a quarter of a cell long. Whether it sprayed.
+    fn meter_step(&mut self, s: &proto::PlanStep, took_s: f64, spray_l_per_s: f64, grid: &GridGeometry) -> bool {
+        let to = [f64::from(s.pos_map_m[0]), f64::from(s.pos_map_m[1])];
+        let from = self.at.unwrap_or([to[0], to[1], 0.0]);
+        let (dx, dy) = (to[0] - from[0], to[1] - from[1]);
+        let d = dx.hypot(dy);
+        let yaw = if d > 1e-9 { dy.atan2(dx) } else { from[2] };
+        self.at = Some([to[0], to[1], yaw]);
+        if took_s <= 0.0 {
+            return false;
+        }
+        let credited = &self.credited;
+        let plan = &self.plan;
+        let meter = self.meter.get_or_insert_with(|| {
+            Meter::new(plan, 0, *grid, Nozzle::of_plan(plan, spray_l_per_s), spray_l_per_s, |c| credited.contains(&c))
+        });
+        let before = meter.litres;
+        let pieces = ((d / (PIECE_CELLS * grid.resolution_m)).ceil() as usize).max(1);
+        let (dt, speed) = (took_s / pieces as f64, d / took_s);
+        let mut done = Vec::new();
+        for i in 0..pieces {
+            let at = |f: f64| [from[0] + dx * f, from[1] + dy * f, yaw];
+            let (a, b) = (at(i as f64 / pieces as f64), at((i + 1) as f64 / pieces as f64));
+            // Set from the piece's middle: its start may lie on the edge of the cell before.
+            let flows = meter.flows(at((i as f64 + 0.5) / pieces as f64), speed);
+            done.extend(meter.apply(a, b, &flows, dt));
+        }
+        let litres = meter.litres - before;
+        self.credit(&done, litres, 0.0);
+        litres > 0.0
+    }
+
     /// Cells a base that meters its own dose finished (`--base ros2`), the litres it
     /// sprayed and the seconds it took.
     pub fn credit(&mut self, cells: &[[u32; 2]], litres: f64, took_s: f64) {
         self.cells_done += cells.len() as u32;
         self.fresh.extend_from_slice(cells);
+        self.credited.extend(cells.iter().copied());
         self.litres += litres;
         self.elapsed_s += took_s;
     }
@@ -155,7 +241,13 @@ mod tests {
                     speed_mps: 0.5,
                 })
                 .collect(),
+            tool: None,
+            targets: Vec::new(),
         }
+    }
+
+    fn grid() -> GridGeometry {
+        GridGeometry { origin_m: [0.0, 0.0], resolution_m: 0.1, width: 40, height: 10 }
     }
 
     #[test]
@@ -170,7 +262,7 @@ mod tests {
         let model = DoseModel { max_speed_mps: 0.5, accel_mps2: 0.5, ..DoseModel::default() };
         for (steps, want, litres) in cases {
             let mut run = Run::new(plan(steps), &model, [0.05, 0.05]);
-            while run.step(1.0).is_some() {}
+            while run.step(1.0, &grid()).is_some() {}
             let p = run.report("c", 1, 0, [0.0, 0.0]);
             assert_eq!(p.cells_done_new, want, "{steps:?}");
             assert_eq!(p.cells_done as usize, want.len());
@@ -181,21 +273,101 @@ mod tests {
         }
     }
 
+    /// A `proxemap` plan for the food court's nozzle bar over two patches of soiling, on
+    /// the wire as the hub sends it.
+    fn bar_plan() -> (CleaningPlan, site::Site, [f64; 2], f64) {
+        let site = site::Site::load(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt"))
+            .expect("site");
+        let floor = planner::Floor::of_site(&site);
+        let g = site.grid;
+        let heat: Vec<f64> = (0..g.len())
+            .map(|k| {
+                let [x, y] = g.centre((k % g.width as usize) as u32, (k / g.width as usize) as u32);
+                let blob = |cx: f64, cy: f64| 10.0 * (-((x - cx).powi(2) + (y - cy).powi(2)) / 0.8).exp();
+                blob(3.0, 1.5) + blob(12.0, 8.0)
+            })
+            .collect();
+        let tool = &site.config.cleaning.tool;
+        let need = planner::swath_need(&floor, tool, 0.01, &heat).expect("need");
+        let start = [1.0, 1.0];
+        let made = planner::swath_plan(&floor, tool, &need, planner::SwathPlanner::Proxemap, start).expect("plan");
+        let wire = planner::swath_wire(&floor, tool, &need, &made);
+        let plan = CleaningPlan {
+            steps: wire.steps.clone(),
+            tool: Some(wire.tool),
+            targets: wire.proto_targets(&floor),
+            ..plan(&[])
+        };
+        (plan, site, start, made.cost.liquid_l)
+    }
+
+    #[test]
+    fn a_simulated_base_meters_a_nozzle_bar_plan_and_reports_every_target_once_dosed() {
+        let (plan, site, start, planned_l) = bar_plan();
+        let need_l: f64 = plan.targets.iter().map(|t| f64::from(t.need_l)).sum();
+        assert!(plan.targets.len() > 200, "{} targets", plan.targets.len());
+        let model = DoseModel::for_tool(&site.config.cleaning, &site.config.cleaning.tool);
+        let mut run = Run::new(plan.clone(), &model, start);
+        assert_eq!(run.cells_total() as usize, plan.targets.len());
+        let mut reported = Vec::new();
+        while run.step(site.config.cleaning.spray_l_per_s, &site.grid).is_some() {
+            reported.extend(run.report("c", 1, 0, [0.0; 2]).cells_done_new);
+        }
+        let mut want: Vec<[u32; 2]> = plan.targets.iter().map(|t| t.cell).collect();
+        let mut got = reported.clone();
+        want.sort_unstable();
+        got.sort_unstable();
+        got.dedup();
+        assert_eq!(got.len(), reported.len(), "a cell reported twice");
+        let missed: Vec<&[u32; 2]> = want.iter().filter(|c| got.binary_search(c).is_err()).collect();
+        let short = run.meter.as_ref().map(Meter::shortfall).unwrap_or_default();
+        assert!(missed.is_empty(), "{} of {} targets short: {short:?}", missed.len(), want.len());
+        assert_eq!(got, want);
+        // The liquid is the plan's (a section sprays both its cells at the needier one's
+        // rate) and the meter's margin, not a flood.
+        assert!(
+            run.litres >= need_l && run.litres < 1.25 * planned_l,
+            "{} L for a need of {need_l} L, planned {planned_l} L",
+            run.litres
+        );
+    }
+
+    #[test]
+    fn a_bar_plan_resumed_after_a_restart_meters_only_what_is_left() {
+        let (plan, site, start, _) = bar_plan();
+        let model = DoseModel::for_tool(&site.config.cleaning, &site.config.cleaning.tool);
+        let q = site.config.cleaning.spray_l_per_s;
+        let mut run = Run::new(plan.clone(), &model, start);
+        let mut first = Vec::new();
+        for _ in 0..plan.steps.len() / 2 {
+            run.step(q, &site.grid);
+        }
+        first.extend(run.report("c", 1, 0, [0.0; 2]).cells_done_new);
+        assert!(!first.is_empty());
+        // The state file round trip drops the meter; the credited cells stay done.
+        let mut back: Run = serde_json::from_str(&serde_json::to_string(&run).expect("json")).expect("back");
+        let mut rest = Vec::new();
+        while back.step(q, &site.grid).is_some() {}
+        rest.extend(back.report("c", 2, 0, [0.0; 2]).cells_done_new);
+        assert!(first.iter().all(|c| !rest.contains(c)), "a cell reported again after the restart");
+        assert!(!rest.is_empty());
+    }
+
     #[test]
     fn step_times_add_up_to_the_planned_time() {
         let model = DoseModel { max_speed_mps: 0.5, accel_mps2: 0.5, ..DoseModel::default() };
         let mut run = Run::new(plan(&[(0, 0.2), (1, 0.2), (2, 0.0), (3, 0.2)]), &model, [0.05, 0.05]);
         let mut total = 0.0;
-        while let Some(d) = run.step(0.0) {
+        while let Some(d) = run.step(0.0, &grid()) {
             total += d.took_s;
         }
         let want = run.done_s.last().copied().unwrap_or(0.0);
         assert!((total - want).abs() < 1e-9 && want > 0.0, "{total} vs {want}");
         // Half-way through, a report lists only what is new since the previous one.
         let mut run = Run::new(plan(&[(0, 0.2), (1, 0.2), (2, 0.2)]), &model, [0.05, 0.05]);
-        run.step(0.0);
+        run.step(0.0, &grid());
         assert_eq!(run.report("c", 1, 0, [0.0; 2]).cells_done_new, vec![[0, 0]]);
-        run.step(0.0);
+        run.step(0.0, &grid());
         let p = run.report("c", 2, 0, [0.0; 2]);
         assert_eq!((p.cells_done_new, p.cells_done, p.state), (vec![[1, 0]], 2, CleanerState::Cleaning));
     }

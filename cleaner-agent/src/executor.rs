@@ -38,6 +38,8 @@ pub struct Executor {
     site_id: String,
     model: DoseModel,
     pub(crate) spray_l_per_s: f64,
+    /// The base a nozzle-bar plan is simulated on (`[cleaning.tool]`).
+    bar_model: DoseModel,
     /// The hub's grid, which plans number their cells in.
     pub(crate) grid: site::GridGeometry,
     time_scale: f64,
@@ -91,6 +93,7 @@ impl Executor {
             site_id: site_id.to_string(),
             model,
             spray_l_per_s: cleaning.spray_l_per_s,
+            bar_model: DoseModel::for_tool(cleaning, &cleaning.tool),
             grid: site.grid,
             time_scale: config.time_scale.max(1e-6),
             state_path,
@@ -147,7 +150,7 @@ impl Executor {
     /// One step of the current plan, or the end of it (reported and saved).
     fn turn(&mut self) -> Turn {
         let Some(r) = self.run.as_mut() else { return Turn::Idle };
-        if let Some(did) = r.step(self.spray_l_per_s) {
+        if let Some(did) = r.step(self.spray_l_per_s, &self.grid) {
             self.pos = did.pos_map_m;
             return Turn::Stepped(did.took_s);
         }
@@ -185,7 +188,10 @@ impl Executor {
             self.health.add("plans", 1);
         }
         self.last = Some((p.hub_epoch, p.plan_id));
-        self.run = (!p.steps.is_empty()).then(|| Run::new(p, &self.model, self.pos));
+        // A nozzle bar rides the base `[cleaning.tool]` describes; the one-cell nozzle
+        // this cleaner's own.
+        let model = if p.tool.is_some() { self.bar_model } else { self.model };
+        self.run = (!p.steps.is_empty()).then(|| Run::new(p, &model, self.pos));
         self.save();
         true
     }
@@ -249,6 +255,8 @@ mod tests {
             lease_until_ns: 0,
             resolution_m: 0.1,
             steps: vec![],
+            tool: None,
+            targets: vec![],
         }
     }
 

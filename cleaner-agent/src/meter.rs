@@ -4,10 +4,15 @@
 //! commanded flow over the time the section was over it, from the measured poses) reached
 //! its need. Pure: poses and times in, flows and cleaned cells out.
 //!
-//! The need of a sprayed cell is what the plan's dwell gives it at the nozzle's rate
-//! (`dwell_s` x `spray_l_per_s`). A base slower than planned gets a lower flow over a
-//! longer time (the same dose); one too fast for the nozzle's top flow leaves cells short,
-//! and those are never reported, so the hub plans them again.
+//! The need of a cell: a nozzle-bar plan's `targets` say it in litres; on the one-cell
+//! nozzle it is what the plan's dwell gives it at the nozzle's rate (`dwell_s` x
+//! `spray_l_per_s`). A base slower than planned gets a lower flow over a longer time (the
+//! same dose); one too fast for the nozzle's top flow leaves cells short, and those are
+//! never reported, so the hub plans them again.
+//!
+//! A section's liquid spreads evenly across its width: a section wider than a cell is
+//! sampled at points across it, each taking an equal share, so a cell under half a
+//! 0.2 m section gets half of its liquid.
 
 use std::collections::BTreeMap;
 
@@ -17,7 +22,7 @@ use site::GridGeometry;
 /// The spraying tool as the meter sees it: `sections` side by side across a `swath_m`
 /// swath centred on the base, each shut or metered between `min_l_per_s` and
 /// `max_l_per_s`.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Nozzle {
     pub sections: u32,
     pub swath_m: f64,
@@ -36,9 +41,41 @@ impl Nozzle {
         Nozzle { sections: 1, swath_m: resolution_m, min_l_per_s: TURNDOWN * spray_l_per_s, max_l_per_s: spray_l_per_s }
     }
 
+    /// The tool a plan was made for: its nozzle bar, or the one-cell nozzle at the
+    /// site's spray rate.
+    pub fn of_plan(plan: &CleaningPlan, spray_l_per_s: f64) -> Nozzle {
+        match plan.tool {
+            Some(t) => Nozzle {
+                sections: t.sections.max(1),
+                swath_m: f64::from(t.swath_m),
+                min_l_per_s: f64::from(t.flow_lpm[0]) / 60.0,
+                max_l_per_s: f64::from(t.flow_lpm[1]) / 60.0,
+            },
+            None => Nozzle::paper(plan.resolution_m, spray_l_per_s),
+        }
+    }
+
+    /// Points each section is sampled at across its width, on cells of `cell_m`: one for
+    /// a section no wider than a cell, else two per cell it spans.
+    fn samples(&self, cell_m: f64) -> u32 {
+        let w = self.swath_m / f64::from(self.sections);
+        if w <= cell_m * 1.001 {
+            1
+        } else {
+            2 * (w / cell_m - 1e-9).ceil() as u32
+        }
+    }
+
     /// Where section `k`'s centre is for a base at (x, y) facing `yaw`.
+    #[cfg(test)]
     fn section_at(&self, k: u32, pose: [f64; 3]) -> [f64; 2] {
-        let across = (f64::from(k) + 0.5) / f64::from(self.sections) * self.swath_m - self.swath_m / 2.0;
+        self.point_at(k, 0, 1, pose)
+    }
+
+    /// Sample `s` of `n` across section `k`, for a base at (x, y) facing `yaw`.
+    fn point_at(&self, k: u32, s: u32, n: u32, pose: [f64; 3]) -> [f64; 2] {
+        let w = self.swath_m / f64::from(self.sections);
+        let across = f64::from(k) * w + (f64::from(s) + 0.5) / f64::from(n) * w - self.swath_m / 2.0;
         // Left of the heading is +across (the first section is the rightmost).
         let (s, c) = pose[2].sin_cos();
         [pose[0] - s * across, pose[1] + c * across]
@@ -62,7 +99,7 @@ const AIM: f64 = 0.7;
 /// placement is off by up to about 8 % of a cell's dose in a run, which this covers.
 const DONE: f64 = 1.08;
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Meter {
     grid: GridGeometry,
     nozzle: Nozzle,
@@ -75,7 +112,8 @@ pub struct Meter {
 }
 
 impl Meter {
-    /// The sprayed cells of `plan` from step `from` on, less those in `done`.
+    /// The cells `plan` cleans, less those in `done`: a bar plan's targets, or the
+    /// one-cell nozzle's sprayed steps from step `from` on.
     pub fn new(
         plan: &CleaningPlan,
         from: usize,
@@ -84,13 +122,21 @@ impl Meter {
         spray_l_per_s: f64,
         done: impl Fn([u32; 2]) -> bool,
     ) -> Meter {
-        let need = plan
-            .steps
-            .iter()
-            .skip(from)
-            .filter(|s| s.dwell_s > 0.0 && !done(s.cell))
-            .map(|s| (s.cell, f64::from(s.dwell_s) * spray_l_per_s))
-            .collect();
+        let need = match plan.tool {
+            Some(_) => plan
+                .targets
+                .iter()
+                .filter(|t| t.need_l > 0.0 && !done(t.cell))
+                .map(|t| (t.cell, f64::from(t.need_l)))
+                .collect(),
+            None => plan
+                .steps
+                .iter()
+                .skip(from)
+                .filter(|s| s.dwell_s > 0.0 && !done(s.cell))
+                .map(|s| (s.cell, f64::from(s.dwell_s) * spray_l_per_s))
+                .collect(),
+        };
         Meter { grid, nozzle, need, dosed: BTreeMap::new(), litres: 0.0 }
     }
 
@@ -102,6 +148,11 @@ impl Meter {
     /// Cells still short of their need.
     pub fn left(&self) -> usize {
         self.need.len()
+    }
+
+    /// Each cell still short of its need, with the share of it that landed.
+    pub fn shortfall(&self) -> Vec<([u32; 2], f64)> {
+        self.need.iter().map(|(c, n)| (*c, self.dosed.get(c).copied().unwrap_or(0.0) / n.max(1e-12))).collect()
     }
 
     fn cell_at(&self, p: [f64; 2]) -> Option<[u32; 2]> {
@@ -130,18 +181,38 @@ impl Meter {
     /// making `speed` m/s: the need left under the section over [`AIM`] of the time the
     /// section will still be over that cell, within the section's range (its least flow finishes a cell
     /// under a base that stands still); shut over a cell that needs nothing.
+    ///
+    /// Across a section wider than a cell, each cell under it gets the share of its
+    /// samples that fall on it: the section's flow is what its neediest cell asks for at
+    /// that share.
     pub fn flows(&self, pose: [f64; 3], speed: f64) -> Vec<f64> {
+        let n = self.nozzle.samples(self.grid.resolution_m);
         (0..self.nozzle.sections)
             .map(|k| {
-                let p = self.nozzle.section_at(k, pose);
-                let Some(cell) = self.cell_at(p) else { return 0.0 };
-                let Some(need) = self.need.get(&cell) else { return 0.0 };
-                let left = need * DONE - self.dosed.get(&cell).copied().unwrap_or(0.0);
-                if left <= 0.0 {
-                    return 0.0;
+                // (cell, samples on it, seconds left over it)
+                let mut under: Vec<([u32; 2], u32, f64)> = Vec::new();
+                for s in 0..n {
+                    let p = self.nozzle.point_at(k, s, n, pose);
+                    let Some(cell) = self.cell_at(p) else { continue };
+                    let t = self.time_left(p, pose[2], speed, cell);
+                    match under.iter_mut().find(|u| u.0 == cell) {
+                        Some(u) => (u.1, u.2) = (u.1 + 1, u.2.min(t)),
+                        None => under.push((cell, 1, t)),
+                    }
                 }
-                let t = (AIM * self.time_left(p, pose[2], speed, cell)).max(1e-3);
-                (left / t).clamp(self.nozzle.min_l_per_s, self.nozzle.max_l_per_s)
+                let want = under
+                    .iter()
+                    .filter_map(|&(cell, on, t)| {
+                        let need = self.need.get(&cell)?;
+                        let left = need * DONE - self.dosed.get(&cell).copied().unwrap_or(0.0);
+                        (left > 0.0).then(|| left * f64::from(n) / f64::from(on) / (AIM * t).max(1e-3))
+                    })
+                    .fold(0.0, f64::max);
+                if want > 0.0 {
+                    want.clamp(self.nozzle.min_l_per_s, self.nozzle.max_l_per_s)
+                } else {
+                    0.0
+                }
             })
             .collect()
     }
@@ -161,6 +232,7 @@ impl Meter {
             return done;
         }
         let yaw = b[2];
+        let samples = self.nozzle.samples(self.grid.resolution_m);
         for n in 0..SUBSTEPS {
             let f = (f64::from(n) + 0.5) / f64::from(SUBSTEPS);
             let pose = [a[0] + (b[0] - a[0]) * f, a[1] + (b[1] - a[1]) * f, yaw];
@@ -170,14 +242,16 @@ impl Meter {
                 }
                 let l = q * dt / f64::from(SUBSTEPS);
                 self.litres += l;
-                let Some(cell) = self.cell_at(self.nozzle.section_at(k as u32, pose)) else { continue };
-                let Some(&need) = self.need.get(&cell) else { continue };
-                let d = self.dosed.entry(cell).or_insert(0.0);
-                *d += l;
-                if *d >= need * DONE {
-                    self.need.remove(&cell);
-                    self.dosed.remove(&cell);
-                    done.push(cell);
+                for s in 0..samples {
+                    let Some(cell) = self.cell_at(self.nozzle.point_at(k as u32, s, samples, pose)) else { continue };
+                    let Some(&need) = self.need.get(&cell) else { continue };
+                    let d = self.dosed.entry(cell).or_insert(0.0);
+                    *d += l / f64::from(samples);
+                    if *d >= need * DONE {
+                        self.need.remove(&cell);
+                        self.dosed.remove(&cell);
+                        done.push(cell);
+                    }
                 }
             }
         }
@@ -215,6 +289,8 @@ mod tests {
                     speed_mps: 0.5,
                 })
                 .collect(),
+            tool: None,
+            targets: Vec::new(),
         }
     }
 

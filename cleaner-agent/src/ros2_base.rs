@@ -385,9 +385,9 @@ impl Executor {
                             &run.plan,
                             from,
                             self.grid,
-                            Nozzle::paper(run.plan.resolution_m, self.spray_l_per_s),
+                            Nozzle::of_plan(&run.plan, self.spray_l_per_s),
                             self.spray_l_per_s,
-                            |_| false,
+                            |c| run.credited.contains(&c),
                         );
                         goal = Some(Goal {
                             id,

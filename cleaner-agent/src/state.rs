@@ -94,6 +94,8 @@ mod tests {
             lease_until_ns: 0,
             resolution_m: 0.1,
             steps: vec![proto::PlanStep { cell: [1, 0], pos_map_m: [0.15, 0.05], dwell_s: 0.2, speed_mps: 0.5 }],
+            tool: None,
+            targets: vec![],
         };
         let run = Run::new(plan, &planner::DoseModel::default(), [0.05, 0.05]);
         let s = Saved {

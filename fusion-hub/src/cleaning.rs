@@ -340,7 +340,13 @@ pub(crate) fn report(site: &Site, hub: &Hub) -> serde_json::Value {
         starts.push(g.centre(g.width / 2, g.height / 2));
     }
     let totals = planner.totals();
+    // What the live plans were made for: the site's nozzle bar, or the one-cell nozzle.
+    let live_tool = match planner.tool() {
+        Some(t) => serde_json::json!(t),
+        None => serde_json::json!("paper-table1"),
+    };
     let live = serde_json::json!({
+        "tool": live_tool,
         "cells_cleaned": totals.cells_cleaned,
         "cleaning_time_s": totals.cleaning_time_s,
         "liquid_l": totals.liquid_l,

@@ -1,11 +1,22 @@
 //! A split to plan, copied out of the planner so the seconds of planning run off the
 //! hub's lock: the `proxemap` split cut to `max_plan_s`, or the paper's whole-floor
-//! baselines for one cleaner.
+//! baselines for one cleaner; for the site's nozzle bar or the paper's one-cell nozzle.
 
 use std::sync::Arc;
 
-use planner::{split, Cleaner, DoseModel, Floor, Plan};
-use site::PlannerKind;
+use planner::{
+    split, swath_plan, swath_split_within, swath_wire, Cleaner, DoseModel, Floor, Plan, SwathPlanner, WirePlan,
+};
+use site::{PlannerKind, ToolConfig};
+
+/// One cleaner's plan as a job made it.
+#[derive(Debug, Clone)]
+pub enum Made {
+    /// For the one-cell nozzle: its steps, sprayed ones the cells it cleans.
+    Cell(Plan),
+    /// For a nozzle bar: the base's path, and the cells it cleans with their need.
+    Bar(WirePlan),
+}
 
 /// A split to plan: the need and the cleaners, copied out of the planner so the
 /// seconds of planning need not hold the hub's lock.
@@ -14,6 +25,10 @@ pub struct Job {
     pub(crate) need: Vec<f64>,
     pub(crate) cleaners: Vec<Cleaner>,
     pub(crate) kind: PlannerKind,
+    /// The nozzle bar plans are made for; `None`: the one-cell nozzle (`paper-table1`).
+    /// With a bar, `need` is litres per square metre (`planner::swath_need`), else spray
+    /// seconds (`planner::demand`).
+    pub(crate) tool: Option<ToolConfig>,
     pub(crate) max_plan_s: f64,
     pub(crate) floor: Arc<Floor>,
     /// `Planner::splits` when it was made.
@@ -25,8 +40,11 @@ impl Job {
     /// plans are cut to `max_plan_s` so cleaners follow fresh soiling; the paper's
     /// baselines are one whole pass, as the paper's robot makes (a cut zig-zag planned
     /// again from where it stopped would start the nearest region over).
-    pub fn run(&self) -> Vec<Plan> {
-        match self.kind {
+    pub fn run(&self) -> Vec<Made> {
+        if let Some(tool) = &self.tool {
+            return self.run_bar(tool);
+        }
+        let made = match self.kind {
             PlannerKind::Proxemap => match split(&self.floor, &self.need, &self.cleaners) {
                 Ok(s) => s.plans.into_iter().zip(&self.cleaners).map(|(p, c)| self.cut(&c.model, p)).collect(),
                 Err(error) => {
@@ -54,6 +72,32 @@ impl Job {
                         Vec::new()
                     }
                 }
+            }
+        };
+        made.into_iter().map(Made::Cell).collect()
+    }
+
+    /// [`Job::run`] for a nozzle bar: `proxemap` split among the cleaners and each share
+    /// cut to `max_plan_s`; the baselines whole, for the first cleaner.
+    fn run_bar(&self, tool: &ToolConfig) -> Vec<Made> {
+        if !self.need.iter().any(|n| *n > 0.0) || self.cleaners.is_empty() {
+            return Vec::new();
+        }
+        let starts: Vec<[f64; 2]> = self.cleaners.iter().map(|c| c.pos_map_m).collect();
+        let made = match self.kind {
+            PlannerKind::Proxemap => swath_split_within(&self.floor, tool, &self.need, &starts, self.max_plan_s),
+            PlannerKind::Paper => {
+                swath_plan(&self.floor, tool, &self.need, SwathPlanner::Paper, starts[0]).map(|p| vec![p])
+            }
+            PlannerKind::Uniform => {
+                swath_plan(&self.floor, tool, &self.need, SwathPlanner::Uniform, starts[0]).map(|p| vec![p])
+            }
+        };
+        match made {
+            Ok(plans) => plans.iter().map(|p| Made::Bar(swath_wire(&self.floor, tool, &self.need, p))).collect(),
+            Err(error) => {
+                tracing::warn!(%error, "No plan for the nozzle bar");
+                Vec::new()
             }
         }
     }

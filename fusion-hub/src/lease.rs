@@ -62,13 +62,13 @@ pub fn fresh_epoch() -> u64 {
     h.finish().max(1)
 }
 
-/// The sprayed cells of `plan` on grid `g`, or the first step off the grid.
+/// The cells `plan` cleans on grid `g` (`CleaningPlan::cleaned_cells`), or the first one
+/// off the grid.
 pub fn sprayed_cells(plan: &CleaningPlan, g: &GridGeometry) -> Result<BTreeSet<usize>, [u32; 2]> {
     let mut out = BTreeSet::new();
-    for s in plan.steps.iter().filter(|s| s.dwell_s > 0.0) {
-        let [i, j] = s.cell;
+    for [i, j] in plan.cleaned_cells() {
         if i >= g.width || j >= g.height {
-            return Err(s.cell);
+            return Err([i, j]);
         }
         out.insert(g.index(i, j));
     }

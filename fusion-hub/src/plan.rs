@@ -12,11 +12,11 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
-use planner::{demand, Cleaner, DoseModel, Floor, Plan};
+use planner::{demand, swath_need, Cleaner, DoseModel, Floor};
 use proto::{CleaningPlan, PlanRequest};
-use site::{CleaningConfig, PlannerKind, Site};
+use site::{CleaningConfig, PlannerKind, Site, ToolConfig, ToolProfile};
 
-pub use crate::job::Job;
+pub use crate::job::{Job, Made};
 use crate::lease::{LeaseBook, Leases};
 use crate::ledger::Ledger;
 use crate::state::HubState;
@@ -43,6 +43,8 @@ pub enum Pull {
 pub struct Planner {
     pub(crate) site_id: String,
     cfg: CleaningConfig,
+    /// The nozzle bar live plans are made for; `None` for the paper's one-cell nozzle.
+    tool: Option<ToolConfig>,
     floor: Arc<Floor>,
     models: BTreeMap<String, DoseModel>,
     pub(crate) leases: Leases,
@@ -79,8 +81,10 @@ impl Planner {
     pub fn new(site: &Site) -> Planner {
         let cfg = site.config.cleaning.clone();
         let models = site.config.cleaners.iter().map(|c| (c.id.clone(), DoseModel::for_cleaner(&cfg, c))).collect();
+        let tool = (cfg.tool.profile == ToolProfile::Sprayer).then(|| cfg.tool.clone());
         Planner {
             site_id: site.id().to_string(),
+            tool,
             cfg,
             floor: Arc::new(Floor::of_site(site)),
             models,
@@ -112,6 +116,11 @@ impl Planner {
         &self.floor
     }
 
+    /// The nozzle bar live plans are made for; `None` for the paper's one-cell nozzle.
+    pub fn tool(&self) -> Option<&ToolConfig> {
+        self.tool.as_ref()
+    }
+
     fn lease_ns(&self) -> u64 {
         (self.cfg.lease_s * 1e9) as u64
     }
@@ -129,11 +138,25 @@ impl Planner {
     /// Spray seconds each floor cell needs now by the paper's rule; cells under
     /// `min_soil` need nothing yet.
     fn need(&self, state: &HubState) -> Vec<f64> {
-        let heat: Vec<f64> =
-            state.soil.iter().map(|&s| if f64::from(s) >= self.cfg.min_soil { f64::from(s) } else { 0.0 }).collect();
+        let heat = self.heat(state);
         let model = self.models.values().next().copied().unwrap_or_else(|| unknown_base(&self.cfg));
         // Soil is finite and non-negative by construction; an error leaves nothing to do.
         demand(&self.floor, &model, &heat).unwrap_or_else(|_| vec![0.0; heat.len()])
+    }
+
+    /// The soiling worth a visit: cells under `min_soil` hold none yet.
+    fn heat(&self, state: &HubState) -> Vec<f64> {
+        state.soil.iter().map(|&s| if f64::from(s) >= self.cfg.min_soil { f64::from(s) } else { 0.0 }).collect()
+    }
+
+    /// What the job plans against: for the nozzle bar the litres per square metre each
+    /// cell needs, else [`Planner::need`]'s spray seconds.
+    fn job_need(&self, state: &HubState) -> Vec<f64> {
+        match &self.tool {
+            Some(tool) => swath_need(&self.floor, tool, self.cfg.min_heat_fraction, &self.heat(state))
+                .unwrap_or_else(|_| vec![0.0; self.floor.grid().len()]),
+            None => self.need(state),
+        }
     }
 
     /// The cleaner holding each leased cell.
@@ -197,7 +220,7 @@ impl Planner {
 
     /// Takes the plans `job` made for `req`; `None` when another split was committed
     /// since the job was made (the caller makes it again).
-    pub fn pulled(&mut self, state: &HubState, req: &PlanRequest, job: &Job, made: Vec<Plan>) -> Option<CleaningPlan> {
+    pub fn pulled(&mut self, state: &HubState, req: &PlanRequest, job: &Job, made: Vec<Made>) -> Option<CleaningPlan> {
         if job.splits != self.splits {
             return None;
         }
@@ -261,7 +284,7 @@ impl Planner {
 
     /// Takes the plans a revision's `job` made; false (nothing changed) when another split
     /// was committed since, and the next tick decides again.
-    pub fn revised(&mut self, state: &HubState, job: &Job, made: Vec<Plan>) -> bool {
+    pub fn revised(&mut self, state: &HubState, job: &Job, made: Vec<Made>) -> bool {
         if job.splits != self.splits {
             return false;
         }
@@ -287,7 +310,7 @@ impl Planner {
     /// The planning for a split among `who`: the work no one outside `who` holds, with
     /// each one's position and base, copied so it can be planned without the lock.
     fn job(&self, state: &HubState, who: Vec<String>) -> Job {
-        let mut need = self.need(state);
+        let mut need = self.job_need(state);
         // Cells still leased (to cleaners outside `who`) are not anyone else's.
         for k in self.leases.held_outside(&who) {
             need[k] = 0.0;
@@ -301,6 +324,7 @@ impl Planner {
             need,
             cleaners,
             kind: self.cfg.planner,
+            tool: self.tool.clone(),
             max_plan_s: self.cfg.max_plan_s,
             floor: self.floor.clone(),
             splits: self.splits,
@@ -311,7 +335,7 @@ impl Planner {
     /// one per cleaner of `who` in order). Cells cleaned since the job was made are
     /// passed, not sprayed. Returns the plans that changed: a cleaner whose cells are the
     /// same keeps its lease and plan.
-    fn commit(&mut self, state: &HubState, who: &[String], made: Vec<Plan>) -> BTreeMap<String, CleaningPlan> {
+    fn commit(&mut self, state: &HubState, who: &[String], made: Vec<Made>) -> BTreeMap<String, CleaningPlan> {
         self.splits += 1;
         let now = state.now_ns;
         let g = state.geom;
@@ -327,17 +351,29 @@ impl Planner {
         let mut made = made.into_iter();
         for c in who {
             let mut cells = BTreeSet::new();
-            let mut p = made.next();
-            for st in p.iter_mut().flat_map(|p| p.steps.iter_mut()).filter(|st| st.spray) {
-                let k = g.index(st.cell[0], st.cell[1]);
-                let wanted = need[k] > 0.0 || self.cfg.planner != PlannerKind::Proxemap;
-                if wanted && !taken.contains(&k) {
-                    cells.insert(k);
-                } else if !cells.contains(&k) {
-                    st.spray = false;
-                    st.dwell_s = 0.0;
+            // The plan on the wire's terms, the cells no one else holds.
+            let p = made.next().map(|m| match m {
+                Made::Cell(mut p) => {
+                    for st in p.steps.iter_mut().filter(|st| st.spray) {
+                        let k = g.index(st.cell[0], st.cell[1]);
+                        let wanted = need[k] > 0.0 || self.cfg.planner != PlannerKind::Proxemap;
+                        if wanted && !taken.contains(&k) {
+                            cells.insert(k);
+                        } else if !cells.contains(&k) {
+                            st.spray = false;
+                            st.dwell_s = 0.0;
+                        }
+                    }
+                    (p.to_proto_steps(), None, Vec::new())
                 }
-            }
+                Made::Bar(mut p) => {
+                    // The bar still passes over a cell someone else holds: it is not
+                    // this plan's to clean, only its to spray.
+                    p.targets.retain(|&(k, _)| need[k] > 0.0 && !taken.contains(&k) && cells.insert(k));
+                    let targets = p.proto_targets(&self.floor);
+                    (p.steps, Some(p.tool), targets)
+                }
+            });
             taken.extend(cells.iter().copied());
             match (old.get(c), p) {
                 (Some(l), _) if l.cells == cells => self.leases.restore_lease(c, l.clone()),
@@ -354,6 +390,7 @@ impl Planner {
                         self.leases.retire(c, l);
                     }
                     let (hub_epoch, plan_id) = self.leases.next_plan();
+                    let (steps, tool, targets) = p;
                     let plan = CleaningPlan {
                         version: proto::VERSION,
                         plan_id,
@@ -362,7 +399,9 @@ impl Planner {
                         stamp_ns: now,
                         lease_until_ns: now.saturating_add(self.lease_ns()),
                         resolution_m: g.resolution_m,
-                        steps: p.to_proto_steps(),
+                        steps,
+                        tool,
+                        targets,
                     };
                     self.leases.grant(plan.clone(), cells, plan.lease_until_ns);
                     out.insert(c.clone(), plan);
@@ -383,6 +422,8 @@ impl Planner {
             lease_until_ns: now,
             resolution_m: self.floor.grid().resolution_m,
             steps: Vec::new(),
+            tool: None,
+            targets: Vec::new(),
         }
     }
 

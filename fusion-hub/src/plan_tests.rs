@@ -12,10 +12,17 @@ use crate::lease::LeaseBook;
 use crate::state::HubState;
 use crate::ClockMode;
 
+/// The food court with its nozzle bar (the site's tool).
 fn setup(max_plan_s: f64) -> (Site, HubState, Planner) {
+    setup_tool(max_plan_s, ToolProfile::Sprayer)
+}
+
+/// The food court planning for `profile`'s tool.
+fn setup_tool(max_plan_s: f64, profile: ToolProfile) -> (Site, HubState, Planner) {
     let mut site =
         Site::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt")).expect("demo site loads");
     site.config.cleaning.max_plan_s = max_plan_s;
+    site.config.cleaning.tool.profile = profile;
     let mut state = HubState::new(&site, ClockMode::Source);
     state.now_ns = 1_000_000_000_000;
     // Soiling in two patches, south-west and north-east, 10 person-seconds at the peak.
@@ -36,8 +43,19 @@ fn req(c: &str, pos: [f32; 2]) -> PlanRequest {
     PlanRequest { version: proto::VERSION, cleaner: c.into(), pos_map_m: Some(pos) }
 }
 
+/// The cells `p` cleans (its lease), whichever the tool.
 fn sprayed(p: &CleaningPlan) -> BTreeSet<[u32; 2]> {
-    p.steps.iter().filter(|s| s.dwell_s > 0.0).map(|s| s.cell).collect()
+    p.cleaned_cells().into_iter().collect()
+}
+
+/// The cells a job's plan cleans.
+fn made_cells(m: &Made, g: &site::GridGeometry) -> Vec<[u32; 2]> {
+    match m {
+        Made::Cell(p) => p.steps.iter().filter(|s| s.spray).map(|s| s.cell).collect(),
+        Made::Bar(p) => {
+            p.targets.iter().map(|&(k, _)| [(k % g.width as usize) as u32, (k / g.width as usize) as u32]).collect()
+        }
+    }
 }
 
 fn progress(c: &str, plan: &CleaningPlan, seq: u64, cells: Vec<[u32; 2]>) -> Progress {
@@ -57,19 +75,33 @@ fn progress(c: &str, plan: &CleaningPlan, seq: u64, cells: Vec<[u32; 2]>) -> Pro
     }
 }
 
-/// Every leased cell has one owner, and every needy cell is leased.
+/// Every leased cell has one owner, and every needy cell is leased; on a nozzle bar, every
+/// needy cell a pass of the bar reaches (a cell in a nook narrower than the bar's centre
+/// can get to is no plan's: here a handful of the food court's).
 fn assert_partition(planner: &Planner, needy: &BTreeSet<usize>) {
     let owners = planner.owners();
     for (k, who) in &owners {
         assert_eq!(who.len(), 1, "cell {k} leased to {who:?}");
     }
     let leased: BTreeSet<usize> = owners.keys().copied().collect();
-    assert_eq!(&leased, needy, "leases do not cover the needy cells");
+    match planner.tool() {
+        None => assert_eq!(&leased, needy, "leases do not cover the needy cells"),
+        Some(_) => {
+            assert!(leased.is_subset(needy), "a cell leased that needs nothing");
+            let missed = needy.len() - leased.len();
+            assert!(missed * 50 <= needy.len(), "{missed} of {} needy cells in no lease", needy.len());
+        }
+    }
 }
 
 #[test]
 fn two_cleaners_share_the_work_and_a_lost_ones_cells_go_to_the_other() {
-    let (_site, mut state, mut planner) = setup(1e9);
+    two_cleaners_share(ToolProfile::Sprayer);
+    two_cleaners_share(ToolProfile::PaperTable1);
+}
+
+fn two_cleaners_share(profile: ToolProfile) {
+    let (_site, mut state, mut planner) = setup_tool(1e9, profile);
     let live = vec!["cleaner-1".to_string(), "cleaner-2".to_string()];
     let needy: BTreeSet<usize> =
         planner.need(&state).iter().enumerate().filter(|(_, n)| **n > 0.0).map(|(k, _)| k).collect();
@@ -158,7 +190,7 @@ fn progress_counts_once_and_cleaning_resets_the_soiling() {
 
 #[test]
 fn plans_are_cut_to_max_plan_s_and_the_rest_waits() {
-    let (_site, state, mut planner) = setup(20.0);
+    let (_site, state, mut planner) = setup_tool(20.0, ToolProfile::PaperTable1);
     let live = vec!["cleaner-1".to_string()];
     let a = ask(&mut planner, &state, &req("cleaner-1", [1.0, 1.0]), &live).expect("live");
     let model = planner.model("cleaner-1");
@@ -181,6 +213,36 @@ fn plans_are_cut_to_max_plan_s_and_the_rest_waits() {
 }
 
 #[test]
+fn nozzle_bar_plans_are_cut_to_max_plan_s_and_lease_only_what_they_dose_in_full() {
+    let (_site, state, mut planner) = setup(30.0);
+    let live = vec!["cleaner-1".to_string()];
+    let Pull::Work(job) = planner.pull(&state, &req("cleaner-1", [1.0, 1.0]), &live) else { panic!("nothing to plan") };
+    let made = job.run();
+    let Some(Made::Bar(p)) = made.first() else { panic!("no bar plan: {made:?}") };
+    assert!(p.time_s <= 30.0 + 1e-9 && p.time_s > 15.0, "plan of {} s", p.time_s);
+    assert_eq!((p.tool.sections, p.tool.swath_m), (3, 0.6));
+    // Every step of the path is on the floor, every target needy, each once.
+    let g = state.geom;
+    let need = planner.need(&state);
+    assert!(p
+        .steps
+        .iter()
+        .all(|s| planner.floor().snap([f64::from(s.pos_map_m[0]), f64::from(s.pos_map_m[1])]).is_some()));
+    let targets: BTreeSet<usize> = p.targets.iter().map(|t| t.0).collect();
+    assert_eq!(targets.len(), p.targets.len());
+    assert!(!targets.is_empty() && targets.iter().all(|&k| need[k] > 0.0));
+    // The plan handed out is that plan, its targets the lease; the cut-off rest waits
+    // without a revision.
+    let a = ask(&mut planner, &state, &req("cleaner-1", [1.0, 1.0]), &live).expect("live");
+    assert!(a.tool.is_some() && !a.steps.is_empty());
+    let leased: BTreeSet<usize> = sprayed(&a).iter().map(|c| g.index(c[0], c[1])).collect();
+    assert_eq!(leased, planner.owners().keys().copied().collect::<BTreeSet<usize>>());
+    let needy = need.iter().filter(|n| **n > 0.0).count();
+    assert!(leased.len() < needy, "{} of {needy} needy cells in a 30 s plan", leased.len());
+    assert_eq!(planner.revise(&state, &live), None);
+}
+
+#[test]
 fn a_cleaner_working_without_a_lease_is_given_work_or_told_to_stop() {
     let (_site, mut state, mut planner) = setup(1e9);
     let live = vec!["cleaner-1".to_string()];
@@ -194,6 +256,8 @@ fn a_cleaner_working_without_a_lease_is_given_work_or_told_to_stop() {
         lease_until_ns: 0,
         resolution_m: 0.1,
         steps: vec![],
+        tool: None,
+        targets: vec![],
     };
     assert!(planner.progress(&mut state, &progress("cleaner-1", &stale, 1, vec![])).expect("known"));
     assert_eq!(planner.revise(&state, &live), Some(Revision::CleanerJoined));
@@ -213,7 +277,7 @@ fn a_cleaner_working_without_a_lease_is_given_work_or_told_to_stop() {
 #[test]
 fn the_paper_baselines_plan_live_for_one_cleaner() {
     for kind in [PlannerKind::Paper, PlannerKind::Uniform] {
-        let (mut site, state, _) = setup(300.0);
+        let (mut site, state, _) = setup_tool(300.0, ToolProfile::PaperTable1);
         site.config.cleaning.planner = kind;
         let mut planner = Planner::new(&site);
         let live = vec!["cleaner-1".to_string(), "cleaner-2".to_string()];
@@ -245,8 +309,7 @@ fn planning_off_the_lock_is_done_again_when_another_split_came_first() {
     let (_, mut state, mut planner) = setup(1e6);
     let Pull::Work(job) = planner.pull(&state, &r1, &live) else { panic!("nothing to plan") };
     let made = job.run();
-    let gone: Vec<[u32; 2]> =
-        made.iter().flat_map(|p| p.steps.iter().filter(|s| s.spray).map(|s| s.cell)).take(30).collect();
+    let gone: Vec<[u32; 2]> = made.iter().flat_map(|m| made_cells(m, &state.geom)).take(30).collect();
     state.cleaned(&gone);
     let a = planner.pulled(&state, &r1, &job, made).expect("current job");
     assert!(gone.iter().all(|c| !sprayed(&a).contains(c)), "a cleaned cell is sprayed again");

@@ -60,6 +60,15 @@ impl DoseModel {
     }
 
     /// The model of one of the site's cleaners.
+    /// The base a nozzle bar rides (`[cleaning.tool]`): its driving top speed,
+    /// acceleration and in-place turn rate.
+    pub fn for_tool(cleaning: &CleaningConfig, tool: &site::ToolConfig) -> DoseModel {
+        DoseModel {
+            turn_s_per_90: 90.0 / tool.turn_deg_per_s.max(1e-3),
+            ..DoseModel::new(cleaning, tool.drive_speed_mps.max(tool.spray_speed_mps), tool.accel_mps2)
+        }
+    }
+
     pub fn for_cleaner(cleaning: &CleaningConfig, cleaner: &CleanerConfig) -> DoseModel {
         DoseModel::new(cleaning, cleaner.max_speed_mps, cleaner.accel_mps2)
     }

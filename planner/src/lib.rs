@@ -30,6 +30,7 @@ mod sim;
 mod split;
 mod swath;
 mod swath_compare;
+mod swath_live;
 
 #[cfg(test)]
 mod swath_tests;
@@ -47,10 +48,11 @@ pub use plans::{
 pub use sim::{simulate, PlanCost, Simulation, Step};
 pub use split::{split, Cleaner, Split};
 pub use swath::{
-    lower_bound_s, min_dose_ratio, swath_need, swath_plan, swath_split, uncovered, LaneAxis, Pass, Station, SwathCost,
-    SwathPlan, SwathPlanner, GAP_SPLIT_M,
+    lower_bound_s, min_dose_ratio, swath_need, swath_plan, swath_split, swath_split_within, uncovered, LaneAxis, Pass,
+    Station, SwathCost, SwathPlan, SwathPlanner, GAP_SPLIT_M,
 };
 pub use swath_compare::{swath_compare, SwathComparison, SwathCosted, SwathShare};
+pub use swath_live::{swath_wire, WirePlan};
 
 /// Why no plan could be made.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

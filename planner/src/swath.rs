@@ -92,6 +92,9 @@ pub struct Station {
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Pass {
     pub lane: u32,
+    /// The transit into the pass: its waypoints from where the base was, the pass's
+    /// first station left out.
+    pub approach: Vec<[f64; 2]>,
     /// Unit heading.
     pub heading: [f64; 2],
     pub stations: Vec<Station>,
@@ -386,7 +389,7 @@ fn drive(stretch: &Stretch, need: &[f64], planner: SwathPlanner, u: &Units, dose
     let d = [stretch.last()[0] - stretch.first()[0], stretch.last()[1] - stretch.first()[1]];
     let len = d[0].hypot(d[1]);
     let heading = if len > 0.0 { [d[0] / len, d[1] / len] } else { [1.0, 0.0] };
-    Pass { lane: stretch.lane, heading, stations }
+    Pass { lane: stretch.lane, approach: Vec::new(), heading, stations }
 }
 
 fn angle_between(a: [f64; 2], b: [f64; 2]) -> f64 {
@@ -402,7 +405,16 @@ fn unit(from: [f64; 2], to: [f64; 2]) -> Option<[f64; 2]> {
 }
 
 /// A routed transit from `from` (heading `h0`, or none at the start) to `to` (heading
-/// `h1`): (driving seconds, turning seconds, metres); `None` when there is no route.
+/// `h1`).
+struct Transit {
+    drive_s: f64,
+    turn_s: f64,
+    metres: f64,
+    /// Waypoints after `from`, `to` left out.
+    via: Vec<[f64; 2]>,
+}
+
+/// The transit from `from` to `to`; `None` when there is no route.
 fn transit(
     floor: &Floor,
     u: &Units,
@@ -410,12 +422,14 @@ fn transit(
     h0: Option<[f64; 2]>,
     to: [f64; 2],
     h1: [f64; 2],
-) -> Option<(f64, f64, f64)> {
+) -> Option<Transit> {
     let (mut drive_s, mut turn_rad, mut dist) = (0.0, 0.0, 0.0);
     let mut heading = h0;
     let mut at = from;
+    let mut via = Vec::new();
     if unit(from, to).is_some() {
         let (legs, _) = floor.route(from, to)?;
+        via = legs[..legs.len().saturating_sub(1)].to_vec();
         for p in legs {
             let Some(dir) = unit(at, p) else { continue };
             let d = (p[0] - at[0]).hypot(p[1] - at[1]);
@@ -431,7 +445,7 @@ fn transit(
     if let Some(h) = heading {
         turn_rad += angle_between(h, h1);
     }
-    Some((drive_s, turn_rad / u.turn_rad_s, dist))
+    Some(Transit { drive_s, turn_s: turn_rad / u.turn_rad_s, metres: dist, via })
 }
 
 /// The estimated cost of going from the end of one stretch to the start of another
@@ -625,7 +639,10 @@ fn stretches<'a>(
     }
 }
 
-/// Drives `order` from `start` and costs it; stretches no route reaches are left out.
+/// Drives `order` from `start` and costs it; stretches no route reaches are left out,
+/// and so is every stretch from the first that would take the plan past `max_s` (the
+/// first one reached is always kept).
+#[allow(clippy::too_many_arguments)]
 fn execute(
     floor: &Floor,
     need: &[f64],
@@ -634,6 +651,7 @@ fn execute(
     start: [f64; 2],
     order: &[Stretch],
     u: &Units,
+    max_s: f64,
 ) -> SwathPlan {
     let mut dose = vec![0.0; need.len()];
     let mut cost = SwathCost::default();
@@ -642,14 +660,22 @@ fn execute(
     let mut lane: Option<u32> = None;
     for s in order {
         let hd = heading_of(s);
-        let Some((drive_s, turn_s, dist)) = transit(floor, u, at, h, s.first(), hd) else { continue };
-        let pass = drive(s, need, planner, u, &mut dose);
-        if passes.is_empty() {
-            cost.to_work_s = drive_s + turn_s;
+        let Some(t) = transit(floor, u, at, h, s.first(), hd) else { continue };
+        let before = max_s.is_finite().then(|| dose.clone());
+        let mut pass = drive(s, need, planner, u, &mut dose);
+        let pass_s: f64 = pass.stations.iter().map(|st| st.time_s).sum();
+        let so_far = cost.pass_s + cost.transit_s + cost.turn_s;
+        if let Some(before) = before.filter(|_| !passes.is_empty() && so_far + t.drive_s + t.turn_s + pass_s > max_s) {
+            dose = before;
+            break;
         }
-        cost.transit_s += drive_s;
-        cost.turn_s += turn_s;
-        cost.travel_m += dist + u.cell * (pass.stations.len().saturating_sub(1)) as f64;
+        pass.approach = t.via;
+        if passes.is_empty() {
+            cost.to_work_s = t.drive_s + t.turn_s;
+        }
+        cost.transit_s += t.drive_s;
+        cost.turn_s += t.turn_s;
+        cost.travel_m += t.metres + u.cell * (pass.stations.len().saturating_sub(1)) as f64;
         for st in &pass.stations {
             cost.pass_s += st.time_s;
             cost.liquid_l += st.flow_lpm.iter().sum::<f64>() / 60.0 * st.time_s;
@@ -689,7 +715,7 @@ pub fn swath_plan(
     for (axis, phase) in layouts(tool, g.resolution_m) {
         let (main, shifted) = (runs(floor, tool, axis, phase, false), runs(floor, tool, axis, phase, true));
         let order = stretches(&main, &shifted, need, planner, start, &u);
-        let plan = SwathPlan { phase, ..execute(floor, need, planner, axis, start, &order, &u) };
+        let plan = SwathPlan { phase, ..execute(floor, need, planner, axis, start, &order, &u, f64::INFINITY) };
         if best.as_ref().is_none_or(|b| plan.cost.time_s < b.cost.time_s) {
             best = Some(plan);
         }
@@ -706,7 +732,8 @@ fn layouts(tool: &ToolConfig, cell: f64) -> Vec<(LaneAxis, usize)> {
 }
 
 /// The plan for the stretches of `plan` held by `keep` (a share of a split), re-toured from
-/// `start`.
+/// `start`, cut at `max_s`.
+#[allow(clippy::too_many_arguments)]
 fn replan_share(
     floor: &Floor,
     tool: &ToolConfig,
@@ -715,11 +742,12 @@ fn replan_share(
     start: [f64; 2],
     share: &[usize],
     all: &[Stretch],
+    max_s: f64,
 ) -> SwathPlan {
     let u = Units::of(tool, floor.grid().resolution_m);
     let mine: Vec<Stretch> = share.iter().map(|&k| all[k].clone()).collect();
     let order = tour(start, mine, &u);
-    execute(floor, need, SwathPlanner::Proxemap, axis, start, &order, &u)
+    execute(floor, need, SwathPlanner::Proxemap, axis, start, &order, &u, max_s)
 }
 
 /// `proxemap` shared among cleaners at `starts`: the stretches of the single plan from the
@@ -733,6 +761,19 @@ pub fn swath_split(
     tool: &ToolConfig,
     need: &[f64],
     starts: &[[f64; 2]],
+) -> Result<Vec<SwathPlan>, PlanError> {
+    swath_split_within(floor, tool, need, starts, f64::INFINITY)
+}
+
+/// [`swath_split`], each cleaner's plan then cut to the stretches that fit in `max_s`
+/// (the split is chosen on the whole work, so the shares stay balanced): the hub's live
+/// plans, which hold a few minutes of work each so cleaners follow fresh soiling.
+pub fn swath_split_within(
+    floor: &Floor,
+    tool: &ToolConfig,
+    need: &[f64],
+    starts: &[[f64; 2]],
+    max_s: f64,
 ) -> Result<Vec<SwathPlan>, PlanError> {
     let first = *starts.first().ok_or(PlanError::NoVariant)?;
     let one = swath_plan(floor, tool, need, SwathPlanner::Proxemap, first)?;
@@ -770,7 +811,7 @@ pub fn swath_split(
     }
     let total: f64 = work.iter().sum();
     let perms = permutations(k);
-    let mut best: Option<(f64, Vec<SwathPlan>)> = None;
+    let mut best: Option<(f64, Vec<(usize, Vec<usize>)>)> = None;
     for o in &orders {
         let mut shares: Vec<Vec<usize>> = vec![Vec::new(); k];
         let mut acc = 0.0;
@@ -781,20 +822,24 @@ pub fn swath_split(
         }
         for p in &perms {
             // Share i goes to start p[i].
-            let plans: Vec<(usize, SwathPlan)> = (0..k)
-                .map(|i| (p[i], replan_share(floor, tool, need, one.axis, starts[p[i]], &shares[i], &order)))
-                .collect();
-            let span = plans.iter().map(|(_, q)| q.cost.time_s).fold(0.0, f64::max);
+            let span = (0..k)
+                .map(|i| {
+                    let q = replan_share(floor, tool, need, one.axis, starts[p[i]], &shares[i], &order, f64::INFINITY);
+                    q.cost.time_s
+                })
+                .fold(0.0, f64::max);
             if best.as_ref().is_none_or(|b| span < b.0) {
-                let mut by_start: Vec<Option<SwathPlan>> = vec![None; k];
-                for (s, q) in plans {
-                    by_start[s] = Some(q);
-                }
-                best = Some((span, by_start.into_iter().flatten().collect()));
+                best = Some((span, (0..k).map(|i| (p[i], shares[i].clone())).collect()));
             }
         }
     }
-    best.map(|b| b.1).ok_or(PlanError::NoVariant)
+    let (_, chosen) = best.ok_or(PlanError::NoVariant)?;
+    let mut by_start: Vec<Option<SwathPlan>> = vec![None; k];
+    for (s, share) in chosen {
+        let plan = replan_share(floor, tool, need, one.axis, starts[s], &share, &order, max_s);
+        by_start[s] = Some(SwathPlan { phase: one.phase, ..plan });
+    }
+    Ok(by_start.into_iter().flatten().collect())
 }
 
 /// Every order of 0..k (k up to 6; beyond, the identity alone).

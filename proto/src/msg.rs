@@ -436,7 +436,30 @@ pub struct PlanStep {
     pub speed_mps: f32,
 }
 
+/// The nozzle bar a plan is made for (`site::ToolConfig`): `sections` side by side
+/// across a `swath_m` swath centred on the base, each metered within `flow_lpm`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PlanTool {
+    pub swath_m: f32,
+    pub sections: u32,
+    /// Litres per minute of one open section: [least, most].
+    pub flow_lpm: [f32; 2],
+}
+
+/// A cell a nozzle-bar plan cleans, and the litres that must land on it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PlanTarget {
+    pub cell: [u32; 2],
+    pub need_l: f32,
+}
+
 /// A cleaner's plan: a lease on its cells until `lease_until_ns`.
+///
+/// Two tools. Without `tool`, the robot paper's one-cell nozzle: the cells cleaned are
+/// the steps with `dwell_s` > 0, each sprayed that long at the site's spray rate. With
+/// `tool`, a nozzle bar: the steps are the path of the base's centre (`dwell_s` > 0 where
+/// the bar sprays, for that step's crossing), the cells cleaned are `targets`, each
+/// cleaned once `need_l` has landed on it, whichever section put it there.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CleaningPlan {
     pub version: u16,
@@ -452,6 +475,21 @@ pub struct CleaningPlan {
     pub lease_until_ns: u64,
     pub resolution_m: f64,
     pub steps: Vec<PlanStep>,
+    #[serde(default)]
+    pub tool: Option<PlanTool>,
+    #[serde(default)]
+    pub targets: Vec<PlanTarget>,
+}
+
+impl CleaningPlan {
+    /// The cells the plan cleans (its lease), in plan order, each once.
+    pub fn cleaned_cells(&self) -> Vec<[u32; 2]> {
+        let mut seen = std::collections::BTreeSet::new();
+        match self.tool {
+            Some(_) => self.targets.iter().map(|t| t.cell).filter(|c| seen.insert(*c)).collect(),
+            None => self.steps.iter().filter(|s| s.dwell_s > 0.0).map(|s| s.cell).filter(|c| seen.insert(*c)).collect(),
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -196,7 +196,21 @@ impl Validate for CleaningPlan {
             position("steps.pos_map_m", s.pos_map_m, limits)?;
             range("steps.dwell_s", f64::from(s.dwell_s), 0.0, 3600.0)?;
             range("steps.speed_mps", f64::from(s.speed_mps), 0.0, 10.0)
-        })
+        })?;
+        count("targets", self.targets.len(), limits.max_cells)?;
+        self.targets.iter().try_for_each(|t| range("targets.need_l", f64::from(t.need_l), 0.0, 1e3))?;
+        match self.tool {
+            Some(t) => {
+                range("tool.swath_m", f64::from(t.swath_m), 1e-3, 100.0)?;
+                range("tool.sections", f64::from(t.sections), 1.0, 32.0)?;
+                range("tool.flow_lpm[1]", f64::from(t.flow_lpm[1]), 1e-6, 1e3)?;
+                range("tool.flow_lpm[0]", f64::from(t.flow_lpm[0]), 0.0, f64::from(t.flow_lpm[1]))
+            }
+            None if !self.targets.is_empty() => {
+                Err(DecodeError::Inconsistent("targets", "targets without a tool".to_string()))
+            }
+            None => Ok(()),
+        }
     }
 }
 

@@ -183,6 +183,7 @@ mod props {
             let plan = CleaningPlan {
                 version: 1, plan_id: 3, hub_epoch: 77, cleaner: "cleaner-1".into(), stamp_ns: 5, lease_until_ns: 9, resolution_m: 0.1,
                 steps: steps.into_iter().map(|(i, j, d, v)| PlanStep { cell: [i, j], pos_map_m: [i as f32 * 0.1, j as f32 * 0.1], dwell_s: d, speed_mps: v }).collect(),
+                tool: None, targets: vec![],
             };
             for fmt in [Format::Postcard, Format::Json] {
                 let back: CleaningPlan = decode(&encode(&plan, fmt), fmt).expect("round trip");

@@ -62,6 +62,8 @@ fn plan(plan_id: u64, lanes: &[(u32, std::ops::RangeInclusive<u32>, bool)]) -> C
         lease_until_ns: node::now_ns() + 600_000_000_000,
         resolution_m: RES,
         steps,
+        tool: None,
+        targets: Vec::new(),
     }
 }
 
