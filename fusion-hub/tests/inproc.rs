@@ -207,9 +207,8 @@ async fn live_cleaners_split_the_work_and_no_cell_goes_to_two() {
     // Revised plans arrive on the cleaners' plan keys.
     let sub_a = s.declare_subscriber(keys::plan("foodcourt", "ca")).await.expect("sub");
     let sub_b = s.declare_subscriber(keys::plan("foodcourt", "cb")).await.expect("sub");
-    let sprayed = |p: &proto::CleaningPlan| -> std::collections::BTreeSet<[u32; 2]> {
-        p.steps.iter().filter(|s| s.dwell_s > 0.0).map(|s| s.cell).collect()
-    };
+    let sprayed =
+        |p: &proto::CleaningPlan| -> std::collections::BTreeSet<[u32; 2]> { p.cleaned_cells().into_iter().collect() };
     let pa = ask("ca", [2.0, 1.0]).await;
     let pb = ask("cb", [2.0, 9.0]).await;
     assert_eq!((pa.cleaner.as_str(), pb.cleaner.as_str()), ("ca", "cb"));

@@ -32,7 +32,8 @@
 //! Every planner takes the cheapest of its lane layouts: both axes, each with the lanes
 //! moved back by every other cell of the swath (lanes that miss the furniture break into
 //! fewer passes). Cells the main lanes leave (the floor for `uniform` and `paper`, needy
-//! cells for `proxemap`) are given by a second family half a swath over.
+//! cells for `proxemap`) are given by a second family half a swath over, and what both
+//! leave by lanes along the other axis.
 //!
 //! Motion. Each pass starts and ends at rest; between stations the speed follows the
 //! caps within the acceleration (a forward and a backward sweep), each cell crossed at
@@ -274,6 +275,20 @@ fn runs(floor: &Floor, tool: &ToolConfig, axis: LaneAxis, phase: usize, shifted:
         lane += 1;
         c0 += m as i64;
     }
+    out
+}
+
+/// Lane ids of the family along the other axis start here.
+const CROSS: u32 = 1 << 21;
+
+/// The lanes along the axis other than `axis`, for the cells no lane along `axis` reaches.
+fn cross_runs(floor: &Floor, tool: &ToolConfig, axis: LaneAxis) -> Vec<Run> {
+    let other = match axis {
+        LaneAxis::X => LaneAxis::Y,
+        LaneAxis::Y => LaneAxis::X,
+    };
+    let mut out = runs(floor, tool, other, 0, false);
+    out.iter_mut().for_each(|r| r.lane += CROSS);
     out
 }
 
@@ -580,11 +595,13 @@ fn pieces<'a>(run: &'a Run, wanted: impl Fn(&Spot) -> bool, u: &Units) -> Vec<St
     out
 }
 
-/// The stretches `planner` drives over the lanes `main`, and over `shifted` (half a swath
-/// over) where those reach cells the main lanes miss, in its order.
+/// The stretches `planner` drives over the lanes `main`, over `shifted` (half a swath
+/// over) where those reach cells the main lanes miss, and over `cross` (lanes along the
+/// other axis) where those reach cells both families miss, in its order.
 fn stretches<'a>(
     main: &'a [Run],
     shifted: &'a [Run],
+    cross: &'a [Run],
     need: &[f64],
     planner: SwathPlanner,
     start: [f64; 2],
@@ -625,6 +642,15 @@ fn stretches<'a>(
         for piece in pieces(r, |spot| spot.sections.iter().flatten().any(|&k| left(k)), u) {
             patches.push(piece);
         }
+    }
+    // Cells in a nook the lanes along this axis cannot get the bar over (a gap narrower
+    // than the base between furniture, running across the lanes) may lie along the other.
+    for k in patches.iter().flat_map(|s| s.spots.iter().flat_map(|p| p.sections.iter().flatten())) {
+        covered[*k] = true;
+    }
+    let left = |k: usize| !covered[k] && (full || need[k] > 0.0);
+    for r in cross {
+        patches.extend(pieces(r, |spot| spot.sections.iter().flatten().any(|&k| left(k)), u));
     }
     match planner {
         SwathPlanner::Uniform | SwathPlanner::Paper => {
@@ -714,7 +740,8 @@ pub fn swath_plan(
     let mut best: Option<SwathPlan> = None;
     for (axis, phase) in layouts(tool, g.resolution_m) {
         let (main, shifted) = (runs(floor, tool, axis, phase, false), runs(floor, tool, axis, phase, true));
-        let order = stretches(&main, &shifted, need, planner, start, &u);
+        let cross = cross_runs(floor, tool, axis);
+        let order = stretches(&main, &shifted, &cross, need, planner, start, &u);
         let plan = SwathPlan { phase, ..execute(floor, need, planner, axis, start, &order, &u, f64::INFINITY) };
         if best.as_ref().is_none_or(|b| plan.cost.time_s < b.cost.time_s) {
             best = Some(plan);
@@ -779,7 +806,8 @@ pub fn swath_split_within(
     let one = swath_plan(floor, tool, need, SwathPlanner::Proxemap, first)?;
     let u = Units::of(tool, floor.grid().resolution_m);
     let (main, shifted) = (runs(floor, tool, one.axis, one.phase, false), runs(floor, tool, one.axis, one.phase, true));
-    let order = stretches(&main, &shifted, need, SwathPlanner::Proxemap, first, &u);
+    let cross = cross_runs(floor, tool, one.axis);
+    let order = stretches(&main, &shifted, &cross, need, SwathPlanner::Proxemap, first, &u);
     let k = starts.len();
     // Work per stretch: its driving time from its planned caps, and the hop into it
     // along the tour (hops are half of a plan's time on a furnished floor).

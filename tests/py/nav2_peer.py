@@ -253,21 +253,26 @@ class Base:
         self.flows = marks[-2][1]
 
     def lay(self, flows, pose, dt):
+        """A section's liquid lands evenly across its width: a section wider than a cell
+        is sampled at two points per cell it spans, each taking an equal share."""
         s = self.s
         n = len(flows)
         x, y, yaw = pose
+        width = s["swath_m"] / max(n, 1)
+        points = 1 if width <= s["resolution"] * 1.001 else 2 * math.ceil(width / s["resolution"] - 1e-9)
         for k, lpm in enumerate(flows):
             if lpm <= 0:
                 continue
-            across = (k + 0.5) / n * s["swath_m"] - s["swath_m"] / 2
-            px, py = x - math.sin(yaw) * across, y + math.cos(yaw) * across
-            i = math.floor((px - s["origin"][0]) / s["resolution"])
-            j = math.floor((py - s["origin"][1]) / s["resolution"])
-            key = f"{i},{j}"
             litres = lpm / 60.0 * dt
-            self.record["doses"][key] = self.record["doses"].get(key, 0.0) + litres
             if self.goal is None:
                 self.record["spray_while_stopped_l"] += litres
+            for m in range(points):
+                across = k * width + (m + 0.5) / points * width - s["swath_m"] / 2
+                px, py = x - math.sin(yaw) * across, y + math.cos(yaw) * across
+                i = math.floor((px - s["origin"][0]) / s["resolution"])
+                j = math.floor((py - s["origin"][1]) / s["resolution"])
+                key = f"{i},{j}"
+                self.record["doses"][key] = self.record["doses"].get(key, 0.0) + litres / points
 
 
 def main():

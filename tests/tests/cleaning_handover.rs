@@ -26,7 +26,7 @@ async fn a_killed_cleaners_cells_are_finished_by_the_other() {
     // What needs cleaning: a probe's plan, which holds it all (well under max_plan_s). The
     // probe is live only while it asks, so the hub drops its lease at its next tick.
     let probe = tests::plan_as_live(&s, "foodcourt", "probe", [8.0, 5.0], Duration::from_secs(30)).await;
-    let needy: BTreeSet<[u32; 2]> = probe.steps.iter().filter(|st| st.dwell_s > 0.0).map(|st| st.cell).collect();
+    let needy: BTreeSet<[u32; 2]> = probe.cleaned_cells().into_iter().collect();
     assert!(needy.len() > 100, "only {} needy cells", needy.len());
     tokio::time::sleep(Duration::from_millis(1500)).await;
 

@@ -16,7 +16,7 @@ use tests::{client, free_port, Proc};
 /// (the probe is live while it asks, as a cleaner is).
 async fn needy_now(s: &zenoh::Session) -> BTreeSet<[u32; 2]> {
     let plan = tests::plan_as_live(s, "foodcourt", "probe", [8.0, 5.0], Duration::from_secs(30)).await;
-    plan.steps.iter().filter(|st| st.dwell_s > 0.0).map(|st| st.cell).collect()
+    plan.cleaned_cells().into_iter().collect()
 }
 
 /// A report as the test saw it go by, and when.

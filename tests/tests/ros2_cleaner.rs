@@ -72,7 +72,41 @@ fn two_lanes(plan_id: u64) -> CleaningPlan {
 }
 
 fn needy(p: &CleaningPlan) -> BTreeSet<[u32; 2]> {
-    p.steps.iter().filter(|s| s.dwell_s > 0.0).map(|s| s.cell).collect()
+    p.cleaned_cells().into_iter().collect()
+}
+
+/// The food court's nozzle bar (0.6 m, 3 sections, 0.05-0.3 L/min each) on two lanes:
+/// east with its centre on y = 1.3 over rows j = 10..=15, then back west on y = 1.9 over
+/// rows 16..=21, from i = 12 to 29. Every cell under the bar needs the bar's uniform dose,
+/// 50 mL/m^2 (0.5 mL a cell): at the top flow that is 0.5 m/s.
+fn bar_lanes(plan_id: u64) -> CleaningPlan {
+    let (dose_l_per_m2, v) = (0.05, 0.5f32);
+    let mut steps = Vec::new();
+    let mut step = |x: f64, y: f64, dwell_s: f32, speed_mps: f32| {
+        let cell = [(x / RES).floor() as u32, (y / RES).floor() as u32];
+        steps.push(PlanStep { cell, pos_map_m: [x as f32, y as f32], dwell_s, speed_mps });
+    };
+    let dwell = (RES / f64::from(v)) as f32;
+    for (y, east) in [(1.3, true), (1.9, false)] {
+        let is: Vec<u32> = if east { (12..=29).collect() } else { (12..=29).rev().collect() };
+        let edge = |i: u32| if east { f64::from(i) * RES } else { f64::from(i + 1) * RES };
+        step(edge(is[0]), y, 0.0, v);
+        for &i in &is {
+            step((f64::from(i) + 0.5) * RES, y, dwell, v);
+        }
+        let last = *is.last().expect("cells");
+        step(if east { f64::from(last + 1) * RES } else { f64::from(last) * RES }, y, dwell, v);
+    }
+    let targets = (10..=21u32)
+        .flat_map(|j| {
+            (12..=29u32).map(move |i| proto::PlanTarget { cell: [i, j], need_l: (dose_l_per_m2 * RES * RES) as f32 })
+        })
+        .collect();
+    let mut p = plan(plan_id, &[]);
+    p.steps = steps;
+    p.tool = Some(proto::PlanTool { swath_m: 0.6, sections: 3, flow_lpm: [0.05, 0.3] });
+    p.targets = targets;
+    p
 }
 
 /// The cases run one at a time: each is two processes ticking at 20 and 50 Hz in real
@@ -105,7 +139,8 @@ impl Case {
         let _ = std::fs::remove_file(&out);
         let spec = serde_json::json!({
             "domain_id": 0, "mode": mode, "slow": slow, "abort_after_m": 1.0, "max_speed": 0.6,
-            "turn_rate": 2.0, "resolution": RES, "origin": [0.0, 0.0], "swath_m": RES,
+            "turn_rate": 2.0, "resolution": RES, "origin": [0.0, 0.0],
+            "swath_m": first.tool.map_or(RES, |t| f64::from(t.swath_m)),
             "start": [1.0, 1.05, 0.0], "map_odom": [0.4, -0.3, 0.2], "base_frame": "base_link",
             "action": "/follow_path", "speed_limit": "/speed_limit", "spray": "/sprayer/flow_lpm",
             "out": out, "run_s": 150, "trace": std::env::var_os("NAV2_TRACE").is_some(),
@@ -250,11 +285,16 @@ impl Case {
     /// Checks what the base read: every message decoded by rosbags, rmw_zenoh attachments
     /// on every request, one section in every spray command.
     fn assert_clean_wire(&self) {
+        self.assert_clean_wire_of(1);
+    }
+
+    /// [`Case::assert_clean_wire`] for a tool of `sections`.
+    fn assert_clean_wire_of(&self, sections: u64) {
         let r = self.peer_record();
         assert_eq!(r["errors"], serde_json::json!([]), "the Nav2 stand-in could not read: {}", r["errors"]);
         assert_eq!(r["attachments_bad"], 0, "requests without rmw_zenoh's attachment");
         assert!(r["attachments_ok"].as_u64().unwrap_or(0) >= 2, "{}", r["attachments_ok"]);
-        assert_eq!(r["spray_lens"], serde_json::json!([1]), "one nozzle section");
+        assert_eq!(r["spray_lens"], serde_json::json!([sections]), "{sections} nozzle sections");
         assert!(r["spray_msgs"].as_u64().unwrap_or(0) > 20, "spray commands: {}", r["spray_msgs"]);
     }
 
@@ -270,17 +310,22 @@ impl Case {
 /// machine leaves a cell short, and then it is rightly not reported: the hub plans it
 /// again).
 fn assert_dosed(case: &Case, reported: &[[u32; 2]], want: &BTreeSet<[u32; 2]>) {
+    assert_dosed_to(case, reported, want, NEED_L);
+}
+
+/// [`assert_dosed`] for cells that need `need_l` each.
+fn assert_dosed_to(case: &Case, reported: &[[u32; 2]], want: &BTreeSet<[u32; 2]>, need_l: f64) {
     let doses = case.doses();
     let set: BTreeSet<[u32; 2]> = reported.iter().copied().collect();
     assert_eq!(set.len(), reported.len(), "a cell reported twice: {reported:?}");
     let mut short = Vec::new();
     for c in &set {
         let d = doses.get(c).copied().unwrap_or(0.0);
-        if d < 0.9 * NEED_L {
-            short.push((*c, d / NEED_L));
+        if d < 0.9 * need_l {
+            short.push((*c, d / need_l));
         }
     }
-    let least = set.iter().map(|c| doses.get(c).copied().unwrap_or(0.0) / NEED_L).fold(f64::INFINITY, f64::min);
+    let least = set.iter().map(|c| doses.get(c).copied().unwrap_or(0.0) / need_l).fold(f64::INFINITY, f64::min);
     eprintln!("least dose / need over {} reported cells: {least:.3}", set.len());
     assert!(short.is_empty(), "reported cells short of their need (cell, dose / need): {short:?}");
     let missing: Vec<_> = want.difference(&set).collect();
@@ -314,6 +359,31 @@ async fn a_plan_on_a_nav2_base_reports_every_cell_with_its_dose() {
     assert_eq!((counter(&h, "goals"), counter(&h, "goals_succeeded")), (1, 1), "{:?}", h.counters);
     assert_eq!(counter(&h, "tf_malformed") + counter(&h, "action_malformed"), 0);
     case.finish().await;
+}
+
+/// The site's nozzle bar on a Nav2 base: three sections, each metered to the cells under
+/// it from the measured motion, every cell under the bar reported with its dose by the
+/// base's own account, at the planned speed and at 40 % of it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_nozzle_bar_plan_on_a_nav2_base_gives_every_reported_cell_its_dose() {
+    let _one = ONE_AT_A_TIME.lock().await;
+    for (name, slow) in [("bar", 1.0), ("bar-slow", 0.4)] {
+        let p = bar_lanes(1);
+        let need_l = f64::from(p.targets[0].need_l);
+        let case = Case::start(name, "follow", slow, p.clone()).await;
+        let done = case.wait_done(1, Duration::from_secs(120)).await;
+        let reported = case.reported(1);
+        assert_dosed_to(&case, &reported, &needy(&p), need_l);
+        assert_eq!(done.cells_total as usize, p.targets.len());
+        let need = p.targets.len() as f64 * need_l;
+        let litres = f64::from(done.litres_used);
+        assert!(
+            litres >= reported.len() as f64 * need_l && litres < need * 1.3,
+            "{name}: sprayed {litres} L for {need} L"
+        );
+        case.assert_clean_wire_of(3);
+        case.finish().await;
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -1,6 +1,6 @@
 //! End to end across real processes: one simulated person walks a known line in front of
 //! cam-1; the hub's heat must lie along that line and nowhere far from it, the plan must
-//! give those cells the longest dwell, and a real cleaner must carry a plan out.
+//! give those cells the largest need, and a real cleaner must carry a plan out.
 
 use std::time::Duration;
 
@@ -85,28 +85,25 @@ async fn a_walker_becomes_heat_along_its_path_and_the_plan_follows_it() {
     // The plan, asked for as a (live) cleaner would.
     let plan = tests::plan_as_live(&s, "foodcourt", "probe", [1.0, 1.0], Duration::from_secs(20)).await;
     assert!(!plan.steps.is_empty(), "empty plan");
-    let on: Vec<f32> = plan
-        .steps
-        .iter()
-        .filter(|st| off_path([f64::from(st.pos_map_m[0]), f64::from(st.pos_map_m[1])]) <= 0.15)
-        .map(|st| st.dwell_s)
-        .collect();
-    let off_max = plan
-        .steps
-        .iter()
-        .filter(|st| off_path([f64::from(st.pos_map_m[0]), f64::from(st.pos_map_m[1])]) >= 2.0)
-        .map(|st| st.dwell_s)
-        .fold(0.0f32, f32::max);
+    // The site's tool is a nozzle bar: what a cell gets is its target's need (a step's
+    // dwell is only how long the bar takes to cross it).
+    assert!(plan.tool.is_some(), "the food court's live plans are for its nozzle bar");
+    let g = site::Site::load(&tests::foodcourt()).expect("site").grid;
+    let at = |c: [u32; 2]| g.centre(c[0], c[1]);
+    let on: Vec<f32> = plan.targets.iter().filter(|t| off_path(at(t.cell)) <= 0.15).map(|t| t.need_l).collect();
+    let off_max = plan.targets.iter().filter(|t| off_path(at(t.cell)) >= 2.0).map(|t| t.need_l).fold(0.0f32, f32::max);
     assert!(!on.is_empty(), "the plan skips the path");
     let on_mean = on.iter().sum::<f32>() / on.len() as f32;
-    assert!(on_mean > off_max, "dwell on the path {on_mean} is not above dwell beside it {off_max}");
-    let top = plan.steps.iter().max_by(|a, b| a.dwell_s.total_cmp(&b.dwell_s)).expect("steps");
+    assert!(on_mean > off_max, "need on the path {on_mean} is not above need beside it {off_max}");
+    // The hottest target needs the uniform dose, 50 mL per square metre of its 0.1 m
+    // cell, and lies on the path.
+    let hottest = plan.targets.iter().max_by(|a, b| a.need_l.total_cmp(&b.need_l)).expect("targets");
+    assert!(off_path(at(hottest.cell)) <= 0.3, "the neediest cell off the path at {:?}", at(hottest.cell));
     assert!(
-        off_path([f64::from(top.pos_map_m[0]), f64::from(top.pos_map_m[1])]) <= 0.3,
-        "longest dwell off the path at {:?}",
-        top.pos_map_m
+        (hottest.need_l - 0.0005).abs() < 1e-7,
+        "the hottest cell needs the uniform dose, not {} L",
+        hottest.need_l
     );
-    assert!((top.dwell_s - 0.12).abs() < 1e-4, "the hottest cell gets the uniform time, not {}", top.dwell_s);
 
     // A real cleaner pulls its own plan and reports progress with cells done.
     let progress = s.declare_subscriber(keys::progress("foodcourt", "cleaner-1")).await.expect("subscriber");
