@@ -839,7 +839,8 @@ pub fn swath_split_within(
     }
     let total: f64 = work.iter().sum();
     let perms = permutations(k);
-    let mut best: Option<(f64, Vec<(usize, Vec<usize>)>)> = None;
+    // (makespan, each share's start and its stretches)
+    let mut best: Option<(f64, Shares)> = None;
     for o in &orders {
         let mut shares: Vec<Vec<usize>> = vec![Vec::new(); k];
         let mut acc = 0.0;
@@ -869,6 +870,9 @@ pub fn swath_split_within(
     }
     Ok(by_start.into_iter().flatten().collect())
 }
+
+/// A split: each share's start (an index into the starts) and its stretches.
+type Shares = Vec<(usize, Vec<usize>)>;
 
 /// Every order of 0..k (k up to 6; beyond, the identity alone).
 fn permutations(k: usize) -> Vec<Vec<usize>> {

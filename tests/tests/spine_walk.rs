@@ -88,7 +88,7 @@ async fn a_walker_becomes_heat_along_its_path_and_the_plan_follows_it() {
     // The site's tool is a nozzle bar: what a cell gets is its target's need (a step's
     // dwell is only how long the bar takes to cross it).
     assert!(plan.tool.is_some(), "the food court's live plans are for its nozzle bar");
-    let g = site::Site::load(&tests::foodcourt()).expect("site").grid;
+    let g = site::Site::load(tests::foodcourt()).expect("site").grid;
     let at = |c: [u32; 2]| g.centre(c[0], c[1]);
     let on: Vec<f32> = plan.targets.iter().filter(|t| off_path(at(t.cell)) <= 0.15).map(|t| t.need_l).collect();
     let off_max = plan.targets.iter().filter(|t| off_path(at(t.cell)) >= 2.0).map(|t| t.need_l).fold(0.0f32, f32::max);
