@@ -6,9 +6,11 @@
 //! over or a transit waypoint is never reported as cleaned and costs no liquid. On a
 //! nozzle bar the simulated base meters its own spray as a real one does (`meter.rs`):
 //! each section's flow follows the need under it at the speed the base makes, and a
-//! target counts once the liquid that landed on it reached its need. The simulated base
-//! drives a sprayed step at [`SIM_MARGIN`] of its planned speed, the headroom the meter
-//! needs where the plan runs a section at its top flow.
+//! target counts once the liquid that landed on it reached its need (with the meter's
+//! margin). Where a section would need more than its top flow, the simulated base slows
+//! there, as a sprayer's rate controller holds its base (`Meter::governed`): the plan sets
+//! the hottest cells' speed for exactly their need at the top flow, and the margin is
+//! paid in time on those cells alone.
 
 use std::collections::BTreeSet;
 
@@ -17,12 +19,6 @@ use proto::{CleanerState, CleaningPlan, Progress};
 use site::GridGeometry;
 
 use crate::meter::{Meter, Nozzle};
-
-/// A sprayed step of a nozzle-bar plan is driven at this share of its planned speed: the
-/// meter finishes a cell at 1.08 of its need (`meter::DONE`) and sets each flow a quarter
-/// cell at a time, and the plan sets the hottest cells' speed for exactly their need at
-/// the section's top flow (at 0.85 one cell in 1,878 of the test's plan came out short).
-pub const SIM_MARGIN: f64 = 0.8;
 
 /// A step of a bar plan is metered in pieces at most this share of a cell long.
 const PIECE_CELLS: f64 = 0.25;
@@ -77,7 +73,7 @@ impl Run {
                 cell: s.cell,
                 pos_map_m: [f64::from(s.pos_map_m[0]), f64::from(s.pos_map_m[1])],
                 dwell_s: if bar { 0.0 } else { f64::from(s.dwell_s) },
-                speed_mps: f64::from(s.speed_mps) * if bar && s.dwell_s > 0.0 { SIM_MARGIN } else { 1.0 },
+                speed_mps: f64::from(s.speed_mps),
                 spray: !bar && s.dwell_s > 0.0,
             })
             .collect();
@@ -115,7 +111,7 @@ impl Run {
         let before = if self.next == 0 { 0.0 } else { self.done_s[self.next - 1] };
         let took_s = (self.done_s[self.next] - before).max(0.0);
         if self.plan.tool.is_some() {
-            let sprayed = self.meter_step(&s, took_s, spray_l_per_s, grid);
+            let (sprayed, took_s) = self.meter_step(&s, took_s, spray_l_per_s, grid);
             self.elapsed_s += took_s;
             self.next += 1;
             return Some(Did { pos_map_m: [f64::from(s.pos_map_m[0]), f64::from(s.pos_map_m[1])], sprayed, took_s });
@@ -132,8 +128,9 @@ impl Run {
     }
 
     /// A bar plan's step on the simulated base: the base goes from where it is to the
-    /// step in `took_s`, metering in pieces a quarter of a cell long. Whether it sprayed.
-    fn meter_step(&mut self, s: &proto::PlanStep, took_s: f64, spray_l_per_s: f64, grid: &GridGeometry) -> bool {
+    /// step in `took_s` (longer where it slows for the dose), metering in pieces a quarter
+    /// of a cell long. Whether it sprayed, and the seconds it took.
+    fn meter_step(&mut self, s: &proto::PlanStep, took_s: f64, spray_l_per_s: f64, grid: &GridGeometry) -> (bool, f64) {
         let to = [f64::from(s.pos_map_m[0]), f64::from(s.pos_map_m[1])];
         let from = self.at.unwrap_or([to[0], to[1], 0.0]);
         let (dx, dy) = (to[0] - from[0], to[1] - from[1]);
@@ -141,27 +138,38 @@ impl Run {
         let yaw = if d > 1e-9 { dy.atan2(dx) } else { from[2] };
         self.at = Some([to[0], to[1], yaw]);
         if took_s <= 0.0 {
-            return false;
+            return (false, 0.0);
         }
         let credited = &self.credited;
         let plan = &self.plan;
         let meter = self.meter.get_or_insert_with(|| {
             Meter::new(plan, 0, *grid, Nozzle::of_plan(plan, spray_l_per_s), spray_l_per_s, |c| credited.contains(&c))
         });
+        // A step's dwell is its station's crossing, half in the cell before: the step to the
+        // next station after the last sprayed one is still over that cell (an approach
+        // waypoint is farther).
+        let after_spray = self.next.checked_sub(1).is_some_and(|k| self.plan.steps[k].dwell_s > 0.0);
+        let in_pass = s.dwell_s > 0.0 || (after_spray && d <= 1.01 * grid.resolution_m);
         let before = meter.litres;
         let pieces = ((d / (PIECE_CELLS * grid.resolution_m)).ceil() as usize).max(1);
         let (dt, speed) = (took_s / pieces as f64, d / took_s);
         let mut done = Vec::new();
+        let mut took = 0.0;
         for i in 0..pieces {
             let at = |f: f64| [from[0] + dx * f, from[1] + dy * f, yaw];
             let (a, b) = (at(i as f64 / pieces as f64), at((i + 1) as f64 / pieces as f64));
             // Set from the piece's middle: its start may lie on the edge of the cell before.
-            let flows = meter.flows(at((i as f64 + 0.5) / pieces as f64), speed);
+            let mid = at((i as f64 + 0.5) / pieces as f64);
+            // In a pass, the base slows where a section would need more than its top flow.
+            let v = if in_pass { meter.governed(mid, speed) } else { speed };
+            let dt = if v < speed { dt * speed / v } else { dt };
+            let flows = meter.flows(mid, v);
             done.extend(meter.apply(a, b, &flows, dt));
+            took += dt;
         }
         let litres = meter.litres - before;
         self.credit(&done, litres, 0.0);
-        litres > 0.0
+        (litres > 0.0, took)
     }
 
     /// Cells a base that meters its own dose finished (`--base ros2`), the litres it
@@ -223,7 +231,7 @@ mod tests {
     use super::*;
     use proto::PlanStep;
 
-    fn plan(steps: &[(u32, f32)]) -> CleaningPlan {
+    pub(super) fn plan(steps: &[(u32, f32)]) -> CleaningPlan {
         CleaningPlan {
             version: proto::VERSION,
             plan_id: 7,
@@ -370,5 +378,74 @@ mod tests {
         run.step(0.0, &grid());
         let p = run.report("c", 2, 0, [0.0; 2]);
         assert_eq!((p.cells_done_new, p.cells_done, p.state), (vec![[1, 0]], 2, CleanerState::Cleaning));
+    }
+}
+
+#[cfg(test)]
+mod soiling {
+    use super::*;
+
+    /// Random soiling (three blobs of random place, size and strength, a random start),
+    /// planned by `proxemap` for the food court's bar and metered on the simulated base:
+    /// every target of every plan reaches its dose. (Before the base slowed for its top
+    /// flow, 2 in 100,000 targets came out between 1.0 and 1.08 of their need; before a
+    /// pass of one station was driven along its lane, cells at the end of a cross-axis
+    /// lane got nothing.)
+    #[test]
+    fn every_target_of_plans_over_random_soiling_gets_its_dose() {
+        let site = site::Site::load(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/sites/foodcourt"))
+            .expect("site");
+        let floor = planner::Floor::of_site(&site);
+        let g = site.grid;
+        let tool = &site.config.cleaning.tool;
+        let model = DoseModel::for_tool(&site.config.cleaning, tool);
+        let mut seed = 12345u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut targets, mut plans) = (0, 0);
+        // (seconds, litres): run, planned
+        let (mut run_sum, mut plan_sum) = ([0.0; 2], [0.0; 2]);
+        for trial in 0..30 {
+            let blobs: Vec<[f64; 4]> = (0..3)
+                .map(|_| [1.0 + 14.0 * rnd(), 1.0 + 8.0 * rnd(), 1.0 + 20.0 * rnd(), 0.2 + 2.0 * rnd()])
+                .collect();
+            let heat: Vec<f64> = (0..g.len())
+                .map(|k| {
+                    let [x, y] = g.centre((k % g.width as usize) as u32, (k / g.width as usize) as u32);
+                    blobs.iter().map(|&[cx, cy, a, w]| a * (-((x - cx).powi(2) + (y - cy).powi(2)) / w).exp()).sum()
+                })
+                .collect();
+            let need = planner::swath_need(&floor, tool, 0.01, &heat).expect("need");
+            let start = [1.0 + 10.0 * rnd(), 1.0 + 5.0 * rnd()];
+            let made = planner::swath_plan(&floor, tool, &need, planner::SwathPlanner::Proxemap, start).expect("plan");
+            let wire = planner::swath_wire(&floor, tool, &need, &made);
+            let plan = CleaningPlan {
+                steps: wire.steps.clone(),
+                tool: Some(wire.tool),
+                targets: wire.proto_targets(&floor),
+                ..tests::plan(&[])
+            };
+            let mut run = Run::new(plan.clone(), &model, start);
+            let mut reported = BTreeSet::new();
+            while run.step(site.config.cleaning.spray_l_per_s, &site.grid).is_some() {
+                reported.extend(run.report("c", 1, 0, [0.0; 2]).cells_done_new);
+            }
+            let short = run.meter.as_ref().map(Meter::shortfall).unwrap_or_default();
+            assert!(short.is_empty(), "trial {trial}: targets short (cell, share of need): {short:?}");
+            assert_eq!(reported.len(), plan.targets.len(), "trial {trial}");
+            targets += plan.targets.len();
+            plans += 1;
+            run_sum = [run_sum[0] + run.elapsed_s, run_sum[1] + run.litres];
+            plan_sum = [plan_sum[0] + made.cost.time_s, plan_sum[1] + made.cost.liquid_l];
+        }
+        assert!(plans == 30 && targets > 30_000, "{plans} plans, {targets} targets");
+        println!(
+            "{plans} plans, {targets} targets: run / planned: time {:.3}, liquid {:.3}",
+            run_sum[0] / plan_sum[0],
+            run_sum[1] / plan_sum[1]
+        );
+        assert!(run_sum[1] < 1.25 * plan_sum[1], "liquid {run_sum:?} against planned {plan_sum:?}");
     }
 }

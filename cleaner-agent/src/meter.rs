@@ -93,6 +93,11 @@ const SUBSTEPS: u32 = 8;
 /// rest is margin for the pose a tick old and the cell's edge.
 const AIM: f64 = 0.7;
 
+/// The base slows for a section at its top flow to finish its cell in this share of the
+/// time left over it: less margin than [`AIM`] (a slowed base is slower everywhere under
+/// the bar, and the other sections spray at least their least flow for that time).
+const GOVERN: f64 = 0.9;
+
 /// A cell is done once its metered dose is this much over its need. The metered dose is
 /// placed from a pose measured tens of milliseconds earlier and a command that takes a
 /// few to arrive; against the base's own account (`tests/tests/ros2_cleaner.rs`) the
@@ -186,6 +191,30 @@ impl Meter {
     /// samples that fall on it: the section's flow is what its neediest cell asks for at
     /// that share.
     pub fn flows(&self, pose: [f64; 3], speed: f64) -> Vec<f64> {
+        self.wants(pose, speed)
+            .into_iter()
+            .map(|want| if want > 0.0 { want.clamp(self.nozzle.min_l_per_s, self.nozzle.max_l_per_s) } else { 0.0 })
+            .collect()
+    }
+
+    /// The most a base at `pose` may make, up to `speed`, for every section to finish the
+    /// cells under it at its top flow in [`GOVERN`] of the time it is still over them (what
+    /// a sprayer's rate controller holds the base to), and never below the creep speed.
+    pub fn governed(&self, pose: [f64; 3], speed: f64) -> f64 {
+        let top = self.nozzle.max_l_per_s;
+        // A want is the flow that finishes in AIM of the time left.
+        let share = self
+            .wants(pose, speed)
+            .into_iter()
+            .map(|w| w * AIM / GOVERN)
+            .filter(|&w| w > top)
+            .map(|w| top / w)
+            .fold(1.0, f64::min);
+        (speed * share).max(CREEP_MPS.min(speed))
+    }
+
+    /// Each section's flow before its range is applied: what its neediest cell asks for.
+    fn wants(&self, pose: [f64; 3], speed: f64) -> Vec<f64> {
         let n = self.nozzle.samples(self.grid.resolution_m);
         (0..self.nozzle.sections)
             .map(|k| {
@@ -200,19 +229,14 @@ impl Meter {
                         None => under.push((cell, 1, t)),
                     }
                 }
-                let want = under
+                under
                     .iter()
                     .filter_map(|&(cell, on, t)| {
                         let need = self.need.get(&cell)?;
                         let left = need * DONE - self.dosed.get(&cell).copied().unwrap_or(0.0);
                         (left > 0.0).then(|| left * f64::from(n) / f64::from(on) / (AIM * t).max(1e-3))
                     })
-                    .fold(0.0, f64::max);
-                if want > 0.0 {
-                    want.clamp(self.nozzle.min_l_per_s, self.nozzle.max_l_per_s)
-                } else {
-                    0.0
-                }
+                    .fold(0.0, f64::max)
             })
             .collect()
     }

@@ -157,6 +157,8 @@ struct Spot {
 /// A run of drivable stations along a lane, in the lane's + direction.
 struct Run {
     lane: u32,
+    /// The lane's + direction (a unit vector along its axis).
+    along: [f64; 2],
     spots: Vec<Spot>,
 }
 
@@ -240,12 +242,16 @@ fn runs(floor: &Floor, tool: &ToolConfig, axis: LaneAxis, phase: usize, shifted:
     let Some(first) = first else { return Vec::new() };
     let mut out = Vec::new();
     let mut lane = if shifted { SHIFTED } else { 0 };
+    let along = match axis {
+        LaneAxis::X => [1.0, 0.0],
+        LaneAxis::Y => [0.0, 1.0],
+    };
     let mut c0 = first as i64 - (phase % m) as i64 + if shifted { (m / 2) as i64 } else { 0 };
     while c0 < across_len as i64 {
         let mut run: Vec<Spot> = Vec::new();
         let flush = |run: &mut Vec<Spot>, out: &mut Vec<Run>| {
             if !run.is_empty() {
-                out.push(Run { lane, spots: std::mem::take(run) });
+                out.push(Run { lane, along, spots: std::mem::take(run) });
             }
         };
         for a in 0..along_len {
@@ -296,6 +302,9 @@ fn cross_runs(floor: &Floor, tool: &ToolConfig, axis: LaneAxis) -> Vec<Run> {
 #[derive(Clone)]
 struct Stretch<'a> {
     lane: u32,
+    /// The direction it is driven in along its lane's axis (what a stretch of one spot
+    /// is driven in too).
+    along: [f64; 2],
     spots: Vec<&'a Spot>,
 }
 
@@ -309,7 +318,7 @@ impl Stretch<'_> {
     }
 
     fn reversed(&self) -> Self {
-        Stretch { lane: self.lane, spots: self.spots.iter().rev().copied().collect() }
+        Stretch { lane: self.lane, along: neg(self.along), spots: self.spots.iter().rev().copied().collect() }
     }
 }
 
@@ -401,10 +410,7 @@ fn drive(stretch: &Stretch, need: &[f64], planner: SwathPlanner, u: &Units, dose
             }
         })
         .collect();
-    let d = [stretch.last()[0] - stretch.first()[0], stretch.last()[1] - stretch.first()[1]];
-    let len = d[0].hypot(d[1]);
-    let heading = if len > 0.0 { [d[0] / len, d[1] / len] } else { [1.0, 0.0] };
-    Pass { lane: stretch.lane, approach: Vec::new(), heading, stations }
+    Pass { lane: stretch.lane, approach: Vec::new(), heading: heading_of(stretch), stations }
 }
 
 fn angle_between(a: [f64; 2], b: [f64; 2]) -> f64 {
@@ -482,7 +488,7 @@ fn hop_estimate(u: &Units, from: [f64; 2], h0: Option<[f64; 2]>, to: [f64; 2], h
 }
 
 fn heading_of(s: &Stretch) -> [f64; 2] {
-    unit(s.first(), s.last()).unwrap_or([1.0, 0.0])
+    unit(s.first(), s.last()).unwrap_or(s.along)
 }
 
 /// A stretch's ends as the tour sees them, driven forwards or backwards.
@@ -582,7 +588,11 @@ fn pieces<'a>(run: &'a Run, wanted: impl Fn(&Spot) -> bool, u: &Units) -> Vec<St
     for &i in &hits {
         from = match from {
             Some((a, last)) if i - last > gap => {
-                out.push(Stretch { lane: run.lane, spots: (a..=last).map(|k| &run.spots[k]).collect() });
+                out.push(Stretch {
+                    lane: run.lane,
+                    along: run.along,
+                    spots: (a..=last).map(|k| &run.spots[k]).collect(),
+                });
                 Some((i, i))
             }
             Some((a, _)) => Some((a, i)),
@@ -590,7 +600,7 @@ fn pieces<'a>(run: &'a Run, wanted: impl Fn(&Spot) -> bool, u: &Units) -> Vec<St
         };
     }
     if let Some((a, b)) = from {
-        out.push(Stretch { lane: run.lane, spots: (a..=b).map(|k| &run.spots[k]).collect() });
+        out.push(Stretch { lane: run.lane, along: run.along, spots: (a..=b).map(|k| &run.spots[k]).collect() });
     }
     out
 }
@@ -618,7 +628,7 @@ fn stretches<'a>(
                 let mut these: Vec<Stretch> = main
                     .iter()
                     .filter(|r| r.lane == *lane)
-                    .map(|r| Stretch { lane: r.lane, spots: r.spots.iter().collect() })
+                    .map(|r| Stretch { lane: r.lane, along: r.along, spots: r.spots.iter().collect() })
                     .collect();
                 if k % 2 == 1 {
                     these = these.iter().rev().map(Stretch::reversed).collect();

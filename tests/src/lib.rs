@@ -152,9 +152,13 @@ impl Drop for Proc {
                 _ => "was running".to_string(),
             };
             let plain = strip_ansi(&std::fs::read_to_string(&self.log).unwrap_or_default());
-            let lines: Vec<&str> = plain.lines().collect();
+            let lines = without_backtraces(&plain);
             let tail = lines[lines.len().saturating_sub(TAIL)..].join("\n");
-            eprintln!("--- {} {status}; the last {TAIL} lines of {}:\n{tail}", self.name, self.log.display());
+            eprintln!(
+                "--- {} {status}; the last {TAIL} lines of {} (backtrace frames left out):\n{tail}",
+                self.name,
+                self.log.display()
+            );
         }
         let _ = self.child.kill();
         let _ = self.child.wait();
@@ -172,7 +176,7 @@ pub const STOP_WAIT: Duration = Duration::from_secs(120);
 pub fn stop_report(name: &str, outcome: &str, path: &Path, log: &str) -> String {
     const TAIL: usize = 40;
     let plain = strip_ansi(log);
-    let lines: Vec<&str> = plain.lines().collect();
+    let lines = without_backtraces(&plain);
     let phase_of = |l: &str| {
         let (_, rest) = l.split_once("phase=")?;
         Some(rest.split_whitespace().next().unwrap_or_default().trim_matches('"').to_string())
@@ -192,6 +196,17 @@ pub fn stop_report(name: &str, outcome: &str, path: &Path, log: &str) -> String 
          shutdown finished: {finished}\n--- last {TAIL} lines of {} ---\n{tail}\n---",
         path.display()
     )
+}
+
+/// The lines of `log` less the frames of any backtrace in it (`  12: fn` and `at file:line`),
+/// so a log's tail shows the error or panic message that came before them.
+pub fn without_backtraces(log: &str) -> Vec<&str> {
+    let frame = |l: &str| {
+        let t = l.trim_start();
+        let numbered = t.split_once(": ").is_some_and(|(n, _)| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()));
+        l.starts_with(' ') && (numbered || t.starts_with("at "))
+    };
+    log.lines().filter(|l| !frame(l)).collect()
 }
 
 /// `text` without terminal colour codes (`ESC [ ... m`).
@@ -316,3 +331,23 @@ pub fn site_copy(tag: &str, from: &str, to: &str) -> PathBuf {
 
 /// One HTTP/1.1 GET on loopback (`node::http_get`).
 pub use node::http_get as http_get_raw;
+
+#[cfg(test)]
+mod log_tests {
+    use super::without_backtraces;
+
+    #[test]
+    fn a_backtrace_is_left_out_and_the_error_kept() {
+        let log = "INFO starting\nError: opening the router: Address in use\n\nStack backtrace:\n   0: std::backtrace::Backtrace::create\n             at /rustc/x/library/std/src/backtrace.rs:331:13\n  12: main\nINFO  at 3 m: 1 person";
+        assert_eq!(
+            without_backtraces(log),
+            [
+                "INFO starting",
+                "Error: opening the router: Address in use",
+                "",
+                "Stack backtrace:",
+                "INFO  at 3 m: 1 person"
+            ]
+        );
+    }
+}

@@ -60,10 +60,7 @@ async fn a_killed_cleaners_cells_are_finished_by_the_other() {
     let until = Instant::now() + Duration::from_secs(120);
     loop {
         let all: BTreeSet<[u32; 2]> = cleaned[0].union(&cleaned[1]).copied().collect();
-        // On the nozzle bar a cell at the end of a pass can come out just short of the
-        // meter's 1.08 of its need; it is not reported, and its next plan may leave it
-        // short again (a fresh-clone CI run left 2 of 1,364). A few in 1,000 may wait.
-        if left_at_kill.is_some() && needy.difference(&all).count() * 1000 <= needy.len() * 3 {
+        if left_at_kill.is_some() && needy.is_subset(&all) {
             break;
         }
         assert!(

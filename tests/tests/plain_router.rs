@@ -56,3 +56,38 @@ async fn clients_started_before_the_router_wait_for_it_and_then_work() {
     assert!(hub.stop(), "fusion-hub did not exit cleanly");
     assert!(router.stop(), "proxemap-router did not exit cleanly");
 }
+
+/// A router whose port another socket holds keeps trying to bind it (10 s, the deploy
+/// configuration's `listen/timeout_ms`) and serves once it is free; one whose port stays
+/// held past that exits with an error that names the endpoint.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_router_waits_for_its_port_and_says_so_when_it_never_frees() {
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let held = std::net::TcpListener::bind(("127.0.0.1", port)).expect("hold the port");
+    let mut router = start_plain_router(&[&ep]);
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    assert!(router.is_running(), "the router gave up on a port held for 3 s");
+    drop(held);
+    // Two clients of it talk through it.
+    let (a, b) = (client(&ep).await, client(&ep).await);
+    let sub = a.declare_subscriber("proxemap/test/port").await.expect("subscriber");
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    b.put("proxemap/test/port", "through").await.expect("put");
+    let got = tokio::time::timeout(Duration::from_secs(10), sub.recv_async()).await;
+    assert!(matches!(got, Ok(Ok(_))), "nothing came through the router once its port was free: {got:?}");
+    drop((sub, a, b));
+    assert!(router.stop(), "proxemap-router did not exit cleanly");
+
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let _held = std::net::TcpListener::bind(("127.0.0.1", port)).expect("hold the port");
+    let mut router = start_plain_router(&[&ep]);
+    let until = std::time::Instant::now() + Duration::from_secs(40);
+    while router.is_running() && std::time::Instant::now() < until {
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+    assert!(!router.is_running(), "the router ran on without its port");
+    let log = std::fs::read_to_string(&router.log).unwrap_or_default();
+    assert!(log.contains(&format!("127.0.0.1:{port}")), "the router's error does not name its endpoint:\n{log}");
+}
