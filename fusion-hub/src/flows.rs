@@ -15,6 +15,14 @@
 //!   hands its firm sides on, so the new track's first firm side completes the crossing.
 //!   A new person there would have the same side anyway: sides are firm only away from
 //!   the line, and the hand-over is nearer than a stride across it.
+//! - People come and go through the doors: a track first seen inside within `BIRTH_M`
+//!   of a line (over its segment) that took no gone track's sides came in through it (a
+//!   camera confirms a track some frames after it first sees someone), and one last seen
+//!   inside within `BIRTH_M` of a line that no track took over within the hand-over
+//!   window went out through it (a camera loses people at the edge of its view).
+//! - A visit whose track, with the tracks it was handed over from, was present under
+//!   `MIN_TRACK_S` in all is not counted: a fused track that short-lived is the tracker
+//!   splitting one person for a moment.
 //! - Lines are judged on every fused-track update (`observe`), visits once a second.
 //!
 //! Only counts and durations leave this module: the per-track state stays in memory.
@@ -51,6 +59,8 @@ struct Visit {
     last_in_s: u64,
     /// Where the track last was in (or near) the zone.
     last_p: [f64; 2],
+    /// The first second of the track that began it (carried over a hand-over).
+    track_s: u64,
 }
 
 /// What one second's flows were.
@@ -72,7 +82,11 @@ pub struct Flows {
     sides: HashMap<(u64, usize), (i8, u64)>,
     /// Track → where and when (ns) the line counter last saw it.
     seen: HashMap<u64, ([f64; 2], u64)>,
+    /// Tracks that no gone track handed its sides to → where they were first seen.
+    born: HashMap<u64, [f64; 2]>,
     visits: HashMap<VisitKey, Visit>,
+    /// Track → the first and last second it was present.
+    lives: HashMap<u64, (u64, u64)>,
     /// Crossings observed in the second being filled.
     entries: Vec<u32>,
     exits: Vec<u32>,
@@ -86,7 +100,9 @@ impl Flows {
             zones,
             sides: HashMap::new(),
             seen: HashMap::new(),
+            born: HashMap::new(),
             visits: HashMap::new(),
+            lives: HashMap::new(),
             entries: vec![0; n],
             exits: vec![0; n],
         }
@@ -100,8 +116,8 @@ impl Flows {
     /// through a doorway between two seconds still shows both firm sides).
     pub fn observe(&mut self, t_ns: u64, id: u64, p: [f64; 2]) {
         let sec = t_ns / 1_000_000_000;
-        if !self.lines.is_empty() && self.seen.insert(id, (p, t_ns)).is_none() {
-            self.take_over(t_ns, id, p);
+        if !self.lines.is_empty() && self.seen.insert(id, (p, t_ns)).is_none() && !self.take_over(t_ns, id, p) {
+            self.born.insert(id, p);
         }
         for k in 0..self.lines.len() {
             let line = &self.lines[k];
@@ -117,6 +133,8 @@ impl Flows {
             match (was, side) {
                 (Some(-1), 1) => self.entries[k] += 1,
                 (Some(1), -1) => self.exits[k] += 1,
+                // First seen inside, at the door: it came in through it.
+                (None, 1) if self.born.get(&id).is_some_and(|&b| at_door(line, b)) => self.entries[k] += 1,
                 _ => {}
             }
         }
@@ -124,7 +142,7 @@ impl Flows {
 
     /// A new track `id` first seen at `p`: the firm sides of the nearest gone track within
     /// `HANDOVER_M`, gone under `LINE_HANDOVER_S`, become its own.
-    fn take_over(&mut self, t_ns: u64, id: u64, p: [f64; 2]) {
+    fn take_over(&mut self, t_ns: u64, id: u64, p: [f64; 2]) -> bool {
         let window_ns = LINE_HANDOVER_S * 1_000_000_000;
         let gone = self
             .seen
@@ -133,18 +151,44 @@ impl Flows {
             .map(|(&g, &(q, _))| (g, (q[0] - p[0]).hypot(q[1] - p[1])))
             .filter(|&(g, d)| d <= HANDOVER_M && (0..self.lines.len()).any(|k| self.sides.contains_key(&(g, k))))
             .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
-        let Some((g, _)) = gone else { return };
+        let Some((g, _)) = gone else { return false };
         self.seen.remove(&g);
+        self.born.remove(&g);
         for k in 0..self.lines.len() {
             if let Some(side) = self.sides.remove(&(g, k)) {
                 self.sides.insert((id, k), side);
             }
+        }
+        true
+    }
+
+    /// Tracks gone past the hand-over window at `sec`, last seen inside at a door: they
+    /// went out through it. They are forgotten here (no track can take them over now).
+    fn gone_out(&mut self, sec: u64) {
+        let window = LINE_HANDOVER_S + 1;
+        let dead: Vec<(u64, [f64; 2])> = self
+            .seen
+            .iter()
+            .filter(|&(_, &(_, at))| sec > at / 1_000_000_000 + window)
+            .map(|(&id, &(p, _))| (id, p))
+            .collect();
+        for (id, p) in dead {
+            for k in 0..self.lines.len() {
+                if let Some((side, _)) = self.sides.remove(&(id, k)) {
+                    if side == 1 && at_door(&self.lines[k], p) {
+                        self.exits[k] += 1;
+                    }
+                }
+            }
+            self.seen.remove(&id);
+            self.born.remove(&id);
         }
     }
 
     /// Closes second `sec` with the tracks `present` (id, map position): the crossings
     /// observed since the last call, and the visits that ended.
     pub fn second(&mut self, sec: u64, present: &[(u64, [f64; 2])]) -> Second {
+        self.gone_out(sec);
         let n = self.lines.len();
         let mut out = Second {
             entries: std::mem::replace(&mut self.entries, vec![0; n]),
@@ -154,6 +198,9 @@ impl Flows {
         out.entries.resize(n, 0);
         out.exits.resize(n, 0);
         let here: std::collections::HashSet<u64> = present.iter().map(|&(id, _)| id).collect();
+        for &(id, _) in present {
+            self.lives.entry(id).or_insert((sec, sec)).1 = sec;
+        }
         // Visits of tracks gone this second, per zone: what a new track may take over (a
         // short list, whatever the crowd: only broken tracks are on it).
         let mut orphans: Vec<Vec<(VisitKey, [f64; 2])>> = vec![Vec::new(); self.zones.len()];
@@ -184,8 +231,11 @@ impl Flows {
                             .min_by(|a, b| a.1.total_cmp(&b.1))
                             .map(|(n, _)| orphans[k].swap_remove(n).0);
                         let visit = match orphan.and_then(|key| self.visits.remove(&key)) {
-                            Some(v) => Visit { first_s: v.first_s, last_in_s: sec, last_p: p },
-                            None => Visit { first_s: sec, last_in_s: sec, last_p: p },
+                            Some(v) => Visit { first_s: v.first_s, last_in_s: sec, last_p: p, track_s: v.track_s },
+                            None => {
+                                let track_s = self.lives.get(&id).map_or(sec, |l| l.0);
+                                Visit { first_s: sec, last_in_s: sec, last_p: p, track_s }
+                            }
                         };
                         self.visits.insert((id, k), visit);
                     }
@@ -195,10 +245,15 @@ impl Flows {
         }
         self.sides.retain(|_, (_, seen)| sec.saturating_sub(*seen) <= FORGET_S);
         self.seen.retain(|_, (_, at)| sec.saturating_sub(*at / 1_000_000_000) <= FORGET_S);
+        self.born.retain(|id, _| self.seen.contains_key(id));
+        self.lives.retain(|_, l| sec.saturating_sub(l.1) <= FORGET_S);
         let dwell = &mut out.dwell_s;
-        self.visits.retain(|&(_, k), v| {
+        let lives = &self.lives;
+        self.visits.retain(|&(t, k), v| {
             let over = sec.saturating_sub(v.last_in_s) > VISIT_GRACE_S;
-            if over {
+            // A track seen for under MIN_TRACK_S in all is the tracker's, not a person's.
+            let lived = lives.get(&t).map_or(v.last_in_s, |l| l.1).saturating_sub(v.track_s) + 1;
+            if over && lived >= MIN_TRACK_S {
                 dwell[k].push((v.last_in_s - v.first_s + 1) as u32);
             }
             !over
@@ -207,11 +262,28 @@ impl Flows {
     }
 }
 
+/// A track first or last seen inside within this distance of a door line (and over its
+/// segment) came in or went out through it, metres: a camera confirms a track some frames
+/// after it first sees a person, and loses them at the edge of its view.
+pub const BIRTH_M: f64 = 1.5;
+
+/// Whether `p` is within `BIRTH_M` of `line`, over its segment.
+fn at_door(line: &LineConfig, p: [f64; 2]) -> bool {
+    line.side(p).is_some_and(|d| d.abs() <= BIRTH_M) && line.spans(p, LINE_BAND_M)
+}
+
+/// A visit whose track (with those it was handed over from) was present for under this
+/// many seconds in all is not counted: a fused track that short-lived is the tracker
+/// splitting one person in two for a moment, not someone who came and went.
+pub const MIN_TRACK_S: u64 = 4;
+
 /// Whether `p` is inside `zone` or within `band_m` of its border.
 fn near(zone: &ZoneConfig, p: [f64; 2], band_m: f64) -> bool {
-    if zone.contains(p[0], p[1]) {
-        return true;
-    }
+    zone.contains(p[0], p[1]) || near_border(zone, p, band_m)
+}
+
+/// Whether `p` is within `band_m` of `zone`'s border (either side).
+fn near_border(zone: &ZoneConfig, p: [f64; 2], band_m: f64) -> bool {
     let poly = &zone.polygon;
     (0..poly.len()).any(|k| {
         let (a, b) = (poly[k], poly[(k + 1) % poly.len()]);
@@ -289,20 +361,24 @@ mod tests {
         }
         f.observe(ms(700), 2, [2.0, 1.4]);
         f.observe(ms(800), 2, [2.0, 1.6]);
-        // Track 3, outside too, still updated when track 4 starts beside it inside: no
+        // Track 3, inside, still updated when track 4 starts beside it outside: no
         // hand-over from a live track. Track 5 was lost outside 2 m from where track 6
         // starts: a stranger.
-        f.observe(ms(600), 3, [3.0, 0.5]);
-        f.observe(ms(700), 4, [3.0, 1.4]);
-        f.observe(ms(800), 3, [3.0, 0.5]);
+        f.observe(ms(0), 3, [3.0, 3.0]);
+        f.observe(ms(600), 3, [3.0, 1.5]);
+        f.observe(ms(700), 4, [3.0, 0.6]);
+        f.observe(ms(800), 3, [3.0, 1.5]);
         f.observe(ms(100), 5, [0.5, 0.5]);
         f.observe(ms(900), 6, [0.5, 2.6]);
-        let s = f.second(1, &[(2, [2.0, 1.6]), (3, [3.0, 0.5]), (4, [3.0, 1.4]), (6, [0.5, 2.6])]);
+        let s = f.second(1, &[(2, [2.0, 1.6]), (3, [3.0, 1.5]), (4, [3.0, 0.6]), (6, [0.5, 2.6])]);
         assert_eq!((s.entries[0], s.exits[0]), (1, 0));
-        // Long after, a track starting where track 1 was lost takes nothing: its sides left.
+        // Long after, with tracks 2 and 3 still there, a track first seen where track 1
+        // was lost takes no sides over: it is someone new at the door, one entry.
+        f.observe(ms(9000), 2, [2.0, 1.6]);
+        f.observe(ms(9000), 3, [3.0, 1.5]);
         f.observe(ms(9000), 7, [2.0, 1.4]);
-        let s = f.second(9, &[(7, [2.0, 1.4])]);
-        assert_eq!((s.entries[0], s.exits[0]), (0, 0));
+        let s = f.second(9, &[(2, [2.0, 1.6]), (3, [3.0, 1.5]), (7, [2.0, 1.4])]);
+        assert_eq!((s.entries[0], s.exits[0]), (1, 0));
     }
 
     #[test]
@@ -314,13 +390,65 @@ mod tests {
             let s = f.second(t as u64, &[(1, *p)]);
             n += s.entries[0] + s.exits[0];
         }
-        // A track first seen inside the band, then inside: no firm side before, no crossing.
-        for (t, y) in [1.1, 1.5].iter().enumerate() {
-            f.observe((10 + t as u64) * NS, 2, [2.0, *y]);
-            let s = f.second(10 + t as u64, &[(2, [2.0, *y])]);
+        // A track first seen outside in the band, then outside: no firm side before, no
+        // crossing, and none when it is lost out there.
+        for (t, y) in [0.9, 0.5].iter().enumerate() {
+            let t = 4 + t as u64;
+            f.observe(t * NS, 1, [3.0, 2.0]);
+            f.observe(t * NS, 2, [2.0, *y]);
+            let s = f.second(t, &[(1, [3.0, 2.0]), (2, [2.0, *y])]);
+            n += s.entries[0] + s.exits[0];
+        }
+        for t in 6..20 {
+            f.observe(t * NS, 1, [3.0, 2.0]);
+            let s = f.second(t, &[(1, [3.0, 2.0])]);
             n += s.entries[0] + s.exits[0];
         }
         assert_eq!(n, 0);
+    }
+
+    /// A camera confirms a track a few frames after it first sees someone, and loses them
+    /// at the edge of its view: a track first seen just inside a door came in through it,
+    /// one lost just inside (and taken over by no track) went out. Further in, neither.
+    #[test]
+    fn a_track_first_seen_or_lost_just_inside_a_door_came_in_or_went_out_through_it() {
+        let mut f = Flows::new(vec![], vec![door()]);
+        // (entries, exits) so far
+        let mut n = (0, 0);
+        let tally = |n: &mut (u32, u32), s: Second| {
+            n.0 += s.entries[0];
+            n.1 += s.exits[0];
+        };
+        // Track 1 is first seen 0.6 m inside and walks in; track 2 first seen 3 m in.
+        for t in 0..5u64 {
+            let (p1, p2) = ([1.0, 1.6 + 0.4 * t as f64], [3.0, 4.0]);
+            f.observe(t * NS, 1, p1);
+            f.observe(t * NS, 2, p2);
+            tally(&mut n, f.second(t, &[(1, p1), (2, p2)]));
+        }
+        assert_eq!(n, (1, 0), "one came in at the door");
+        // Track 1 walks back and is lost 0.7 m inside; track 2 is lost where it stood.
+        for t in 5..9u64 {
+            let p1 = [1.0, 3.1 - 0.6 * (t - 5) as f64];
+            f.observe(t * NS, 1, p1);
+            tally(&mut n, f.second(t, &[(1, p1), (2, [3.0, 4.0])]));
+        }
+        for t in 9..(9 + LINE_HANDOVER_S + 3) {
+            tally(&mut n, f.second(t, &[]));
+        }
+        assert_eq!(n, (1, 1), "one went out at the door");
+        // Track 3, first seen 2 m in, is lost just inside and track 4 picks the person up
+        // 0.4 m on, 0.5 s later, and walks out: one exit, across the line.
+        f.observe(30 * NS, 3, [2.0, 3.0]);
+        f.observe(30 * NS + 400_000_000, 3, [2.0, 1.8]);
+        tally(&mut n, f.second(30, &[(3, [2.0, 1.8])]));
+        f.observe(30 * NS + 900_000_000, 4, [2.0, 1.4]);
+        f.observe(31 * NS, 4, [2.0, 0.5]);
+        tally(&mut n, f.second(31, &[(4, [2.0, 0.5])]));
+        for t in 32..40 {
+            tally(&mut n, f.second(t, &[]));
+        }
+        assert_eq!(n, (1, 2), "the person of tracks 3 and 4 went out once");
     }
 
     #[test]
@@ -372,6 +500,24 @@ mod tests {
         }
         dwell.sort_unstable();
         assert_eq!(dwell, vec![19, 20], "two visits");
+    }
+
+    /// A fused track that lives 3 s (the tracker splitting someone in two for a moment)
+    /// makes no visit; a 3 s track that took a long one's visit over ends that visit.
+    #[test]
+    fn a_short_lived_track_makes_no_visit_unless_it_carries_a_longer_ones() {
+        let mut f = Flows::new(vec![room()], vec![]);
+        let mut dwell = Vec::new();
+        for t in 0..40u64 {
+            let present: Vec<(u64, [f64; 2])> = match t {
+                0..=2 => vec![(1, [2.0, 4.0]), (5, [1.0, 3.0])],
+                3..=19 => vec![(5, [1.0, 3.0])],
+                20..=22 => vec![(6, [1.3, 3.2])],
+                _ => vec![],
+            };
+            dwell.extend(f.second(t, &present).dwell_s[0].iter().copied());
+        }
+        assert_eq!(dwell, vec![23], "track 5's visit, handed to track 6; none of track 1");
     }
 
     #[test]

@@ -108,6 +108,10 @@ pub struct Recorder {
     risk: Option<Step>,
     /// Closed records the writer has not taken yet, oldest first.
     pub closed: Vec<Closed>,
+    /// Records the writer took and has not yet written (a write in progress, or one that
+    /// failed and is retried): still answered from here, so that no query made while a
+    /// write is under way misses them (`Store::gate` orders the two).
+    pub writing: Vec<Closed>,
     /// Records dropped because the writer fell `MAX_PENDING` behind.
     pub dropped: u64,
 }
@@ -127,6 +131,7 @@ impl Recorder {
             heat: None,
             risk: None,
             closed: Vec::new(),
+            writing: Vec::new(),
             dropped: 0,
         }
     }
@@ -174,8 +179,10 @@ impl Recorder {
     /// open minute and steps so far (grids only when `grids`), so that a history answer
     /// reaches up to now.
     pub fn unwritten(&self, grids: bool) -> Vec<Closed> {
-        let mut out =
-            self.closed.iter().filter(|c| grids || matches!(c, Closed::Minute { .. })).cloned().collect::<Vec<_>>();
+        let mut out = (self.writing.iter().chain(&self.closed))
+            .filter(|c| grids || matches!(c, Closed::Minute { .. }))
+            .cloned()
+            .collect::<Vec<_>>();
         if let Some((start_s, agg)) = &self.minute {
             let (zones, lines) = (self.zones.clone(), self.lines.clone());
             out.push(Closed::Minute { start_s: *start_s, zones, lines, agg: Box::new(agg.clone()) });
@@ -191,9 +198,16 @@ impl Recorder {
         out
     }
 
-    /// What closed since the last call, oldest first.
+    /// What closed since the last call, oldest first; it is `writing` until `written`.
     pub fn take(&mut self) -> Vec<Closed> {
-        std::mem::take(&mut self.closed)
+        let fresh = std::mem::take(&mut self.closed);
+        self.writing.extend(fresh.iter().cloned());
+        fresh
+    }
+
+    /// The writer's write ended: `still` is what it has yet to write.
+    pub fn written(&mut self, still: &[Closed]) {
+        self.writing = still.to_vec();
     }
 
     fn push(&mut self, c: Closed) {
@@ -272,6 +286,24 @@ mod tests {
             Closed::Grid { family: Family::Risk, start_s: 0, seconds: 1, cells: vec![0.5, 0.0] },
         ];
         assert_eq!(closed, want);
+    }
+
+    /// A query while the writer writes: what it took is still answered from the hub
+    /// until the write ended; what a failed write keeps, until it is written.
+    #[test]
+    fn records_being_written_are_still_unwritten_until_the_write_ends() {
+        let mut r = Recorder::new(300, vec![], vec![]);
+        for sec in 0..=120 {
+            r.sample(&sample(sec, 1));
+        }
+        let starts = |r: &Recorder| r.unwritten(false).iter().map(Closed::start_s).collect::<Vec<_>>();
+        assert_eq!(starts(&r), vec![0, 60, 120], "two closed, one open");
+        let batch = r.take();
+        assert_eq!(starts(&r), vec![0, 60, 120], "taken, not yet written");
+        r.written(&batch[1..]);
+        assert_eq!(starts(&r), vec![60, 120], "minute 0 written, minute 60 kept for a retry");
+        r.written(&[]);
+        assert_eq!(starts(&r), vec![120]);
     }
 
     #[test]

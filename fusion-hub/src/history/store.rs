@@ -111,6 +111,10 @@ pub fn family_byte(f: Family) -> u8 {
 pub struct Store {
     db: redb::Database,
     path: Option<PathBuf>,
+    /// Held by the writer from a write to the hub's note of it (`Recorder::written`), and
+    /// by a history answer from its look at what is unwritten to its read of the store: a
+    /// record is then in exactly one of the two for the answer.
+    gate: std::sync::Mutex<()>,
 }
 
 impl std::fmt::Debug for Store {
@@ -120,6 +124,11 @@ impl std::fmt::Debug for Store {
 }
 
 impl Store {
+    /// See [`Store`]'s `gate`.
+    pub fn gate(&self) -> std::sync::MutexGuard<'_, ()> {
+        self.gate.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
     /// Opens the store at `path`, making it (and its directory) if missing.
     pub fn open(path: &Path) -> anyhow::Result<Store> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -141,7 +150,7 @@ impl Store {
         tx.open_table(MINUTES)?;
         tx.open_table(GRIDS)?;
         tx.commit()?;
-        Ok(Store { db, path })
+        Ok(Store { db, path, gate: std::sync::Mutex::new(()) })
     }
 
     pub fn path(&self) -> Option<&Path> {

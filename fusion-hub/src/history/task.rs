@@ -129,8 +129,13 @@ impl Writer {
         }
         let batch = std::mem::take(pending);
         let (store, keep_from, width) = (self.store.clone(), keep_from_s(now_ns, self.retention_s), self.width);
+        let hub = self.hub.clone();
         let done = tokio::task::spawn_blocking(move || {
+            let _gate = store.gate();
             let r = store.write(&batch, width, keep_from);
+            // What a failed write keeps for the next round is still unwritten.
+            let over = batch.len().saturating_sub(MAX_PENDING);
+            lock(&hub).state.history.written(if r.is_ok() { &[] } else { &batch[over..] });
             (batch, r, store.bytes())
         })
         .await;
@@ -246,9 +251,9 @@ pub(crate) async fn answer(
     health: &Health,
 ) {
     let grids = matches!(what, "heatmap" | "risk");
-    let (now_ns, step_s, unwritten) = {
+    let (now_ns, step_s) = {
         let h = lock(hub);
-        (h.state.now_ns, h.state.history.step_s(), h.state.history.unwritten(grids))
+        (h.state.now_ns, h.state.history.step_s())
     };
     let span = match query::span(query.parameters().get("_time"), now_ns) {
         Ok(s) => s,
@@ -260,8 +265,11 @@ pub(crate) async fn answer(
             return;
         }
     };
-    let (site_id, geom) = (site.id().to_string(), site.grid);
+    let (site_id, geom, hub) = (site.id().to_string(), site.grid, hub.clone());
     let read = tokio::task::spawn_blocking(move || -> anyhow::Result<(Answer, Skipped)> {
+        // What is unwritten and what is stored, seen at one moment (no write between).
+        let _gate = store.gate();
+        let unwritten = lock(&hub).state.history.unwritten(grids);
         Ok(match what {
             "stats" => {
                 let (a, s) = query::stats(&store, &site_id, span, &unwritten)?;
