@@ -231,7 +231,7 @@ mod tests {
     use super::*;
     use proto::PlanStep;
 
-    pub(super) fn plan(steps: &[(u32, f32)]) -> CleaningPlan {
+    fn plan(steps: &[(u32, f32)]) -> CleaningPlan {
         CleaningPlan {
             version: proto::VERSION,
             plan_id: 7,
@@ -295,18 +295,30 @@ mod tests {
                 blob(3.0, 1.5) + blob(12.0, 8.0)
             })
             .collect();
-        let tool = &site.config.cleaning.tool;
-        let need = planner::swath_need(&floor, tool, 0.01, &heat).expect("need");
         let start = [1.0, 1.0];
-        let made = planner::swath_plan(&floor, tool, &need, planner::SwathPlanner::Proxemap, start).expect("plan");
-        let wire = planner::swath_wire(&floor, tool, &need, &made);
+        let (plan, made) = wire_plan(&site, &floor, &heat, start);
+        (plan, site, start, made.cost.liquid_l)
+    }
+
+    /// A `proxemap` plan for `site`'s bar over `heat` from `start`, as the hub sends it,
+    /// and the plan it came from.
+    pub(super) fn wire_plan(
+        site: &site::Site,
+        floor: &planner::Floor,
+        heat: &[f64],
+        start: [f64; 2],
+    ) -> (CleaningPlan, planner::SwathPlan) {
+        let tool = &site.config.cleaning.tool;
+        let need = planner::swath_need(floor, tool, 0.01, heat).expect("need");
+        let made = planner::swath_plan(floor, tool, &need, planner::SwathPlanner::Proxemap, start).expect("plan");
+        let wire = planner::swath_wire(floor, tool, &need, &made);
         let plan = CleaningPlan {
             steps: wire.steps.clone(),
             tool: Some(wire.tool),
-            targets: wire.proto_targets(&floor),
+            targets: wire.proto_targets(floor),
             ..plan(&[])
         };
-        (plan, site, start, made.cost.liquid_l)
+        (plan, made)
     }
 
     #[test]
@@ -417,16 +429,8 @@ mod soiling {
                     blobs.iter().map(|&[cx, cy, a, w]| a * (-((x - cx).powi(2) + (y - cy).powi(2)) / w).exp()).sum()
                 })
                 .collect();
-            let need = planner::swath_need(&floor, tool, 0.01, &heat).expect("need");
             let start = [1.0 + 10.0 * rnd(), 1.0 + 5.0 * rnd()];
-            let made = planner::swath_plan(&floor, tool, &need, planner::SwathPlanner::Proxemap, start).expect("plan");
-            let wire = planner::swath_wire(&floor, tool, &need, &made);
-            let plan = CleaningPlan {
-                steps: wire.steps.clone(),
-                tool: Some(wire.tool),
-                targets: wire.proto_targets(&floor),
-                ..tests::plan(&[])
-            };
+            let (plan, made) = tests::wire_plan(&site, &floor, &heat, start);
             let mut run = Run::new(plan.clone(), &model, start);
             let mut reported = BTreeSet::new();
             while run.step(site.config.cleaning.spray_l_per_s, &site.grid).is_some() {
