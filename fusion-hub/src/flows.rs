@@ -42,7 +42,8 @@ pub const VISIT_GRACE_S: u64 = 3;
 /// How near a new track in a zone must start to where a gone track was last inside it,
 /// to take over that track's visit, metres.
 pub const HANDOVER_M: f64 = 1.0;
-/// A track unseen this long is forgotten by the line counter, seconds.
+/// A track unseen this long is forgotten by the visit counter, seconds (the line counter
+/// forgets it once no track can take it over, `gone_out`).
 const FORGET_S: u64 = 30;
 /// A track unseen this long (ns) is gone for the line counter's hand-over: a track still
 /// updated every frame is never taken over.
@@ -78,8 +79,8 @@ pub struct Second {
 pub struct Flows {
     lines: Vec<LineConfig>,
     zones: Vec<ZoneConfig>,
-    /// (track, line) → firm side (+1 inside, -1 outside) and the second last seen.
-    sides: HashMap<(u64, usize), (i8, u64)>,
+    /// (track, line) → firm side (+1 inside, -1 outside).
+    sides: HashMap<(u64, usize), i8>,
     /// Track → where and when (ns) the line counter last saw it.
     seen: HashMap<u64, ([f64; 2], u64)>,
     /// Tracks that no gone track handed its sides to → where they were first seen.
@@ -115,7 +116,6 @@ impl Flows {
     /// Takes one fused track's new position at `t_ns` (every update, so a quick pass
     /// through a doorway between two seconds still shows both firm sides).
     pub fn observe(&mut self, t_ns: u64, id: u64, p: [f64; 2]) {
-        let sec = t_ns / 1_000_000_000;
         if !self.lines.is_empty() && self.seen.insert(id, (p, t_ns)).is_none() && !self.take_over(t_ns, id, p) {
             self.born.insert(id, p);
         }
@@ -123,13 +123,10 @@ impl Flows {
             let line = &self.lines[k];
             let Some(d) = line.side(p) else { continue };
             if d.abs() <= LINE_BAND_M || !line.spans(p, LINE_BAND_M) {
-                if let Some(s) = self.sides.get_mut(&(id, k)) {
-                    s.1 = sec;
-                }
                 continue;
             }
             let side: i8 = if d > 0.0 { 1 } else { -1 };
-            let was = self.sides.insert((id, k), (side, sec)).map(|s| s.0);
+            let was = self.sides.insert((id, k), side);
             match (was, side) {
                 (Some(-1), 1) => self.entries[k] += 1,
                 (Some(1), -1) => self.exits[k] += 1,
@@ -174,7 +171,7 @@ impl Flows {
             .collect();
         for (id, p) in dead {
             for k in 0..self.lines.len() {
-                if let Some((side, _)) = self.sides.remove(&(id, k)) {
+                if let Some(side) = self.sides.remove(&(id, k)) {
                     if side == 1 && at_door(&self.lines[k], p) {
                         self.exits[k] += 1;
                     }
@@ -243,9 +240,6 @@ impl Flows {
                 }
             }
         }
-        self.sides.retain(|_, (_, seen)| sec.saturating_sub(*seen) <= FORGET_S);
-        self.seen.retain(|_, (_, at)| sec.saturating_sub(*at / 1_000_000_000) <= FORGET_S);
-        self.born.retain(|id, _| self.seen.contains_key(id));
         self.lives.retain(|_, l| sec.saturating_sub(l.1) <= FORGET_S);
         let dwell = &mut out.dwell_s;
         let lives = &self.lives;
@@ -279,11 +273,9 @@ pub const MIN_TRACK_S: u64 = 4;
 
 /// Whether `p` is inside `zone` or within `band_m` of its border.
 fn near(zone: &ZoneConfig, p: [f64; 2], band_m: f64) -> bool {
-    zone.contains(p[0], p[1]) || near_border(zone, p, band_m)
-}
-
-/// Whether `p` is within `band_m` of `zone`'s border (either side).
-fn near_border(zone: &ZoneConfig, p: [f64; 2], band_m: f64) -> bool {
+    if zone.contains(p[0], p[1]) {
+        return true;
+    }
     let poly = &zone.polygon;
     (0..poly.len()).any(|k| {
         let (a, b) = (poly[k], poly[(k + 1) % poly.len()]);
