@@ -30,6 +30,13 @@ pub struct Figures {
     pub double_count_pct: f64,
     /// Share of true person-seconds with no fused track within 1 m, in %.
     pub missed_pct: f64,
+    /// Identity, as CLEAR MOT counts it: a true person keeps the fused track matched to
+    /// them while it is still within 1 m; a switch is a new track matched to them in its
+    /// place (the old one broke, or went to someone else). Per true person-minute.
+    pub id_switches_per_person_min: f64,
+    /// Identity: the mean number of distinct fused tracks matched to each true person
+    /// over their stay (1 = one track from arrival to departure).
+    pub fused_ids_per_person: f64,
     /// Pearson correlation of the fused `all` heatmap with the truth-fed one.
     pub heat_corr: f64,
     /// Each counting line's crossings, by the hub and by the truth.
@@ -96,6 +103,54 @@ fn flows(hub: &HubState, truth: &HubState) -> (Vec<LineFigure>, f64, Vec<ZoneFig
         })
         .collect();
     (lines, f64::from(off) / f64::from(total.max(1)) * 100.0, zones)
+}
+
+/// Fused-track identity over true people, the CLEAR MOT way.
+#[derive(Default)]
+struct Identity {
+    /// True person -> the fused track matched now, and every one ever matched.
+    matched: std::collections::HashMap<u64, (u64, std::collections::BTreeSet<u64>)>,
+    switches: u64,
+}
+
+impl Identity {
+    /// One second: each true person keeps their fused track while it is within 1 m and
+    /// no one else's; the others are matched nearest first, and a person matched to a
+    /// track other than their last one is a switch.
+    fn second(&mut self, people: &[(u64, [f64; 2])], fused: &[[f64; 2]], ids: &[u64]) {
+        let d = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+        let (mut f_used, mut t_used) = (vec![false; fused.len()], vec![false; people.len()]);
+        for (ti, (pid, pp)) in people.iter().enumerate() {
+            let Some(&(last, _)) = self.matched.get(pid) else { continue };
+            if let Some(fi) = ids.iter().position(|&id| id == last) {
+                if !f_used[fi] && d(*pp, fused[fi]) <= 1.0 {
+                    f_used[fi] = true;
+                    t_used[ti] = true;
+                }
+            }
+        }
+        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+        for (fi, f) in fused.iter().enumerate().filter(|(fi, _)| !f_used[*fi]) {
+            for (ti, (_, p)) in people.iter().enumerate().filter(|(ti, _)| !t_used[*ti]) {
+                if d(*p, *f) <= 1.0 {
+                    pairs.push((d(*p, *f), fi, ti));
+                }
+            }
+        }
+        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+        for (_, fi, ti) in pairs {
+            if f_used[fi] || t_used[ti] {
+                continue;
+            }
+            (f_used[fi], t_used[ti]) = (true, true);
+            let m = self.matched.entry(people[ti].0).or_insert((ids[fi], Default::default()));
+            if m.0 != ids[fi] {
+                self.switches += 1;
+                m.0 = ids[fi];
+            }
+            m.1.insert(ids[fi]);
+        }
+    }
 }
 
 const DT: f64 = 0.1;
@@ -204,6 +259,7 @@ pub fn evaluate(
     let steps = (minutes * 60.0 / DT).round() as u64;
     let (mut true_counts, mut fused_counts) = (Vec::new(), Vec::new());
     let (mut errors, mut doubled, mut missed, mut person_s) = (Vec::new(), 0u64, 0u64, 0u64);
+    let mut identity = Identity::default();
     let bar = progress_bar::bar(Some(steps), "accuracy");
     for n in 1..=steps {
         bar.inc(1);
@@ -242,7 +298,8 @@ pub fn evaluate(
         // Once a second, compare who the hub thinks is there with who is.
         if n % 10 == 0 && t >= 5.0 {
             let now = EPOCH_NS + (t * 1e9).round() as u64;
-            let fused: Vec<[f64; 2]> = hub.fusion.present(now).map(|tr| tr.pos_m).collect();
+            let (fused, fused_ids): (Vec<[f64; 2]>, Vec<u64>) =
+                hub.fusion.present(now).map(|tr| (tr.pos_m, tr.id)).unzip();
             let people = world.people();
             true_counts.push(people.len() as f64);
             fused_counts.push(fused.len() as f64);
@@ -279,6 +336,8 @@ pub fn evaluate(
                     twice[i] = true;
                 }
             }
+            let true_people: Vec<(u64, [f64; 2])> = people.iter().map(|p| (p.id, p.pos_m)).collect();
+            identity.second(&true_people, &fused, &fused_ids);
             person_s += people.len() as u64;
             missed += t_used.iter().filter(|u| !**u).count() as u64;
             doubled += twice.iter().filter(|d| **d).count() as u64;
@@ -307,9 +366,41 @@ pub fn evaluate(
         pos_err_p90_m: quantile(&mut errors, 0.9),
         double_count_pct: pct(doubled),
         missed_pct: pct(missed),
+        id_switches_per_person_min: identity.switches as f64 / (person_s.max(1) as f64 / 60.0),
+        fused_ids_per_person: mean(&identity.matched.values().map(|m| m.1.len() as f64).collect::<Vec<_>>()),
         heat_corr: pearson(&heat, &truth_heat),
         lines,
         line_count_err_pct,
         zones,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Identity;
+
+    /// Two people side by side whose fused tracks' nearest pairing flips with the noise
+    /// keep their tracks (no switch); a track broken and replaced is one switch, and a
+    /// track taken over by the other person is a switch for them.
+    #[test]
+    fn identity_counts_breaks_and_swaps_but_not_a_flipping_nearest_pairing() {
+        let mut id = Identity::default();
+        let people = [(1, [0.0, 0.0]), (2, [0.8, 0.0])];
+        for t in 0..10 {
+            // The estimates wobble so that each track is nearer the other person every
+            // other second.
+            let w = if t % 2 == 0 { 0.0 } else { 0.5 };
+            id.second(&people, &[[w, 0.0], [0.8 - w, 0.0]], &[10, 20]);
+        }
+        assert_eq!(id.switches, 0);
+        // Track 10 breaks: person 1 is now held by track 30.
+        id.second(&people, &[[0.0, 0.0], [0.8, 0.0]], &[30, 20]);
+        assert_eq!(id.switches, 1);
+        // Track 20 wanders off (over 1 m) and track 30 ends up on person 2, leaving
+        // person 1 with no track.
+        id.second(&people, &[[1.3, 0.0], [4.0, 0.0]], &[30, 20]);
+        assert_eq!(id.switches, 2);
+        assert_eq!(id.matched[&1].1.len(), 2);
+        assert_eq!(id.matched[&2].1.len(), 2);
+    }
 }

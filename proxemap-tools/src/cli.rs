@@ -250,6 +250,8 @@ fn accuracy_table(f: &accuracy::Figures) -> String {
         ("position error p90 m", f.pos_err_p90_m, ""),
         ("double counted %", f.double_count_pct, "< 2"),
         ("missed %", f.missed_pct, ""),
+        ("id switches / person-min", f.id_switches_per_person_min, ""),
+        ("fused ids per person", f.fused_ids_per_person, "1 = never broken"),
         ("heat correlation", f.heat_corr, ">= 0.95"),
     ];
     for (name, v, goal) in rows {
