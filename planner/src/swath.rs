@@ -40,12 +40,21 @@
 //! constant acceleration. Transits are routed on the floor (`Floor::route`) at the
 //! driving speed, rest to rest on every leg, turning in place at every change of heading.
 //!
-//! Lower bound (`lower_bound_s`): no plan for this tool and need, with straight passes along
-//! either axis, beats it. The swath is over a needy cell at least as long as the larger of
-//! crossing it at the spraying top speed and putting its need down at full flow; the swath
-//! covers `swath / cell` cells at once; and each change of lane turns the base by at least
-//! 180 degrees in place, with at least as many lanes as the fewest swath-wide strips that
-//! hold every needy cell (greedy interval cover, optimal in one dimension).
+//! Lower bound (`lower_bound_s`): no plan for this tool and need, from its start, with
+//! straight passes along either axis, beats it. It adds three things that are apart in
+//! time:
+//! - spraying: the swath is over a needy cell at least as long as the larger of crossing
+//!   it at the spraying top speed and putting its need down at full flow, and one station
+//!   covers at most as many needy cells as the most any station over that cell covers;
+//! - driving between needy areas: the areas (needy cells closer than two bar reaches and a
+//!   cell) must all be reached, from the start, so the base drives at least their minimum
+//!   spanning tree, each edge less the reach, at the driving top speed;
+//! - turning: each change of lane turns the base by at least 180 degrees in place, with
+//!   at least as many lanes as the fewest swath-wide strips that hold every needy cell
+//!   (greedy interval cover, optimal in one dimension).
+//!
+//! It still charges nothing for speeding up and slowing down, for detours round the
+//! furniture, or for the passes the furniture cuts a lane into.
 
 use std::f64::consts::PI;
 
@@ -541,6 +550,10 @@ fn tour<'a>(start: [f64; 2], stretches: Vec<Stretch<'a>>, u: &Units) -> Vec<Stre
     order.into_iter().filter_map(|(k, rev)| slots[k].take().map(|s| if rev { s.reversed() } else { s })).collect()
 }
 
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
 fn neg(a: [f64; 2]) -> [f64; 2] {
     [-a[0], -a[1]]
 }
@@ -904,17 +917,48 @@ fn permutations(k: usize) -> Vec<Vec<usize>> {
     out
 }
 
-/// The seconds no plan for `tool` and `need` with straight passes along either axis can
-/// beat (see the module's note).
-pub fn lower_bound_s(floor: &Floor, tool: &ToolConfig, need: &[f64]) -> f64 {
+/// The seconds no plan for `tool` and `need` from `start`, with straight passes along
+/// either axis, can beat (see the module's note): time at the stations that spray, plus
+/// driving between the needy areas, plus turning between lanes. The three are apart in
+/// time (a pass is driven straight, a turn is made in place), so they add up.
+pub fn lower_bound_s(floor: &Floor, tool: &ToolConfig, need: &[f64], start: [f64; 2]) -> f64 {
     let g = floor.grid();
     let u = Units::of(tool, g.resolution_m);
     let m = across(tool, g.resolution_m);
     let w = g.width as usize;
-    let needy: Vec<usize> = (0..need.len()).filter(|&k| need[k] > 0.0).collect();
-    let spray: f64 =
-        needy.iter().map(|&k| f64::max(u.cell / u.v_spray, need[k] * u.section_m * u.cell / u.q_max)).sum::<f64>()
-            / m as f64;
+    let centre = |k: usize| g.centre((k % w) as u32, (k / w) as u32);
+    // Every station any plan can drive: both axes, every offset across. Per needy cell,
+    // the most needy cells one station covers with it; and how far a station's place is
+    // from a cell under its bar at most.
+    let mut most = vec![0usize; need.len()];
+    let mut reach = 0.0f64;
+    for axis in [LaneAxis::X, LaneAxis::Y] {
+        for phase in 0..m {
+            for spot in runs(floor, tool, axis, phase, false).iter().flat_map(|r| &r.spots) {
+                let cells = || spot.sections.iter().flatten().copied();
+                let needy = cells().filter(|&k| need[k] > 0.0).count();
+                for k in cells() {
+                    reach = reach.max(dist(spot.pos_m, centre(k)));
+                    if need[k] > 0.0 {
+                        most[k] = most[k].max(needy);
+                    }
+                }
+            }
+        }
+    }
+    // The needy cells some station reaches (the others no plan can dose).
+    let needy: Vec<usize> = (0..need.len()).filter(|&k| need[k] > 0.0 && most[k] > 0).collect();
+    // Spraying. The bar is over cell k for at least t_k (crossing it at the spraying top
+    // speed, or putting its need down at full flow); a station covers at most most[k] of
+    // the needy cells, so weighing each t_k by 1 / most[k] never counts a second of any
+    // station more than once (a dual of the covering program).
+    let spray: f64 = needy
+        .iter()
+        .map(|&k| f64::max(u.cell / u.v_spray, need[k] * u.section_m * u.cell / u.q_max) / most[k] as f64)
+        .sum();
+    // Turning: each change of lane turns the base by at least 180 degrees in place, with
+    // at least as many lanes as the fewest swath-wide strips that hold every needy cell
+    // (greedy interval cover, optimal in one dimension).
     let strips = |coords: Vec<usize>| -> usize {
         let mut c = coords;
         c.sort_unstable();
@@ -932,7 +976,97 @@ pub fn lower_bound_s(floor: &Floor, tool: &ToolConfig, need: &[f64]) -> f64 {
     let rows = strips(needy.iter().map(|&k| k / w).collect());
     let cols = strips(needy.iter().map(|&k| k % w).collect());
     let turns = rows.min(cols).saturating_sub(1) as f64 * PI / u.turn_rad_s;
-    spray + turns
+    let points: Vec<[f64; 2]> = needy.iter().map(|&k| centre(k)).collect();
+    spray + turns + between_areas_m(&points, start, reach, u.cell) / u.v_drive
+}
+
+/// Boundary cells above this make the driving term of the bound too dear to compute
+/// (pairs of them are compared); it is then left out, and the bound stays a bound.
+const MAX_BOUNDARY: usize = 40_000;
+
+/// The least distance driven outside the stations that spray, to reach every needy area
+/// from `start` (metres). Needy cells (their centres, `points`) nearer than
+/// `2 reach + cell` are one area: a station whose place is within `reach` of a cell covers
+/// it, and the base is within `cell / 2` of the place while at the station. Between the
+/// stations of two areas the base drives at least their distance less that, so the order
+/// the areas are first reached in drives at least the minimum spanning tree of the areas
+/// and the start.
+fn between_areas_m(points: &[[f64; 2]], start: [f64; 2], reach: f64, cell: f64) -> f64 {
+    if points.is_empty() {
+        return 0.0;
+    }
+    let join = 2.0 * reach + cell;
+    // Areas: single linkage within `join`, through buckets of that size.
+    let key = |p: [f64; 2]| ((p[0] / join).floor() as i64, (p[1] / join).floor() as i64);
+    let mut buckets: std::collections::HashMap<(i64, i64), Vec<usize>> = std::collections::HashMap::new();
+    for (i, &p) in points.iter().enumerate() {
+        buckets.entry(key(p)).or_default().push(i);
+    }
+    let mut parent: Vec<usize> = (0..points.len()).collect();
+    fn root(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    // A cell with a neighbour cell (4-connected) that is not needy: only such cells can be
+    // nearest to another area.
+    let mut boundary = vec![false; points.len()];
+    for (i, &p) in points.iter().enumerate() {
+        let (bx, by) = key(p);
+        let mut neighbours = 0;
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for &j in buckets.get(&(bx + dx, by + dy)).into_iter().flatten() {
+                    let d = dist(p, points[j]);
+                    if j != i && d <= join {
+                        let (a, b) = (root(&mut parent, i), root(&mut parent, j));
+                        parent[a] = b;
+                    }
+                    if j != i && d <= cell * 1.01 {
+                        neighbours += 1;
+                    }
+                }
+            }
+        }
+        boundary[i] = neighbours < 4;
+    }
+    let mut areas: std::collections::BTreeMap<usize, Vec<[f64; 2]>> = std::collections::BTreeMap::new();
+    for i in 0..points.len() {
+        let r = root(&mut parent, i);
+        let list = areas.entry(r).or_default();
+        if boundary[i] || list.is_empty() {
+            list.push(points[i]);
+        }
+    }
+    let areas: Vec<Vec<[f64; 2]>> = areas.into_values().collect();
+    if areas.iter().map(Vec::len).sum::<usize>() > MAX_BOUNDARY {
+        return 0.0;
+    }
+    let gap = |a: &[[f64; 2]], b: &[[f64; 2]]| {
+        a.iter().flat_map(|p| b.iter().map(move |q| dist(*p, *q))).fold(f64::INFINITY, f64::min)
+    };
+    // Prim's tree over the start (node 0) and the areas (1..).
+    let n = areas.len() + 1;
+    let mut best: Vec<f64> =
+        std::iter::once(0.0).chain(areas.iter().map(|a| (gap(a, &[start]) - reach - cell / 2.0).max(0.0))).collect();
+    let mut inside = vec![false; n];
+    let mut total = 0.0;
+    for _ in 0..n {
+        let Some(next) = (0..n).filter(|&i| !inside[i]).min_by(|&a, &b| best[a].total_cmp(&best[b])) else { break };
+        inside[next] = true;
+        total += best[next];
+        if next == 0 {
+            continue;
+        }
+        for i in 1..n {
+            if !inside[i] {
+                best[i] = best[i].min((gap(&areas[next - 1], &areas[i - 1]) - join).max(0.0));
+            }
+        }
+    }
+    total
 }
 
 /// Over the cells that need a dose and that `reference` reaches: the smallest ratio of

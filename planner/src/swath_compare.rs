@@ -70,7 +70,7 @@ pub fn swath_compare(
 ) -> Result<SwathComparison, PlanError> {
     let start = *starts.first().ok_or(PlanError::NoVariant)?;
     let need = swath_need(floor, tool, min_heat_fraction, heat)?;
-    let bound = lower_bound_s(floor, tool, &need);
+    let bound = lower_bound_s(floor, tool, &need, start);
     let u = swath_plan(floor, tool, &need, SwathPlanner::Uniform, start)?;
     let p = swath_plan(floor, tool, &need, SwathPlanner::Paper, start)?;
     let x = swath_plan(floor, tool, &need, SwathPlanner::Proxemap, start)?;

@@ -80,16 +80,70 @@ fn lanes_with_no_need_are_skipped() {
     assert!(plan.cost.time_s < paper.cost.time_s && plan.cost.liquid_l < paper.cost.liquid_l);
 }
 
+/// Two needy patches 6 m apart on an open floor, the start 2 m from the first: the bound
+/// charges the drive from the start and between them (each less a bar's reach), and it
+/// stays under every planner's plan; a single cell is charged its whole crossing.
+#[test]
+fn the_bound_charges_the_drive_to_and_between_needy_areas_and_no_plan_beats_it() {
+    let floor = open_floor(100, 20);
+    let tool = ToolConfig::default();
+    // Patches of 6 x 6 cells at x 2.0-2.6 m and 8.6-9.2 m, y 0.7-1.3 m.
+    let heat: Vec<f64> = (0..2000)
+        .map(|k| {
+            let (i, j) = (k % 100, k / 100);
+            let patch = (20..26).contains(&i) || (86..92).contains(&i);
+            if patch && (7..13).contains(&j) {
+                1.0
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let need = swath_need(&floor, &tool, 0.01, &heat).expect("need");
+    let start = [0.05, 1.0];
+    let bound = lower_bound_s(&floor, &tool, &need, start);
+    // The bar (0.6 m, six cells across) reaches 0.25 m from a station's place; the gap
+    // between the patches' nearest cell centres is 6.1 m, from the start to the first
+    // cell centre (2.05, 0.95) hypot(2.0, 0.05) m; driving at 1 m/s.
+    let (reach, cell, v) = (0.25, 0.1, tool.drive_speed_mps);
+    let drive = ((6.1 - 2.0 * reach - cell) + (2.0f64.hypot(0.05) - reach - cell / 2.0)) / v;
+    // Each needy cell's time under the bar (its need at full flow, over crossing it at the
+    // spraying speed) over the six a station covers; one lane along x holds both patches,
+    // so no turn is owed.
+    let q_max = tool.flow_lpm[1] / 60.0;
+    let spray: f64 = need
+        .iter()
+        .filter(|n| **n > 0.0)
+        .map(|n| f64::max(cell / tool.spray_speed_mps, n * tool.section_m() * cell / q_max) / 6.0)
+        .sum();
+    assert!((bound - spray - drive).abs() < 1e-6, "bound {bound} s: {spray} s spraying + {drive} s driving");
+    for p in [SwathPlanner::Uniform, SwathPlanner::Paper, SwathPlanner::Proxemap] {
+        let plan = swath_plan(&floor, &tool, &need, p, start).expect("plan");
+        assert_eq!(uncovered(&plan, &need), 0);
+        assert!(plan.cost.time_s >= bound, "{p:?}: {} s under the bound {bound} s", plan.cost.time_s);
+    }
+    // One needy cell alone: no station covers another needy cell with it, so the bar is
+    // over it its whole crossing (not a sixth of it, as if five others shared it).
+    let mut one = vec![0.0; 2000];
+    one[10 * 100 + 50] = 1.0;
+    let need = swath_need(&floor, &tool, 0.01, &one).expect("need");
+    let at = [5.05, 1.05];
+    let crossing =
+        f64::max(cell / tool.spray_speed_mps, need[1050] * tool.section_m() * cell / (tool.flow_lpm[1] / 60.0));
+    assert!((lower_bound_s(&floor, &tool, &need, at) - crossing).abs() < 1e-9);
+}
+
 #[test]
 fn on_the_food_court_every_reached_needy_cell_gets_its_need_and_no_plan_beats_the_bound() {
     let site = foodcourt();
     let floor = Floor::of_site(&site);
     let tool = ToolConfig::default();
     let start = site.config.cleaners[0].start;
-    for seed in [3, 11] {
+    // A busy floor, and one where only the hot spots need a dose (needy areas apart).
+    for (seed, least) in [(3, 0.01), (11, 0.01), (7, 0.4)] {
         let heat = synthetic_heat(&site.grid, &site.config.sim, seed);
-        let need = swath_need(&floor, &tool, 0.01, &heat).expect("need");
-        let bound = lower_bound_s(&floor, &tool, &need);
+        let need = swath_need(&floor, &tool, least, &heat).expect("need");
+        let bound = lower_bound_s(&floor, &tool, &need, start);
         assert!(bound > 0.0);
         let mut times = Vec::new();
         for p in [SwathPlanner::Uniform, SwathPlanner::Paper, SwathPlanner::Proxemap] {

@@ -13,7 +13,7 @@ fn main() -> anyhow::Result<()> {
     for m in sub_maps(&site) {
         let need = swath_need(&m.floor, &tool, site.config.cleaning.min_heat_fraction, &heat)?;
         let needy = need.iter().filter(|n| **n > 0.0).count();
-        let bound = lower_bound_s(&m.floor, &tool, &need);
+        let bound = lower_bound_s(&m.floor, &tool, &need, share_starts(&site, &m)[0]);
         println!("{}: {needy} needy cells, bound {:.1} min", m.name, bound / 60.0);
         for p in [SwathPlanner::Uniform, SwathPlanner::Paper, SwathPlanner::Proxemap] {
             let plan = swath_plan(&m.floor, &tool, &need, p, share_starts(&site, &m)[0])?;
