@@ -42,8 +42,8 @@ impl WindowSpec {
 #[derive(Debug, Clone)]
 pub struct Windows {
     specs: Vec<WindowSpec>,
-    /// Per window: the sum of the completed seconds it holds.
-    sums: Vec<Vec<f32>>,
+    /// Per window: the sum of the completed seconds it holds, in shared chunks.
+    sums: Vec<Chunked>,
     /// The second being filled, and its heat.
     current: Option<(u64, Vec<f32>)>,
     /// Completed seconds still inside the longest finite window, oldest first. A slab
@@ -136,9 +136,73 @@ pub struct WindowsTaken {
     specs: Vec<WindowSpec>,
     max_len_s: u32,
     n: u64,
-    sums: Vec<Vec<f32>>,
+    sums: Vec<Chunked>,
     current: Option<(u64, SparseGrid)>,
     history: Vec<(u64, Arc<Vec<f32>>, Vec<bool>)>,
+}
+
+/// A running sum of `n` cells in chunks of `CHUNK`, each shared: a snapshot takes the sum
+/// by its chunks' handles, and adding to a chunk that a snapshot still holds copies that
+/// chunk alone (copy on write). So what the hub's lock waits for grows with the chunks,
+/// not the cells, and a second's cost with the chunks it touched.
+#[derive(Debug, Clone)]
+struct Chunked {
+    n: usize,
+    chunks: Vec<Arc<Vec<f32>>>,
+}
+
+impl Chunked {
+    fn zeros(n: usize) -> Chunked {
+        let chunks = (0..n.div_ceil(CHUNK)).map(|k| Arc::new(vec![0.0; CHUNK.min(n - k * CHUNK)])).collect();
+        Chunked { n, chunks }
+    }
+
+    fn from_dense(v: &[f32]) -> Chunked {
+        Chunked { n: v.len(), chunks: v.chunks(CHUNK).map(|c| Arc::new(c.to_vec())).collect() }
+    }
+
+    fn dense(&self) -> Vec<f32> {
+        let mut out = Vec::with_capacity(self.n);
+        for c in &self.chunks {
+            out.extend_from_slice(c);
+        }
+        out
+    }
+
+    /// Whether every chunk is of its place's size and they make `n` cells.
+    fn sound(&self) -> bool {
+        self.chunks.len() == self.n.div_ceil(CHUNK)
+            && self.chunks.iter().enumerate().all(|(k, c)| c.len() == CHUNK.min(self.n - k * CHUNK))
+    }
+
+    /// The chunks holding anything but zero.
+    fn nonzero(&self) -> SparseGrid {
+        let chunks = self
+            .chunks
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.iter().any(|x| *x != 0.0))
+            .map(|(k, c)| (k as u32, c.to_vec()))
+            .collect();
+        SparseGrid { n: self.n as u64, chunks }
+    }
+
+    /// `self[r] += sign * src[r]` over every range (whole chunks, from `ranges`), in
+    /// parallel over the chunks; a chunk a snapshot holds is copied first.
+    fn add_ranges(&mut self, src: &[f32], rs: &[Range<usize>], sign: f32) {
+        let mut wanted = vec![false; self.chunks.len()];
+        for r in rs {
+            if let Some(w) = wanted.get_mut(r.start / CHUNK) {
+                *w = true;
+            }
+        }
+        self.chunks.par_iter_mut().enumerate().filter(|(k, _)| wanted[*k]).for_each(|(k, c)| {
+            let start = k * CHUNK;
+            let c = Arc::make_mut(c);
+            let src = &src[start..start + c.len()];
+            c.iter_mut().zip(src).for_each(|(d, s)| *d += sign * s);
+        });
+    }
 }
 
 impl WindowsTaken {
@@ -147,7 +211,7 @@ impl WindowsTaken {
             specs: self.specs,
             max_len_s: self.max_len_s,
             n: self.n,
-            sums: self.sums.iter().map(|s| SparseGrid::nonzero(s)).collect(),
+            sums: self.sums.iter().map(Chunked::nonzero).collect(),
             current: self.current,
             history: self.history.iter().map(|(sec, v, t)| (*sec, SparseGrid::touched(v, t))).collect(),
         }
@@ -162,23 +226,6 @@ fn ranges(n: usize, touched: Option<&Vec<bool>>) -> Vec<Range<usize>> {
     (0..chunks).filter(|&k| all || touched.is_some_and(|t| t[k])).map(|k| k * CHUNK..((k + 1) * CHUNK).min(n)).collect()
 }
 
-/// `dst[r] += sign * src[r]` over every range, in parallel over them.
-fn add_ranges(dst: &mut [f32], src: &[f32], rs: &[Range<usize>], sign: f32) {
-    let mut parts: Vec<&mut [f32]> = Vec::with_capacity(rs.len());
-    let mut rest = dst;
-    let mut at = 0;
-    for r in rs {
-        let (_, tail) = rest.split_at_mut(r.start - at);
-        let (part, tail) = tail.split_at_mut(r.len());
-        parts.push(part);
-        rest = tail;
-        at = r.end;
-    }
-    parts.into_par_iter().zip(rs.par_iter()).for_each(|(d, r)| {
-        d.iter_mut().zip(&src[r.clone()]).for_each(|(d, s)| *d += sign * s);
-    });
-}
-
 impl Windows {
     pub fn new(n: usize, finite_s: &[u32]) -> Windows {
         let mut specs: Vec<WindowSpec> = finite_s.iter().map(|&s| WindowSpec::finite(s.max(1))).collect();
@@ -186,7 +233,7 @@ impl Windows {
         specs.push(WindowSpec::all());
         let max_len_s = finite_s.iter().copied().max().unwrap_or(1).max(1);
         Windows {
-            sums: vec![vec![0.0; n]; specs.len()],
+            sums: vec![Chunked::zeros(n); specs.len()],
             specs,
             current: None,
             history: VecDeque::new(),
@@ -203,8 +250,8 @@ impl Windows {
     }
 
     /// The part of `state` that must be taken under the hub's lock, as little as can be:
-    /// the running sums copied, the current slab's touched chunks, the completed slabs
-    /// shared. `WindowsTaken::finish` does the rest off the lock.
+    /// the running sums' chunks and the completed slabs shared (no cell copied), the
+    /// current slab's touched chunks copied. `WindowsTaken::finish` does the rest off the lock.
     pub fn take(&self) -> WindowsTaken {
         let front = self.history.len() - self.history_touched.len().min(self.history.len());
         WindowsTaken {
@@ -232,7 +279,7 @@ impl Windows {
             return Err(format!("snapshot windows of {} cells, the site's of {n}", s.n));
         }
         let chunks = n.div_ceil(CHUNK);
-        let sums = s.sums.iter().map(|g| g.dense(n)).collect::<Result<Vec<_>, _>>()?;
+        let sums = s.sums.iter().map(|g| g.dense(n).map(|v| Chunked::from_dense(&v))).collect::<Result<Vec<_>, _>>()?;
         let (current, touched) = match &s.current {
             Some((sec, g)) => (Some((*sec, g.dense(n)?)), g.flags(chunks)),
             None => (None, vec![false; chunks]),
@@ -266,8 +313,10 @@ impl Windows {
         if self.sums.len() != self.specs.len() {
             return Err(format!("snapshot holds {} running sums for {} windows", self.sums.len(), self.specs.len()));
         }
-        let slabs =
-            self.sums.iter().chain(self.current.iter().map(|(_, v)| v)).chain(self.history.iter().map(|(_, v)| &**v));
+        if let Some(bad) = self.sums.iter().find(|s| s.n != self.n || !s.sound()) {
+            return Err(format!("snapshot holds a running sum of {} cells in windows of {}", bad.n, self.n));
+        }
+        let slabs = self.current.iter().map(|(_, v)| v).chain(self.history.iter().map(|(_, v)| &**v));
         if let Some(bad) = slabs.map(Vec::len).find(|&len| len != self.n) {
             return Err(format!("snapshot holds a slab of {bad} cells in windows of {}", self.n));
         }
@@ -291,7 +340,7 @@ impl Windows {
     /// Window `name` as of the last `advance`: its completed seconds plus the current one.
     pub fn get(&self, name: &str) -> Option<Vec<f32>> {
         let k = self.specs.iter().position(|s| s.name == name)?;
-        let mut out = self.sums[k].clone();
+        let mut out = self.sums[k].dense();
         if let Some((_, cur)) = &self.current {
             out.iter_mut().zip(cur).for_each(|(o, c)| *o += c);
         }
@@ -323,7 +372,7 @@ impl Windows {
             let rs = ranges(self.n, Some(&touched));
             completed(sec, &slab, &rs);
             for sum in &mut self.sums {
-                add_ranges(sum, &slab, &rs, 1.0);
+                sum.add_ranges(&slab, &rs, 1.0);
             }
             // A snapshot from before kept no touched chunks: its slabs count whole.
             while self.history_touched.len() < self.history.len() {
@@ -338,7 +387,7 @@ impl Windows {
             let Some(len) = spec.len_s.map(u64::from) else { continue };
             for ((sec, slab), touched) in self.history.iter().zip(&self.history_touched) {
                 if *sec + len > cur_sec && *sec + len <= now_s {
-                    add_ranges(sum, slab, &ranges(self.n, Some(touched)), -1.0);
+                    sum.add_ranges(slab, &ranges(self.n, Some(touched)), -1.0);
                 }
             }
         }
@@ -400,6 +449,39 @@ impl Windows {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Taking the windows for a snapshot copies no cell of the running sums: it shares
+    /// their chunks. A second that then heats one chunk copies that chunk alone (in every
+    /// sum it goes into), and what was taken stays as it was.
+    #[test]
+    fn a_snapshot_shares_the_sums_chunks_and_a_second_copies_only_those_it_touches() {
+        let n = 50 * CHUNK;
+        let mut w = Windows::new(n, &[1, 10]);
+        for sec in 0..5u64 {
+            w.advance(sec);
+            w.add(&[(3 * CHUNK + 1, 1.0)], 1.0);
+            w.add(&[(20 * CHUNK, 2.0)], 1.0);
+        }
+        let taken = w.take();
+        let shared =
+            |a: &Chunked, b: &Chunked| (0..a.chunks.len()).filter(|&k| Arc::ptr_eq(&a.chunks[k], &b.chunks[k])).count();
+        for (a, b) in taken.sums.iter().zip(&w.sums) {
+            assert_eq!(shared(a, b), 50, "every chunk shared by the taking");
+        }
+        let before = taken.clone().finish();
+        // Seconds 5 and 6 heat chunk 40 only; second 4's heat (chunks 3 and 20) goes in
+        // at 5 and leaves the 1 s window at 6.
+        w.advance(5);
+        w.add(&[(40 * CHUNK + 7, 1.0)], 1.0);
+        w.advance(6);
+        w.add(&[(40 * CHUNK + 7, 1.0)], 1.0);
+        w.advance(7);
+        for (k, (a, b)) in taken.sums.iter().zip(&w.sums).enumerate() {
+            assert_eq!(shared(a, b), 47, "sum {k}: chunks 3, 20 and 40 copied, no other");
+        }
+        assert_eq!(taken.finish(), before, "what was taken is the moment it was taken");
+        assert_eq!(w.get("10s").map(|g| g[40 * CHUNK + 7]), Some(2.0));
+    }
 
     /// A snapshot of windows over a big floor with heat in one place holds that place
     /// only, and windows restored from it go on exactly as the originals; a damaged
