@@ -105,6 +105,34 @@ fn flows(hub: &HubState, truth: &HubState) -> (Vec<LineFigure>, f64, Vec<ZoneFig
     (lines, f64::from(off) / f64::from(total.max(1)) * 100.0, zones)
 }
 
+/// One-to-one pairs of `fused` tracks and true people `at`, nearest first, within 1 m,
+/// among those not `used` yet (marked as they are paired): (distance, track, person).
+fn nearest_pairs(
+    fused: &[[f64; 2]],
+    at: &[[f64; 2]],
+    f_used: &mut [bool],
+    t_used: &mut [bool],
+) -> Vec<(f64, usize, usize)> {
+    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+    for (fi, f) in fused.iter().enumerate().filter(|(fi, _)| !f_used[*fi]) {
+        for (ti, p) in at.iter().enumerate().filter(|(ti, _)| !t_used[*ti]) {
+            let d = (p[0] - f[0]).hypot(p[1] - f[1]);
+            if d <= 1.0 {
+                pairs.push((d, fi, ti));
+            }
+        }
+    }
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    pairs.retain(|&(_, fi, ti)| {
+        let free = !f_used[fi] && !t_used[ti];
+        if free {
+            (f_used[fi], t_used[ti]) = (true, true);
+        }
+        free
+    });
+    pairs
+}
+
 /// Fused-track identity over true people, the CLEAR MOT way.
 #[derive(Default)]
 struct Identity {
@@ -129,20 +157,8 @@ impl Identity {
                 }
             }
         }
-        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
-        for (fi, f) in fused.iter().enumerate().filter(|(fi, _)| !f_used[*fi]) {
-            for (ti, (_, p)) in people.iter().enumerate().filter(|(ti, _)| !t_used[*ti]) {
-                if d(*p, *f) <= 1.0 {
-                    pairs.push((d(*p, *f), fi, ti));
-                }
-            }
-        }
-        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-        for (_, fi, ti) in pairs {
-            if f_used[fi] || t_used[ti] {
-                continue;
-            }
-            (f_used[fi], t_used[ti]) = (true, true);
+        let at: Vec<[f64; 2]> = people.iter().map(|p| p.1).collect();
+        for (_, fi, ti) in nearest_pairs(fused, &at, &mut f_used, &mut t_used) {
             let m = self.matched.entry(people[ti].0).or_insert((ids[fi], Default::default()));
             if m.0 != ids[fi] {
                 self.switches += 1;
@@ -306,24 +322,9 @@ pub fn evaluate(
             // One-to-one: nearest pairs first, within 1 m. A true person left without a
             // track is missed; a fused track left over next to a true person counts them
             // twice.
-            let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
-            for (fi, f) in fused.iter().enumerate() {
-                for (ti, p) in people.iter().enumerate() {
-                    let d = (p.pos_m[0] - f[0]).hypot(p.pos_m[1] - f[1]);
-                    if d <= 1.0 {
-                        pairs.push((d, fi, ti));
-                    }
-                }
-            }
-            pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let at: Vec<[f64; 2]> = people.iter().map(|p| p.pos_m).collect();
             let (mut f_used, mut t_used) = (vec![false; fused.len()], vec![false; people.len()]);
-            for (d, fi, ti) in pairs {
-                if !f_used[fi] && !t_used[ti] {
-                    f_used[fi] = true;
-                    t_used[ti] = true;
-                    errors.push(d);
-                }
-            }
+            errors.extend(nearest_pairs(&fused, &at, &mut f_used, &mut t_used).into_iter().map(|(d, _, _)| d));
             let mut twice = vec![false; people.len()];
             for (_, f) in fused.iter().enumerate().filter(|(fi, _)| !f_used[*fi]) {
                 let near = people

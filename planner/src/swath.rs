@@ -63,6 +63,7 @@ use site::ToolConfig;
 use crate::dose::segment_time_s;
 use crate::floor::Floor;
 use crate::heat::heat_fraction;
+use crate::sim::dist;
 use crate::PlanError;
 
 /// Below this a rate is treated as this, so no time is ever infinite.
@@ -548,10 +549,6 @@ fn tour<'a>(start: [f64; 2], stretches: Vec<Stretch<'a>>, u: &Units) -> Vec<Stre
     two_opt(start, &mut order, &both, u);
     let mut slots: Vec<Option<Stretch>> = stretches.into_iter().map(Some).collect();
     order.into_iter().filter_map(|(k, rev)| slots[k].take().map(|s| if rev { s.reversed() } else { s })).collect()
-}
-
-fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
-    (a[0] - b[0]).hypot(a[1] - b[1])
 }
 
 fn neg(a: [f64; 2]) -> [f64; 2] {
