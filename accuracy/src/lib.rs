@@ -47,7 +47,7 @@ pub struct Figures {
     pub zones: Vec<ZoneFigure>,
 }
 
-/// One line: crossings of the fused tracks, and of the true people by the same rule.
+/// One line: crossings of the fused tracks, and the true people's crossings (`Crossings`).
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct LineFigure {
     pub line: String,
@@ -69,20 +69,48 @@ pub struct ZoneFigure {
     pub dwell_median_err_pct: f64,
 }
 
-/// Lines and zones of the fused `all` statistics against the truth-fed hub's: the same
-/// counting rules (`fusion_hub::flows`) on the true people's paths.
-fn flows(hub: &HubState, truth: &HubState) -> (Vec<LineFigure>, f64, Vec<ZoneFigure>) {
+/// The true crossings of each counting line: every step of a true person's path that
+/// crosses the segment, inward an entry and outward an exit. Exact geometry on the
+/// simulator's positions, with none of the hub's bands and hand-overs, so the hub's
+/// counting rules are held to what people did, not to themselves.
+#[derive(Default)]
+struct Crossings {
+    last: std::collections::HashMap<u64, [f64; 2]>,
+    entries: Vec<u32>,
+    exits: Vec<u32>,
+}
+
+impl Crossings {
+    fn step(&mut self, lines: &[site::LineConfig], people: &[(u64, [f64; 2])]) {
+        self.entries.resize(lines.len(), 0);
+        self.exits.resize(lines.len(), 0);
+        for &(id, p) in people {
+            let Some(q) = self.last.insert(id, p) else { continue };
+            for (k, line) in lines.iter().enumerate() {
+                match line.crossed(q, p, 0.0) {
+                    Some(1) => self.entries[k] += 1,
+                    Some(_) => self.exits[k] += 1,
+                    None => {}
+                }
+            }
+        }
+    }
+}
+
+/// Lines of the fused `all` statistics against the true crossings, and zones against the
+/// truth-fed hub's: the same visit rules (`fusion_hub::flows`) on the true people's paths.
+fn flows(hub: &HubState, truth: &HubState, crossed: &Crossings) -> (Vec<LineFigure>, f64, Vec<ZoneFigure>) {
     let (Some(h), Some(t)) = (hub.stats("all"), truth.stats("all")) else { return (vec![], 0.0, vec![]) };
     let lines: Vec<LineFigure> = h
         .lines
         .iter()
-        .zip(&t.lines)
-        .map(|(a, b)| LineFigure {
+        .enumerate()
+        .map(|(k, a)| LineFigure {
             line: a.line.clone(),
             entries: a.entries,
             exits: a.exits,
-            truth_entries: b.entries,
-            truth_exits: b.exits,
+            truth_entries: crossed.entries.get(k).copied().unwrap_or(0),
+            truth_exits: crossed.exits.get(k).copied().unwrap_or(0),
         })
         .collect();
     let off: u32 = lines.iter().map(|l| l.entries.abs_diff(l.truth_entries) + l.exits.abs_diff(l.truth_exits)).sum();
@@ -276,6 +304,7 @@ pub fn evaluate(
     let (mut true_counts, mut fused_counts) = (Vec::new(), Vec::new());
     let (mut errors, mut doubled, mut missed, mut person_s) = (Vec::new(), 0u64, 0u64, 0u64);
     let mut identity = Identity::default();
+    let mut crossed = Crossings::default();
     let bar = progress_bar::bar(Some(steps), "accuracy");
     for n in 1..=steps {
         bar.inc(1);
@@ -308,6 +337,8 @@ pub fn evaluate(
         }
         let k = cams.len() + 1;
         seqs[k] += 1;
+        let true_paths: Vec<(u64, [f64; 2])> = world.people().iter().map(|p| (p.id, p.pos_m)).collect();
+        crossed.step(&site.config.lines, &true_paths);
         let f = frame(SourceKind::Camera, "truth", seqs[k], t, truth_people(&world));
         let src = f.source.clone();
         truth.ingest(&f, &src, 0).map_err(|e| anyhow::anyhow!("truth frame refused: {e}"))?;
@@ -355,7 +386,7 @@ pub fn evaluate(
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     let pct = |a: u64| a as f64 / person_s.max(1) as f64 * 100.0;
     bar.finish_and_clear();
-    let (lines, line_count_err_pct, zones) = flows(&hub, &truth);
+    let (lines, line_count_err_pct, zones) = flows(&hub, &truth, &crossed);
     Ok(Figures {
         minutes,
         sources: cams.len() + usize::from(robot.is_some()),
@@ -378,7 +409,28 @@ pub fn evaluate(
 
 #[cfg(test)]
 mod tests {
-    use super::Identity;
+    use super::{Crossings, Identity};
+
+    /// The true crossings are the paths' own: in through the segment on the slant is an
+    /// entry, back out an exit, round the line's end nothing, and a step of 2 cm across
+    /// it a crossing (the truth has no band: the hub's counter is what must ignore jitter,
+    /// and a true path does not jitter).
+    #[test]
+    fn true_crossings_are_the_steps_across_the_segment() {
+        let door = site::LineConfig { id: "door".into(), a: [0.0, 1.0], b: [4.0, 1.0], inward: [0.0, 1.0] };
+        let mut c = Crossings::default();
+        let paths: [&[[f64; 2]]; 3] = [
+            &[[3.6, 0.6], [3.9, 0.95], [4.2, 1.3], [4.5, 1.6], [4.1, 1.2], [3.8, 0.9]],
+            &[[4.6, 0.5], [4.6, 1.5], [2.0, 1.5]],
+            &[[1.0, 0.99], [1.0, 1.01]],
+        ];
+        for (id, path) in paths.iter().enumerate() {
+            for p in path.iter() {
+                c.step(std::slice::from_ref(&door), &[(id as u64, *p)]);
+            }
+        }
+        assert_eq!((c.entries[0], c.exits[0]), (2, 1));
+    }
 
     /// Two people side by side whose fused tracks' nearest pairing flips with the noise
     /// keep their tracks (no switch); a track broken and replaced is one switch, and a

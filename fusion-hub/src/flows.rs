@@ -1,9 +1,12 @@
 //! People flows from fused tracks, once a second: crossings of the site's counting lines
 //! (`[[lines]]`) and visits to its zones (how long each stays).
 //!
-//! - A line is crossed when a track's firm side of it flips: a side is firm once the track
-//!   is over `LINE_BAND_M` from the line and over the segment. Jitter on the line changes
-//!   nothing, so each crossing counts once; walking around a line's end counts nothing.
+//! - A line is crossed when a track's firm side of it flips and the way from its last firm
+//!   point to the new one crossed the segment (within `LINE_BAND_M` of its ends): a side is
+//!   firm once the track is over `LINE_BAND_M` from the line, and near the segment (within
+//!   `BIRTH_M` of its ends, so someone walking through a doorway on the slant, who is firm
+//!   inside only past the segment's end, still counts). Jitter on the line changes nothing,
+//!   so each crossing counts once; walking around a line's end counts nothing.
 //! - A visit to a zone starts the first second a track is inside and ends once it has been
 //!   over `ZONE_BAND_M` outside (or gone) for over `VISIT_GRACE_S`; its dwell is first to
 //!   last second inside. A person stepping over the border and back is one visit. A track
@@ -80,7 +83,7 @@ pub struct Flows {
     lines: Vec<LineConfig>,
     zones: Vec<ZoneConfig>,
     /// (track, line) → firm side (+1 inside, -1 outside).
-    sides: HashMap<(u64, usize), i8>,
+    sides: HashMap<(u64, usize), (i8, [f64; 2])>,
     /// Track → where and when (ns) the line counter last saw it.
     seen: HashMap<u64, ([f64; 2], u64)>,
     /// Tracks that no gone track handed its sides to → where they were first seen.
@@ -122,14 +125,17 @@ impl Flows {
         for k in 0..self.lines.len() {
             let line = &self.lines[k];
             let Some(d) = line.side(p) else { continue };
-            if d.abs() <= LINE_BAND_M || !line.spans(p, LINE_BAND_M) {
+            if d.abs() <= LINE_BAND_M || !line.spans(p, BIRTH_M) {
                 continue;
             }
             let side: i8 = if d > 0.0 { 1 } else { -1 };
-            let was = self.sides.insert((id, k), side);
+            let was = self.sides.insert((id, k), (side, p));
             match (was, side) {
-                (Some(-1), 1) => self.entries[k] += 1,
-                (Some(1), -1) => self.exits[k] += 1,
+                // A flip counts if the way from the last firm point crossed the segment:
+                // someone walking through a doorway on the slant is firm inside only past
+                // the segment's end, and someone walking round the end crosses beyond it.
+                (Some((-1, q)), 1) if line.crossed(q, p, LINE_BAND_M).is_some() => self.entries[k] += 1,
+                (Some((1, q)), -1) if line.crossed(q, p, LINE_BAND_M).is_some() => self.exits[k] += 1,
                 // First seen inside, at the door: it came in through it.
                 (None, 1) if self.born.get(&id).is_some_and(|&b| at_door(line, b)) => self.entries[k] += 1,
                 _ => {}
@@ -171,7 +177,7 @@ impl Flows {
             .collect();
         for (id, p) in dead {
             for k in 0..self.lines.len() {
-                if let Some(side) = self.sides.remove(&(id, k)) {
+                if let Some((side, _)) = self.sides.remove(&(id, k)) {
                     if side == 1 && at_door(&self.lines[k], p) {
                         self.exits[k] += 1;
                     }
@@ -371,6 +377,40 @@ mod tests {
         f.observe(ms(9000), 7, [2.0, 1.4]);
         let s = f.second(9, &[(2, [2.0, 1.6]), (3, [3.0, 1.5]), (7, [2.0, 1.4])]);
         assert_eq!((s.entries[0], s.exits[0]), (1, 0));
+    }
+
+    /// Someone walking in through a doorway on the slant is firm inside only once past
+    /// the end of the segment: the way they walked crossed it, so it is an entry. Someone
+    /// stepping over the line's extension beyond its end is not.
+    #[test]
+    fn a_slanting_walk_through_the_doorway_counts_where_it_crossed_the_line() {
+        let mut f = Flows::new(vec![], vec![door()]);
+        let (mut entries, mut exits) = (0, 0);
+        // Crosses y = 1 at x = 3.9 (door x 0..4), firm inside (y > 1.25) only at x > 4.25.
+        for (t, p) in [[3.5, 0.5], [3.7, 0.75], [3.9, 1.0], [4.1, 1.2], [4.3, 1.4], [4.5, 1.6]].iter().enumerate() {
+            f.observe(t as u64 * NS, 1, *p);
+            let s = f.second(t as u64, &[(1, *p)]);
+            entries += s.entries[0];
+            exits += s.exits[0];
+        }
+        assert_eq!((entries, exits), (1, 0));
+        // Out again on the slant the other way, crossing at x = 3.8: one exit.
+        for (t, p) in [[4.4, 1.6], [4.0, 1.2], [3.8, 1.0], [3.6, 0.7]].iter().enumerate() {
+            let t = 10 + t as u64;
+            f.observe(t * NS, 1, *p);
+            exits += f.second(t, &[(1, *p)]).exits[0];
+        }
+        assert_eq!(exits, 1);
+        // Over the extension 0.6 m past the end, firm on both sides over the segment's
+        // margin: no crossing.
+        for (t, p) in [[4.2, 0.5], [4.6, 1.0], [5.0, 1.5]].iter().enumerate() {
+            let t = 20 + t as u64;
+            f.observe(t * NS, 2, *p);
+            let s = f.second(t, &[(2, *p)]);
+            entries += s.entries[0];
+            exits += s.exits[0];
+        }
+        assert_eq!((entries, exits), (1, 1));
     }
 
     #[test]

@@ -515,6 +515,20 @@ impl LineConfig {
         (-margin_m..=len + margin_m).contains(&t)
     }
 
+    /// Which way the straight step from `q` to `p` crosses the line, if it crosses it
+    /// within `margin_m` of the segment: `1` inward (an entry), `-1` outward (an exit).
+    /// A point on the line is inside.
+    pub fn crossed(&self, q: [f64; 2], p: [f64; 2], margin_m: f64) -> Option<i8> {
+        let (dq, dp) = (self.side(q)?, self.side(p)?);
+        let dir: i8 = match (dq >= 0.0, dp >= 0.0) {
+            (false, true) => 1,
+            (true, false) => -1,
+            _ => return None,
+        };
+        let f = dq / (dq - dp);
+        self.spans([q[0] + f * (p[0] - q[0]), q[1] + f * (p[1] - q[1])], margin_m).then_some(dir)
+    }
+
     /// Why the line cannot count, if it cannot.
     pub fn problem(&self) -> Option<String> {
         let finite = self.a.iter().chain(&self.b).chain(&self.inward).all(|v| v.is_finite());
