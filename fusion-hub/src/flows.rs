@@ -18,11 +18,13 @@
 //!   hands its firm sides on, so the new track's first firm side completes the crossing.
 //!   A new person there would have the same side anyway: sides are firm only away from
 //!   the line, and the hand-over is nearer than a stride across it.
-//! - People come and go through the doors: a track first seen inside within `BIRTH_M`
-//!   of a line (over its segment) that took no gone track's sides came in through it (a
-//!   camera confirms a track some frames after it first sees someone), and one last seen
-//!   inside within `BIRTH_M` of a line that no track took over within the hand-over
-//!   window went out through it (a camera loses people at the edge of its view).
+//! - People come and go through the doors, walking: a track first seen inside within
+//!   `BIRTH_M` of a line (over its segment) that took no gone track's sides, and then
+//!   walks `WALK_M` further in, came in through it (a camera confirms a track some frames
+//!   after it first sees someone); one last seen inside within `BIRTH_M` of a line, whose
+//!   last second or two brought it `WALK_M` nearer the line, and that no track took over
+//!   within the hand-over window, went out through it (a camera loses people at the edge
+//!   of its view). A seated person by a door whose track breaks neither came nor went.
 //! - A visit whose track, with the tracks it was handed over from, was present under
 //!   `MIN_TRACK_S` in all is not counted: a fused track that short-lived is the tracker
 //!   splitting one person for a moment.
@@ -84,10 +86,13 @@ pub struct Flows {
     zones: Vec<ZoneConfig>,
     /// (track, line) → firm side (+1 inside, -1 outside).
     sides: HashMap<(u64, usize), (i8, [f64; 2])>,
-    /// Track → where and when (ns) the line counter last saw it.
-    seen: HashMap<u64, ([f64; 2], u64)>,
+    /// Track → where and when the line counter last saw it, and where it was a second or
+    /// two before.
+    seen: HashMap<u64, Seen>,
     /// Tracks that no gone track handed its sides to → where they were first seen.
     born: HashMap<u64, [f64; 2]>,
+    /// (track, line) of tracks first seen inside at that door, not yet walked in from it.
+    coming_in: std::collections::HashSet<(u64, usize)>,
     visits: HashMap<VisitKey, Visit>,
     /// Track → the first and last second it was present.
     lives: HashMap<u64, (u64, u64)>,
@@ -105,6 +110,7 @@ impl Flows {
             sides: HashMap::new(),
             seen: HashMap::new(),
             born: HashMap::new(),
+            coming_in: Default::default(),
             visits: HashMap::new(),
             lives: HashMap::new(),
             entries: vec![0; n],
@@ -119,8 +125,17 @@ impl Flows {
     /// Takes one fused track's new position at `t_ns` (every update, so a quick pass
     /// through a doorway between two seconds still shows both firm sides).
     pub fn observe(&mut self, t_ns: u64, id: u64, p: [f64; 2]) {
-        if !self.lines.is_empty() && self.seen.insert(id, (p, t_ns)).is_none() && !self.take_over(t_ns, id, p) {
-            self.born.insert(id, p);
+        if self.lines.is_empty() {
+            return;
+        }
+        match self.seen.get_mut(&id) {
+            Some(s) => s.moved_to(p, t_ns),
+            None => {
+                self.seen.insert(id, Seen { p, at: t_ns, mark: (p, t_ns), before: p });
+                if !self.take_over(t_ns, id, p) {
+                    self.born.insert(id, p);
+                }
+            }
         }
         for k in 0..self.lines.len() {
             let line = &self.lines[k];
@@ -136,9 +151,17 @@ impl Flows {
                 // the segment's end, and someone walking round the end crosses beyond it.
                 (Some((-1, q)), 1) if line.crossed(q, p, LINE_BAND_M).is_some() => self.entries[k] += 1,
                 (Some((1, q)), -1) if line.crossed(q, p, LINE_BAND_M).is_some() => self.exits[k] += 1,
-                // First seen inside, at the door: it came in through it.
-                (None, 1) if self.born.get(&id).is_some_and(|&b| at_door(line, b)) => self.entries[k] += 1,
+                // First seen inside, at the door: it came in through it once it walks in.
+                (None, 1) if self.born.get(&id).is_some_and(|&b| at_door(line, b)) => {
+                    self.coming_in.insert((id, k));
+                }
                 _ => {}
+            }
+            if side == -1 {
+                self.coming_in.remove(&(id, k));
+            } else if self.coming_in.contains(&(id, k)) && self.born.get(&id).is_some_and(|&b| dist(b, p) >= WALK_M) {
+                self.coming_in.remove(&(id, k));
+                self.entries[k] += 1;
             }
         }
     }
@@ -150,8 +173,8 @@ impl Flows {
         let gone = self
             .seen
             .iter()
-            .filter(|&(&g, &(_, at))| g != id && t_ns >= at + LINE_GONE_NS && t_ns - at <= window_ns)
-            .map(|(&g, &(q, _))| (g, (q[0] - p[0]).hypot(q[1] - p[1])))
+            .filter(|&(&g, s)| g != id && t_ns >= s.at + LINE_GONE_NS && t_ns - s.at <= window_ns)
+            .map(|(&g, s)| (g, (s.p[0] - p[0]).hypot(s.p[1] - p[1])))
             .filter(|&(g, d)| d <= HANDOVER_M && (0..self.lines.len()).any(|k| self.sides.contains_key(&(g, k))))
             .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
         let Some((g, _)) = gone else { return false };
@@ -161,6 +184,7 @@ impl Flows {
             if let Some(side) = self.sides.remove(&(g, k)) {
                 self.sides.insert((id, k), side);
             }
+            self.coming_in.remove(&(g, k));
         }
         true
     }
@@ -169,19 +193,18 @@ impl Flows {
     /// went out through it. They are forgotten here (no track can take them over now).
     fn gone_out(&mut self, sec: u64) {
         let window = LINE_HANDOVER_S + 1;
-        let dead: Vec<(u64, [f64; 2])> = self
-            .seen
-            .iter()
-            .filter(|&(_, &(_, at))| sec > at / 1_000_000_000 + window)
-            .map(|(&id, &(p, _))| (id, p))
-            .collect();
-        for (id, p) in dead {
+        let dead: Vec<(u64, Seen)> =
+            self.seen.iter().filter(|&(_, s)| sec > s.at / 1_000_000_000 + window).map(|(&id, s)| (id, *s)).collect();
+        for (id, s) in dead {
             for k in 0..self.lines.len() {
+                let line = &self.lines[k];
                 if let Some((side, _)) = self.sides.remove(&(id, k)) {
-                    if side == 1 && at_door(&self.lines[k], p) {
+                    // Lost inside at the door while walking to it: gone out through it.
+                    if side == 1 && at_door(line, s.p) && dist(s.before, s.p) >= WALK_M {
                         self.exits[k] += 1;
                     }
                 }
+                self.coming_in.remove(&(id, k));
             }
             self.seen.remove(&id);
             self.born.remove(&id);
@@ -263,9 +286,42 @@ impl Flows {
 }
 
 /// A track first or last seen inside within this distance of a door line (and over its
-/// segment) came in or went out through it, metres: a camera confirms a track some frames
-/// after it first sees a person, and loses them at the edge of its view.
-pub const BIRTH_M: f64 = 1.5;
+/// segment), walking, came in or went out through it, metres: a camera confirms a track
+/// some frames after it first sees a person (three frames at 10 Hz are 0.4 m of walking),
+/// and loses them at the edge of its view.
+pub const BIRTH_M: f64 = 1.0;
+
+/// How far a track first seen at a door must walk in from where it was first seen to have
+/// come in, and how much nearer the line a lost track's last second or two must have
+/// brought it to have gone out, metres: people come and go walking, while a seated or
+/// queueing person whose track breaks and starts again near a door stays where they are.
+pub const WALK_M: f64 = 0.4;
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    (a[0] - b[0]).hypot(a[1] - b[1])
+}
+
+/// Where the line counter last saw a track, and where it was a second or two before.
+#[derive(Debug, Clone, Copy)]
+struct Seen {
+    p: [f64; 2],
+    at: u64,
+    /// Where it was at the start of the current second of its own (ns).
+    mark: ([f64; 2], u64),
+    /// Where it was at the start of the one before.
+    before: [f64; 2],
+}
+
+impl Seen {
+    fn moved_to(&mut self, p: [f64; 2], t_ns: u64) {
+        if t_ns >= self.mark.1 + 1_000_000_000 {
+            self.before = self.mark.0;
+            self.mark = (p, t_ns);
+        }
+        self.p = p;
+        self.at = t_ns;
+    }
+}
 
 /// Whether `p` is within `BIRTH_M` of `line`, over its segment.
 fn at_door(line: &LineConfig, p: [f64; 2]) -> bool {
@@ -371,11 +427,13 @@ mod tests {
         let s = f.second(1, &[(2, [2.0, 1.6]), (3, [3.0, 1.5]), (4, [3.0, 0.6]), (6, [0.5, 2.6])]);
         assert_eq!((s.entries[0], s.exits[0]), (1, 0));
         // Long after, with tracks 2 and 3 still there, a track first seen where track 1
-        // was lost takes no sides over: it is someone new at the door, one entry.
+        // was lost takes no sides over: it is someone new at the door, who walks in, one
+        // entry.
         f.observe(ms(9000), 2, [2.0, 1.6]);
         f.observe(ms(9000), 3, [3.0, 1.5]);
         f.observe(ms(9000), 7, [2.0, 1.4]);
-        let s = f.second(9, &[(2, [2.0, 1.6]), (3, [3.0, 1.5]), (7, [2.0, 1.4])]);
+        f.observe(ms(9400), 7, [2.0, 1.9]);
+        let s = f.second(9, &[(2, [2.0, 1.6]), (3, [3.0, 1.5]), (7, [2.0, 1.9])]);
         assert_eq!((s.entries[0], s.exits[0]), (1, 0));
     }
 
@@ -440,8 +498,9 @@ mod tests {
     }
 
     /// A camera confirms a track a few frames after it first sees someone, and loses them
-    /// at the edge of its view: a track first seen just inside a door came in through it,
-    /// one lost just inside (and taken over by no track) went out. Further in, neither.
+    /// at the edge of its view: a track first seen just inside a door that walks in came
+    /// in through it, one lost just inside while walking to it (and taken over by no
+    /// track) went out. Further in, or sitting still by the door, neither.
     #[test]
     fn a_track_first_seen_or_lost_just_inside_a_door_came_in_or_went_out_through_it() {
         let mut f = Flows::new(vec![], vec![door()]);
@@ -481,6 +540,20 @@ mod tests {
             tally(&mut n, f.second(t, &[]));
         }
         assert_eq!(n, (1, 2), "the person of tracks 3 and 4 went out once");
+        // Someone seated 0.8 m inside: their track is lost, and after the hand-over window
+        // a new one starts on them. Neither walked: no exit and no entry.
+        for t in 40..60u64 {
+            f.observe(t * NS, 5, [3.0, 1.8]);
+            tally(&mut n, f.second(t, &[(5, [3.0, 1.8])]));
+        }
+        for t in 60..(60 + LINE_HANDOVER_S + 3) {
+            tally(&mut n, f.second(t, &[]));
+        }
+        for t in 70..80u64 {
+            f.observe(t * NS, 6, [3.05, 1.82]);
+            tally(&mut n, f.second(t, &[(6, [3.05, 1.82])]));
+        }
+        assert_eq!(n, (1, 2), "a seated person's broken track neither came in nor went out");
     }
 
     #[test]
