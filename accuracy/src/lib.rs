@@ -97,10 +97,47 @@ impl Crossings {
     }
 }
 
+/// The true visits to each zone: each true person's own, by the hub's definition of a visit
+/// (from the first second inside to the last, going on within `ZONE_BAND_M` of the zone and
+/// ending once over `VISIT_GRACE_S` away or gone), but on true identities, so with none of
+/// the hand-overs the hub needs for broken tracks.
+#[derive(Default)]
+struct TrueVisits {
+    open: std::collections::HashMap<(u64, usize), (u64, u64)>,
+    dwell_s: Vec<Vec<u32>>,
+}
+
+impl TrueVisits {
+    fn second(&mut self, zones: &[site::ZoneConfig], sec: u64, people: &[(u64, [f64; 2])]) {
+        use fusion_hub::flows::{near, VISIT_GRACE_S, ZONE_BAND_M};
+        self.dwell_s.resize(zones.len(), Vec::new());
+        for &(id, p) in people {
+            for (k, zone) in zones.iter().enumerate() {
+                match self.open.get_mut(&(id, k)) {
+                    Some(v) if near(zone, p, ZONE_BAND_M) => v.1 = sec,
+                    None if zone.contains(p[0], p[1]) => {
+                        self.open.insert((id, k), (sec, sec));
+                    }
+                    _ => {}
+                }
+            }
+        }
+        let here: std::collections::HashSet<u64> = people.iter().map(|p| p.0).collect();
+        let dwell = &mut self.dwell_s;
+        self.open.retain(|&(id, k), &mut (first, last)| {
+            let over = !here.contains(&id) || sec - last > VISIT_GRACE_S;
+            if over {
+                dwell[k].push((last - first + 1) as u32);
+            }
+            !over
+        });
+    }
+}
+
 /// Lines of the fused `all` statistics against the true crossings, and zones against the
-/// truth-fed hub's: the same visit rules (`fusion_hub::flows`) on the true people's paths.
-fn flows(hub: &HubState, truth: &HubState, crossed: &Crossings) -> (Vec<LineFigure>, f64, Vec<ZoneFigure>) {
-    let (Some(h), Some(t)) = (hub.stats("all"), truth.stats("all")) else { return (vec![], 0.0, vec![]) };
+/// true visits.
+fn flows(hub: &HubState, crossed: &Crossings, visits: &TrueVisits) -> (Vec<LineFigure>, f64, Vec<ZoneFigure>) {
+    let Some(h) = hub.stats("all") else { return (vec![], 0.0, vec![]) };
     let lines: Vec<LineFigure> = h
         .lines
         .iter()
@@ -118,16 +155,18 @@ fn flows(hub: &HubState, truth: &HubState, crossed: &Crossings) -> (Vec<LineFigu
     let zones = h
         .zones
         .iter()
-        .zip(&t.zones)
-        .map(|(a, b)| ZoneFigure {
-            zone: a.zone.clone(),
-            visits: a.visits,
-            truth_visits: b.visits,
-            dwell_median_s: a.dwell_median_s,
-            truth_dwell_median_s: b.dwell_median_s,
-            dwell_median_err_pct: f64::from((a.dwell_median_s - b.dwell_median_s).abs())
-                / f64::from(b.dwell_median_s.max(1.0))
-                * 100.0,
+        .enumerate()
+        .map(|(k, a)| {
+            let truth: &[u32] = visits.dwell_s.get(k).map_or(&[], |v| v.as_slice());
+            let median = fusion_hub::flows::quantile(truth, 0.5);
+            ZoneFigure {
+                zone: a.zone.clone(),
+                visits: a.visits,
+                truth_visits: truth.len() as u32,
+                dwell_median_s: a.dwell_median_s,
+                truth_dwell_median_s: median,
+                dwell_median_err_pct: f64::from((a.dwell_median_s - median).abs()) / f64::from(median.max(1.0)) * 100.0,
+            }
         })
         .collect();
     (lines, f64::from(off) / f64::from(total.max(1)) * 100.0, zones)
@@ -305,6 +344,7 @@ pub fn evaluate(
     let (mut errors, mut doubled, mut missed, mut person_s) = (Vec::new(), 0u64, 0u64, 0u64);
     let mut identity = Identity::default();
     let mut crossed = Crossings::default();
+    let mut true_visits = TrueVisits::default();
     let bar = progress_bar::bar(Some(steps), "accuracy");
     for n in 1..=steps {
         bar.inc(1);
@@ -369,6 +409,7 @@ pub fn evaluate(
                 }
             }
             let true_people: Vec<(u64, [f64; 2])> = people.iter().map(|p| (p.id, p.pos_m)).collect();
+            true_visits.second(&site.config.zones, now / 1_000_000_000, &true_people);
             identity.second(&true_people, &fused, &fused_ids);
             person_s += people.len() as u64;
             missed += t_used.iter().filter(|u| !**u).count() as u64;
@@ -386,7 +427,7 @@ pub fn evaluate(
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
     let pct = |a: u64| a as f64 / person_s.max(1) as f64 * 100.0;
     bar.finish_and_clear();
-    let (lines, line_count_err_pct, zones) = flows(&hub, &truth, &crossed);
+    let (lines, line_count_err_pct, zones) = flows(&hub, &crossed, &true_visits);
     Ok(Figures {
         minutes,
         sources: cams.len() + usize::from(robot.is_some()),

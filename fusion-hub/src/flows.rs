@@ -12,7 +12,9 @@
 //!   last second inside. A person stepping over the border and back is one visit. A track
 //!   that breaks (gone while inside, and a new track starting within `HANDOVER_M` of where
 //!   it was last seen, within the grace) hands its visit on: the person is still there,
-//!   only the tracker lost them, so the visit goes on from its first second.
+//!   only the tracker lost them, so the visit goes on from its first second. A track lost
+//!   standing still inside (moved under `WALK_M` in its last second: queueing, hidden
+//!   behind others) keeps its visit `VISIT_KEEP_S` for a new track to take it over.
 //! - A track that breaks while crossing (gone for over `LINE_GONE_NS`, and a new track
 //!   first seen within `HANDOVER_M` of where it was last seen, within `LINE_HANDOVER_S`)
 //!   hands its firm sides on, so the new track's first firm side completes the crossing.
@@ -44,6 +46,9 @@ pub const LINE_BAND_M: f64 = 0.25;
 pub const ZONE_BAND_M: f64 = 0.25;
 /// How long away from a zone ends a visit, seconds.
 pub const VISIT_GRACE_S: u64 = 3;
+/// How long a visit whose track was lost standing still inside waits for a new track to
+/// start on the person (within `HANDOVER_M`), seconds.
+pub const VISIT_KEEP_S: u64 = 30;
 /// How near a new track in a zone must start to where a gone track was last inside it,
 /// to take over that track's visit, metres.
 pub const HANDOVER_M: f64 = 1.0;
@@ -63,8 +68,9 @@ type VisitKey = (u64, usize);
 struct Visit {
     first_s: u64,
     last_in_s: u64,
-    /// Where the track last was in (or near) the zone.
+    /// Where the track last was in (or near) the zone, and the second before.
     last_p: [f64; 2],
+    trail_p: [f64; 2],
     /// The first second of the track that began it (carried over a hand-over).
     track_s: u64,
 }
@@ -245,6 +251,7 @@ impl Flows {
                 match open {
                     Some(v) if near(zone, p, ZONE_BAND_M) => {
                         v.last_in_s = sec;
+                        v.trail_p = v.last_p;
                         v.last_p = p;
                     }
                     None if zone.contains(p[0], p[1]) => {
@@ -257,10 +264,12 @@ impl Flows {
                             .min_by(|a, b| a.1.total_cmp(&b.1))
                             .map(|(n, _)| orphans[k].swap_remove(n).0);
                         let visit = match orphan.and_then(|key| self.visits.remove(&key)) {
-                            Some(v) => Visit { first_s: v.first_s, last_in_s: sec, last_p: p, track_s: v.track_s },
+                            Some(v) => {
+                                Visit { first_s: v.first_s, last_in_s: sec, last_p: p, trail_p: p, track_s: v.track_s }
+                            }
                             None => {
                                 let track_s = self.lives.get(&id).map_or(sec, |l| l.0);
-                                Visit { first_s: sec, last_in_s: sec, last_p: p, track_s }
+                                Visit { first_s: sec, last_in_s: sec, last_p: p, trail_p: p, track_s }
                             }
                         };
                         self.visits.insert((id, k), visit);
@@ -273,7 +282,10 @@ impl Flows {
         let dwell = &mut out.dwell_s;
         let lives = &self.lives;
         self.visits.retain(|&(t, k), v| {
-            let over = sec.saturating_sub(v.last_in_s) > VISIT_GRACE_S;
+            // A track lost standing still inside did not walk out: the person is there,
+            // unseen, and a new track may yet start on them.
+            let still = !here.contains(&t) && dist(v.trail_p, v.last_p) < WALK_M;
+            let over = sec.saturating_sub(v.last_in_s) > if still { VISIT_KEEP_S } else { VISIT_GRACE_S };
             // A track seen for under MIN_TRACK_S in all is the tracker's, not a person's.
             let lived = lives.get(&t).map_or(v.last_in_s, |l| l.1).saturating_sub(v.track_s) + 1;
             if over && lived >= MIN_TRACK_S {
@@ -334,7 +346,7 @@ fn at_door(line: &LineConfig, p: [f64; 2]) -> bool {
 pub const MIN_TRACK_S: u64 = 4;
 
 /// Whether `p` is inside `zone` or within `band_m` of its border.
-fn near(zone: &ZoneConfig, p: [f64; 2], band_m: f64) -> bool {
+pub fn near(zone: &ZoneConfig, p: [f64; 2], band_m: f64) -> bool {
     if zone.contains(p[0], p[1]) {
         return true;
     }
@@ -560,7 +572,7 @@ mod tests {
     fn a_visit_lasts_from_first_to_last_second_inside_and_survives_a_short_step_out() {
         let mut f = Flows::new(vec![room()], vec![]);
         let mut dwell = Vec::new();
-        for t in 0..40u64 {
+        for t in 0..(40 + VISIT_KEEP_S) {
             // Inside 0..=9, out 10..=11 (under the grace), in 12..=19, on the border (within
             // the band) 20..=24, then gone.
             let y = if t < 10 || (12..20).contains(&t) {
@@ -583,7 +595,7 @@ mod tests {
     fn a_broken_track_hands_its_visit_on_and_a_stranger_does_not_take_it() {
         let mut f = Flows::new(vec![room()], vec![]);
         let mut dwell = Vec::new();
-        for t in 0..60u64 {
+        for t in 0..(60 + VISIT_KEEP_S) {
             let present: Vec<(u64, [f64; 2])> = match t {
                 0..=19 => vec![(1, [2.0, 4.0])],
                 20..=21 => vec![],
@@ -595,7 +607,7 @@ mod tests {
         assert_eq!(dwell, vec![40], "one visit, seconds 0..=39");
         let mut f = Flows::new(vec![room()], vec![]);
         let mut dwell = Vec::new();
-        for t in 0..60u64 {
+        for t in 0..(60 + VISIT_KEEP_S) {
             let present: Vec<(u64, [f64; 2])> = match t {
                 0..=19 => vec![(1, [1.0, 3.0])],
                 21..=39 => vec![(2, [3.0, 4.5])],
@@ -607,13 +619,47 @@ mod tests {
         assert_eq!(dwell, vec![19, 20], "two visits");
     }
 
+    /// A person standing in a queue is lost for 20 s (hidden behind others) and picked up
+    /// again under a new id where they stood: one visit. Someone who walks off and is lost
+    /// on the way ends their visit within the grace, and a newcomer there 20 s later makes
+    /// a visit of their own.
+    #[test]
+    fn a_track_lost_standing_still_keeps_its_visit_for_a_new_track_and_a_walking_one_does_not() {
+        let mut f = Flows::new(vec![room()], vec![]);
+        let mut dwell = Vec::new();
+        for t in 0..(62 + VISIT_KEEP_S) {
+            let present: Vec<(u64, [f64; 2])> = match t {
+                0..=19 => vec![(1, [2.0, 4.0])],
+                20..=39 => vec![],
+                40..=59 => vec![(2, [2.2, 4.1])],
+                _ => vec![],
+            };
+            dwell.extend(f.second(t, &present).dwell_s[0].iter().copied());
+        }
+        assert_eq!(dwell, vec![60], "one visit, seconds 0..=59");
+        let mut f = Flows::new(vec![room()], vec![]);
+        let mut dwell = Vec::new();
+        for t in 0..(62 + VISIT_KEEP_S) {
+            let present: Vec<(u64, [f64; 2])> = match t {
+                0..=19 => vec![(1, [1.0 + 0.1 * t as f64, 4.0])],
+                20..=23 => vec![(1, [3.0, 4.0 - 0.6 * (t - 19) as f64])],
+                24..=39 => vec![],
+                40..=59 => vec![(2, [3.0, 2.2])],
+                _ => vec![],
+            };
+            dwell.extend(f.second(t, &present).dwell_s[0].iter().copied());
+        }
+        dwell.sort_unstable();
+        assert_eq!(dwell, vec![20, 23], "two visits");
+    }
+
     /// A fused track that lives 3 s (the tracker splitting someone in two for a moment)
     /// makes no visit; a 3 s track that took a long one's visit over ends that visit.
     #[test]
     fn a_short_lived_track_makes_no_visit_unless_it_carries_a_longer_ones() {
         let mut f = Flows::new(vec![room()], vec![]);
         let mut dwell = Vec::new();
-        for t in 0..40u64 {
+        for t in 0..(40 + VISIT_KEEP_S) {
             let present: Vec<(u64, [f64; 2])> = match t {
                 0..=2 => vec![(1, [2.0, 4.0]), (5, [1.0, 3.0])],
                 3..=19 => vec![(5, [1.0, 3.0])],
