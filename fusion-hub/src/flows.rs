@@ -22,11 +22,12 @@
 //!   the line, and the hand-over is nearer than a stride across it.
 //! - People come and go through the doors, walking: a track first seen inside within
 //!   `BIRTH_M` of a line (over its segment) that took no gone track's sides, and then
-//!   walks `WALK_M` further in, came in through it (a camera confirms a track some frames
-//!   after it first sees someone); one last seen inside within `BIRTH_M` of a line, whose
-//!   last second or two brought it `WALK_M` nearer the line, and that no track took over
-//!   within the hand-over window, went out through it (a camera loses people at the edge
-//!   of its view). A seated person by a door whose track breaks neither came nor went.
+//!   walks `WALK_M` from where it was first seen, came in through it (a camera confirms a
+//!   track some frames after it first sees someone); one last seen inside within
+//!   `BIRTH_M` of a line, that moved `WALK_M` in its last second or two, and that no track
+//!   took over within the hand-over window, went out through it (a camera loses people at
+//!   the edge of its view). A seated person by a door whose track breaks neither came nor
+//!   went.
 //! - A visit whose track, with the tracks it was handed over from, was present under
 //!   `MIN_TRACK_S` in all is not counted: a fused track that short-lived is the tracker
 //!   splitting one person for a moment.
@@ -303,10 +304,11 @@ impl Flows {
 /// and loses them at the edge of its view.
 pub const BIRTH_M: f64 = 1.0;
 
-/// How far a track first seen at a door must walk in from where it was first seen to have
-/// come in, and how much nearer the line a lost track's last second or two must have
-/// brought it to have gone out, metres: people come and go walking, while a seated or
-/// queueing person whose track breaks and starts again near a door stays where they are.
+/// How far a track first seen at a door must walk from where it was first seen to have
+/// come in, and how far a lost track must have moved in its last second or two to have
+/// gone out (or, lost in a zone, to have walked off rather than be hidden standing still),
+/// metres: people come and go walking, while a seated or queueing person whose track
+/// breaks and starts again stays where they are.
 pub const WALK_M: f64 = 0.4;
 
 fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
