@@ -57,7 +57,9 @@ async fn a_killed_cleaners_cells_are_finished_by_the_other() {
     let c2 = cleaner("cleaner-2");
     let mut cleaned: [BTreeSet<[u32; 2]>; 2] = [BTreeSet::new(), BTreeSet::new()];
     let mut left_at_kill: Option<BTreeSet<[u32; 2]>> = None;
-    let until = Instant::now() + Duration::from_secs(120);
+    // A bound on a hang, not on speed: it finishes in about 20 s here, and once in a
+    // fresh-clone run it still had half the cells left at 120 s.
+    let until = Instant::now() + Duration::from_secs(300);
     loop {
         let all: BTreeSet<[u32; 2]> = cleaned[0].union(&cleaned[1]).copied().collect();
         if left_at_kill.is_some() && needy.is_subset(&all) {
