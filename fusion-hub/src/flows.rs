@@ -38,6 +38,8 @@
 use std::collections::HashMap;
 
 use proto::DWELL_BINS_S;
+
+use crate::fusion::dist;
 use site::{LineConfig, ZoneConfig};
 
 /// How far from a line a side is firm, metres.
@@ -181,7 +183,7 @@ impl Flows {
             .seen
             .iter()
             .filter(|&(&g, s)| g != id && t_ns >= s.at + LINE_GONE_NS && t_ns - s.at <= window_ns)
-            .map(|(&g, s)| (g, (s.p[0] - p[0]).hypot(s.p[1] - p[1])))
+            .map(|(&g, s)| (g, dist(s.p, p)))
             .filter(|&(g, d)| d <= HANDOVER_M && (0..self.lines.len()).any(|k| self.sides.contains_key(&(g, k))))
             .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
         let Some((g, _)) = gone else { return false };
@@ -260,7 +262,7 @@ impl Flows {
                         let orphan = orphans[k]
                             .iter()
                             .enumerate()
-                            .map(|(n, &(_, q))| (n, (q[0] - p[0]).hypot(q[1] - p[1])))
+                            .map(|(n, &(_, q))| (n, dist(q, p)))
                             .filter(|&(_, d)| d <= HANDOVER_M)
                             .min_by(|a, b| a.1.total_cmp(&b.1))
                             .map(|(n, _)| orphans[k].swap_remove(n).0);
@@ -310,10 +312,6 @@ pub const BIRTH_M: f64 = 1.0;
 /// metres: people come and go walking, while a seated or queueing person whose track
 /// breaks and starts again stays where they are.
 pub const WALK_M: f64 = 0.4;
-
-fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
-    (a[0] - b[0]).hypot(a[1] - b[1])
-}
 
 /// Where the line counter last saw a track, and where it was a second or two before.
 #[derive(Debug, Clone, Copy)]

@@ -227,7 +227,7 @@ pub struct Fusion {
 /// Slower than this, a track is still.
 const STILL_MPS: f64 = 0.2;
 
-fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+pub(crate) fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     let (dx, dy) = (a[0] - b[0], a[1] - b[1]);
     (dx * dx + dy * dy).sqrt()
 }
