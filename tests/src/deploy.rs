@@ -17,16 +17,27 @@ impl Certs {
     /// Runs `deploy/make-certs` for `names` (common names) into a fresh temporary
     /// directory; routers' certificates are valid for `127.0.0.1` and `localhost`.
     pub fn make(tag: &str, names: &[&str]) -> Certs {
+        Certs::make_for_hosts(tag, &[], names)
+    }
+
+    /// Like `make`, with the routers' certificates valid for `hosts` (names or
+    /// addresses) instead.
+    pub fn make_for_hosts(tag: &str, hosts: &[&str], names: &[&str]) -> Certs {
         let dir = std::env::temp_dir().join(format!("proxemap-certs-{tag}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        Certs::make_in(dir, names)
+        Certs::make_with(dir, hosts, names)
     }
 
     /// Like `make`, in `dir` (an existing CA there is reused).
     pub fn make_in(dir: PathBuf, names: &[&str]) -> Certs {
+        Certs::make_with(dir, &[], names)
+    }
+
+    fn make_with(dir: PathBuf, hosts: &[&str], names: &[&str]) -> Certs {
         let out = Command::new(root().join("deploy/make-certs"))
             .arg("--out")
             .arg(&dir)
+            .args(hosts.iter().flat_map(|h| ["--host", h]))
             .args(names)
             .output()
             .expect("running deploy/make-certs");
@@ -124,6 +135,20 @@ pub fn start_router_with(
     connect: Option<&str>,
     cfg: &[String],
 ) -> Proc {
+    let args = router_args(config, certs, cn, listen, connect, cfg);
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    Proc::start("proxemap-router", &refs)
+}
+
+/// The arguments `start_router_with` gives `proxemap-router`.
+pub fn router_args(
+    config: &str,
+    certs: &Certs,
+    cn: &str,
+    listen: &str,
+    connect: Option<&str>,
+    cfg: &[String],
+) -> Vec<String> {
     let mut args: Vec<String> =
         vec!["--config".into(), deploy_config(config).to_string_lossy().into_owned(), "--listen".into(), listen.into()];
     if let Some(c) = connect {
@@ -134,8 +159,7 @@ pub fn start_router_with(
         args.push("--cfg".into());
         args.push(c);
     }
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    Proc::start("proxemap-router", &refs)
+    args
 }
 
 /// `--cfg` settings that point the head-office router's history storage at the volume

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
+pub mod netns;
 pub mod noloss;
 pub mod scene;
 pub mod video;

@@ -6,12 +6,12 @@
 //! refuses a sequence number it has, and its count equals the frames sent) and that its
 //! heat equals the same frames replayed in order into a hub that saw no fault.
 
-use std::process::Command;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use proto::{keys, Health, SourceKind};
 use tests::deploy::start_plain_router;
+use tests::netns::Netns;
 use tests::noloss::{
     assert_same_heat, camera_args, counter, hub_health, hub_heatmaps, record, reference, rejected, start_hub,
     wait_accepted, wait_recorded, Record, SITE,
@@ -187,58 +187,16 @@ async fn camera_restarted_is_heard_again() {
     assert!(cam.stop() && hub.stop(), "processes did not exit cleanly");
 }
 
-/// A network namespace with a veth pair to the root namespace, removed when dropped.
-struct Netns {
-    name: String,
-    host_if: String,
-}
-
-fn ip(args: &[&str]) {
-    let out = Command::new("ip").args(args).output().expect("the `ip` command (iproute2)");
-    assert!(out.status.success(), "ip {}: {}", args.join(" "), String::from_utf8_lossy(&out.stderr));
-}
-
-impl Netns {
-    /// `noloss<tag>` with `10.251.<k>.1` on the host side, `.2` inside.
-    fn new(tag: u32, k: u8) -> Netns {
-        let name = format!("noloss{tag}");
-        let host_if = format!("noloss{tag}h");
-        let ns_if = format!("noloss{tag}c");
-        let _ = Command::new("ip").args(["netns", "del", &name]).status();
-        let _ = Command::new("ip").args(["link", "del", &host_if]).status();
-        ip(&["netns", "add", &name]);
-        ip(&["link", "add", &host_if, "type", "veth", "peer", "name", &ns_if]);
-        ip(&["link", "set", &ns_if, "netns", &name]);
-        ip(&["addr", "add", &format!("10.251.{k}.1/30"), "dev", &host_if]);
-        ip(&["link", "set", &host_if, "up"]);
-        ip(&["netns", "exec", &name, "ip", "addr", "add", &format!("10.251.{k}.2/30"), "dev", &ns_if]);
-        ip(&["netns", "exec", &name, "ip", "link", "set", &ns_if, "up"]);
-        ip(&["netns", "exec", &name, "ip", "link", "set", "lo", "up"]);
-        Netns { name, host_if }
-    }
-
-    fn link(&self, up: bool) {
-        ip(&["link", "set", &self.host_if, if up { "up" } else { "down" }]);
-    }
-}
-
-impl Drop for Netns {
-    fn drop(&mut self) {
-        let _ = Command::new("ip").args(["link", "del", &self.host_if]).status();
-        let _ = Command::new("ip").args(["netns", "del", &self.name]).status();
-    }
-}
-
 /// cam-1 runs in its own network namespace; its link is down for 30 s mid-stream.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn camera_cut_off_30s_then_healed_loses_no_frame() {
     const N: u64 = 450; // 45 s at 10 fps: 8 s before the cut, 30 s cut, 7 s after
     let tag = std::process::id() % 100_000;
     let k = (tag % 200) as u8 + 20;
-    let ns = Netns::new(tag, k);
+    let ns = Netns::new("noloss", tag, [251, k]);
     let port = free_port();
     let local = format!("tcp/127.0.0.1:{port}");
-    let over_veth = format!("tcp/10.251.{k}.1:{port}");
+    let over_veth = format!("tcp/{}:{port}", ns.host_addr());
     let _r = router(&[local.clone(), over_veth.clone()]);
     let hub = start_hub(&local, &[]);
     let s = client(&local).await;
@@ -246,8 +204,7 @@ async fn camera_cut_off_30s_then_healed_loses_no_frame() {
     let (_rec_sub, rec) = record(&s, &keys::detections(SITE, SourceKind::Camera, "cam-1")).await;
     let epoch = node::now_ns().to_string();
     let cam_bin = bin("edge-camera");
-    let mut args = vec!["netns".to_string(), "exec".into(), ns.name.clone(), cam_bin.to_string_lossy().into_owned()];
-    args.extend(camera_args(&over_veth, &N.to_string(), &epoch));
+    let args = ns.exec_args(&cam_bin.to_string_lossy(), &camera_args(&over_veth, &N.to_string(), &epoch));
     let a: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
     let mut cam = Proc::start_cmd("edge-camera-netns", "ip", &a);
     wait_accepted(&s, 60, Duration::from_secs(60)).await;

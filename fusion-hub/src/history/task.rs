@@ -1,8 +1,10 @@
 //! The history's process side: the writer (closed records off the hub's lock into the
 //! store, every second) and the queryables on `keys::history`.
 
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use node::Health;
 use site::Site;
@@ -36,6 +38,9 @@ pub(crate) struct Records {
     pub(crate) publisher: zenoh::pubsub::Publisher<'static>,
     pub(crate) site: String,
     pub(crate) geom: site::GridGeometry,
+    /// How many times the records lost their last subscriber, as Zenoh tells it: a link
+    /// that goes and comes back between two looks still counts.
+    lapses: Arc<AtomicU64>,
 }
 
 impl Records {
@@ -48,7 +53,19 @@ impl Records {
     ) -> anyhow::Result<Records> {
         let key = proto::keys::history_records(site);
         let publisher = node::publisher(session, &key, zenoh::qos::CongestionControl::Drop).await?;
-        Ok(Records { publisher, site: site.to_string(), geom })
+        let lapses = Arc::new(AtomicU64::new(0));
+        let count = lapses.clone();
+        publisher
+            .matching_listener()
+            .callback(move |m| {
+                if !m.matching() {
+                    count.fetch_add(1, Ordering::Relaxed);
+                }
+            })
+            .background()
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        Ok(Records { publisher, site: site.to_string(), geom, lapses })
     }
 
     /// Publishes what just closed.
@@ -76,12 +93,66 @@ impl Records {
 /// History sent again after it was published to nobody (the link to head office was
 /// down): once somebody is subscribed again, the hub's stored minutes and steps from the
 /// first one lost are sent as `replace` records, a span at a time.
+///
+/// A link that dies without a word (a cable pulled, a router's host gone) still looks
+/// subscribed until Zenoh's lease on it runs out, and what is published in that blind spot
+/// is lost on it. So the parts published in the last [`UNSEEN`] are remembered, and when
+/// the subscription is seen gone they count as lost too.
 #[derive(Debug, Default)]
 struct Resend {
     /// The earliest start of the parts published while nobody was subscribed.
     lost_from_s: Option<u64>,
     /// Starts still to send again: `[from, to)`.
     todo: Option<(u64, u64)>,
+    /// Whether somebody was subscribed at the last look.
+    heard: bool,
+    /// `Records::lapses` at the last look.
+    lapses: u64,
+    /// When each round's parts were published while somebody looked subscribed, and
+    /// their earliest start, for the last [`UNSEEN`].
+    recent: VecDeque<(Instant, u64)>,
+}
+
+/// How long a dead link may still look subscribed: Zenoh's link lease (10 s by default,
+/// and in the deploy configurations), the router's withdrawal of the subscription after it,
+/// and a margin. Sending a little again costs nothing (`replace`).
+const UNSEEN: Duration = Duration::from_secs(30);
+
+impl Resend {
+    /// Takes the subscription's state as seen now: whether it is there, and how many
+    /// times it was lost so far (`Records::lapses`); `fresh_from_s` is the earliest start
+    /// of the parts about to be published, if any.
+    fn look(&mut self, heard: bool, lapses: u64, fresh_from_s: Option<u64>, now: Instant) -> Look {
+        while self.recent.front().is_some_and(|(t, _)| now.duration_since(*t) > UNSEEN) {
+            self.recent.pop_front();
+        }
+        let was = std::mem::replace(&mut self.heard, heard);
+        let lapsed = std::mem::replace(&mut self.lapses, lapses) != lapses;
+        let gone = (was && !heard) || lapsed;
+        let mut lost = None;
+        if gone {
+            lost = self.recent.drain(..).map(|(_, s)| s).min();
+        }
+        if let Some(first) = fresh_from_s {
+            if heard {
+                self.recent.push_back((now, first));
+            } else {
+                lost = Some(lost.map_or(first, |l: u64| l.min(first)));
+            }
+        }
+        if let Some(l) = lost {
+            self.lost_from_s = Some(self.lost_from_s.map_or(l, |f| f.min(l)));
+        }
+        Look { gone, unheard: fresh_from_s.is_some() && !heard }
+    }
+}
+
+/// What [`Resend::look`] saw.
+struct Look {
+    /// The subscription was lost since the last look (it may be back already).
+    gone: bool,
+    /// The parts about to be published go to nobody.
+    unheard: bool,
 }
 
 /// Grid cells sent again per round at most (both families): 16 MB of cells a second.
@@ -114,13 +185,21 @@ impl Writer {
             self.health.set("history_dropped", h.state.history.dropped);
             (h.state.history.take(), h.state.now_ns, h.state.history.step_s())
         };
-        if let Some(records) = self.records.as_ref().filter(|_| !fresh.is_empty()) {
-            if !records.heard().await {
-                let first = fresh.iter().map(Closed::start_s).min().unwrap_or(u64::MAX);
-                resend.lost_from_s = Some(resend.lost_from_s.map_or(first, |f| f.min(first)));
+        if let Some(records) = &self.records {
+            let heard = records.heard().await;
+            self.health.set("history_heard", u64::from(heard));
+            let lapses = records.lapses.load(Ordering::Relaxed);
+            let look = resend.look(heard, lapses, fresh.iter().map(Closed::start_s).min(), Instant::now());
+            if look.gone {
+                self.health.add("history_unsubscribed", 1);
+                tracing::warn!(heard, "History records lost their subscriber: what it may have missed goes again");
+            }
+            if look.unheard {
                 self.health.add("history_published_unheard", fresh.len() as u64);
             }
-            records.publish(&fresh, step_s, &self.health).await;
+            if !fresh.is_empty() {
+                records.publish(&fresh, step_s, &self.health).await;
+            }
         }
         pending.extend(fresh);
         let now = Some((now_ns / NS, step_s));
@@ -312,5 +391,58 @@ pub(crate) async fn answer(
             let _ = query.reply_err(why).await;
         }
         Answer::Map(Some(map)) => crate::queries::reply_map(query, key, site, &map).await,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const S: Duration = Duration::from_secs(1);
+
+    #[test]
+    fn what_was_published_in_the_blind_spot_before_a_dead_link_was_seen_goes_again() {
+        let t0 = Instant::now();
+        let mut r = Resend::default();
+        // Heard: the minute starting at 600 s goes out, and 40 s later the one at 660.
+        assert!(!r.look(true, 0, Some(600), t0).gone);
+        assert!(!r.look(true, 0, Some(660), t0 + 40 * S).gone);
+        assert_eq!(r.lost_from_s, None);
+        // 12 s on, the subscription is seen gone: the minute at 660 may have died on the
+        // link; the one at 600 went out 52 s ago, long before the link could have died
+        // unseen.
+        let look = r.look(false, 1, None, t0 + 52 * S);
+        assert!(look.gone && !look.unheard);
+        assert_eq!(r.lost_from_s, Some(660));
+        // Published to nobody: lost as well, and the earliest loss is kept.
+        let look = r.look(false, 1, Some(720), t0 + 60 * S);
+        assert!(!look.gone && look.unheard);
+        assert_eq!(r.lost_from_s, Some(660));
+    }
+
+    #[test]
+    fn a_subscriber_lost_and_back_between_two_looks_still_counts() {
+        let t0 = Instant::now();
+        let mut r = Resend::default();
+        r.look(true, 0, Some(600), t0);
+        // Heard at both looks, but Zenoh told of a loss in between.
+        let look = r.look(true, 1, Some(660), t0 + S);
+        assert!(look.gone && !look.unheard);
+        assert_eq!(r.lost_from_s, Some(600));
+        // The minute published after the look is not taken for lost; nor is anything at
+        // a look with no new loss.
+        r.lost_from_s = None;
+        assert!(!r.look(true, 1, None, t0 + 2 * S).gone);
+        assert_eq!(r.lost_from_s, None);
+    }
+
+    #[test]
+    fn a_hub_that_starts_with_nobody_subscribed_loses_only_what_it_publishes() {
+        let t0 = Instant::now();
+        let mut r = Resend::default();
+        assert!(!r.look(false, 0, None, t0).gone);
+        assert_eq!(r.lost_from_s, None);
+        r.look(false, 0, Some(600), t0 + S);
+        assert_eq!(r.lost_from_s, Some(600));
     }
 }
