@@ -114,6 +114,16 @@ impl Floor {
         best.map(|(_, c)| c)
     }
 
+    /// Where a base at `p` can be routed from: `p` itself on a floor cell, else the centre
+    /// of the floor cell [`Floor::snap`] finds (a base's reported position may lie just
+    /// over furniture or a wall, where no route starts); `None` when none is near.
+    pub fn route_start(&self, p: [f64; 2]) -> Option<[f64; 2]> {
+        if self.cell_of(p).is_some_and(|(i, j)| self.is_floor(i, j)) {
+            return Some(p);
+        }
+        self.snap(p).map(|(i, j)| self.centre(i, j))
+    }
+
     /// Whether the straight segment p-q lies on floor cells only. Passing exactly
     /// through a cell corner needs all four cells there.
     pub fn segment_clear(&self, p: [f64; 2], q: [f64; 2]) -> bool {

@@ -739,8 +739,10 @@ fn execute(
     SwathPlan { planner, axis, phase: 0, start_m: start, passes, cost, dose }
 }
 
-/// The plan `planner` makes for `need` (from `swath_need`) with `tool` from `start`: the
-/// cheaper of the two lane axes.
+/// The plan `planner` makes for `need` (from `swath_need`) with `tool` from `start`: of
+/// the lane layouts (both axes, each phase), the one that leaves the fewest needy cells
+/// without a dose, and of those the quickest. (The quickest alone would be a layout whose
+/// lanes reach none of a lone needy spot: no plan at all.)
 pub fn swath_plan(
     floor: &Floor,
     tool: &ToolConfig,
@@ -753,21 +755,20 @@ pub fn swath_plan(
     if need.len() != g.len() {
         return Err(PlanError::HeatSize { got: need.len(), want: g.len() });
     }
-    if floor.snap(start).is_none() {
-        return Err(PlanError::StartOffFloor { x: start[0], y: start[1] });
-    }
+    let start = floor.route_start(start).ok_or(PlanError::StartOffFloor { x: start[0], y: start[1] })?;
     let u = Units::of(tool, g.resolution_m);
-    let mut best: Option<SwathPlan> = None;
+    let mut best: Option<(usize, SwathPlan)> = None;
     for (axis, phase) in layouts(tool, g.resolution_m) {
         let (main, shifted) = (runs(floor, tool, axis, phase, false), runs(floor, tool, axis, phase, true));
         let cross = cross_runs(floor, tool, axis);
         let order = stretches(&main, &shifted, &cross, need, planner, start, &u);
         let plan = SwathPlan { phase, ..execute(floor, need, planner, axis, start, &order, &u, f64::INFINITY) };
-        if best.as_ref().is_none_or(|b| plan.cost.time_s < b.cost.time_s) {
-            best = Some(plan);
+        let missed = uncovered(&plan, need);
+        if best.as_ref().is_none_or(|(m, b)| missed < *m || (missed == *m && plan.cost.time_s < b.cost.time_s)) {
+            best = Some((missed, plan));
         }
     }
-    best.ok_or(PlanError::NoVariant)
+    best.map(|(_, p)| p).ok_or(PlanError::NoVariant)
 }
 
 /// The lane layouts tried: both axes, and lanes moved back by every other cell of the
@@ -822,6 +823,10 @@ pub fn swath_split_within(
     starts: &[[f64; 2]],
     max_s: f64,
 ) -> Result<Vec<SwathPlan>, PlanError> {
+    let starts: Vec<[f64; 2]> = starts
+        .iter()
+        .map(|&s| floor.route_start(s).ok_or(PlanError::StartOffFloor { x: s[0], y: s[1] }))
+        .collect::<Result<_, _>>()?;
     let first = *starts.first().ok_or(PlanError::NoVariant)?;
     let one = swath_plan(floor, tool, need, SwathPlanner::Proxemap, first)?;
     let u = Units::of(tool, floor.grid().resolution_m);

@@ -7,7 +7,8 @@ use std::path::Path;
 use site::{GridGeometry, Site, ToolConfig};
 
 use crate::swath::{
-    lower_bound_s, min_dose_ratio, swath_need, swath_plan, swath_split, uncovered, LaneAxis, SwathPlanner,
+    lower_bound_s, min_dose_ratio, swath_need, swath_plan, swath_split, swath_split_within, uncovered, LaneAxis,
+    SwathPlanner,
 };
 use crate::*;
 
@@ -204,4 +205,34 @@ fn a_tool_that_cannot_spray_is_refused_saying_why() {
     let tool = ToolConfig { flow_lpm: [0.3, 0.1], ..ToolConfig::default() };
     let err = swath_need(&floor, &tool, 0.01, &[1.0; 100]).expect_err("refused");
     assert!(err.to_string().contains("flow_lpm"), "{err}");
+}
+
+#[test]
+fn a_lone_needy_spot_is_planned_from_a_base_standing_just_off_the_floor_cells() {
+    // The last needy cells of a live plan, 0.3 x 0.4 m, and a cleaner that reported a
+    // position over furniture (seen in the hub: no route started there, so every pull got
+    // an empty plan and the spot was never cleaned).
+    let site = foodcourt();
+    let floor = Floor::of_site(&site);
+    let tool = site.config.cleaning.tool.clone();
+    let w = site.grid.width as usize;
+    let heat: Vec<f64> = (0..site.grid.len())
+        .map(|k| if (73..=75).contains(&(k % w)) && (48..=51).contains(&(k / w)) { 1.0 } else { 0.0 })
+        .collect();
+    let need = swath_need(&floor, &tool, 0.01, &heat).expect("need");
+    assert_eq!(need.iter().filter(|n| **n > 0.0).count(), 12);
+    let off = [[2.55, 2.55], [6.55, 4.55], [9.55, 7.55], [1.55, 11.55]];
+    for start in off {
+        let routed = floor.route_start(start).expect("near the floor");
+        assert!(routed != start, "{start:?} is on a floor cell: not the case tested");
+    }
+    for start in off.into_iter().chain(site.config.cleaners.iter().map(|c| c.start)) {
+        for p in [SwathPlanner::Uniform, SwathPlanner::Paper, SwathPlanner::Proxemap] {
+            let plan = swath_plan(&floor, &tool, &need, p, start).expect("plan");
+            assert_eq!(uncovered(&plan, &need), 0, "{p:?} from {start:?}: {:?}", plan.cost);
+            assert!(min_dose_ratio(&plan, &need) >= 1.0 - 1e-9, "{p:?} from {start:?}");
+        }
+        let split = swath_split_within(&floor, &tool, &need, &[start], 300.0).expect("split");
+        assert_eq!(uncovered(&split[0], &need), 0, "the hub's split from {start:?}");
+    }
 }
