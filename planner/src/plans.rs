@@ -312,9 +312,11 @@ fn zigzag(
     build(floor, model, start, label, &ls, &order, false, step)
 }
 
-/// Where a plan starts: `start` itself on the floor, else refused when too far from it.
+/// Where a plan starts: `start` itself on a floor cell, else the nearest floor cell's
+/// centre (`Floor::route_start`: no route leaves a point over furniture), else refused
+/// when too far from the floor.
 fn snapped(floor: &Floor, start: [f64; 2]) -> Result<[f64; 2], PlanError> {
-    floor.snap(start).map(|_| start).ok_or(PlanError::StartOffFloor { x: start[0], y: start[1] })
+    floor.route_start(start).ok_or(PlanError::StartOffFloor { x: start[0], y: start[1] })
 }
 
 fn blank() -> Step {

@@ -341,3 +341,27 @@ fn starts_off_the_floor_are_snapped_or_refused() {
     assert!(matches!(uniform(&floor, &bad, [1.0, 1.0]), Err(PlanError::BadModel { .. })));
     assert!(matches!(proxemap(&floor, &model, &[1.0], [1.0, 1.0]), Err(PlanError::HeatSize { .. })));
 }
+
+#[test]
+fn a_one_cell_plan_from_a_base_standing_just_off_the_floor_cells_reaches_a_lone_spot() {
+    // As `swath_tests::a_lone_needy_spot_is_planned_from_a_base_standing_just_off_the_floor_cells`,
+    // for the one-cell nozzle: the plan starts from the nearest floor cell.
+    let site = foodcourt();
+    let floor = Floor::of_site(&site);
+    let [model, _] = models(&site);
+    let w = site.grid.width as usize;
+    let spot = |k: usize| (73..=75).contains(&(k % w)) && (48..=51).contains(&(k / w));
+    let heat: Vec<f64> = (0..site.grid.len()).map(|k| if spot(k) { 1.0 } else { 0.0 }).collect();
+    let need = demand(&floor, &model, &heat).expect("need");
+    let start = [2.55, 2.55];
+    assert!(floor.route_start(start) != Some(start), "{start:?} is on a floor cell: not the case tested");
+    for (name, plan) in
+        [("proxemap", proxemap_for(&floor, &model, &need, start)), ("paper", paper(&floor, &model, &heat, start))]
+    {
+        let plan = plan.expect("plan");
+        let dosed = dose_by_cell(&plan, &model, site.grid.resolution_m);
+        let missed =
+            (0..need.len()).filter(|&k| spot(k) && !dosed.contains_key(&[(k % w) as u32, (k / w) as u32])).count();
+        assert_eq!(missed, 0, "{name} from {start:?}: {} steps", plan.steps.len());
+    }
+}
