@@ -13,6 +13,7 @@ use std::time::{Duration, Instant};
 use proto::{keys, DetectionFrame, Format, Health, MaskState, Person, Source, SourceKind, StatsHistory};
 use tests::deploy::{history_storage_cfg, open_within, router_args, start_router, Certs};
 use tests::netns::Netns;
+use tests::noloss::counter;
 use tests::{bin, free_port, get, Proc};
 use zenoh::bytes::Encoding;
 
@@ -46,10 +47,6 @@ async fn feed(s: &zenoh::Session, seconds: std::ops::Range<u64>) {
             .expect("put");
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
-}
-
-fn counter(h: &Health, name: &str) -> u64 {
-    h.counters.get(name).copied().unwrap_or(0)
 }
 
 /// Waits until the hub's health passes `ok`; `what` names the wait in the failure.
