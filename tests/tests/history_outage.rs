@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use proto::{keys, DetectionFrame, Format, Health, MaskState, Person, Source, SourceKind, StatsHistory};
 use tests::deploy::{history_storage_cfg, open_within, router_args, start_router, Certs};
 use tests::netns::Netns;
-use tests::noloss::counter;
+use tests::noloss::{counter, hub_health};
 use tests::{bin, free_port, get, Proc};
 use zenoh::bytes::Encoding;
 
@@ -53,7 +53,7 @@ async fn feed(s: &zenoh::Session, seconds: std::ops::Range<u64>) {
 async fn wait_health(s: &zenoh::Session, what: &str, within: Duration, ok: impl Fn(&Health) -> bool) -> Health {
     let until = Instant::now() + within;
     loop {
-        let h: Health = get(s, &keys::health(SITE, keys::HUB_PROCESS), None, Duration::from_secs(10)).await;
+        let h = hub_health(s).await;
         if ok(&h) {
             return h;
         }

@@ -104,8 +104,6 @@ struct Resend {
     lost_from_s: Option<u64>,
     /// Starts still to send again: `[from, to)`.
     todo: Option<(u64, u64)>,
-    /// Whether somebody was subscribed at the last look.
-    heard: bool,
     /// `Records::lapses` at the last look.
     lapses: u64,
     /// When each round's parts were published while somebody looked subscribed, and
@@ -126,9 +124,9 @@ impl Resend {
         while self.recent.front().is_some_and(|(t, _)| now.duration_since(*t) > UNSEEN) {
             self.recent.pop_front();
         }
-        let was = std::mem::replace(&mut self.heard, heard);
-        let lapsed = std::mem::replace(&mut self.lapses, lapses) != lapses;
-        let gone = (was && !heard) || lapsed;
+        // Zenoh reports every loss of the last subscriber, so a loss is counted once
+        // whether the look that sees it finds the subscriber gone or already back.
+        let gone = std::mem::replace(&mut self.lapses, lapses) != lapses;
         let mut lost = None;
         if gone {
             lost = self.recent.drain(..).map(|(_, s)| s).min();
