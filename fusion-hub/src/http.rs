@@ -326,11 +326,14 @@ async fn history(State(app): State<Arc<App>>, Query(p): Query<HistoryParam>) -> 
     let site = &app.site_id;
     let sel = |what: &str| format!("{}?_time={time}", keys::history(site, what));
     let [heat_sel, risk_sel, zones_sel, stats_sel] = ["heatmap", "risk", "zones", "stats"].map(sel);
+    // The site's hub and head office's storage may both answer: the fullest answer wins.
+    use crate::history::ask::most_held;
+    let t = Duration::from_secs(5);
     let (heat, risk, zones, stats) = tokio::join!(
-        get_one::<Heatmap>(&app.session, &heat_sel),
-        get_one::<Heatmap>(&app.session, &risk_sel),
-        get_one::<ZonesHistory>(&app.session, &zones_sel),
-        get_one::<StatsHistory>(&app.session, &stats_sel),
+        most_held::<Heatmap>(&app.session, &heat_sel, t),
+        most_held::<Heatmap>(&app.session, &risk_sel, t),
+        most_held::<ZonesHistory>(&app.session, &zones_sel, t),
+        most_held::<StatsHistory>(&app.session, &stats_sel, t),
     );
     let (heat, risk, zones, stats) = match (heat, risk, zones, stats) {
         (Ok(h), Ok(r), Ok(z), Ok(s)) => (h, r, z, s),
@@ -357,23 +360,6 @@ async fn history(State(app): State<Arc<App>>, Query(p): Query<HistoryParam>) -> 
         "minutes": people,
     });
     json_response(body.to_string())
-}
-
-/// The one answer to `selector`: `None` when nobody answers, the replier's message when
-/// it refuses (a range the hub will not read, say).
-async fn get_one<T: serde::de::DeserializeOwned + proto::Validate>(
-    session: &zenoh::Session,
-    selector: &str,
-) -> Result<Option<T>, String> {
-    let replies =
-        session.get(selector).timeout(Duration::from_secs(5)).await.map_err(|e| format!("asking {selector}: {e}"))?;
-    let Ok(reply) = replies.recv_async().await else { return Ok(None) };
-    match reply.result() {
-        Ok(sample) => node::decode_bytes::<T>(sample.payload(), sample.encoding(), &Limits::default())
-            .map(Some)
-            .map_err(|e| format!("{selector}: a bad answer: {e}")),
-        Err(e) => Err(format!("{selector}: {}", e.payload().try_to_string().unwrap_or_default())),
-    }
 }
 
 /// Server-sent events: one `view` event per refresh for the chosen window.

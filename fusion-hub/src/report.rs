@@ -62,29 +62,16 @@ impl Origin<'_> {
     }
 }
 
-/// One history answer over `span`; `None` when the peer answers that it holds nothing, or
-/// when nobody answers (a Zenoh storage holding nothing for the range sends no reply).
-async fn get<T: serde::de::DeserializeOwned + proto::Validate>(
+/// One history answer over `span`, the fullest of those that came (see
+/// `history::ask`); `None` when every peer answers that it holds nothing, or when nobody
+/// answers (a Zenoh storage holding nothing for the range sends no reply).
+async fn get<T: serde::de::DeserializeOwned + proto::Validate + crate::history::ask::Held>(
     s: &zenoh::Session,
     key: &str,
     span: Span,
 ) -> anyhow::Result<Option<T>> {
     let sel = format!("{key}?_time=[{}..{}[", rfc3339_ns(span.from_ns), rfc3339_ns(span.to_ns));
-    let replies = s.get(&sel).timeout(Duration::from_secs(30)).await.map_err(|e| anyhow::anyhow!("{sel}: {e}"))?;
-    match replies.recv_async().await {
-        Ok(r) => match r.result() {
-            Ok(sample) => Ok(Some(proto::decode(&sample.payload().to_bytes(), node::format_of(sample.encoding()))?)),
-            Err(e) => {
-                let why = e.payload().try_to_string().map(|s| s.into_owned()).unwrap_or_default();
-                if why.starts_with("no ") {
-                    Ok(None)
-                } else {
-                    anyhow::bail!("{sel}: {why}")
-                }
-            }
-        },
-        Err(_) => Ok(None),
-    }
+    crate::history::ask::most_held(s, &sel, Duration::from_secs(30)).await.map_err(|e| anyhow::anyhow!(e))
 }
 
 /// RFC 3339 with nanoseconds, so a range given on the command line is kept exactly.

@@ -21,6 +21,7 @@ import math
 import os
 import struct
 import sys
+import threading
 import time
 import zlib
 
@@ -212,6 +213,26 @@ def live(endpoint, keys, spec):
         if time.time() > until:
             sys.exit("no go from the test within 90 s")
         time.sleep(0.05)
+    # The robot's frames, counted: a pair is sent only once the robot has put out every
+    # good pair before it, so that however slow the pose model runs on this machine no
+    # pair is ever replaced unprocessed (the robot's live slot keeps only the newest, and
+    # counts a replaced one as `stale_pairs`, which the test wants at 0).
+    acks = [0]
+    ack_lock = threading.Condition()
+
+    def acked(_sample):
+        with ack_lock:
+            acks[0] += 1
+            ack_lock.notify_all()
+
+    ack_sub = s.declare_subscriber(spec["ack_key"], acked)
+    # Each good pair's colour and depth stamps (offsets); once both are sent it is owed.
+    good = {}
+    for k, offset in enumerate(spec["stamps_ns"]):
+        good[offset] = k
+        good[offset + 3_000_000] = k
+    halves = [0] * len(spec["stamps_ns"])
+    owed = 0
     sent = 0
     # Stamps are offsets from now: the robot's clock is the wall clock.
     base = time.time_ns()
@@ -219,14 +240,23 @@ def live(endpoint, keys, spec):
     start = time.time()
     for ns, topic, ty, msg in robot.stream():
         ns -= base
+        with ack_lock:
+            if not ack_lock.wait_for(lambda: acks[0] >= owed, timeout=60):
+                sys.exit(f"the robot put out {acks[0]} frames of {owed} sent in 60 s")
         # Paced by stamp (the spec spaces frames wider than one pose-model run).
         due = start + max(ns, 0) / 1e9 * spec["pace"]
         while time.time() < due:
             time.sleep(0.002)
         put(topic, ty, msg)
         sent += 1
+        k = good.get(ns) if topic in (robot.color_topic, spec["depth_topic"]) else None
+        if k is not None:
+            halves[k] += 1
+            if halves[k] == 2:
+                owed = k + 1
     time.sleep(spec.get("tail_s", 1.0))
     print(json.dumps({"sent": sent, "base_ns": base, "keys": sorted(pubs)}))
+    ack_sub.undeclare()
     static_pub.undeclare()
     s.close()
 

@@ -162,7 +162,17 @@ async fn head_office_gets_aggregates_and_never_a_detection() {
     assert!(view["stats"]["people_now"].as_u64() >= Some(1), "no live statistics at head office: {}", view["stats"]);
     assert!(view["heat"]["cells_b64"].is_string(), "no live heat map at head office");
     assert!(view["tracks"].is_null(), "a track reached head office: {}", view["tracks"]);
-    let past = api("/api/history?time=[now(-1h)..now()]").await;
+    // Asked again while empty: a query that reaches the site just as a link re-forms
+    // gets no answer (seen here once in 25 runs under load, from neither the hub nor the
+    // storage, the hub's history publisher losing its subscriber at that moment too).
+    let until = std::time::Instant::now() + Duration::from_secs(30);
+    let past = loop {
+        let past = api("/api/history?time=[now(-1h)..now()]").await;
+        if past["minutes"].as_array().is_some_and(|m| !m.is_empty()) || std::time::Instant::now() >= until {
+            break past;
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    };
     assert!(past["minutes"].as_array().is_some_and(|m| !m.is_empty()), "no history at head office: {past}");
     assert!(past["heat"]["max"].as_f64() > Some(0.0), "no heat over the last hour at head office: {}", past["heat"]);
     assert!(!past.to_string().contains("pos_map_m"), "a person in history");

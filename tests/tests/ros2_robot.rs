@@ -135,6 +135,7 @@ fn spec(dir: &Path, name: &str, color_topic: &str, depth_encoding: &str, stamps:
         "chain": {"map_odom": MAP_ODOM, "odom_base": odom_base(), "head_xyz": HEAD, "optical_q": OPTICAL_Q},
         "pace": 1.0, "tail_s": 1.0, "bad": bad,
         "go_file": dir.join(format!("{name}.go")),
+        "ack_key": keys::detections(SITE, SourceKind::Robot, ROBOT),
     });
     let p = dir.join(format!("{name}.json"));
     std::fs::write(&p, v.to_string()).expect("spec");

@@ -9,6 +9,7 @@
 //!   the history queryables read (`query.rs`).
 //! - [`codec`] packs a grid step small enough for 30 days to fit in the store's budget.
 
+pub mod ask;
 pub mod codec;
 pub mod query;
 pub mod store;
