@@ -11,7 +11,7 @@
 use std::time::{Duration, Instant};
 
 use proto::{keys, DetectionFrame, Format, Health, MaskState, Person, Source, SourceKind, StatsHistory};
-use tests::deploy::{history_storage_cfg, open_within, router_args, start_router, Certs};
+use tests::deploy::{history_storage_cfg, open_within, router_args, start_router, start_router_with, Certs};
 use tests::netns::Netns;
 use tests::noloss::{counter, hub_health};
 use tests::{bin, free_port, get, Proc};
@@ -59,6 +59,23 @@ async fn wait_health(s: &zenoh::Session, what: &str, within: Duration, ok: impl 
         }
         assert!(Instant::now() < until, "{what}: {:?}", h.counters);
         tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+}
+
+/// Waits until head office's storage holds the six minutes the hub closed (0 to 300 s),
+/// each with its people.
+async fn holds_all_six(head: &zenoh::Session) {
+    let sel = format!("{}?_time=[{}..{}[", keys::history(SITE, "stats"), rfc(0), rfc(360));
+    let until = Instant::now() + Duration::from_secs(30);
+    loop {
+        let stats: StatsHistory = get(head, &sel, None, Duration::from_secs(30)).await;
+        let starts: Vec<u64> = stats.minutes.iter().map(|m| m.start_ns / 1_000_000_000 - T0_S).collect();
+        if starts == [0, 60, 120, 180, 240, 300] {
+            assert!(stats.minutes.iter().all(|m| m.people_peak >= 1), "a minute without its people: {stats:?}");
+            return;
+        }
+        assert!(Instant::now() < until, "head office holds the minutes starting at {starts:?} s, not all six");
+        tokio::time::sleep(Duration::from_millis(500)).await;
     }
 }
 
@@ -142,19 +159,82 @@ async fn minutes_closed_while_a_dead_link_still_looked_up_reach_head_office() {
     let head = open_within(certs.device_config(Some("operator-head-office"), &ho_ep), Duration::from_secs(30))
         .await
         .expect("the head-office operator connects");
-    let sel = format!("{}?_time=[{}..{}[", keys::history(SITE, "stats"), rfc(0), rfc(360));
-    let until = Instant::now() + Duration::from_secs(30);
-    loop {
-        let stats: StatsHistory = get(&head, &sel, None, Duration::from_secs(30)).await;
-        let starts: Vec<u64> = stats.minutes.iter().map(|m| m.start_ns / 1_000_000_000 - T0_S).collect();
-        if starts == [0, 60, 120, 180, 240, 300] {
-            assert!(stats.minutes.iter().all(|m| m.people_peak >= 1), "a minute without its people: {stats:?}");
-            break;
-        }
-        assert!(Instant::now() < until, "head office holds the minutes starting at {starts:?} s, not all six");
-        tokio::time::sleep(Duration::from_millis(500)).await;
-    }
+    holds_all_six(&head).await;
     assert!(ho.is_running() && site.is_running(), "a router died");
+    drop(cam);
+    drop(op);
+    let _ = std::fs::remove_dir_all(&store_dir);
+}
+
+/// Head office is restarted (maintenance) while the site's hub runs: the minutes that close
+/// while its router is down find nobody subscribed, and go once its storage is back.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn minutes_closed_while_head_office_was_down_reach_it_once_it_is_back() {
+    let certs = Certs::make(
+        "history-restart",
+        &["router-foodcourt", "head-office", "fusion-hub", "edge-camera-cam-1", "operator", "operator-head-office"],
+    );
+    let ho_ep = format!("tls/127.0.0.1:{}", free_port());
+    let site_ep = format!("tls/127.0.0.1:{}", free_port());
+    let site_dir = tests::foodcourt();
+    let site_s = site_dir.to_str().expect("utf-8 path");
+    let store_dir = std::env::temp_dir().join(format!("proxemap-restart-history-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&store_dir);
+    let storage = history_storage_cfg(&store_dir);
+    let start_ho = || start_router_with("head-office-router.json5", &certs, "head-office", &ho_ep, None, &storage);
+    let ho = start_ho();
+    let mut site = start_router("site-router.json5", &certs, "router-foodcourt", &site_ep, Some(&ho_ep));
+    let mut hub_args: Vec<String> = vec!["--site".into(), site_s.into(), "--clock".into(), "source".into()];
+    hub_args.extend(certs.device_flags("fusion-hub", &site_ep));
+    let hub = Proc::start("fusion-hub", &hub_args.iter().map(String::as_str).collect::<Vec<_>>());
+    let op = open_within(certs.device_config(Some("operator"), &site_ep), Duration::from_secs(30))
+        .await
+        .expect("the site operator connects");
+    let cam = open_within(certs.device_config(Some("edge-camera-cam-1"), &site_ep), Duration::from_secs(30))
+        .await
+        .expect("cam-1 connects");
+
+    wait_health(&op, "head office never subscribed", Duration::from_secs(60), |h| counter(h, "history_heard") == 1)
+        .await;
+    feed(&cam, 0..150).await;
+    let h = wait_health(&op, "the first minutes were not published", Duration::from_secs(30), |h| {
+        counter(h, "history_published") >= 2
+    })
+    .await;
+    let before = counter(&h, "history_published");
+
+    // Head office goes down cleanly: its connections close, and the hub sees nobody
+    // subscribed at once. Two minutes close meanwhile.
+    assert!(ho.stop(), "the head-office router did not exit cleanly");
+    wait_health(&op, "head office's going was never seen", Duration::from_secs(30), |h| {
+        counter(h, "history_heard") == 0
+    })
+    .await;
+    feed(&cam, 150..250).await;
+    wait_health(&op, "the minutes closed meanwhile were not written", Duration::from_secs(30), |h| {
+        counter(h, "history_written") >= before + 2
+    })
+    .await;
+
+    // Back, on the same storage files: the site router reconnects, and what head office
+    // missed goes.
+    let ho = start_ho();
+    let h = wait_health(&op, "the minutes head office missed were not sent", Duration::from_secs(90), |h| {
+        counter(h, "history_heard") == 1 && counter(h, "history_resent") >= 2
+    })
+    .await;
+    assert!(counter(&h, "history_unsubscribed") >= 1, "the loss was not counted: {:?}", h.counters);
+    feed(&cam, 250..330).await;
+    wait_health(&op, "the last minute never closed", Duration::from_secs(30), |h| counter(h, "history_written") >= 7)
+        .await;
+    assert!(hub.stop(), "fusion-hub did not exit cleanly");
+
+    let head = open_within(certs.device_config(Some("operator-head-office"), &ho_ep), Duration::from_secs(30))
+        .await
+        .expect("the head-office operator connects");
+    holds_all_six(&head).await;
+    assert!(site.is_running(), "the site router died");
+    assert!(ho.stop(), "the restarted head-office router did not exit cleanly");
     drop(cam);
     drop(op);
     let _ = std::fs::remove_dir_all(&store_dir);
