@@ -33,6 +33,10 @@ pub(crate) struct Writer {
     pub(crate) records: Option<Arc<Records>>,
 }
 
+/// The history records' Zenoh priority: above `Data`, where everything else the hub and
+/// its peers publish goes.
+pub(crate) const RECORDS_PRIORITY: zenoh::qos::Priority = zenoh::qos::Priority::DataHigh;
+
 /// The publisher of the history records, and what a record says of the site.
 pub(crate) struct Records {
     pub(crate) publisher: zenoh::pubsub::Publisher<'static>,
@@ -45,14 +49,23 @@ pub(crate) struct Records {
 
 impl Records {
     /// Declares the publisher on `keys::history_records(site)`. `Drop`: a congested link
-    /// to head office must never hold up the hub's own store; what it loses is counted.
+    /// to head office must never hold up the hub's own store. At `RECORDS_PRIORITY`, a
+    /// class of its own: Zenoh queues each class apart on every link, so the hub's state
+    /// streams and the frames filling the data queue never crowd a record out; a record
+    /// is lost only with the link (which the re-send after a lapse covers).
     pub(crate) async fn declare(
         session: &zenoh::Session,
         site: &str,
         geom: site::GridGeometry,
     ) -> anyhow::Result<Records> {
         let key = proto::keys::history_records(site);
-        let publisher = node::publisher(session, &key, zenoh::qos::CongestionControl::Drop).await?;
+        let publisher = session
+            .declare_publisher(key.clone())
+            .encoding(zenoh::bytes::Encoding::from(proto::Format::POSTCARD_MIME))
+            .congestion_control(zenoh::qos::CongestionControl::Drop)
+            .priority(RECORDS_PRIORITY)
+            .await
+            .map_err(|e| anyhow::anyhow!("declaring publisher {key}: {e}"))?;
         let lapses = Arc::new(AtomicU64::new(0));
         let count = lapses.clone();
         publisher
@@ -397,6 +410,84 @@ mod tests {
     use super::*;
 
     const S: Duration = Duration::from_secs(1);
+
+    async fn peer(listen: Option<&str>, connect: Option<&str>) -> zenoh::Session {
+        let mut c = zenoh::Config::default();
+        c.insert_json5("mode", "\"peer\"").expect("mode");
+        c.insert_json5("scouting/multicast/enabled", "false").expect("scouting");
+        c.insert_json5("listen/endpoints", &format!("{:?}", listen.into_iter().collect::<Vec<_>>())).expect("listen");
+        c.insert_json5("connect/endpoints", &format!("{:?}", connect.into_iter().collect::<Vec<_>>()))
+            .expect("connect");
+        zenoh::open(c).await.expect("session")
+    }
+
+    /// A receiver too slow for the hub's other traffic (its callback holds the link up):
+    /// the data queue to it fills and drops, but every record arrives, on a queue of its
+    /// own. (With the records at `Data` priority this loses records.)
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn records_get_through_a_link_congested_with_other_data() {
+        let port = std::net::TcpListener::bind("127.0.0.1:0").expect("a port").local_addr().expect("addr").port();
+        let ep = format!("tcp/127.0.0.1:{port}");
+        let hub = peer(Some(&ep), None).await;
+        let far = peer(None, Some(&ep)).await;
+        let (got, flood_got) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
+        let g = got.clone();
+        let _records = far
+            .declare_subscriber(proto::keys::history_records("t"))
+            .callback(move |_| {
+                g.fetch_add(1, Ordering::Relaxed);
+            })
+            .await
+            .expect("subscriber");
+        let f = flood_got.clone();
+        let _flood = far
+            .declare_subscriber("t/flood")
+            .callback(move |_| {
+                f.fetch_add(1, Ordering::Relaxed);
+                std::thread::sleep(Duration::from_millis(5));
+            })
+            .await
+            .expect("subscriber");
+        let geom = site::GridGeometry { origin_m: [0.0, 0.0], resolution_m: 0.1, width: 10, height: 10 };
+        let records = Records::declare(&hub, "t", geom).await.expect("records");
+        let flood = node::publisher(&hub, "t/flood", zenoh::qos::CongestionControl::Drop).await.expect("flood");
+        while !records.heard().await || !flood.matching_status().await.expect("status").matching() {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let s = stop.clone();
+        let flooding = tokio::spawn(async move {
+            let mut sent = 0u64;
+            while !s.load(Ordering::Relaxed) {
+                flood.put(vec![7u8; 64 * 1024]).await.expect("put");
+                sent += 1;
+                if sent % 64 == 0 {
+                    tokio::task::yield_now().await;
+                }
+            }
+            sent
+        });
+        const RECORDS: u64 = 20;
+        for n in 0..RECORDS {
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            records.publisher.put(n.to_le_bytes().to_vec()).await.expect("put");
+        }
+        stop.store(true, Ordering::Relaxed);
+        let flood_sent = flooding.await.expect("flood task");
+        let until = Instant::now() + Duration::from_secs(20);
+        while got.load(Ordering::Relaxed) < RECORDS && Instant::now() < until {
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        let (got, flood_got) = (got.load(Ordering::Relaxed), flood_got.load(Ordering::Relaxed));
+        assert!(
+            flood_got < flood_sent / 2,
+            "the link was not congested: {flood_got} of {flood_sent} flood samples arrived"
+        );
+        assert_eq!(
+            got, RECORDS,
+            "records lost on a congested link ({flood_got} of {flood_sent} flood samples arrived)"
+        );
+    }
 
     #[test]
     fn what_was_published_in_the_blind_spot_before_a_dead_link_was_seen_goes_again() {
