@@ -15,6 +15,11 @@
 //! - (d) malformed CDR, an unknown encoding, a depth shorter than its header and a pair in
 //!   a frame no transform reaches are counted by reason and change nothing else.
 //!
+//! Live, the Python robot sends a pair only once the robot has put out every good pair
+//! before it (it subscribes to the robot's detections): the robot's live slot keeps only
+//! the newest pair, and on a loaded machine a pose model slower than the pacing had a pair
+//! replaced unprocessed (`stale_pairs`), which this test wants at 0.
+//!
 //! Needs `deploy/setup-models` (the pose model and the vtest frame) and `deploy/setup-python`.
 
 use std::collections::BTreeMap;
