@@ -62,6 +62,57 @@ async fn wait_health(s: &zenoh::Session, what: &str, within: Duration, ok: impl 
     }
 }
 
+/// The site's hub on the source clock through the site router at `site_ep`, the site's
+/// operator, and cam-1's session (the test feeds its frames).
+async fn start_site(certs: &Certs, site_ep: &str) -> (Proc, zenoh::Session, zenoh::Session) {
+    let site_dir = tests::foodcourt();
+    let mut hub_args: Vec<String> =
+        vec!["--site".into(), site_dir.to_string_lossy().into_owned(), "--clock".into(), "source".into()];
+    hub_args.extend(certs.device_flags("fusion-hub", site_ep));
+    let hub = Proc::start("fusion-hub", &hub_args.iter().map(String::as_str).collect::<Vec<_>>());
+    let op = open_within(certs.device_config(Some("operator"), site_ep), Duration::from_secs(30))
+        .await
+        .expect("the site operator connects");
+    let cam = open_within(certs.device_config(Some("edge-camera-cam-1"), site_ep), Duration::from_secs(30))
+        .await
+        .expect("cam-1 connects");
+    (hub, op, cam)
+}
+
+/// Head office's storage subscribed to the site's records, two minutes close and are
+/// published; returns how many records the hub has published.
+async fn first_two_minutes(op: &zenoh::Session, cam: &zenoh::Session) -> u64 {
+    wait_health(op, "head office never subscribed", Duration::from_secs(60), |h| counter(h, "history_heard") == 1)
+        .await;
+    feed(cam, 0..150).await;
+    let h = wait_health(op, "the first minutes were not published", Duration::from_secs(30), |h| {
+        counter(h, "history_published") >= 2
+    })
+    .await;
+    counter(&h, "history_published")
+}
+
+/// Head office back: the two minutes it missed are sent again (the loss counted); another
+/// minute and the first grid step close over a live link, the hub stops (publishing the
+/// minute it had open), and head office's storage holds every minute, the missed ones too
+/// (the hub down, only the storage answers).
+async fn resent_then_all_six(certs: &Certs, ho_ep: &str, hub: Proc, op: &zenoh::Session, cam: &zenoh::Session) {
+    let h = wait_health(op, "the minutes head office missed were not sent again", Duration::from_secs(90), |h| {
+        counter(h, "history_heard") == 1 && counter(h, "history_resent") >= 2
+    })
+    .await;
+    assert!(counter(&h, "history_unsubscribed") >= 1, "the loss was not counted: {:?}", h.counters);
+    feed(cam, 250..330).await;
+    // Minutes 0 to 4 and the first heat and risk steps are in the hub's store.
+    wait_health(op, "the last minute never closed", Duration::from_secs(30), |h| counter(h, "history_written") >= 7)
+        .await;
+    assert!(hub.stop(), "fusion-hub did not exit cleanly");
+    let head = open_within(certs.device_config(Some("operator-head-office"), ho_ep), Duration::from_secs(30))
+        .await
+        .expect("the head-office operator connects");
+    holds_all_six(&head).await;
+}
+
 /// Waits until head office's storage holds the six minutes the hub closed (0 to 300 s),
 /// each with its people.
 async fn holds_all_six(head: &zenoh::Session) {
@@ -91,8 +142,6 @@ async fn minutes_closed_while_a_dead_link_still_looked_up_reach_head_office() {
     );
     let ho_ep = format!("tls/{ho_addr}:{}", free_port());
     let site_ep = format!("tls/127.0.0.1:{}", free_port());
-    let site_dir = tests::foodcourt();
-    let site_s = site_dir.to_str().expect("utf-8 path");
 
     // Head office, behind the link: its router keeps every site's history in its storage.
     let store_dir = std::env::temp_dir().join(format!("proxemap-outage-history-{}", std::process::id()));
@@ -105,26 +154,9 @@ async fn minutes_closed_while_a_dead_link_still_looked_up_reach_head_office() {
         &ns.exec_args(&bin("proxemap-router").to_string_lossy(), &args).iter().map(String::as_str).collect::<Vec<_>>(),
     );
     let mut site = start_router("site-router.json5", &certs, "router-foodcourt", &site_ep, Some(&ho_ep));
-    let mut hub_args: Vec<String> = vec!["--site".into(), site_s.into(), "--clock".into(), "source".into()];
-    hub_args.extend(certs.device_flags("fusion-hub", &site_ep));
-    let hub = Proc::start("fusion-hub", &hub_args.iter().map(String::as_str).collect::<Vec<_>>());
-    let op = open_within(certs.device_config(Some("operator"), &site_ep), Duration::from_secs(30))
-        .await
-        .expect("the site operator connects");
-    let cam = open_within(certs.device_config(Some("edge-camera-cam-1"), &site_ep), Duration::from_secs(30))
-        .await
-        .expect("cam-1 connects");
+    let (hub, op, cam) = start_site(&certs, &site_ep).await;
 
-    // Head office's storage is subscribed to the site's records.
-    wait_health(&op, "head office never subscribed", Duration::from_secs(60), |h| counter(h, "history_heard") == 1)
-        .await;
-    // Two minutes close and reach head office.
-    feed(&cam, 0..150).await;
-    let h = wait_health(&op, "the first minutes were not published", Duration::from_secs(30), |h| {
-        counter(h, "history_published") >= 2
-    })
-    .await;
-    let before = counter(&h, "history_published");
+    let before = first_two_minutes(&op, &cam).await;
 
     // The link dies without a word; two more minutes close in the blind spot, and are
     // published to a link that still looks subscribed.
@@ -141,25 +173,7 @@ async fn minutes_closed_while_a_dead_link_still_looked_up_reach_head_office() {
     // The link comes back; the site router reconnects, and what head office missed goes
     // again.
     ns.link(true);
-    let h = wait_health(&op, "the minutes lost on the link were not sent again", Duration::from_secs(90), |h| {
-        counter(h, "history_heard") == 1 && counter(h, "history_resent") >= 2
-    })
-    .await;
-    assert!(counter(&h, "history_unsubscribed") >= 1, "the loss was not counted: {:?}", h.counters);
-    // Another minute and the first grid step close over a live link; the hub stops and
-    // publishes the minute it had open.
-    feed(&cam, 250..330).await;
-    // Minutes 0 to 4 and the first heat and risk steps are in the hub's store.
-    wait_health(&op, "the last minute never closed", Duration::from_secs(30), |h| counter(h, "history_written") >= 7)
-        .await;
-    assert!(hub.stop(), "fusion-hub did not exit cleanly");
-
-    // Head office holds every minute the hub closed, the blind spot's too; the hub is
-    // down, so only the storage answers.
-    let head = open_within(certs.device_config(Some("operator-head-office"), &ho_ep), Duration::from_secs(30))
-        .await
-        .expect("the head-office operator connects");
-    holds_all_six(&head).await;
+    resent_then_all_six(&certs, &ho_ep, hub, &op, &cam).await;
     assert!(ho.is_running() && site.is_running(), "a router died");
     drop(cam);
     drop(op);
@@ -176,32 +190,15 @@ async fn minutes_closed_while_head_office_was_down_reach_it_once_it_is_back() {
     );
     let ho_ep = format!("tls/127.0.0.1:{}", free_port());
     let site_ep = format!("tls/127.0.0.1:{}", free_port());
-    let site_dir = tests::foodcourt();
-    let site_s = site_dir.to_str().expect("utf-8 path");
     let store_dir = std::env::temp_dir().join(format!("proxemap-restart-history-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&store_dir);
     let storage = history_storage_cfg(&store_dir);
     let start_ho = || start_router_with("head-office-router.json5", &certs, "head-office", &ho_ep, None, &storage);
     let ho = start_ho();
     let mut site = start_router("site-router.json5", &certs, "router-foodcourt", &site_ep, Some(&ho_ep));
-    let mut hub_args: Vec<String> = vec!["--site".into(), site_s.into(), "--clock".into(), "source".into()];
-    hub_args.extend(certs.device_flags("fusion-hub", &site_ep));
-    let hub = Proc::start("fusion-hub", &hub_args.iter().map(String::as_str).collect::<Vec<_>>());
-    let op = open_within(certs.device_config(Some("operator"), &site_ep), Duration::from_secs(30))
-        .await
-        .expect("the site operator connects");
-    let cam = open_within(certs.device_config(Some("edge-camera-cam-1"), &site_ep), Duration::from_secs(30))
-        .await
-        .expect("cam-1 connects");
+    let (hub, op, cam) = start_site(&certs, &site_ep).await;
 
-    wait_health(&op, "head office never subscribed", Duration::from_secs(60), |h| counter(h, "history_heard") == 1)
-        .await;
-    feed(&cam, 0..150).await;
-    let h = wait_health(&op, "the first minutes were not published", Duration::from_secs(30), |h| {
-        counter(h, "history_published") >= 2
-    })
-    .await;
-    let before = counter(&h, "history_published");
+    let before = first_two_minutes(&op, &cam).await;
 
     // Head office goes down cleanly: its connections close, and the hub sees nobody
     // subscribed at once. Two minutes close meanwhile.
@@ -219,20 +216,7 @@ async fn minutes_closed_while_head_office_was_down_reach_it_once_it_is_back() {
     // Back, on the same storage files: the site router reconnects, and what head office
     // missed goes.
     let ho = start_ho();
-    let h = wait_health(&op, "the minutes head office missed were not sent", Duration::from_secs(90), |h| {
-        counter(h, "history_heard") == 1 && counter(h, "history_resent") >= 2
-    })
-    .await;
-    assert!(counter(&h, "history_unsubscribed") >= 1, "the loss was not counted: {:?}", h.counters);
-    feed(&cam, 250..330).await;
-    wait_health(&op, "the last minute never closed", Duration::from_secs(30), |h| counter(h, "history_written") >= 7)
-        .await;
-    assert!(hub.stop(), "fusion-hub did not exit cleanly");
-
-    let head = open_within(certs.device_config(Some("operator-head-office"), &ho_ep), Duration::from_secs(30))
-        .await
-        .expect("the head-office operator connects");
-    holds_all_six(&head).await;
+    resent_then_all_six(&certs, &ho_ep, hub, &op, &cam).await;
     assert!(site.is_running(), "the site router died");
     assert!(ho.stop(), "the restarted head-office router did not exit cleanly");
     drop(cam);

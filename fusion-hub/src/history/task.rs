@@ -461,7 +461,7 @@ mod tests {
             while !s.load(Ordering::Relaxed) {
                 flood.put(vec![7u8; 64 * 1024]).await.expect("put");
                 sent += 1;
-                if sent % 64 == 0 {
+                if sent.is_multiple_of(64) {
                     tokio::task::yield_now().await;
                 }
             }
