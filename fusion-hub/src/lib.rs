@@ -30,6 +30,7 @@ pub mod ros2_out;
 mod serve;
 mod shutdown;
 pub mod snapshot;
+pub mod soil;
 pub mod state;
 pub mod stats;
 mod tasks;

@@ -32,7 +32,7 @@ fn setup_tool(max_plan_s: f64, profile: ToolProfile) -> (Site, HubState, Planner
             let [x, y] = g.centre(i, j);
             let k = g.index(i, j);
             let blob = |cx: f64, cy: f64| 10.0 * (-((x - cx).powi(2) + (y - cy).powi(2)) / 0.5).exp();
-            state.soil[k] = (blob(3.0, 1.5) + blob(12.0, 8.0)) as f32;
+            state.soil.set(k, (blob(3.0, 1.5) + blob(12.0, 8.0)) as f32);
         }
     }
     let planner = Planner::new(&site);
@@ -181,7 +181,7 @@ fn progress_counts_once_and_cleaning_resets_the_soiling() {
     // The whole run's heat still holds what was cleaned away.
     assert!((planner.total_heat(&state)[k] - f64::from(before)).abs() < 1e-4);
     // People come back to the same spot: it is needy again, and cleaning it again recurs.
-    state.soil[k] = 50.0;
+    state.soil.set(k, 50.0);
     assert!(planner.progress(&mut state, &progress("cleaner-1", &a, 8, vec![cells[0]])).expect("known"));
     let t = planner.totals();
     assert_eq!((t.recurrences, t.recurring_cells), (1, 1));
@@ -265,7 +265,7 @@ fn a_cleaner_working_without_a_lease_is_given_work_or_told_to_stop() {
     assert_eq!(out.len(), 1);
     assert!(!out[0].steps.is_empty(), "the outstanding work is its");
     // Nothing left to do: the next stale report gets it an empty plan, once.
-    state.soil.iter_mut().for_each(|s| *s = 0.0);
+    state.soil.replace(vec![0.0; state.soil.len()]);
     planner.leases.release("cleaner-1");
     assert!(planner.progress(&mut state, &progress("cleaner-1", &stale, 2, vec![])).expect("known"));
     assert_eq!(planner.revise(&state, &live), Some(Revision::CleanerJoined));

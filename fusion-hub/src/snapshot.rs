@@ -146,7 +146,8 @@ pub struct Grids {
 pub struct TakenGrids {
     heat: WindowsTaken,
     risk: WindowsTaken,
-    soil: Vec<f32>,
+    /// The soil in chunks of `CHUNK` cells.
+    soil: Vec<std::sync::Arc<Vec<f32>>>,
 }
 
 impl<G> Persisted<G> {
@@ -173,24 +174,34 @@ impl<G> Persisted<G> {
 impl Persisted<TakenGrids> {
     /// The snapshot, off the hub's lock: the grids cut to their chunks in use.
     pub fn finish(self) -> Persisted {
-        self.map(|g| Grids { heat: g.heat.finish(), risk: g.risk.finish(), soil: SparseGrid::nonzero(&g.soil) })
+        let n = self.cells;
+        self.map(|g| Grids {
+            heat: g.heat.finish(),
+            risk: g.risk.finish(),
+            soil: SparseGrid::nonzero_chunks(n, &g.soil),
+        })
     }
 }
 
 impl HubState {
     /// What frames have built up, for a snapshot (the rest comes from the site file).
     pub fn persisted(&self) -> Persisted {
-        self.take_snapshot().finish()
+        self.taken(self.soil.copy()).finish()
     }
 
-    /// What must be taken under the hub's lock for a snapshot, as little as can be;
-    /// `finish` it off the lock.
-    pub fn take_snapshot(&self) -> Persisted<TakenGrids> {
+    /// What must be taken under the hub's lock for a snapshot, as little as can be (of
+    /// the soil, the chunks written since the last); `finish` it off the lock.
+    pub fn take_snapshot(&mut self) -> Persisted<TakenGrids> {
+        let soil = self.soil.take();
+        self.taken(soil)
+    }
+
+    fn taken(&self, soil: Vec<std::sync::Arc<Vec<f32>>>) -> Persisted<TakenGrids> {
         Persisted {
             site_id: self.site_id.clone(),
             cells: self.geom.len(),
             clock: self.clock == ClockMode::Source,
-            grids: TakenGrids { heat: self.heat.take(), risk: self.risk.take(), soil: self.soil.clone() },
+            grids: TakenGrids { heat: self.heat.take(), risk: self.risk.take(), soil },
             fusion: self.fusion.clone(),
             sources: self.sources.clone(),
             samples: self.samples.clone(),
@@ -220,7 +231,7 @@ impl HubState {
         let cfg = self.fusion.cfg;
         self.heat = heat;
         self.risk = risk;
-        self.soil = soil;
+        self.soil.replace(soil);
         self.fusion = p.fusion;
         self.fusion.cfg = cfg;
         self.sources = p.sources;
@@ -298,7 +309,7 @@ mod tests {
         for w in straight.window_names() {
             assert_eq!(straight.heatmap(&w), second.heatmap(&w), "window {w}");
         }
-        assert_eq!(straight.soil, second.soil);
+        assert_eq!(straight.soil.to_vec(), second.soil.to_vec());
         assert_eq!(straight.frames, second.frames);
 
         let good = std::fs::read(&path).expect("bytes");

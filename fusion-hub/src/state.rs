@@ -88,7 +88,7 @@ pub struct HubState {
     pub(crate) heat: Windows,
     pub(crate) risk: Windows,
     /// Person-seconds (dwell) since each cell was last cleaned: what cleaning follows.
-    pub soil: Vec<f32>,
+    pub soil: crate::soil::Soil,
     pub(crate) stencils: StencilCache,
     pub fusion: Fusion,
     pub(crate) cfg: HubConfig,
@@ -157,7 +157,7 @@ impl HubState {
             free: geom.free_cells(&site.map),
             heat: Windows::new(geom.len(), &hub.windows_s),
             risk: Windows::new(geom.len(), &hub.windows_s),
-            soil: vec![0.0; geom.len()],
+            soil: crate::soil::Soil::zeros(geom.len()),
             stencils: StencilCache::new(geom.resolution_m, sigmas, hub.size_factor_min, hub.size_factor_max),
             fusion: Fusion::new(FusionConfig {
                 gate_m: hub.fusion_gate_m,
@@ -248,7 +248,7 @@ impl HubState {
             let Some((i, j)) = g.cell_of(t.pos_m[0], t.pos_m[1]) else { continue };
             stencils.push((i, j, self.stencil_of(&t.person)));
         }
-        crate::kernel::add_stencils(&g, &stencils, 1.0, &mut self.soil);
+        self.soil.add_stencils(&g, &stencils, 1.0);
         if self.cfg.heatmap_mode == HeatMode::Dwell {
             self.heat.add_with(|cur| crate::kernel::add_stencils(&g, &stencils, 1.0, cur));
         }
@@ -438,7 +438,7 @@ impl HubState {
         for &[i, j] in cells {
             if i < self.geom.width && j < self.geom.height {
                 let k = self.geom.index(i, j);
-                self.soil[k] = 0.0;
+                self.soil.clear(k);
             }
         }
     }

@@ -79,6 +79,17 @@ impl SparseGrid {
         SparseGrid::of(v, |_, c| c.iter().any(|x| *x != 0.0))
     }
 
+    /// The same, of a grid of `n` cells held in chunks of `CHUNK` cells.
+    pub fn nonzero_chunks(n: usize, chunks: &[std::sync::Arc<Vec<f32>>]) -> SparseGrid {
+        let chunks = chunks
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| c.iter().any(|x| *x != 0.0))
+            .map(|(k, c)| (k as u32, c.to_vec()))
+            .collect();
+        SparseGrid { n: n as u64, chunks }
+    }
+
     /// The chunks of `v` that `touched` marks (every chunk if it is not one per chunk):
     /// a slab is zero elsewhere, so nothing else need be looked at.
     fn touched(v: &[f32], touched: &[bool]) -> SparseGrid {
