@@ -146,8 +146,7 @@ pub struct Grids {
 pub struct TakenGrids {
     heat: WindowsTaken,
     risk: WindowsTaken,
-    /// The soil in chunks of `CHUNK` cells.
-    soil: Vec<std::sync::Arc<Vec<f32>>>,
+    soil: crate::windows::Chunked,
 }
 
 impl<G> Persisted<G> {
@@ -174,12 +173,7 @@ impl<G> Persisted<G> {
 impl Persisted<TakenGrids> {
     /// The snapshot, off the hub's lock: the grids cut to their chunks in use.
     pub fn finish(self) -> Persisted {
-        let n = self.cells;
-        self.map(|g| Grids {
-            heat: g.heat.finish(),
-            risk: g.risk.finish(),
-            soil: SparseGrid::nonzero_chunks(n, &g.soil),
-        })
+        self.map(|g| Grids { heat: g.heat.finish(), risk: g.risk.finish(), soil: g.soil.nonzero() })
     }
 }
 
@@ -196,7 +190,7 @@ impl HubState {
         self.taken(soil)
     }
 
-    fn taken(&self, soil: Vec<std::sync::Arc<Vec<f32>>>) -> Persisted<TakenGrids> {
+    fn taken(&self, soil: crate::windows::Chunked) -> Persisted<TakenGrids> {
         Persisted {
             site_id: self.site_id.clone(),
             cells: self.geom.len(),

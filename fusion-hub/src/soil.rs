@@ -10,20 +10,20 @@ use std::sync::Arc;
 use site::GridGeometry;
 
 use crate::kernel::Stencil;
-use crate::windows::CHUNK;
+use crate::windows::{Chunked, CHUNK};
 
 #[derive(Debug)]
 pub struct Soil {
     cells: Vec<f32>,
-    /// The last snapshot's copy, chunk by chunk (empty before the first).
-    taken: Vec<Arc<Vec<f32>>>,
+    /// The last snapshot's copy (none before the first).
+    taken: Option<Chunked>,
     /// Per chunk: written since that copy.
     dirty: Vec<bool>,
 }
 
 impl Soil {
     pub fn zeros(n: usize) -> Soil {
-        Soil { cells: vec![0.0; n], taken: Vec::new(), dirty: vec![true; n.div_ceil(CHUNK)] }
+        Soil { cells: vec![0.0; n], taken: None, dirty: vec![true; n.div_ceil(CHUNK)] }
     }
 
     /// Adds `stencils` (a second's present people) at `weight` (see `kernel::add_stencils`).
@@ -41,7 +41,7 @@ impl Soil {
     /// Every cell from `cells` (a restored snapshot; of this map's size, checked by the
     /// caller).
     pub fn replace(&mut self, cells: Vec<f32>) {
-        *self = Soil { dirty: vec![true; cells.len().div_ceil(CHUNK)], cells, taken: Vec::new() };
+        *self = Soil { dirty: vec![true; cells.len().div_ceil(CHUNK)], cells, taken: None };
     }
 
     /// Sets cell `k` (tests building a soiling by hand).
@@ -61,21 +61,21 @@ impl Soil {
 
     /// The map in chunks, for a snapshot under the hub's lock: only the chunks written
     /// since the last take are copied; the others are the last take's, shared.
-    pub fn take(&mut self) -> Vec<Arc<Vec<f32>>> {
-        if self.taken.len() != self.dirty.len() {
-            self.taken = self.copy();
-        } else {
-            for k in (0..self.dirty.len()).filter(|&k| self.dirty[k]) {
-                self.taken[k] = Arc::new(self.cells[k * CHUNK..((k + 1) * CHUNK).min(self.cells.len())].to_vec());
+    pub(crate) fn take(&mut self) -> Chunked {
+        let taken = match self.taken.take() {
+            Some(mut t) => {
+                t.refresh(&self.cells, &self.dirty);
+                t
             }
-        }
+            None => self.copy(),
+        };
         self.dirty.iter_mut().for_each(|d| *d = false);
-        self.taken.clone()
+        self.taken.insert(taken).clone()
     }
 
     /// The map in chunks, every one copied (marks untouched).
-    pub fn copy(&self) -> Vec<Arc<Vec<f32>>> {
-        self.cells.chunks(CHUNK).map(|c| Arc::new(c.to_vec())).collect()
+    pub(crate) fn copy(&self) -> Chunked {
+        Chunked::from_dense(&self.cells)
     }
 }
 
@@ -91,10 +91,6 @@ impl std::ops::Deref for Soil {
 mod tests {
     use super::*;
 
-    fn dense(chunks: &[Arc<Vec<f32>>]) -> Vec<f32> {
-        chunks.iter().flat_map(|c| c.iter().copied()).collect()
-    }
-
     /// Whatever was written since, a take is the map as it is, and chunks nobody wrote
     /// are the last take's own (not copied again).
     #[test]
@@ -103,7 +99,7 @@ mod tests {
         let g = site.grid;
         let mut soil = Soil::zeros(g.len());
         let first = soil.take();
-        assert_eq!(dense(&first), vec![0.0; g.len()]);
+        assert_eq!(first.dense(), vec![0.0; g.len()]);
         let hub = &site.config.hub;
         let mut cache = crate::kernel::StencilCache::new(
             g.resolution_m,
@@ -117,16 +113,15 @@ mod tests {
         soil.clear(last);
         soil.set(last - 1, 5.0);
         let second = soil.take();
-        assert_eq!(dense(&second), soil.to_vec());
+        assert_eq!(second.dense(), soil.to_vec());
         assert!(soil.iter().take(CHUNK * 2).any(|&c| c > 0.0), "the kernel landed");
-        let n = second.len();
-        let shared = (0..n).filter(|&k| Arc::ptr_eq(&first[k], &second[k])).count();
+        let n = g.len().div_ceil(CHUNK);
+        let shared = first.shared_with(&second);
         assert!(shared > 0 && shared < n, "{shared} of {n} chunks shared");
         // Nothing written: the same chunks again.
-        let third = soil.take();
-        assert!((0..n).all(|k| Arc::ptr_eq(&second[k], &third[k])));
+        assert_eq!(second.shared_with(&soil.take()), n);
         // Restored whole: copied whole.
         soil.replace(vec![1.0; g.len()]);
-        assert_eq!(dense(&soil.take()), vec![1.0; g.len()]);
+        assert_eq!(soil.take().dense(), vec![1.0; g.len()]);
     }
 }

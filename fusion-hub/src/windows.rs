@@ -79,17 +79,6 @@ impl SparseGrid {
         SparseGrid::of(v, |_, c| c.iter().any(|x| *x != 0.0))
     }
 
-    /// The same, of a grid of `n` cells held in chunks of `CHUNK` cells.
-    pub fn nonzero_chunks(n: usize, chunks: &[std::sync::Arc<Vec<f32>>]) -> SparseGrid {
-        let chunks = chunks
-            .iter()
-            .enumerate()
-            .filter(|(_, c)| c.iter().any(|x| *x != 0.0))
-            .map(|(k, c)| (k as u32, c.to_vec()))
-            .collect();
-        SparseGrid { n: n as u64, chunks }
-    }
-
     /// The chunks of `v` that `touched` marks (every chunk if it is not one per chunk):
     /// a slab is zero elsewhere, so nothing else need be looked at.
     fn touched(v: &[f32], touched: &[bool]) -> SparseGrid {
@@ -157,7 +146,7 @@ pub struct WindowsTaken {
 /// chunk alone (copy on write). So what the hub's lock waits for grows with the chunks,
 /// not the cells, and a second's cost with the chunks it touched.
 #[derive(Debug, Clone)]
-struct Chunked {
+pub(crate) struct Chunked {
     n: usize,
     chunks: Vec<Arc<Vec<f32>>>,
 }
@@ -168,11 +157,11 @@ impl Chunked {
         Chunked { n, chunks }
     }
 
-    fn from_dense(v: &[f32]) -> Chunked {
+    pub(crate) fn from_dense(v: &[f32]) -> Chunked {
         Chunked { n: v.len(), chunks: v.chunks(CHUNK).map(|c| Arc::new(c.to_vec())).collect() }
     }
 
-    fn dense(&self) -> Vec<f32> {
+    pub(crate) fn dense(&self) -> Vec<f32> {
         let mut out = Vec::with_capacity(self.n);
         for c in &self.chunks {
             out.extend_from_slice(c);
@@ -186,8 +175,22 @@ impl Chunked {
             && self.chunks.iter().enumerate().all(|(k, c)| c.len() == CHUNK.min(self.n - k * CHUNK))
     }
 
+    /// Chunk `k` of `src` (a grid of as many cells) copied in afresh wherever `marked[k]`;
+    /// the others stay shared with whoever holds them.
+    pub(crate) fn refresh(&mut self, src: &[f32], marked: &[bool]) {
+        for (k, c) in self.chunks.iter_mut().enumerate().filter(|(k, _)| marked[*k]) {
+            *c = Arc::new(src[k * CHUNK..k * CHUNK + c.len()].to_vec());
+        }
+    }
+
+    /// How many chunks `self` and `other` share (tests: what a snapshot did not copy).
+    #[cfg(test)]
+    pub(crate) fn shared_with(&self, other: &Chunked) -> usize {
+        (0..self.chunks.len()).filter(|&k| Arc::ptr_eq(&self.chunks[k], &other.chunks[k])).count()
+    }
+
     /// The chunks holding anything but zero.
-    fn nonzero(&self) -> SparseGrid {
+    pub(crate) fn nonzero(&self) -> SparseGrid {
         let chunks = self
             .chunks
             .iter()
@@ -474,8 +477,7 @@ mod tests {
             w.add(&[(20 * CHUNK, 2.0)], 1.0);
         }
         let taken = w.take();
-        let shared =
-            |a: &Chunked, b: &Chunked| (0..a.chunks.len()).filter(|&k| Arc::ptr_eq(&a.chunks[k], &b.chunks[k])).count();
+        let shared = |a: &Chunked, b: &Chunked| a.shared_with(b);
         for (a, b) in taken.sums.iter().zip(&w.sums) {
             assert_eq!(shared(a, b), 50, "every chunk shared by the taking");
         }

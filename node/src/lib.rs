@@ -21,7 +21,7 @@ pub use replay::{replay_publisher, ReplayArgs, HEARTBEAT};
 pub use shed::{queryable, shedding, subscriber, Throttle, QUERY_QUEUE};
 pub use shutdown::{run_main, Shutdown, EXIT_SHUTDOWN_OVERRAN, NODE_SHUTDOWN, SESSION_CLOSE, TEARDOWN};
 pub use time::{now_ns, seq_base, shutdown_signal, Clock, SimClock, WallClock};
-pub use wire::{decode_bytes, format_of, publish, publisher, query_format, reply};
+pub use wire::{decode_bytes, format_of, publish, publisher, publisher_at, query_format, reply};
 
 /// Sets up `tracing` from `RUST_LOG` (default `info`), logging to stderr.
 pub fn init_tracing() {

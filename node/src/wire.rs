@@ -51,10 +51,21 @@ pub async fn publisher(
     key: &str,
     congestion: zenoh::qos::CongestionControl,
 ) -> anyhow::Result<zenoh::pubsub::Publisher<'static>> {
+    publisher_at(session, key, congestion, zenoh::qos::Priority::DEFAULT).await
+}
+
+/// `publisher` at Zenoh priority `priority` (each priority is queued apart on every link).
+pub async fn publisher_at(
+    session: &zenoh::Session,
+    key: &str,
+    congestion: zenoh::qos::CongestionControl,
+    priority: zenoh::qos::Priority,
+) -> anyhow::Result<zenoh::pubsub::Publisher<'static>> {
     session
         .declare_publisher(key.to_string())
         .encoding(Encoding::from(Format::POSTCARD_MIME))
         .congestion_control(congestion)
+        .priority(priority)
         .await
         .map_err(|e| anyhow::anyhow!("declaring publisher {key}: {e}"))
 }

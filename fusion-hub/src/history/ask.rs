@@ -9,6 +9,10 @@ use std::time::Duration;
 
 use proto::{Heatmap, Limits, StatsHistory, ZonesHistory};
 
+/// How a history answer that holds nothing for the range begins (a reply error: "no
+/// heatmap history stored in ..."), written by the hub's queryable and read here.
+pub const HOLDS_NOTHING: &str = "no ";
+
 /// How much of a range an answer holds (answers to one selector are compared).
 pub trait Held {
     fn held(&self) -> f64;
@@ -36,7 +40,7 @@ impl Held for Heatmap {
 
 /// Every answer to `selector` within `timeout`, and the one holding the most: `Ok(None)`
 /// when nobody answered or every answer said it holds nothing (a reply error starting
-/// with "no "). A refusal (a range the hub will not read) or an answer that does not
+/// with [`HOLDS_NOTHING`]). A refusal (a range the hub will not read) or an answer that does not
 /// decode is given only when no other peer gave a good answer: one bad peer does not hide
 /// a good one.
 pub async fn most_held<T: serde::de::DeserializeOwned + proto::Validate + Held>(
@@ -67,7 +71,7 @@ pub async fn most_held<T: serde::de::DeserializeOwned + proto::Validate + Held>(
             },
             Err(e) => {
                 let why = e.payload().try_to_string().map(|s| s.into_owned()).unwrap_or_default();
-                if !why.starts_with("no ") {
+                if !why.starts_with(HOLDS_NOTHING) {
                     refused = Some(format!("{selector}: {why}"));
                 }
             }
@@ -84,14 +88,6 @@ pub async fn most_held<T: serde::de::DeserializeOwned + proto::Validate + Held>(
 mod tests {
     use super::*;
     use zenoh::bytes::Encoding;
-
-    async fn session() -> zenoh::Session {
-        let mut c = zenoh::Config::default();
-        for (k, v) in [("mode", "\"peer\""), ("scouting/multicast/enabled", "false"), ("listen/endpoints", "[]")] {
-            c.insert_json5(k, v).expect("config");
-        }
-        zenoh::open(c).await.expect("session")
-    }
 
     fn zones(seconds: u64) -> ZonesHistory {
         ZonesHistory {
@@ -129,7 +125,7 @@ mod tests {
     /// hold nothing give nothing.
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn the_fullest_answer_wins_and_a_bad_one_hides_no_good_one() {
-        let s = session().await;
+        let s = crate::history::loopback_peer(None).await;
         let t = Duration::from_secs(3);
         peer(&s, "h/a", Ok(Some(zones(60)))).await;
         peer(&s, "h/a", Ok(Some(zones(75)))).await;

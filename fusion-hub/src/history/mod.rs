@@ -15,6 +15,23 @@ pub mod query;
 pub mod store;
 pub mod task;
 
+/// Tests: a peer session on a loopback port of its own (multicast scouting off), connected
+/// to `connect` when given.
+#[cfg(test)]
+pub(crate) async fn loopback_peer(connect: Option<&str>) -> zenoh::Session {
+    let mut c = zenoh::Config::default();
+    let connect = format!("{:?}", connect.into_iter().collect::<Vec<_>>());
+    for (k, v) in [
+        ("mode", "\"peer\""),
+        ("scouting/multicast/enabled", "false"),
+        ("listen/endpoints", "[\"tcp/127.0.0.1:0\"]"),
+        ("connect/endpoints", connect.as_str()),
+    ] {
+        c.insert_json5(k, v).expect("config");
+    }
+    zenoh::open(c).await.expect("session")
+}
+
 use crate::state::Family;
 use crate::stats::{Aggregate, Sample, Sums};
 

@@ -59,13 +59,8 @@ impl Records {
         geom: site::GridGeometry,
     ) -> anyhow::Result<Records> {
         let key = proto::keys::history_records(site);
-        let publisher = session
-            .declare_publisher(key.clone())
-            .encoding(zenoh::bytes::Encoding::from(proto::Format::POSTCARD_MIME))
-            .congestion_control(zenoh::qos::CongestionControl::Drop)
-            .priority(RECORDS_PRIORITY)
-            .await
-            .map_err(|e| anyhow::anyhow!("declaring publisher {key}: {e}"))?;
+        let publisher =
+            node::publisher_at(session, &key, zenoh::qos::CongestionControl::Drop, RECORDS_PRIORITY).await?;
         let lapses = Arc::new(AtomicU64::new(0));
         let count = lapses.clone();
         publisher
@@ -397,8 +392,12 @@ pub(crate) async fn answer(
         Answer::Stats(a) => node::reply(query, key, &a).await,
         Answer::Zones(a) => node::reply(query, key, &a).await,
         Answer::Map(None) => {
-            let why =
-                format!("no {what} history stored in {}..{}", query::rfc3339(span.from_ns), query::rfc3339(span.to_ns));
+            let why = format!(
+                "{}{what} history stored in {}..{}",
+                super::ask::HOLDS_NOTHING,
+                query::rfc3339(span.from_ns),
+                query::rfc3339(span.to_ns)
+            );
             let _ = query.reply_err(why).await;
         }
         Answer::Map(Some(map)) => crate::queries::reply_map(query, key, site, &map).await,
@@ -411,25 +410,14 @@ mod tests {
 
     const S: Duration = Duration::from_secs(1);
 
-    async fn peer(listen: Option<&str>, connect: Option<&str>) -> zenoh::Session {
-        let mut c = zenoh::Config::default();
-        c.insert_json5("mode", "\"peer\"").expect("mode");
-        c.insert_json5("scouting/multicast/enabled", "false").expect("scouting");
-        c.insert_json5("listen/endpoints", &format!("{:?}", listen.into_iter().collect::<Vec<_>>())).expect("listen");
-        c.insert_json5("connect/endpoints", &format!("{:?}", connect.into_iter().collect::<Vec<_>>()))
-            .expect("connect");
-        zenoh::open(c).await.expect("session")
-    }
-
     /// A receiver too slow for the hub's other traffic (its callback holds the link up):
     /// the data queue to it fills and drops, but every record arrives, on a queue of its
     /// own. (With the records at `Data` priority this loses records.)
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn records_get_through_a_link_congested_with_other_data() {
-        let port = std::net::TcpListener::bind("127.0.0.1:0").expect("a port").local_addr().expect("addr").port();
-        let ep = format!("tcp/127.0.0.1:{port}");
-        let hub = peer(Some(&ep), None).await;
-        let far = peer(None, Some(&ep)).await;
+        let hub = crate::history::loopback_peer(None).await;
+        let ep = hub.info().locators().await.first().map(|l| l.to_string()).expect("a locator");
+        let far = crate::history::loopback_peer(Some(&ep)).await;
         let (got, flood_got) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
         let g = got.clone();
         let _records = far
