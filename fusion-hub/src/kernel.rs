@@ -239,6 +239,23 @@ impl Stencil {
         self.spans.is_empty()
     }
 
+    /// How many cells of the grid the stencil centred on cell (ci, cj) writes: what
+    /// `add_to` adds to, the stencil clipped to the grid.
+    pub fn cells_on(&self, geom: &GridGeometry, ci: u32, cj: u32) -> usize {
+        let (w, h) = (i64::from(geom.width), i64::from(geom.height));
+        let on = |sp: &Span| {
+            let j = i64::from(cj) + i64::from(sp.dj);
+            let i0 = i64::from(ci) + i64::from(sp.di0);
+            let (lo, hi) = ((-i0).max(0), (sp.vals.len() as i64).min(w - i0));
+            if (0..h).contains(&j) && lo < hi {
+                (hi - lo) as usize
+            } else {
+                0
+            }
+        };
+        self.spans.iter().map(on).sum()
+    }
+
     /// Adds `weight` × the stencil centred on cell (ci, cj) into `cells`, clipped to the grid.
     pub fn add_to(
         &self,
@@ -409,5 +426,22 @@ mod stencil_tests {
         st.add_to(&g, 0, 0, 1.0, &mut cells);
         st.add_to(&g, 199, 149, 1.0, &mut cells);
         assert!(cells[0] > 0.99 && cells[g.len() - 1] > 0.99);
+    }
+
+    /// `cells_on` is the number of cells `add_to` writes: all of the stencil in the
+    /// middle of the grid, less where a wall or corner clips it.
+    #[test]
+    fn cells_on_counts_what_add_to_writes() {
+        let g = GridGeometry { origin_m: [0.0, 0.0], resolution_m: 0.1, width: 200, height: 150 };
+        let mut cache = StencilCache::new(0.1, Sigmas::default(), 0.5, 2.0);
+        let st = cache.get(1.1, 0.7, false);
+        for (ci, cj) in [(100, 75), (0, 0), (199, 149), (3, 140), (150, 1)] {
+            let mut cells = vec![0.0f32; g.len()];
+            st.add_to(&g, ci, cj, 1.0, &mut cells);
+            let wrote = cells.iter().filter(|c| **c > 0.0).count();
+            assert_eq!(st.cells_on(&g, ci, cj), wrote, "at ({ci}, {cj})");
+            assert!(wrote <= st.len());
+        }
+        assert!(st.cells_on(&g, 0, 0) < st.cells_on(&g, 100, 75));
     }
 }

@@ -22,6 +22,12 @@ pub struct FloorRow {
     pub peak_rss_mb: f64,
     pub observations_per_s: f64,
     pub us_per_observation: f64,
+    /// Cells a splat wrote on average (its kernel clipped to the grid; 0 in figures from
+    /// before), and the splat's time per cell written, ns.
+    #[serde(default)]
+    pub cells_per_observation: f64,
+    #[serde(default)]
+    pub ns_per_cell: f64,
     pub latency_p50_ms: f64,
     pub latency_p99_ms: f64,
     /// Cells the people put across the floor left with heat when the map was queried.
@@ -189,7 +195,8 @@ pub async fn one(site_dir: &Path, k: u32, observations: usize, samples: usize) -
     let dir = std::env::temp_dir().join(format!("proxemap-floor-{}-{k}", std::process::id()));
     tiled_site(site_dir, &dir, k as usize)?;
     let site = site::Site::load(&dir)?;
-    let (rate, _) = crate::hub_bench::splat_rate(&site, observations);
+    let splat = crate::hub_bench::splat_rate(&site, observations);
+    let rate = splat.per_s;
     let mut lat = crate::hub_bench::latency(&dir, samples).await?;
     lat.sort_by(f64::total_cmp);
     let q = |p: f64| if lat.is_empty() { f64::NAN } else { lat[((lat.len() - 1) as f64 * p).round() as usize] };
@@ -223,6 +230,8 @@ pub async fn one(site_dir: &Path, k: u32, observations: usize, samples: usize) -
         peak_rss_mb: peak_rss_mb(),
         observations_per_s: rate,
         us_per_observation: 1e6 / rate,
+        cells_per_observation: splat.written_cells,
+        ns_per_cell: 1e9 / (rate * splat.written_cells),
         latency_p50_ms: q(0.5),
         latency_p99_ms: q(0.99),
         heated_cells: heated,
@@ -238,10 +247,12 @@ pub async fn one(site_dir: &Path, k: u32, observations: usize, samples: usize) -
     Ok(row)
 }
 
-/// Every size in `tiles`, each in a process of its own (this binary, `floor-bench --one`).
+/// Every size in `tiles`, each in a process of its own (this binary, `floor-bench --one`),
+/// but for the splat: every size's is timed here, their passes in turn, so that the
+/// sizes' per-observation ratio is measured side by side and not minutes apart.
 pub fn all(site_dir: &Path, tiles: &[u32], observations: usize, samples: usize) -> anyhow::Result<Vec<FloorRow>> {
     let exe: PathBuf = std::env::current_exe()?;
-    tiles
+    let mut rows = tiles
         .iter()
         .map(|k| {
             let out = std::process::Command::new(&exe)
@@ -257,19 +268,42 @@ pub fn all(site_dir: &Path, tiles: &[u32], observations: usize, samples: usize) 
             let line = text.lines().last().context("floor-bench printed nothing")?;
             Ok(serde_json::from_str(line)?)
         })
-        .collect()
+        .collect::<anyhow::Result<Vec<FloorRow>>>()?;
+    let dir = std::env::temp_dir().join(format!("proxemap-floor-splat-{}", std::process::id()));
+    let sites = tiles
+        .iter()
+        .map(|&k| {
+            let d = dir.join(k.to_string());
+            tiled_site(site_dir, &d, k as usize)?;
+            Ok(site::Site::load(&d)?)
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let splats = crate::hub_bench::splat_rates(&sites, observations, SPLAT_PASSES);
+    std::fs::remove_dir_all(&dir).ok();
+    for (row, splat) in rows.iter_mut().zip(splats) {
+        row.observations_per_s = splat.per_s;
+        row.us_per_observation = 1e6 / splat.per_s;
+        row.cells_per_observation = splat.written_cells;
+        row.ns_per_cell = 1e9 / (splat.per_s * splat.written_cells);
+    }
+    Ok(rows)
 }
+
+/// Passes of every size's splat in `all`, the fastest of each kept.
+const SPLAT_PASSES: usize = 15;
 
 /// The rows as a table, with the issue's goals where one applies.
 pub fn table(rows: &[FloorRow]) -> String {
     let mut s = format!(
-        "{:>6} {:>9} {:>9} | {:>8} | {:>9} {:>7} | {:>7} {:>7} | {:>8} {:>9} {:>7} | {:>8} | {:>7} | {:>7} {:>7} {:>8}\n",
+        "{:>6} {:>9} {:>9} | {:>8} | {:>9} {:>7} {:>7} {:>7} | {:>7} {:>7} | {:>8} {:>9} {:>7} | {:>8} | {:>7} | {:>7} {:>7} {:>8}\n",
         "tiles",
         "m2",
         "cells",
         "peak MB",
         "obs/s",
         "us/obs",
+        "cells",
+        "ns/cell",
         "p50 ms",
         "p99 ms",
         "heated",
@@ -283,13 +317,15 @@ pub fn table(rows: &[FloorRow]) -> String {
     );
     for r in rows {
         s.push_str(&format!(
-            "{:>6} {:>9.0} {:>9} | {:>8.0} | {:>9.0} {:>7.2} | {:>7.2} {:>7.2} | {:>8} {:>9.1} {:>7.1} | {:>8.1} | {:>7.1} | {:>7.2} {:>7.1} {:>8.1}\n",
+            "{:>6} {:>9.0} {:>9} | {:>8.0} | {:>9.0} {:>7.2} {:>7.0} {:>7.3} | {:>7.2} {:>7.2} | {:>8} {:>9.1} {:>7.1} | {:>8.1} | {:>7.1} | {:>7.2} {:>7.1} {:>8.1}\n",
             format!("{0}x{0}", r.tiles),
             r.area_m2,
             r.cells,
             r.peak_rss_mb,
             r.observations_per_s,
             r.us_per_observation,
+            r.cells_per_observation,
+            r.ns_per_cell,
             r.latency_p50_ms,
             r.latency_p99_ms,
             r.heated_cells,
@@ -304,9 +340,12 @@ pub fn table(rows: &[FloorRow]) -> String {
     }
     if let (Some(a), Some(b)) = (rows.first(), rows.last()) {
         s.push_str(&format!(
-            "largest over smallest, per observation: {:.2}x (goal <= 1.5x at 20,000 m^2); peak memory goal < 2048 MB; \
-             full-grid JSON goal < 1000 ms\n",
-            b.us_per_observation / a.us_per_observation
+            "largest over smallest, per observation: {:.2}x (goal <= 1.5x at 20,000 m^2), of which {:.2}x is \
+             more of each kernel on the floor (fewer clipped by walls), {:.2}x per cell written; peak memory goal \
+             < 2048 MB; full-grid JSON goal < 1000 ms\n",
+            b.us_per_observation / a.us_per_observation,
+            b.cells_per_observation / a.cells_per_observation,
+            b.ns_per_cell / a.ns_per_cell
         ));
     }
     s

@@ -23,20 +23,91 @@ pub struct BenchReport {
     pub latency_samples: usize,
 }
 
+/// What `splat_rate` measured.
+pub(crate) struct Splat {
+    /// Observations splatted per second (best of five passes).
+    pub(crate) per_s: f64,
+    /// Cells of a stencil, on average.
+    pub(crate) stencil_cells: f64,
+    /// Cells a splat wrote, on average: its stencil clipped to the grid. Near a wall a
+    /// kernel writes less, so a small floor costs less per observation than a big one.
+    pub(crate) written_cells: f64,
+}
+
 /// Splats `n` random people (facings, sizes, positions on the floor) into one slab.
-pub(crate) fn splat_rate(site: &Site, n: usize) -> (f64, f64) {
+pub(crate) fn splat_rate(site: &Site, n: usize) -> Splat {
+    let mut run = SplatRun::new(site, n, &mut stencil_cache(site), Where::Grid);
+    // Best of five, as the bandwidth ceiling is: on a shared machine the fastest pass is
+    // the one least disturbed by other work.
+    for _ in 0..5 {
+        run.pass();
+    }
+    run.result()
+}
+
+/// Where `SplatRun` puts its people.
+#[derive(Clone, Copy)]
+enum Where {
+    /// Anywhere on the grid (walls and the map's margin too).
+    Grid,
+    /// On free cells only, as people stand.
+    Floor,
+}
+
+/// `splat_rate` of every site, with its people on the floor (free cells), their passes
+/// taken in turn (A B C A B C ...), so that what disturbs one size's passes disturbs the
+/// others' too and their ratios hold. The sites
+/// share the first one's kernels (one set of stencils in memory, as they are the same site
+/// tiled): what differs between them is the grid alone.
+pub(crate) fn splat_rates(sites: &[Site], n: usize, passes: usize) -> Vec<Splat> {
+    let Some(first) = sites.first() else { return Vec::new() };
+    let mut cache = stencil_cache(first);
+    let mut runs: Vec<SplatRun> = sites.iter().map(|s| SplatRun::new(s, n, &mut cache, Where::Floor)).collect();
+    for _ in 0..passes.max(1) {
+        for run in &mut runs {
+            run.pass();
+        }
+    }
+    runs.iter().map(SplatRun::result).collect()
+}
+
+/// One site's splat work, made once and timed pass by pass.
+struct SplatRun {
+    g: site::GridGeometry,
+    people: Vec<(u32, u32)>,
+    stencils: Vec<std::sync::Arc<fusion_hub::kernel::Stencil>>,
+    slab: Vec<f32>,
+    best_s: f64,
+}
+
+/// The hub's kernels for `site`.
+fn stencil_cache(site: &Site) -> StencilCache {
     let hub = &site.config.hub;
-    let g = site.grid;
-    let mut cache = StencilCache::new(
-        g.resolution_m,
+    StencilCache::new(
+        site.grid.resolution_m,
         Sigmas { head_m: hub.sigma_head_m, side_m: hub.sigma_side_m, rear_m: hub.sigma_rear_m },
         hub.size_factor_min,
         hub.size_factor_max,
-    );
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-    let people: Vec<(u32, u32, f64, f64)> = (0..n)
-        .map(|_| {
-            let (i, j) = (rng.gen_range(0..g.width), rng.gen_range(0..g.height));
+    )
+}
+
+impl SplatRun {
+    fn new(site: &Site, n: usize, cache: &mut StencilCache, at: Where) -> SplatRun {
+        let g = site.grid;
+        let free = site.grid.free_cells(&site.map);
+        let floor: Vec<usize> = (0..free.len()).filter(|&k| free[k]).collect();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut people = Vec::with_capacity(n);
+        // Warm the cache: stencils are made once per (facing, size) and then reused.
+        let mut stencils = Vec::with_capacity(n);
+        for _ in 0..n {
+            let (i, j) = match at {
+                Where::Floor if !floor.is_empty() => {
+                    let k = floor[rng.gen_range(0..floor.len())];
+                    ((k % g.width as usize) as u32, (k / g.width as usize) as u32)
+                }
+                _ => (rng.gen_range(0..g.width), rng.gen_range(0..g.height)),
+            };
             let f = size_factor(
                 Some(rng.gen_range(1.5..1.9)),
                 Some(rng.gen_range(0.36..0.48)),
@@ -44,25 +115,29 @@ pub(crate) fn splat_rate(site: &Site, n: usize) -> (f64, f64) {
                 0.5,
                 2.0,
             );
-            (i, j, rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI), f)
-        })
-        .collect();
-    // Warm the cache: stencils are made once per (facing, size) and then reused.
-    let stencils: Vec<_> = people.iter().map(|p| cache.get(p.2, p.3, false)).collect();
-    let mut slab = vec![0.0f32; g.len()];
-    // Best of five, as the bandwidth ceiling is: on a shared machine the fastest pass is
-    // the one least disturbed by other work.
-    let mut best = f64::INFINITY;
-    for _ in 0..5 {
-        let t = Instant::now();
-        for (p, st) in people.iter().zip(&stencils) {
-            st.add_to(&g, p.0, p.1, 1.0, &mut slab);
+            people.push((i, j));
+            stencils.push(cache.get(rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI), f, false));
         }
-        best = best.min(t.elapsed().as_secs_f64());
+        SplatRun { g, people, stencils, slab: vec![0.0f32; g.len()], best_s: f64::INFINITY }
     }
-    let cells = stencils.iter().map(|s| s.len()).sum::<usize>() as f64 / n as f64;
-    std::hint::black_box(&slab);
-    (n as f64 / best, cells)
+
+    /// Splats everyone once; keeps the fastest pass.
+    fn pass(&mut self) {
+        let t = Instant::now();
+        for (p, st) in self.people.iter().zip(&self.stencils) {
+            st.add_to(&self.g, p.0, p.1, 1.0, &mut self.slab);
+        }
+        self.best_s = self.best_s.min(t.elapsed().as_secs_f64());
+        std::hint::black_box(&self.slab);
+    }
+
+    fn result(&self) -> Splat {
+        let n = self.people.len().max(1) as f64;
+        let stencil_cells = self.stencils.iter().map(|s| s.len()).sum::<usize>() as f64 / n;
+        let written =
+            self.people.iter().zip(&self.stencils).map(|(p, st)| st.cells_on(&self.g, p.0, p.1)).sum::<usize>();
+        Splat { per_s: n / self.best_s, stencil_cells, written_cells: written as f64 / n }
+    }
 }
 
 /// Streaming `dst += k * src` over arrays far larger than the caches: what one core's
@@ -173,7 +248,8 @@ impl BenchReport {
 
 pub async fn bench(site_dir: &std::path::Path, observations: usize, samples: usize) -> anyhow::Result<BenchReport> {
     let site = Site::load(site_dir)?;
-    let (rate, cells) = splat_rate(&site, observations);
+    let splat = splat_rate(&site, observations);
+    let (rate, cells) = (splat.per_s, splat.stencil_cells);
     let gbps = memory_gb_per_s();
     let bound = gbps * 1e9 / (cells * 12.0);
     let mut lat = latency(site_dir, samples).await?;

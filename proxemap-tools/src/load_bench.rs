@@ -533,7 +533,7 @@ pub async fn bench(site_dir: &Path, args: &LoadArgs) -> anyhow::Result<Report> {
         steps.extend(run_n(site_dir, args, n.max(1)).await?);
     }
     let site = site::Site::load(site_dir)?;
-    let (splat_obs_per_s, _) = crate::hub_bench::splat_rate(&site, 20_000);
+    let splat_obs_per_s = crate::hub_bench::splat_rate(&site, 20_000).per_s;
     let r = Report { machine: machine(), splat_obs_per_s, hub_cores: args.hub_cores, steps };
     if let Some(parent) = args.plot.parent() {
         std::fs::create_dir_all(parent)?;

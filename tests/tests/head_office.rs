@@ -155,7 +155,14 @@ async fn head_office_gets_aggregates_and_never_a_detection() {
         {
             break;
         }
-        assert!(std::time::Instant::now() < until, "the overview never showed {SITE} with its walker: {o}");
+        if std::time::Instant::now() >= until {
+            // Whether head office's own session is answered tells a route lost at the
+            // head-office router from one lost to the dashboard's session alone.
+            let direct = replies(&head, &keys::stats(SITE, "10s")).await;
+            panic!(
+                "the overview never showed {SITE} with its walker: {o}; head office's own session got {direct} replies"
+            );
+        }
         tokio::time::sleep(Duration::from_millis(500)).await;
     }
     let view = api("/api/view?window=10s").await;
