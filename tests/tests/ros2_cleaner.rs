@@ -339,6 +339,7 @@ async fn a_plan_on_a_nav2_base_reports_every_cell_with_its_dose() {
     let case = Case::start("follow", "follow", 1.0, p.clone()).await;
     let done = case.wait_done(1, Duration::from_secs(90)).await;
     let reported = case.reported(1);
+    eprintln!("one nozzle: {} of {} cells in {:.1} s", reported.len(), needy(&p).len(), done.elapsed_s);
     assert_dosed(&case, &reported, &needy(&p));
     assert_eq!(done.cells_total, needy(&p).len() as u32);
     assert_eq!(done.cells_done as usize, reported.len());
@@ -373,6 +374,7 @@ async fn a_nozzle_bar_plan_on_a_nav2_base_gives_every_reported_cell_its_dose() {
         let case = Case::start(name, "follow", slow, p.clone()).await;
         let done = case.wait_done(1, Duration::from_secs(120)).await;
         let reported = case.reported(1);
+        eprintln!("{name}: {} of {} cells in {:.1} s", reported.len(), p.targets.len(), done.elapsed_s);
         assert_dosed_to(&case, &reported, &needy(&p), need_l);
         assert_eq!(done.cells_total as usize, p.targets.len());
         let need = p.targets.len() as f64 * need_l;
