@@ -140,6 +140,24 @@ pub fn start_router_with(
     Proc::start("proxemap-router", &refs)
 }
 
+/// `RUST_LOG` for a process whose every link opened and closed should be in its log
+/// (`zenoh_transport` at debug: a few lines a link), so that a failure shows what the
+/// links did.
+pub const LINKS_LOGGED: &[(&str, &str)] = &[("RUST_LOG", "info,zenoh=warn,zenoh_transport=debug")];
+
+/// `start_router_with`, the router logging its links ([`LINKS_LOGGED`]).
+pub fn start_router_logging_links(
+    config: &str,
+    certs: &Certs,
+    cn: &str,
+    listen: &str,
+    connect: Option<&str>,
+    cfg: &[String],
+) -> Proc {
+    let args = router_args(config, certs, cn, listen, connect, cfg);
+    Proc::start_with_env("proxemap-router", &args.iter().map(String::as_str).collect::<Vec<_>>(), LINKS_LOGGED)
+}
+
 /// The arguments `start_router_with` gives `proxemap-router`.
 pub fn router_args(
     config: &str,

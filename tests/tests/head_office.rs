@@ -8,21 +8,10 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use proto::{keys, Heatmap, Stats, StatsHistory, ZonesHistory};
-use tests::deploy::{history_storage_cfg, open_within, router_args, Certs};
+use tests::deploy::{history_storage_cfg, open_within, start_router_logging_links, Certs, LINKS_LOGGED};
 use tests::{free_port, get, Proc};
 
 const SITE: &str = "foodcourt";
-
-/// The routers and the head-office dashboard log every link they open and close: the
-/// one CI failure of this test (a dashboard never answered for 30 s) left no trace of
-/// what the links did meanwhile.
-const LINKS_LOGGED: &[(&str, &str)] = &[("RUST_LOG", "info,zenoh=warn,zenoh_transport=debug")];
-
-/// A deploy router as `start_router_with` starts it, logging its links.
-fn router(config: &str, certs: &Certs, cn: &str, listen: &str, connect: Option<&str>, cfg: &[String]) -> Proc {
-    let args = router_args(config, certs, cn, listen, connect, cfg);
-    Proc::start_with_env("proxemap-router", &args.iter().map(String::as_str).collect::<Vec<_>>(), LINKS_LOGGED)
-}
 
 /// Keys of every sample a subscriber on `key` receives.
 async fn record(s: &zenoh::Session, key: &str) -> (zenoh::pubsub::Subscriber<()>, Arc<Mutex<Vec<String>>>) {
@@ -70,9 +59,11 @@ async fn head_office_gets_aggregates_and_never_a_detection() {
     let store_dir = std::env::temp_dir().join(format!("proxemap-ho-history-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&store_dir);
     let storage = history_storage_cfg(&store_dir);
-    let start_ho = || router("head-office-router.json5", &certs, "head-office", &ho_ep, None, &storage);
+    let start_ho =
+        || start_router_logging_links("head-office-router.json5", &certs, "head-office", &ho_ep, None, &storage);
     let mut ho = start_ho();
-    let mut site = router("site-router.json5", &certs, "router-foodcourt", &site_ep, Some(&ho_ep), &[]);
+    let mut site =
+        start_router_logging_links("site-router.json5", &certs, "router-foodcourt", &site_ep, Some(&ho_ep), &[]);
     let mut hub_args: Vec<String> = vec!["--site".into(), site_s.into()];
     hub_args.extend(certs.device_flags("fusion-hub", &site_ep));
     let hub = Proc::start("fusion-hub", &hub_args.iter().map(String::as_str).collect::<Vec<_>>());

@@ -11,13 +11,14 @@
 use std::time::{Duration, Instant};
 
 use proto::{keys, DetectionFrame, Format, Health, MaskState, Person, Source, SourceKind, StatsHistory};
-use tests::deploy::{history_storage_cfg, open_within, router_args, start_router, start_router_with, Certs};
+use tests::deploy::{history_storage_cfg, open_within, router_args, start_router, start_router_logging_links, Certs};
 use tests::netns::Netns;
 use tests::noloss::{counter, hub_health};
 use tests::{bin, free_port, get, Proc};
 use zenoh::bytes::Encoding;
 
 const SITE: &str = "foodcourt";
+
 /// 2027-01-15T08:00:00Z, on a 5-minute step.
 const T0_S: u64 = 1_800_000_000;
 
@@ -193,9 +194,11 @@ async fn minutes_closed_while_head_office_was_down_reach_it_once_it_is_back() {
     let store_dir = std::env::temp_dir().join(format!("proxemap-restart-history-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&store_dir);
     let storage = history_storage_cfg(&store_dir);
-    let start_ho = || start_router_with("head-office-router.json5", &certs, "head-office", &ho_ep, None, &storage);
+    let start_ho =
+        || start_router_logging_links("head-office-router.json5", &certs, "head-office", &ho_ep, None, &storage);
     let ho = start_ho();
-    let mut site = start_router("site-router.json5", &certs, "router-foodcourt", &site_ep, Some(&ho_ep));
+    let mut site =
+        start_router_logging_links("site-router.json5", &certs, "router-foodcourt", &site_ep, Some(&ho_ep), &[]);
     let (hub, op, cam) = start_site(&certs, &site_ep).await;
 
     let before = first_two_minutes(&op, &cam).await;
