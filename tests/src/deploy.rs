@@ -135,9 +135,7 @@ pub fn start_router_with(
     connect: Option<&str>,
     cfg: &[String],
 ) -> Proc {
-    let args = router_args(config, certs, cn, listen, connect, cfg);
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    Proc::start("proxemap-router", &refs)
+    start_router_env(config, certs, cn, listen, connect, cfg, &[])
 }
 
 /// `RUST_LOG` for a process whose every link opened and closed should be in its log
@@ -154,8 +152,22 @@ pub fn start_router_logging_links(
     connect: Option<&str>,
     cfg: &[String],
 ) -> Proc {
+    start_router_env(config, certs, cn, listen, connect, cfg, LINKS_LOGGED)
+}
+
+/// `start_router_with`, the router's environment extended with `env`.
+fn start_router_env(
+    config: &str,
+    certs: &Certs,
+    cn: &str,
+    listen: &str,
+    connect: Option<&str>,
+    cfg: &[String],
+    env: &[(&str, &str)],
+) -> Proc {
     let args = router_args(config, certs, cn, listen, connect, cfg);
-    Proc::start_with_env("proxemap-router", &args.iter().map(String::as_str).collect::<Vec<_>>(), LINKS_LOGGED)
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    Proc::start_with_env("proxemap-router", &refs, env)
 }
 
 /// The arguments `start_router_with` gives `proxemap-router`.
